@@ -13,6 +13,7 @@ message. Exits 0 after --count messages, 1 if --timeout seconds pass first.
 
 import argparse
 import json
+import socket
 import sys
 import time
 
@@ -51,6 +52,14 @@ def main():
             print(json.dumps(line), flush=True)
             received += 1
     finally:
+        # stop() waits for pyigtl's receive thread, which looks for the request only when a read
+        # times out (10 ms): under a stream faster than that it would wait for ever. Shutting
+        # the socket down first ends the read at once, whatever the stream's rate.
+        if client.socket is not None:
+            try:
+                client.socket.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
         client.stop()
     if received < args.count:
         print(

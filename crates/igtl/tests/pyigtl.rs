@@ -4,10 +4,11 @@
 //! that has pyigtl the test says SKIPPED and passes, except under CI (CI set), where it fails.
 
 use magtrack_igtl::TransformServer;
-use std::io::Read;
+use std::io::{BufRead, BufReader, Read};
 use std::net::{Ipv4Addr, SocketAddr};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 fn workspace_root() -> PathBuf {
@@ -43,6 +44,35 @@ impl Drop for KillOnDrop {
     }
 }
 
+/// What the client wrote on stderr so far (for a failure message), without waiting for more
+/// than it has: only called once it exited or is about to be killed.
+fn stderr_of(child: &mut KillOnDrop) -> String {
+    if child.0.try_wait().ok().flatten().is_none() {
+        let _ = child.0.kill();
+    }
+    let mut stderr = String::new();
+    if let Some(mut pipe) = child.0.stderr.take() {
+        let _ = pipe.read_to_string(&mut stderr);
+    }
+    stderr
+}
+
+/// The client's exit status, once it exits by itself (bounded by PATIENCE).
+fn wait_with_patience(child: &mut KillOnDrop) -> ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(status) = child.0.try_wait().unwrap() {
+            return status;
+        }
+        assert!(
+            start.elapsed() < PATIENCE,
+            "pyigtl client did not exit after its last message: {}",
+            stderr_of(child)
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// Rotation about the unit axis `u` by `angle` (Rodrigues), row-major.
 fn rotation(u: [f64; 3], angle: f64) -> [[f64; 3]; 3] {
     let n = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
@@ -58,12 +88,14 @@ fn rotation(u: [f64; 3], angle: f64) -> [[f64; 3]; 3] {
 
 const BASE_S: u64 = 1_700_000_000;
 const STEP_NS: u64 = 1_000_000; // message i has timestamp BASE_S + i ms
-const HOLD: u64 = 10;
 
-/// The pose message `i` carries.
+/// The pose message `i` carries: each of the four in turn.
 fn pose_of(i: u64) -> usize {
-    ((i / HOLD) % 4) as usize
+    (i % 4) as usize
 }
+
+/// Generous bound for any one step on a slow, busy machine; reaching it is a failure.
+const PATIENCE: Duration = Duration::from_secs(60);
 
 #[test]
 fn pyigtl_receives_the_poses_sent() {
@@ -86,7 +118,7 @@ fn pyigtl_receives_the_poses_sent() {
         ),
         ([0.150, 0.150, 0.350], rotation([-1.0, 0.5, 0.25], -2.0)),
     ];
-    let count = 20;
+    let count: u64 = 20;
     let child = Command::new(&python)
         .arg(workspace_root().join("tests/reference/igtl_client.py"))
         .args(["--host", "127.0.0.1", "--port"])
@@ -97,53 +129,62 @@ fn pyigtl_receives_the_poses_sent() {
             "--count",
             &count.to_string(),
             "--timeout",
-            "20",
+            &PATIENCE.as_secs().to_string(),
         ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let mut child = KillOnDrop(child);
-
-    // Stream at about 500 Hz, each pose held for HOLD messages, until the client has its
-    // messages (bounded: 25 s).
-    let start = Instant::now();
-    let mut i: u64 = 0;
-    let status = loop {
-        if let Some(status) = child.0.try_wait().unwrap() {
-            break status;
+    let stdout = BufReader::new(child.0.stdout.take().unwrap());
+    let (line_tx, lines_rx) = mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        for line in stdout.lines() {
+            if line_tx.send(line.unwrap()).is_err() {
+                break;
+            }
         }
+    });
+
+    // Lockstep: a message is sent only once the client is connected, and the next only once the
+    // client has printed the last. pyigtl keeps the latest message per device, so nothing it
+    // decodes is skipped or merged, and once the last line is in no traffic is left: the
+    // client's stop(), which waits for its socket read to time out, then returns at once.
+    let start = Instant::now();
+    while server.stats().clients == 0 {
         assert!(
-            start.elapsed() < Duration::from_secs(25),
-            "pyigtl client hangs"
+            start.elapsed() < PATIENCE,
+            "pyigtl client never connected: {}",
+            stderr_of(&mut child)
         );
+        if let Some(status) = child.0.try_wait().unwrap() {
+            panic!("pyigtl client exited early: {status}\n{}", stderr_of(&mut child));
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let mut lines = Vec::new();
+    for i in 0..count {
         let (position, rotation) = poses[pose_of(i)];
         server.send(position, rotation, BASE_S * 1_000_000_000 + i * STEP_NS);
-        i += 1;
-        std::thread::sleep(Duration::from_millis(2));
-    };
-    let mut stdout = String::new();
-    let mut stderr = String::new();
-    child
-        .0
-        .stdout
-        .take()
-        .unwrap()
-        .read_to_string(&mut stdout)
-        .unwrap();
-    child
-        .0
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut stderr)
-        .unwrap();
-    assert!(status.success(), "pyigtl client failed: {status}\n{stderr}");
+        match lines_rx.recv_timeout(PATIENCE) {
+            Ok(line) => lines.push(line),
+            Err(e) => panic!(
+                "no line from pyigtl for message {i} ({e}): {}",
+                stderr_of(&mut child)
+            ),
+        }
+    }
+    let status = wait_with_patience(&mut child);
+    reader.join().unwrap();
+    assert!(
+        status.success(),
+        "pyigtl client failed: {status}\n{}",
+        stderr_of(&mut child)
+    );
+    assert!(lines_rx.try_recv().is_err(), "pyigtl printed more lines than messages sent");
 
-    let lines: Vec<&str> = stdout.lines().collect();
-    assert_eq!(lines.len(), count, "{stdout}");
     let mut seen = [false; 4];
-    for line in lines {
+    for (i, line) in lines.iter().enumerate() {
         let v: serde_json::Value = serde_json::from_str(line).unwrap();
         assert_eq!(v["device_name"], device);
         assert_eq!(v["message_type"], "TRANSFORM");
@@ -151,10 +192,7 @@ fn pyigtl_receives_the_poses_sent() {
         // Which pose: from the timestamp, which pyigtl decodes as seconds since 1970.
         let t = v["timestamp"].as_f64().unwrap() - BASE_S as f64;
         let index = (t * 1e9 / STEP_NS as f64).round();
-        assert!(
-            index >= 0.0 && index < i as f64,
-            "timestamp {t} not sent: {line}"
-        );
+        assert_eq!(index, i as f64, "line {i} is not message {i}: {line}");
         assert!(
             (t - index * STEP_NS as f64 * 1e-9).abs() < 1e-6,
             "timestamp {t} is not pose {index}'s"
@@ -183,11 +221,6 @@ fn pyigtl_receives_the_poses_sent() {
         }
         assert_eq!(m[3], [0.0, 0.0, 0.0, 1.0]);
     }
-    // The 20 samples are distinct messages (pyigtl pops each), so they span at least 19 message
-    // indices, more than one hold: at least two consecutive poses must show.
-    assert!(seen.iter().filter(|&&s| s).count() >= 2, "{seen:?}");
-    eprintln!(
-        "pyigtl decoded {count} messages of {i} sent, poses seen: {seen:?}; {:?}",
-        server.stats()
-    );
+    assert_eq!(seen, [true; 4]);
+    eprintln!("pyigtl decoded all {count} messages sent; {:?}", server.stats());
 }

@@ -63,7 +63,7 @@ fn wait_until(timeout: Duration, mut condition: impl FnMut() -> bool) -> bool {
 
 fn wait_for_clients(server: &TransformServer, n: usize) {
     assert!(
-        wait_until(Duration::from_secs(5), || server.stats().clients == n),
+        wait_until(Duration::from_secs(30), || server.stats().clients == n),
         "expected {n} clients: {:?}",
         server.stats()
     );
@@ -162,7 +162,7 @@ fn a_client_that_never_reads_does_not_slow_send() {
     assert_eq!(stats.clients, 2);
     // Every pose was either written to the reading client or dropped from its queue.
     assert!(
-        wait_until(Duration::from_secs(5), || {
+        wait_until(Duration::from_secs(30), || {
             let s = server.stats();
             let r = s.per_client.iter().find(|c| c.peer == reader_addr).unwrap();
             r.sent + r.dropped == s.poses
@@ -194,7 +194,9 @@ fn a_client_that_leaves_mid_stream_is_removed_and_others_are_served() {
     let mut leaving = connect(&server);
     let staying = connect(&server);
     wait_for_clients(&server, 2);
-    const LAST: u64 = 999;
+    // Enough poses that the reset is seen long before they run out, however slow the machine,
+    // and no more than the queue holds, so none is dropped however slow the reader.
+    const LAST: u64 = 9_999;
     let reading = spawn_reader(staying, LAST);
 
     let mut i = 0;
@@ -209,7 +211,7 @@ fn a_client_that_leaves_mid_stream_is_removed_and_others_are_served() {
     let start = Instant::now();
     while server.stats().clients != 1 {
         assert!(
-            start.elapsed() < Duration::from_secs(5),
+            start.elapsed() < Duration::from_secs(30),
             "{:?}",
             server.stats()
         );
@@ -280,7 +282,7 @@ fn connections_beyond_max_clients_are_closed() {
     wait_for_clients(&server, 1);
     let mut second = connect(&server);
     assert!(
-        wait_until(Duration::from_secs(5), || server.stats().refused == 1),
+        wait_until(Duration::from_secs(30), || server.stats().refused == 1),
         "{:?}",
         server.stats()
     );

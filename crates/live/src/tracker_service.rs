@@ -243,6 +243,13 @@ pub fn run(
     }
     let mut pipeline = Pipeline::new(rig);
     let strength = pipeline.strength();
+    // Said once subscribed and publishing, so that whoever starts the sensors or a replay next
+    // (a user, a script, a test) can wait for this line instead of guessing a delay.
+    eprintln!(
+        "magtrack tracker: listening on {}, poses on {}",
+        service_name(&rig.name, Topic::Samples),
+        service_name(&rig.name, Topic::Poses)
+    );
     let started = Instant::now();
     let mut sequence = 0u64;
     let mut out = |pose: &Pose, frame: &Frame| {

@@ -1,10 +1,17 @@
 //! The live pipeline across real processes: drivers and tracker over iceoryx2 shared memory, poses
 //! to an OpenIGTLink client written by others (pyigtl), and the faults a rig meets in use.
+//!
+//! Every step waits for an event (a line a process prints, a file reaching a size, a process
+//! exiting), never for a fixed delay: PATIENCE bounds each wait only so that a hang fails.
 
-use std::io::Read;
+use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
+
+/// How long any one event may take on a slow, busy machine before the test fails.
+const PATIENCE: Duration = Duration::from_secs(60);
 
 fn exe() -> &'static str {
     env!("CARGO_BIN_EXE_magtrack")
@@ -28,14 +35,6 @@ fn rig(dir: &Path, name: &str, live: &str) -> PathBuf {
     path
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 fn python_with(module: &str) -> Option<String> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     std::env::var("MAGTRACK_PYTHON")
@@ -49,40 +48,135 @@ fn python_with(module: &str) -> Option<String> {
         })
 }
 
-fn start(args: &[&str], dir: &Path) -> Child {
-    Command::new(exe())
-        .args(args)
-        .current_dir(dir)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+/// A magtrack process whose stderr lines are collected as they come, so a test can wait for one.
+struct Process {
+    child: Child,
+    name: String,
+    log: Arc<(Mutex<Vec<String>>, Condvar)>,
+    reader: Option<std::thread::JoinHandle<()>>,
 }
 
-fn terminate(mut child: Child) -> (String, String) {
-    // SAFETY: kill(2) on our own child.
-    unsafe {
-        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+impl Process {
+    fn start(args: &[&str], dir: &Path) -> Process {
+        let mut child = Command::new(exe())
+            .args(args)
+            .current_dir(dir)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let log = Arc::new((Mutex::new(Vec::new()), Condvar::new()));
+        let stderr = BufReader::new(child.stderr.take().unwrap());
+        let sink = Arc::clone(&log);
+        let reader = std::thread::spawn(move || {
+            for line in stderr.lines() {
+                let Ok(line) = line else { break };
+                sink.0.lock().unwrap().push(line);
+                sink.1.notify_all();
+            }
+        });
+        Process {
+            child,
+            name: args[..args.len().min(3)].join(" "),
+            log,
+            reader: Some(reader),
+        }
     }
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while child.try_wait().unwrap().is_none() {
-        assert!(Instant::now() < deadline, "process did not stop on SIGTERM");
-        std::thread::sleep(Duration::from_millis(20));
+
+    /// Waits for a stderr line containing `text` and returns it.
+    fn wait_for(&self, text: &str) -> String {
+        let deadline = Instant::now() + PATIENCE;
+        let (lines, changed) = &*self.log;
+        let mut lines = lines.lock().unwrap();
+        loop {
+            if let Some(line) = lines.iter().find(|l| l.contains(text)) {
+                return line.clone();
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            assert!(
+                !left.is_zero(),
+                "`magtrack {}` never said {text:?}; it said:\n{}",
+                self.name,
+                lines.join("\n")
+            );
+            lines = changed.wait_timeout(lines, left).unwrap().0;
+        }
     }
-    let (mut out, mut err) = (String::new(), String::new());
-    child
-        .stdout
-        .take()
-        .unwrap()
-        .read_to_string(&mut out)
-        .unwrap();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
-    (out, err)
+
+    /// Waits for it to exit by itself; returns its stdout and stderr.
+    fn wait_exit(mut self) -> (String, String) {
+        let deadline = Instant::now() + PATIENCE;
+        while self.child.try_wait().unwrap().is_none() {
+            assert!(
+                Instant::now() < deadline,
+                "`magtrack {}` did not exit",
+                self.name
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        self.output()
+    }
+
+    /// SIGTERM, then waits for it to stop; returns its stdout and stderr.
+    fn terminate(self) -> (String, String) {
+        // SAFETY: kill(2) on our own child, not yet reaped.
+        unsafe {
+            libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM);
+        }
+        self.wait_exit()
+    }
+
+    fn output(&mut self) -> (String, String) {
+        if let Some(reader) = self.reader.take() {
+            reader.join().unwrap();
+        }
+        let mut out = String::new();
+        self.child
+            .stdout
+            .take()
+            .unwrap()
+            .read_to_string(&mut out)
+            .unwrap();
+        (out, self.log.0.lock().unwrap().join("\n"))
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        // A test that failed midway leaves no process behind.
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The poses in a CSV sink so far (header excluded; a partly written last line ignored).
+fn poses_in(path: &Path) -> Vec<csv::StringRecord> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Vec::new();
+    };
+    let complete = text.rfind('\n').map_or("", |end| &text[..end + 1]);
+    csv::Reader::from_reader(complete.as_bytes())
+        .records()
+        .filter_map(Result::ok)
+        .collect()
+}
+
+/// Waits until the CSV sink at `path` holds at least `count` poses; returns them.
+fn wait_for_poses(path: &Path, count: usize) -> Vec<csv::StringRecord> {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        let poses = poses_in(path);
+        if poses.len() >= count {
+            return poses;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{}: {} poses, waited for {count}",
+            path.display(),
+            poses.len()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
 }
 
 /// The truth of the simulated drivers at a frame time: the rig's path at that time slot.
@@ -106,51 +200,39 @@ fn run_streams_poses_to_pyigtl() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let port = free_port();
+    // Port 0: the system picks a free port and the tracker says which.
     let config = rig(
         dir.path(),
         "e2e-igtl",
-        &format!("sinks = [{{ type = \"openigtlink\", port = {port} }}]"),
+        "sinks = [{ type = \"openigtlink\", port = 0 }]",
     );
-    let run = start(
-        &[
-            "run",
-            "--config",
-            config.to_str().unwrap(),
-            "--seconds",
-            "8",
-        ],
-        dir.path(),
-    );
+    let run = Process::start(&["run", "--config", config.to_str().unwrap()], dir.path());
+    let line = run.wait_for("OpenIGTLink server on");
+    let port = line
+        .split("server on ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|addr| addr.rsplit(':').next())
+        .and_then(|port| port.parse::<u16>().ok())
+        .unwrap_or_else(|| panic!("no port in {line:?}"));
     let client = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/reference/igtl_client.py");
-    let mut lines = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(6);
-    while lines.len() < 10 && Instant::now() < deadline {
-        let out = Command::new(&python)
-            .arg(&client)
-            .args([
-                "--port",
-                &port.to_string(),
-                "--count",
-                "10",
-                "--timeout",
-                "3",
-            ])
-            .output()
-            .unwrap();
-        lines = String::from_utf8_lossy(&out.stdout)
-            .lines()
-            .map(String::from)
-            .collect();
-        if lines.len() < 10 {
-            std::thread::sleep(Duration::from_millis(200)); // the server may not be up yet
-        }
-    }
-    let (_, stderr) = terminate(run);
+    let out = Command::new(&python)
+        .arg(&client)
+        .args(["--port", &port.to_string(), "--count", "10", "--timeout"])
+        .arg(PATIENCE.as_secs().to_string())
+        .output()
+        .unwrap();
+    let (_, stderr) = run.terminate();
+    let lines: Vec<String> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(String::from)
+        .collect();
     assert!(
-        lines.len() >= 10,
-        "pyigtl got {} messages; magtrack said:\n{stderr}",
-        lines.len()
+        out.status.success() && lines.len() == 10,
+        "pyigtl got {} messages ({}): {}\nmagtrack said:\n{stderr}",
+        lines.len(),
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
     );
     for line in &lines {
         let message: serde_json::Value = serde_json::from_str(line).unwrap();
@@ -182,38 +264,38 @@ fn a_killed_sensor_is_reported_the_others_carry_on_and_it_rejoins() {
         "e2e-faults",
         "sensor_timeout = \"0.3 s\"\nsinks = [{ type = \"csv\", path = \"poses.csv\" }]",
     );
+    let csv_path = dir.path().join("poses.csv");
     let c = config.to_str().unwrap();
-    let tracker = start(&["tracker", "--config", c], dir.path());
-    let left = start(&["sensor", "--config", c, "--id", "left"], dir.path());
-    let mut right = start(&["sensor", "--config", c, "--id", "right"], dir.path());
-    std::thread::sleep(Duration::from_millis(1500));
-    right.kill().unwrap(); // SIGKILL: no goodbye
-    right.wait().unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
-    let right = start(&["sensor", "--config", c, "--id", "right"], dir.path());
-    std::thread::sleep(Duration::from_millis(1500));
-    let (_, tracker_log) = terminate(tracker);
-    terminate(left);
-    terminate(right);
+    let tracker = Process::start(&["tracker", "--config", c], dir.path());
+    tracker.wait_for("listening on");
+    let left = Process::start(&["sensor", "--config", c, "--id", "left"], dir.path());
+    let mut right = Process::start(&["sensor", "--config", c, "--id", "right"], dir.path());
+    tracker.wait_for("sensor left joined");
+    tracker.wait_for("sensor right joined");
+    let before = wait_for_poses(&csv_path, 100).len();
+    right.child.kill().unwrap(); // SIGKILL: no goodbye
+    right.child.wait().unwrap();
+    drop(right);
+    tracker.wait_for("sensor right lost");
+    let lost = wait_for_poses(&csv_path, before + 100).len();
+    let right = Process::start(&["sensor", "--config", c, "--id", "right"], dir.path());
+    tracker.wait_for("sensor right rejoined");
+    wait_for_poses(&csv_path, lost + 100);
+    let (_, tracker_log) = tracker.terminate();
+    left.terminate();
+    right.terminate();
 
-    assert!(tracker_log.contains("sensor right lost"), "{tracker_log}");
     assert!(
         tracker_log.contains("tracking on with 1 sensor"),
-        "{tracker_log}"
-    );
-    assert!(
-        tracker_log.contains("sensor right rejoined"),
         "{tracker_log}"
     );
     assert!(
         tracker_log.contains("driver restarted"),
         "the restarted driver's sequence starts over: {tracker_log}"
     );
-
-    let mut reader = csv::Reader::from_path(dir.path().join("poses.csv")).unwrap();
-    let poses: Vec<csv::StringRecord> = reader.records().map(|r| r.unwrap()).collect();
-    // About 4.5 s at 125 Hz, minus start-up: poses throughout, the outage included.
-    assert!(poses.len() > 300, "{} poses", poses.len());
+    // Poses throughout, the outage included: in sample time, no pause longer than the
+    // sensor timeout and a frame or two.
+    let poses = poses_in(&csv_path);
     let times: Vec<f64> = poses.iter().map(|p| p[0].parse().unwrap()).collect();
     let longest_gap = times.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
     assert!(longest_gap < 0.5, "poses stopped for {longest_gap} s");
@@ -237,32 +319,32 @@ fn a_restarted_tracker_picks_up_the_running_sensors() {
         "sinks = [{ type = \"csv\", path = \"first.csv\" }]",
     );
     let c = config.to_str().unwrap();
-    let left = start(&["sensor", "--config", c, "--id", "left"], dir.path());
-    let right = start(&["sensor", "--config", c, "--id", "right"], dir.path());
-    std::thread::sleep(Duration::from_millis(300));
-    let first = start(&["tracker", "--config", c], dir.path());
-    std::thread::sleep(Duration::from_millis(1200));
-    terminate(first);
+    let left = Process::start(&["sensor", "--config", c, "--id", "left"], dir.path());
+    let right = Process::start(&["sensor", "--config", c, "--id", "right"], dir.path());
+    left.wait_for("connected");
+    right.wait_for("connected");
+    let first = Process::start(&["tracker", "--config", c], dir.path());
+    first.wait_for("sensor left joined");
+    first.wait_for("sensor right joined");
+    wait_for_poses(&dir.path().join("first.csv"), 50);
+    first.terminate();
     let second_config = rig(
         dir.path(),
         "e2e-restart",
         "sinks = [{ type = \"csv\", path = \"second.csv\" }]",
     );
-    let second = start(
+    let second = Process::start(
         &["tracker", "--config", second_config.to_str().unwrap()],
         dir.path(),
     );
-    std::thread::sleep(Duration::from_millis(1200));
-    let (_, log) = terminate(second);
-    terminate(left);
-    terminate(right);
-    for file in ["first.csv", "second.csv"] {
-        let count = csv::Reader::from_path(dir.path().join(file))
-            .unwrap()
-            .records()
-            .count();
-        assert!(count > 50, "{file}: {count} poses; {log}");
-    }
+    second.wait_for("sensor left joined");
+    second.wait_for("sensor right joined");
+    let poses = wait_for_poses(&dir.path().join("second.csv"), 50);
+    second.terminate();
+    left.terminate();
+    right.terminate();
+    let converged = poses.iter().filter(|p| p[6].starts_with("converged"));
+    assert!(converged.count() as f64 > 0.98 * poses.len() as f64);
 }
 
 #[test]
@@ -271,7 +353,11 @@ fn a_recording_replays_into_bit_identical_poses() {
     let d = dir.path();
     let config = rig(d, "e2e-record", "");
     let c = config.to_str().unwrap();
-    let recorder = start(
+    let left = Process::start(&["sensor", "--config", c, "--id", "left"], d);
+    let right = Process::start(&["sensor", "--config", c, "--id", "right"], d);
+    left.wait_for("connected");
+    right.wait_for("connected");
+    let recorder = Process::start(
         &[
             "record",
             "--config",
@@ -283,30 +369,9 @@ fn a_recording_replays_into_bit_identical_poses() {
         ],
         d,
     );
-    std::thread::sleep(Duration::from_millis(200));
-    let left = start(&["sensor", "--config", c, "--id", "left"], d);
-    let right = start(&["sensor", "--config", c, "--id", "right"], d);
-    let (_, log) = {
-        let mut recorder = recorder;
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while recorder.try_wait().unwrap().is_none() {
-            assert!(
-                Instant::now() < deadline,
-                "record did not stop after --seconds"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        let mut err = String::new();
-        recorder
-            .stderr
-            .take()
-            .unwrap()
-            .read_to_string(&mut err)
-            .unwrap();
-        (String::new(), err)
-    };
-    terminate(left);
-    terminate(right);
+    let (_, log) = recorder.wait_exit();
+    left.terminate();
+    right.terminate();
     assert!(log.contains("samples into run.mtrec"), "{log}");
 
     // Offline, twice: the same poses to the bit.
@@ -334,8 +399,8 @@ fn a_recording_replays_into_bit_identical_poses() {
         "e2e-record",
         "sinks = [{ type = \"csv\", path = \"live.csv\" }]",
     );
-    let tracker = start(&["tracker", "--config", with_sink.to_str().unwrap()], d);
-    std::thread::sleep(Duration::from_millis(300));
+    let tracker = Process::start(&["tracker", "--config", with_sink.to_str().unwrap()], d);
+    tracker.wait_for("listening on");
     let replay = Command::new(exe())
         .args(["replay", "run.mtrec"])
         .current_dir(d)
@@ -346,11 +411,12 @@ fn a_recording_replays_into_bit_identical_poses() {
         "{}",
         String::from_utf8_lossy(&replay.stderr)
     );
-    std::thread::sleep(Duration::from_millis(200));
-    terminate(tracker);
+    // The offline run also solves the last, partly filled frame at the end of the file; the live
+    // tracker keeps it open, waiting for more.
+    wait_for_poses(&d.join("live.csv"), offline.len() - 2);
+    tracker.terminate();
     let live = std::fs::read_to_string(d.join("live.csv")).unwrap();
     let live: Vec<&str> = live.lines().collect();
-    // The offline run also solves the last, partly filled frame at the end of the file.
     assert!(
         live.len() + 1 >= offline.len() && live.len() <= offline.len(),
         "{} live vs {} offline",
@@ -367,14 +433,15 @@ fn monitor_shows_poses_rates_and_silent_sensors() {
     let dir = tempfile::tempdir().unwrap();
     let config = rig(dir.path(), "e2e-monitor", "");
     let c = config.to_str().unwrap();
-    let run = start(&["run", "--config", c, "--seconds", "4"], dir.path());
-    std::thread::sleep(Duration::from_millis(500));
+    let run = Process::start(&["run", "--config", c], dir.path());
+    run.wait_for("sensor left joined");
+    run.wait_for("sensor right joined");
     let out = Command::new(exe())
         .args(["monitor", "--config", c, "--seconds", "1.6"])
         .current_dir(dir.path())
         .output()
         .unwrap();
-    terminate(run);
+    run.terminate();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),

@@ -13,7 +13,7 @@ use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 const SERIAL: i32 = 424242;
-const EVENT_TIMEOUT: Duration = Duration::from_secs(3);
+const EVENT_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// Keeps the field-model and solver plugins a rig needs linked into this test binary.
 fn link_plugins() {
@@ -446,13 +446,13 @@ fn a_callback_after_close_reaches_nothing() {
     reading(next(&mut *source));
     let before = magtrack_phidget::late_callbacks_ignored();
     drop(source);
-    let deadline = Instant::now() + Duration::from_secs(3);
+    let deadline = Instant::now() + Duration::from_secs(30);
     while stand_in.get("late_callbacks_fired") == 0 && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(10));
     }
     assert_eq!(stand_in.get("late_callbacks_fired"), 1);
     // The late callback ran after the channel was deleted and its state forgotten: ignored.
-    let wait = Instant::now() + Duration::from_secs(1);
+    let wait = Instant::now() + Duration::from_secs(30);
     while magtrack_phidget::late_callbacks_ignored() == before && Instant::now() < wait {
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -472,7 +472,7 @@ fn a_consumer_that_falls_behind_loses_readings_where_they_were_lost_but_no_state
     let rig = stand_in.rig("");
     let mut source = open(&rig).unwrap();
     // Nobody reads while the burst, the error, the detach and the re-attach come in.
-    let deadline = Instant::now() + Duration::from_secs(5);
+    let deadline = Instant::now() + Duration::from_secs(30);
     while stand_in.get("field_callbacks") < 1 + burst + 1 && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(10));
     }

@@ -103,7 +103,7 @@ fn count_readings(n: usize) -> impl FnMut(&[DriverEvent]) -> bool {
 
 /// Waits for the first event, which must be `Connected`.
 fn connected(source: &mut SerialSource) {
-    let events = collect(source, Duration::from_secs(5), |e| !e.is_empty());
+    let events = collect(source, Duration::from_secs(30), |e| !e.is_empty());
     assert!(
         matches!(&events[0], DriverEvent::Connected { description } if description.contains("baud")),
         "{events:?}"
@@ -123,7 +123,7 @@ fn timed_lines_in_milligauss() {
     connected(&mut source);
     let before = host_clock_ns();
     pty.write(b"\n1000,1,2,3\r\n1010, -4.5 ,5e1,0\n1012.5,0.001,-0,+7\n");
-    let events = collect(&mut source, Duration::from_secs(5), count_readings(3));
+    let events = collect(&mut source, Duration::from_secs(30), count_readings(3));
     let after = host_clock_ns();
     let r = readings(&events);
     assert_eq!(events.len(), 3, "no drops expected: {events:?}");
@@ -153,7 +153,7 @@ fn untimed_whitespace_lines_in_microtesla_and_every_line_end() {
     let before = host_clock_ns();
     // LF, CRLF, CR alone, LFCR, tabs and runs of spaces.
     pty.write(b"\r\n1.5 -2 3\n  4\t5   6  \r\n7 8 9\r10 11 12\n\r-13 14 15\n");
-    let events = collect(&mut source, Duration::from_secs(5), count_readings(5));
+    let events = collect(&mut source, Duration::from_secs(30), count_readings(5));
     let after = host_clock_ns();
     assert_eq!(events.len(), 5, "no drops expected: {events:?}");
     let r = readings(&events);
@@ -182,7 +182,7 @@ fn gauss_tesla_and_nanotesla_units() {
             .unwrap();
         connected(&mut source);
         pty.write(b"\n0.5,-0.25,2\n");
-        let events = collect(&mut source, Duration::from_secs(5), count_readings(1));
+        let events = collect(&mut source, Duration::from_secs(30), count_readings(1));
         let want = Vector3::new(0.5, -0.25, 2.0) * factor;
         assert!(
             close(readings(&events)[0].field, want),
@@ -211,7 +211,7 @@ fn a_line_written_in_two_writes() {
     std::thread::sleep(Duration::from_millis(80));
     // The LF of this CRLF comes in the next write: it must not make an empty line.
     pty.write(b"\n6000,4,5,6\n");
-    let events = collect(&mut source, Duration::from_secs(5), count_readings(2));
+    let events = collect(&mut source, Duration::from_secs(30), count_readings(2));
     assert_eq!(events.len(), 2, "{events:?}");
     let r = readings(&events);
     assert!(close(r[0].field, Vector3::new(1.0, 2.5, 3.0) * 1e-6));
@@ -265,7 +265,7 @@ fn junk_is_dropped_with_its_reason_and_good_lines_survive() {
         pty.write(bytes);
     }
     let expected: Vec<Option<DropReason>> = script.iter().map(|(_, r)| *r).collect();
-    let events = collect(&mut source, Duration::from_secs(5), |e| {
+    let events = collect(&mut source, Duration::from_secs(30), |e| {
         e.len() >= expected.len()
     });
     let got: Vec<Option<DropReason>> = events
@@ -417,7 +417,7 @@ fn a_random_burst_arrives_whole_and_counted() {
         pty
     });
     let stats = source.stats();
-    let events = collect(&mut source, Duration::from_secs(20), |_| {
+    let events = collect(&mut source, Duration::from_secs(60), |_| {
         stats.snapshot().lines == lines as u64
     });
     let pty = writer.join().unwrap();
@@ -473,14 +473,14 @@ fn hang_up_then_reconnect_through_a_symlink() {
     .unwrap();
     connected(&mut source);
     first.write(b"\n1,2,3\n4,5");
-    let events = collect(&mut source, Duration::from_secs(5), count_readings(1));
+    let events = collect(&mut source, Duration::from_secs(30), count_readings(1));
     assert_eq!(events.len(), 1);
     std::thread::sleep(Duration::from_millis(100)); // "4,5" is read, waiting for its line end
 
     // The board goes away: its path dangles (as a udev link would), and the tty hangs up.
     point(&link, &dir.path().join("gone"));
     drop(first);
-    let events = collect(&mut source, Duration::from_secs(5), |e| {
+    let events = collect(&mut source, Duration::from_secs(30), |e| {
         e.iter()
             .any(|e| matches!(e, DriverEvent::Disconnected { .. }))
     });
@@ -511,13 +511,13 @@ fn hang_up_then_reconnect_through_a_symlink() {
     // A new board behind the same path.
     let mut second = Pty::new();
     point(&link, &second.path);
-    let events = collect(&mut source, Duration::from_secs(5), |e| !e.is_empty());
+    let events = collect(&mut source, Duration::from_secs(30), |e| !e.is_empty());
     assert!(
         matches!(&events[0], DriverEvent::Connected { .. }),
         "{events:?}"
     );
     second.write(b"\n7,8,9\n");
-    let events = collect(&mut source, Duration::from_secs(5), count_readings(1));
+    let events = collect(&mut source, Duration::from_secs(30), count_readings(1));
     assert_eq!(events.len(), 1, "{events:?}");
     assert!(close(
         readings(&events)[0].field,
@@ -570,7 +570,7 @@ fn open_errors_say_what_to_fix_and_the_port_is_exclusive() {
     let mut second = serial.start(Path::new("/")).unwrap();
     connected(&mut second);
     pty.write(b"\n1,1,1\n");
-    collect(&mut second, Duration::from_secs(5), count_readings(1));
+    collect(&mut second, Duration::from_secs(30), count_readings(1));
 }
 
 #[test]
@@ -586,7 +586,7 @@ fn a_slow_consumer_loses_no_counts() {
         pty.write(format!("{i},0,0\n").as_bytes());
     }
     std::thread::sleep(Duration::from_millis(200));
-    let events = collect(&mut source, Duration::from_secs(5), count_readings(500));
+    let events = collect(&mut source, Duration::from_secs(30), count_readings(500));
     let r = readings(&events);
     assert!(r
         .iter()
@@ -613,7 +613,7 @@ fn a_consumer_far_behind_loses_events_but_not_counts() {
         pty
     });
     let stats = source.stats();
-    let deadline = Instant::now() + Duration::from_secs(20);
+    let deadline = Instant::now() + Duration::from_secs(60);
     while stats.snapshot().lines < lines as u64 {
         assert!(Instant::now() < deadline, "{:?}", stats.snapshot());
         std::thread::sleep(Duration::from_millis(20));

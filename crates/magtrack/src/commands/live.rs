@@ -156,6 +156,11 @@ pub fn record(config: Option<&Path>, out: &Path, seconds: Option<f64>) -> Result
     let receiver = node
         .subscriber::<SamplePayload>(&service_name(&rig.name, Topic::Samples))
         .map_err(CliError::runtime)?;
+    eprintln!(
+        "magtrack record: recording {} into {}",
+        service_name(&rig.name, Topic::Samples),
+        out.display()
+    );
     let mut failure = None;
     while !stop.load(Ordering::Relaxed) && failure.is_none() {
         receiver
