@@ -65,11 +65,20 @@ pub trait Calibrator: Debug + Send + Sync {
         let _ = geometry;
     }
 
-    /// Offers a raw sample to a stage that learns from the stream (a background window). Returns
-    /// true when the stage consumed it: it is then not tracked.
+    /// Offers a sample to a stage that learns from the stream (a background window). `field` is
+    /// the reading as the stages before this one leave it (their corrections applied), the same
+    /// domain [`correct`](Self::correct) later works in. Returns true when the stage consumed it:
+    /// it is then not tracked.
     fn observe(&mut self, sensor: usize, t: f64, field: &Vector3<f64>) -> bool {
         let _ = (sensor, t, field);
         false
+    }
+
+    /// For a stage loaded from a stored calibration: the type names of the stages that preceded
+    /// it when it was learned, in order, if the file says. The rig refuses the stage unless the
+    /// stages before it are the same, since a correction learned in one domain is wrong in another.
+    fn learned_after(&self) -> Option<&[String]> {
+        None
     }
 
     /// Corrects one reading (T, sensor frame) of the sensor at index `sensor`, in place.

@@ -483,6 +483,7 @@ impl Rig {
                 .prepare(&ids, base_dir)
                 .map_err(|e| e.within(&format!("calibration[{i}]")))?;
         }
+        check_stage_order(&calibration)?;
 
         Ok(Rig {
             name: config.name,
@@ -623,6 +624,29 @@ fn check_simulation(sim: &SimulationConfig) -> Result<(), Invalid> {
 fn default_solver() -> Result<Box<dyn Solver>, String> {
     toml::from_str("type = \"levenberg-marquardt\"")
         .map_err(|e| format!("the default solver is not linked into this program: {e}"))
+}
+
+/// A stored calibration applies only after the stages it was learned after: a background
+/// averaged from ellipsoid-corrected readings is wrong subtracted from raw ones, and the reverse.
+fn check_stage_order(stages: &[Box<dyn Calibrator>]) -> Result<(), Invalid> {
+    for (i, stage) in stages.iter().enumerate() {
+        let Some(learned_after) = stage.learned_after() else {
+            continue;
+        };
+        let here: Vec<&str> = stages[..i].iter().map(|s| s.typetag_name()).collect();
+        if learned_after.iter().map(String::as_str).ne(here.iter().copied()) {
+            return Err(Invalid::new(
+                format!("calibration[{i}]"),
+                format!("type = \"{}\"", stage.typetag_name()),
+                format!(
+                    "its file was learned after the stages [{}] but here follows [{}]; list the same stages before it, or learn it again with this rig",
+                    learned_after.join(", "),
+                    here.join(", ")
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Deserialises TOML text, reporting the key path and, for an unknown plugin, the registered names

@@ -32,7 +32,7 @@ pub fn link() {
     let _ = std::hint::black_box(magtrack_simulated::Simulated::default());
     let _ = std::hint::black_box(magtrack_serial::Serial::new("/dev/ttyACM0", "uT"));
     let _ = std::hint::black_box(magtrack_phidget::Phidget::default());
-    let _ = std::hint::black_box(magtrack_background::BackgroundFile { sensors: vec![] });
+    let _ = std::hint::black_box(magtrack_background::Background::default());
     let _ = std::hint::black_box(magtrack_ellipsoid::Ellipsoid::new("cal.toml"));
     let _ = std::hint::black_box(magtrack_rig_calibration::RigCalibrationStage::new(""));
 }

@@ -95,12 +95,18 @@ impl<'r> Tracker<'r> {
         self.guess = guess;
     }
 
-    /// Offers a raw sample to the stages that learn from the stream (a background window).
-    /// Returns true when one consumed it: it then belongs to no frame.
-    pub fn observe(&mut self, sensor: usize, t: f64, field: &Vector3<f64>) -> bool {
-        self.stages
-            .iter_mut()
-            .any(|stage| stage.observe(sensor, t, field))
+    /// Offers a raw sample to the stages that learn from the stream (a background window), each
+    /// seeing it as the stages before it correct it. Returns true when one consumed it: it then
+    /// belongs to no frame.
+    pub fn observe(&mut self, sensor: usize, t: f64, raw: &Vector3<f64>) -> bool {
+        let mut field = *raw;
+        for stage in &mut self.stages {
+            if stage.observe(sensor, t, &field) {
+                return true;
+            }
+            stage.correct(sensor, &mut field);
+        }
+        false
     }
 
     /// Solves one frame of raw readings (sensor index, field in that sensor's frame, T): each is

@@ -15,6 +15,11 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BackgroundFile {
+    /// The calibration stages (type names, in order) whose corrections the averaged readings had
+    /// been through: the background is in their output's domain. Absent in files from before
+    /// this was recorded; such a file is taken as it is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned_after: Option<Vec<String>>,
     pub sensors: Vec<StoredBackground>,
 }
 
@@ -46,7 +51,7 @@ impl BackgroundFile {
 }
 
 /// The `background` calibration stage.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Background {
     /// Learn the background from the first `window` of each sensor's stream (magnet away).
@@ -60,6 +65,9 @@ pub struct Background {
     state: Vec<SensorState>,
     #[serde(skip)]
     from_file: bool,
+    /// What the stored file says it was learned after.
+    #[serde(skip)]
+    learned_after: Option<Vec<String>>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -111,7 +119,7 @@ impl Calibrator for Background {
                 let path = base_dir.join(file);
                 let stored = BackgroundFile::read(&path)
                     .map_err(|e| Invalid::new("file", path.display(), e))?;
-                for entry in stored.sensors {
+                for entry in &stored.sensors {
                     let index = sensor_ids
                         .iter()
                         .position(|id| *id == entry.id)
@@ -128,6 +136,7 @@ impl Calibrator for Background {
                         })?;
                     self.state[index].value = Some(Vector3::from(entry.field));
                 }
+                self.learned_after = stored.learned_after;
                 self.from_file = true;
             }
         }
@@ -153,6 +162,10 @@ impl Calibrator for Background {
         if let Some(value) = self.state.get(sensor).and_then(|s| s.value) {
             *field -= value;
         }
+    }
+
+    fn learned_after(&self) -> Option<&[String]> {
+        self.learned_after.as_deref()
     }
 
     fn describe(&self) -> String {
@@ -187,8 +200,7 @@ mod tests {
         let mut stage = Background {
             window: Some(Time::new(1.0)),
             file: None,
-            state: vec![],
-            from_file: false,
+            ..Background::default()
         };
         stage.prepare(&ids(), Path::new(".")).unwrap();
         let mut stage = stage.instance();
@@ -223,6 +235,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("magtrack-bg-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let file = BackgroundFile {
+            learned_after: None,
             sensors: vec![StoredBackground {
                 id: "b".into(),
                 field: [1e-5, 2e-5, 3e-5],
@@ -235,8 +248,7 @@ mod tests {
         let mut stage = Background {
             window: None,
             file: Some("bg.toml".into()),
-            state: vec![],
-            from_file: false,
+            ..Background::default()
         };
         stage.prepare(&ids(), &dir).unwrap();
         let stage = stage.instance();
@@ -247,16 +259,14 @@ mod tests {
         let mut wrong = Background {
             window: None,
             file: Some("bg.toml".into()),
-            state: vec![],
-            from_file: false,
+            ..Background::default()
         };
         let error = wrong.prepare(&["a".into()], &dir).unwrap_err();
         assert!(error.message.contains("\"b\""), "{error:?}");
         let mut neither = Background {
             window: None,
             file: None,
-            state: vec![],
-            from_file: false,
+            ..Background::default()
         };
         assert!(neither.prepare(&ids(), &dir).is_err());
         std::fs::remove_dir_all(dir).ok();

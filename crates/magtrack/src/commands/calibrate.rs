@@ -337,8 +337,22 @@ fn model_fit(
 fn background(config: Option<&Path>, samples: &Path, window: &str, out: &Path) -> Result<()> {
     let rig = crate::load_rig(config)?;
     let window = argument("window", window, Dimension::Time)?;
+    // The background is learned where it will apply: after the rig's stages that come before a
+    // background stage (all of them if it lists none), so from readings they have corrected.
+    let before = rig
+        .calibration
+        .iter()
+        .position(|c| c.typetag_name() == "background")
+        .unwrap_or(rig.calibration.len());
+    let stages = &rig.calibration[..before];
+    for stage in stages {
+        println!("applying calibration to the samples: {}", stage.describe());
+    }
     let mut means = vec![WindowMean::default(); rig.sensors.len()];
-    for (t, sensor, field) in read_samples(&rig, samples)? {
+    for (t, sensor, mut field) in read_samples(&rig, samples)? {
+        for stage in stages {
+            stage.correct(sensor, &mut field);
+        }
         means[sensor].add_within(t, &field, window);
     }
     let mut stored = Vec::new();
@@ -369,8 +383,11 @@ fn background(config: Option<&Path>, samples: &Path, window: &str, out: &Path) -
             window,
         });
     }
-    BackgroundFile { sensors: stored }
-        .write(out)
+    BackgroundFile {
+        learned_after: Some(stages.iter().map(|s| s.typetag_name().to_string()).collect()),
+        sensors: stored,
+    }
+    .write(out)
         .map_err(CliError::runtime)?;
     println!(
         "wrote {}; use it with [[calibration]] type = \"background\", file = \"{}\"",

@@ -1,0 +1,236 @@
+//! Calibration stages compose in order: each learns from the readings as the stages before it
+//! leave them, and a stored calibration is used only after the stages it was learned after.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn magtrack(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_magtrack"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("magtrack runs")
+}
+
+fn configs() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+fn ok(args: &[&str], dir: &Path) -> String {
+    let out = magtrack(args, dir);
+    assert!(out.status.success(), "{args:?}: {}", text(&out.stderr));
+    text(&out.stdout)
+}
+
+fn total(dir: &Path, out: &str) -> serde_json::Value {
+    let path = dir.join(out).join("summary.json");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    summary["total"].clone()
+}
+
+/// The seed's two-sensor rig with 1 mG white noise (so the bound is a Cramér-Rao bound).
+fn noisy_two_sensors() -> String {
+    std::fs::read_to_string(configs().join("seed-two-sensors.toml"))
+        .unwrap()
+        .replace("white = \"0 mG\"", "white = \"1 mG\"")
+}
+
+/// Hard iron (20 mG bias), soft iron (1-2 % scale, cross-axis gains), mount errors, and the
+/// Earth's field (0.50 G, rig frame) on every reading. The whole chain, ellipsoid then
+/// background (a window at the start of each stream, as the seed study captures it) then rig,
+/// must bring tracking to within 1.2x of the bound of the same rig without any of these errors.
+#[test]
+fn ellipsoid_background_and_rig_stages_reach_the_error_free_bound() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let clean = noisy_two_sensors();
+    std::fs::write(d.join("clean.toml"), &clean).unwrap();
+    let injected = clean
+        .replace(
+            "driver = { type = \"simulated\" }",
+            "driver = { type = \"simulated\", scale = [1.01, 0.99, 1.02], non_orthogonality = [0.01, -0.005, 0.008], bias = [\"20 mG\", \"-10 mG\", \"5 mG\"], position_error = [\"-0.47 mm\", \"-0.08 mm\", \"0.56 mm\"], rotation_error = [\"-0.08 deg\", \"0.33 deg\", \"-0.07 deg\"] }",
+        )
+        .replace(
+            "[simulation]\n",
+            "[simulation]\nbackground_field = [\"0.15 G\", \"-0.05 G\", \"-0.475 G\"]\n",
+        );
+    assert!(injected.contains("background_field") && injected.contains("non_orthogonality"));
+    std::fs::write(d.join("injected.toml"), &injected).unwrap();
+    let magnitude = (0.15f64.powi(2) + 0.05f64.powi(2) + 0.475f64.powi(2)).sqrt();
+
+    ok(&["simulate", "--config", "clean.toml", "--out", "clean"], d);
+    ok(
+        &[
+            "simulate",
+            "--config",
+            "injected.toml",
+            "--out",
+            "raw",
+            "--emit-calibration-data",
+            "data",
+        ],
+        d,
+    );
+    ok(
+        &[
+            "calibrate",
+            "sensor",
+            "--samples",
+            "data/rotation.csv",
+            "--field-magnitude",
+            &format!("{magnitude} G"),
+            "--out",
+            "sensor.toml",
+        ],
+        d,
+    );
+    let ellipsoid = "\n[[calibration]]\ntype = \"ellipsoid\"\nfile = \"sensor.toml\"\n";
+    let background = "\n[[calibration]]\ntype = \"background\"\nwindow = \"10 s\"\n";
+    std::fs::write(
+        d.join("with-sensor.toml"),
+        format!("{injected}{ellipsoid}{background}"),
+    )
+    .unwrap();
+    ok(
+        &[
+            "calibrate",
+            "rig",
+            "--config",
+            "with-sensor.toml",
+            "--measurements",
+            "data/pegboard.csv",
+            "--out",
+            "rig.toml",
+        ],
+        d,
+    );
+    let rig = "\n[[calibration]]\ntype = \"rig\"\nfile = \"rig.toml\"\n";
+    std::fs::write(
+        d.join("calibrated.toml"),
+        format!("{injected}{ellipsoid}{background}{rig}"),
+    )
+    .unwrap();
+    ok(
+        &["simulate", "--config", "calibrated.toml", "--out", "after"],
+        d,
+    );
+
+    let bound = total(d, "clean")["crlb"].as_f64().unwrap();
+    let after = total(d, "after");
+    let (rms, uncalibrated) = (
+        after["rms_error"].as_f64().unwrap(),
+        after["rms_error_uncalibrated"].as_f64().unwrap(),
+    );
+    eprintln!("error-free bound {bound:e} m, calibrated {rms:e} m, uncalibrated {uncalibrated:e} m");
+    assert!(
+        rms < 1.2 * bound,
+        "calibrated RMS {rms} m vs the error-free rig's bound {bound} m"
+    );
+    assert!(
+        uncalibrated > 10.0 * rms,
+        "the injected errors matter: uncalibrated {uncalibrated} m"
+    );
+}
+
+/// An ellipsoid correction written by hand: bias b, matrix A (corrected = A (raw - b)).
+const ELLIPSOID: &str = r#"
+[[sensors]]
+id = "left"
+bias = [2e-6, -1e-6, 5e-7]
+matrix = [[0.98, 0.01, 0.0], [0.0, 1.02, -0.01], [0.0, 0.0, 1.01]]
+expected_magnitude = 5e-5
+residual_before = 0.0
+residual_after = 0.0
+condition = 1.0
+samples = 1000
+
+[[sensors]]
+id = "right"
+bias = [0.0, 0.0, 0.0]
+matrix = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+expected_magnitude = 5e-5
+residual_before = 0.0
+residual_after = 0.0
+condition = 1.0
+samples = 1000
+"#;
+
+/// `calibrate background` averages what the stages before it produce, says so in its file, and a
+/// rig that lists the stored background elsewhere in the chain is refused.
+#[test]
+fn a_stored_background_is_learned_and_used_after_the_same_stages() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("sensor.toml"), ELLIPSOID).unwrap();
+    let base = noisy_two_sensors();
+    let ellipsoid = "\n[[calibration]]\ntype = \"ellipsoid\"\nfile = \"sensor.toml\"\n";
+    let stored = "\n[[calibration]]\ntype = \"background\"\nfile = \"bg.toml\"\n";
+    std::fs::write(d.join("sensor-only.toml"), format!("{base}{ellipsoid}")).unwrap();
+
+    // Raw samples of a constant field F (corrected domain) on the left sensor: raw = A^-1 F + b.
+    let a = nalgebra::Matrix3::new(0.98, 0.01, 0.0, 0.0, 1.02, -0.01, 0.0, 0.0, 1.01);
+    let b = nalgebra::Vector3::new(2e-6, -1e-6, 5e-7);
+    let f = nalgebra::Vector3::new(1.5e-5, -0.4e-5, -4.8e-5);
+    let raw = a.try_inverse().unwrap() * f + b;
+    let mut csv = String::from("t,sensor,bx,by,bz\n");
+    for i in 0..200 {
+        let t = i as f64 * 0.008;
+        csv += &format!("{t},left,{:e},{:e},{:e}\n", raw.x, raw.y, raw.z);
+        csv += &format!("{t},right,{:e},{:e},{:e}\n", f.x, f.y, f.z);
+    }
+    std::fs::write(d.join("still.csv"), csv).unwrap();
+    let said = ok(
+        &[
+            "calibrate",
+            "background",
+            "--config",
+            "sensor-only.toml",
+            "--samples",
+            "still.csv",
+            "--out",
+            "bg.toml",
+        ],
+        d,
+    );
+    assert!(said.contains("applying calibration"), "{said}");
+    let file: toml::Value =
+        toml::from_str(&std::fs::read_to_string(d.join("bg.toml")).unwrap()).unwrap();
+    assert_eq!(
+        file["learned_after"].as_array().unwrap(),
+        &vec![toml::Value::from("ellipsoid")]
+    );
+    let left: Vec<f64> = file["sensors"][0]["field"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_float().unwrap())
+        .collect();
+    for (got, want) in left.iter().zip(f.iter()) {
+        assert!(
+            (got - want).abs() < 1e-12,
+            "left background {left:?}: not the corrected field {f:?}"
+        );
+    }
+
+    // The same stages before it: accepted.
+    std::fs::write(d.join("right.toml"), format!("{base}{ellipsoid}{stored}")).unwrap();
+    ok(&["rig", "--config", "right.toml"], d);
+    // Before the ellipsoid, or without it: refused, naming the stage and both orders.
+    for (name, stages) in [
+        ("before.toml", format!("{stored}{ellipsoid}")),
+        ("alone.toml", stored.to_string()),
+    ] {
+        std::fs::write(d.join(name), format!("{base}{stages}")).unwrap();
+        let out = magtrack(&["rig", "--config", name], d);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
+        for needle in [name, "calibration[0]", "learned after the stages [ellipsoid]"] {
+            assert!(stderr.contains(needle), "{needle:?} not in: {stderr}");
+        }
+    }
+}
