@@ -142,6 +142,10 @@ pub struct SensorConfig {
     pub rotation: [Angle; 3],
     #[serde(default)]
     pub noise: NoiseConfig,
+    /// Full scale: a reading with a component at or beyond it is saturated or corrupt, and is
+    /// dropped (and counted) before tracking. The PhidgetSpatial Precision 3/3/3's is 5.5 G.
+    #[serde(default)]
+    pub range: Option<FluxDensity>,
     pub driver: Box<dyn Sensor>,
 }
 
@@ -340,6 +344,8 @@ pub struct SensorSpec {
     /// Sensor frame to rig frame.
     pub rotation: Matrix3<f64>,
     pub noise: NoiseModel,
+    /// Full scale, T: readings with a component at or beyond it are dropped.
+    pub range: Option<f64>,
     pub driver: Box<dyn Sensor>,
 }
 
@@ -450,6 +456,15 @@ impl Rig {
                     ));
                 }
             }
+            if let Some(range) = sensor.range {
+                if !(range.si > 0.0 && range.si.is_finite()) {
+                    return Err(Invalid::new(
+                        key("range"),
+                        format!("{:e} T", range.si),
+                        "must be positive and finite",
+                    ));
+                }
+            }
             sensor
                 .driver
                 .validate()
@@ -463,6 +478,7 @@ impl Rig {
                     white: sensor.noise.white.si,
                     resolution: sensor.noise.resolution.si,
                 },
+                range: sensor.range.map(|r| r.si),
                 driver: sensor.driver,
             });
         }
@@ -551,6 +567,7 @@ impl Rig {
                     "resolution": s.noise.resolution,
                     "sigma": s.noise.sigma(),
                 },
+                "range": s.range,
             })).collect::<Vec<_>>(),
             "solver": serde_json::to_value(&self.solver).unwrap_or(serde_json::Value::Null),
             "calibration": self.calibration.iter().map(|c| serde_json::json!({

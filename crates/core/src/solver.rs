@@ -35,6 +35,8 @@ pub enum Termination {
     Diverged,
     /// Non-finite residuals at the start, or a singular system.
     NumericalFailure,
+    /// Every reading of the frame was dropped (saturated, beyond range, not finite): no solve.
+    NoReadings,
 }
 
 impl Termination {
@@ -58,8 +60,21 @@ impl Termination {
             Termination::MaxIterations => "max_iterations",
             Termination::Diverged => "diverged",
             Termination::NumericalFailure => "numerical_failure",
+            Termination::NoReadings => "no_readings",
         }
     }
+
+    /// Every termination, in the order the pose payload numbers them.
+    pub const ALL: [Termination; 8] = [
+        Termination::ConvergedGradient,
+        Termination::ConvergedStep,
+        Termination::ConvergedCost,
+        Termination::ConvergedZeroResidual,
+        Termination::MaxIterations,
+        Termination::Diverged,
+        Termination::NumericalFailure,
+        Termination::NoReadings,
+    ];
 }
 
 /// What a solve returns besides the estimate (which it leaves in `x`).

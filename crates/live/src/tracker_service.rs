@@ -25,6 +25,8 @@ pub struct TrackerSummary {
     pub gaps: Vec<u64>,
     /// Per sensor: times it went silent.
     pub lost: Vec<u64>,
+    /// Per sensor: readings dropped before the solve (not finite, or at or beyond its range).
+    pub dropped: Vec<u64>,
     pub seconds: f64,
 }
 
@@ -43,8 +45,8 @@ impl TrackerSummary {
         );
         for (k, s) in rig.sensors.iter().enumerate() {
             text.push_str(&format!(
-                "\n  {}: {} samples missing by sequence, lost {} times",
-                s.id, self.gaps[k], self.lost[k]
+                "\n  {}: {} samples missing by sequence, lost {} times, {} readings dropped as out of range or not finite",
+                s.id, self.gaps[k], self.lost[k], self.dropped[k]
             ));
         }
         text
@@ -92,6 +94,7 @@ impl<'r> Pipeline<'r> {
             summary: TrackerSummary {
                 gaps: vec![0; n],
                 lost: vec![0; n],
+                dropped: vec![0; n],
                 ..Default::default()
             },
         }
@@ -214,6 +217,7 @@ impl<'r> Pipeline<'r> {
             .track(frame.t_ns as f64 * 1e-9, &frame.readings);
         self.summary.frames += 1;
         self.summary.failed += (!pose.status.is_success()) as u64;
+        self.summary.dropped.copy_from_slice(self.tracker.dropped());
         out(&pose, &frame);
         self.frames.recycle(frame);
     }
@@ -301,5 +305,22 @@ fn to_payload(pose: &Pose, frame: &Frame, sequence: u64, strength: f64) -> PoseP
         sensors: frame.readings.iter().fold(0u64, |bits, (k, _)| {
             bits | 1u64.checked_shl(*k as u32).unwrap_or(0)
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use magtrack_core::Termination;
+    use magtrack_payload::{status_code, STATUS_NAMES};
+
+    #[test]
+    fn every_termination_has_its_payload_number() {
+        assert_eq!(Termination::ALL.len(), STATUS_NAMES.len());
+        for (code, t) in Termination::ALL.iter().enumerate() {
+            assert_eq!(status_code(t.as_str()), code as u32, "{t:?}");
+            assert_eq!(STATUS_NAMES[code], t.as_str());
+            assert_eq!(t.is_success(), code <= 3, "0-3 are the successes");
+        }
+        assert_eq!(STATUS_NAMES[status_code("no such status") as usize], "numerical_failure");
     }
 }

@@ -25,3 +25,12 @@ pub fn load_rig(config: Option<&Path>) -> Result<Rig, magtrack_core::InputError>
         ),
     }
 }
+
+/// Prints the rig's geometry warnings (coincident sensors, a sensor inside the workspace, a
+/// position the readings cannot determine) on stderr: the commands that track or simulate say
+/// them once when they load a rig.
+pub fn warn_about(rig: &Rig) {
+    for warning in magtrack_tracker::rig_warnings(rig) {
+        eprintln!("magtrack: warning: {}: {warning}", rig.source.display());
+    }
+}

@@ -46,7 +46,7 @@ pub struct PosePayload {
 }
 
 /// Numbers for the solver's termination in [`PosePayload::status`]; 0-3 are successes.
-pub const STATUS_NAMES: [&str; 7] = [
+pub const STATUS_NAMES: [&str; 8] = [
     "converged_gradient",
     "converged_step",
     "converged_cost",
@@ -54,12 +54,14 @@ pub const STATUS_NAMES: [&str; 7] = [
     "max_iterations",
     "diverged",
     "numerical_failure",
+    "no_readings",
 ];
 
-/// The number of a termination name, as in [`STATUS_NAMES`].
+/// The number of a termination name, as in [`STATUS_NAMES`]; a name it does not know is
+/// numbered as `numerical_failure`, a failure, never as a success.
 pub fn status_code(name: &str) -> u32 {
     STATUS_NAMES
         .iter()
         .position(|n| *n == name)
-        .unwrap_or(STATUS_NAMES.len() - 1) as u32
+        .unwrap_or(6) as u32
 }

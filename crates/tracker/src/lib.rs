@@ -1,10 +1,12 @@
 //! Tracking: the joint least-squares problem over N sensors (seed study Eq. 3), a tracker that
 //! warm-starts each solve from the previous pose, and the Cramér-Rao bound of the same problem.
 
+pub mod checks;
 pub mod crlb;
 pub mod problem;
 pub mod tracker;
 
+pub use checks::rig_warnings;
 pub use crlb::position_crlb;
 pub use problem::{PositionProblem, SensorGeometry};
 pub use tracker::Tracker;

@@ -5,7 +5,7 @@
 
 use crate::problem::{PositionProblem, SensorGeometry, SIGMA_FLOOR};
 use magtrack_core::rig::Rig;
-use magtrack_core::{Calibrator, Geometry, NoiseModel, Pose, Workspace};
+use magtrack_core::{Calibrator, Geometry, NoiseModel, Pose, Termination, Workspace};
 use nalgebra::{Matrix3, Vector3};
 
 pub struct Tracker<'r> {
@@ -17,6 +17,10 @@ pub struct Tracker<'r> {
     /// Magnet centre minus the tracked point, m.
     magnet_offset: Vector3<f64>,
     corrected: Vec<(usize, Vector3<f64>)>,
+    /// Per sensor (rig order): full scale, T, if the rig gives one.
+    ranges: Vec<Option<f64>>,
+    /// Per sensor: readings dropped before the solve (not finite, or at or beyond full scale).
+    dropped: Vec<u64>,
     workspace: Workspace,
     initial_guess: Vector3<f64>,
     guess: Vector3<f64>,
@@ -55,6 +59,8 @@ impl<'r> Tracker<'r> {
             stages,
             workspace: Workspace::new(3, 3 * sensors.len()),
             corrected: Vec::with_capacity(sensors.len()),
+            ranges: rig.sensors.iter().map(|s| s.range).collect(),
+            dropped: vec![0; sensors.len()],
             sensors,
             moment: geometry.moment,
             magnet_offset: geometry.magnet_offset,
@@ -85,6 +91,12 @@ impl<'r> Tracker<'r> {
         &self.stages
     }
 
+    /// Per sensor (rig order): readings dropped so far as not finite or at or beyond the
+    /// sensor's range (saturated).
+    pub fn dropped(&self) -> &[u64] {
+        &self.dropped
+    }
+
     /// Where the next solve starts.
     pub fn guess(&self) -> Vector3<f64> {
         self.guess
@@ -110,14 +122,32 @@ impl<'r> Tracker<'r> {
     }
 
     /// Solves one frame of raw readings (sensor index, field in that sensor's frame, T): each is
-    /// corrected by the calibration stages first.
+    /// corrected by the calibration stages first. A reading that is not finite, or has a
+    /// component at or beyond its sensor's range (saturated), is dropped and counted; a frame
+    /// left with none is not solved and says so (`no_readings`).
     pub fn track(&mut self, t: f64, readings: &[(usize, Vector3<f64>)]) -> Pose {
         self.corrected.clear();
         for &(sensor, mut field) in readings {
+            let finite = field.iter().all(|v| v.is_finite());
+            let in_range = self.ranges[sensor].is_none_or(|range| field.amax() < range);
+            if !(finite && in_range) {
+                self.dropped[sensor] += 1;
+                continue;
+            }
             for stage in &self.stages {
                 stage.correct(sensor, &mut field);
             }
             self.corrected.push((sensor, field));
+        }
+        if self.corrected.is_empty() {
+            return Pose {
+                t,
+                position: Vector3::from_element(f64::NAN),
+                covariance: Matrix3::from_element(f64::NAN),
+                cost: f64::NAN,
+                iterations: 0,
+                status: Termination::NoReadings,
+            };
         }
         let mut problem = PositionProblem {
             model: self.rig.magnet.model.as_ref(),

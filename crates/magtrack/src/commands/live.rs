@@ -49,6 +49,7 @@ pub fn sensor(config: Option<&Path>, id: &str) -> Result<()> {
 
 pub fn tracker(config: Option<&Path>) -> Result<()> {
     let rig = crate::load_rig(config)?;
+    crate::warn_about(&rig);
     let stop = stop_flag()?;
     let summary =
         magtrack_live::tracker_service::run(&rig, &stop, |_, _| {}).map_err(CliError::runtime)?;
@@ -226,6 +227,7 @@ pub fn recorded_rig(recording: &Recording, path: &Path) -> Result<Rig> {
 /// Ctrl-C, SIGTERM or after `seconds`, stops the children with SIGTERM and prints a summary.
 pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     let rig = crate::load_rig(config)?;
+    crate::warn_about(&rig);
     let stop = stop_flag()?;
     let exe = std::env::current_exe().map_err(CliError::runtime)?;
     let mut children = Vec::new();

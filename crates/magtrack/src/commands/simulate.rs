@@ -19,6 +19,7 @@ pub fn run(
     emit_calibration_data: Option<&Path>,
 ) -> Result<()> {
     let mut rig = crate::load_rig(config)?;
+    crate::warn_about(&rig);
     if let Some(trials) = trials {
         if trials == 0 {
             return Err(InputError::Value {

@@ -41,6 +41,7 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
         return track_recording(config, samples, out);
     }
     let rig = crate::load_rig(config)?;
+    crate::warn_about(&rig);
     let mut table = Table::open(samples, &["t", "sensor", "bx", "by", "bz"])?;
     let mut writer = csv_writer(out)?;
     writer
@@ -87,6 +88,15 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
         "magtrack: tracked {} frames ({} solves did not converge)",
         frames.poses, frames.failed
     );
+    for (sensor, dropped) in rig.sensors.iter().zip(frames.tracker.dropped()) {
+        if *dropped > 0 {
+            eprintln!(
+                "magtrack: sensor {}: {dropped} readings dropped as not finite or at or beyond its range{}",
+                sensor.id,
+                sensor.range.map_or(String::new(), |r| format!(" ({:.4} G)", r * 1e4))
+            );
+        }
+    }
     report_bad_rows(samples, &bad)
 }
 
@@ -141,6 +151,7 @@ fn track_recording(config: Option<&Path>, path: &Path, out: Option<&Path>) -> Re
         Some(_) => crate::load_rig(config)?,
         None => super::live::recorded_rig(&recording, path)?,
     };
+    crate::warn_about(&rig);
     let mut writer = csv_writer(out)?;
     writer
         .write_record(Pose::CSV_COLUMNS)

@@ -1,0 +1,154 @@
+//! Degenerate rigs are warned about when loaded, and impossible readings are dropped and
+//! counted instead of tracked.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn magtrack(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_magtrack"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("magtrack runs")
+}
+
+fn configs() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// The seed's two-sensor rig with `from` replaced by `to`, written as `dir/name`.
+fn edited(dir: &Path, name: &str, edits: &[(&str, &str)]) -> String {
+    let mut text = std::fs::read_to_string(configs().join("seed-two-sensors.toml")).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "{from:?} not in the config");
+        text = text.replacen(from, to, 1);
+    }
+    std::fs::write(dir.join(name), text).unwrap();
+    name.to_string()
+}
+
+fn warnings(dir: &Path, verb: &[&str], config: &str) -> Vec<String> {
+    let mut args = verb.to_vec();
+    args.extend(["--config", config]);
+    let out = magtrack(&args, dir);
+    assert!(out.status.success(), "{args:?}: {}", text(&out.stderr));
+    text(&out.stderr)
+        .lines()
+        .filter(|l| l.contains("warning"))
+        .map(String::from)
+        .collect()
+}
+
+#[test]
+fn the_rigs_in_the_tree_load_without_warnings() {
+    let dir = tempfile::tempdir().unwrap();
+    for entry in std::fs::read_dir(configs()).unwrap() {
+        let path = entry.unwrap().path();
+        let config = path.to_str().unwrap();
+        assert_eq!(
+            warnings(dir.path(), &["rig"], config),
+            Vec::<String>::new(),
+            "{config}"
+        );
+    }
+}
+
+#[test]
+fn coincident_sensors_and_a_sensor_in_the_workspace_are_warned_about() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let same = edited(d, "same.toml", &[("\"2 cm\", \"0 cm\", \"0 cm\"", "\"-2 cm\", \"0 cm\", \"0.2 mm\"")]);
+    for verb in [&["rig"][..], &["simulate", "--out", "s"][..]] {
+        let said = warnings(d, verb, &same);
+        assert_eq!(said.len(), 1, "{verb:?}: {said:?}");
+        assert!(
+            said[0].contains("same.toml")
+                && said[0].contains("sensors left and right are at the same position"),
+            "{said:?}"
+        );
+    }
+    let inside = edited(d, "inside.toml", &[("\"2 cm\", \"0 cm\", \"0 cm\"", "\"2 cm\", \"0 cm\", \"10 cm\"")]);
+    let said = warnings(d, &["rig"], &inside);
+    assert_eq!(said.len(), 1, "{said:?}");
+    assert!(
+        said[0].contains("sensor right at (20.0, 0.0, 100.0) mm is inside the workspace"),
+        "{said:?}"
+    );
+}
+
+/// One sensor under the workspace and a magnet lying flat: wherever the magnet is straight
+/// above the sensor, the sensor sits in its equatorial plane, where the field's gradient along
+/// one direction vanishes and the position is undetermined to first order.
+#[test]
+fn a_position_one_sensor_cannot_fix_is_warned_about() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let flat = std::fs::read_to_string(configs().join("seed-one-sensor.toml"))
+        .unwrap()
+        .replacen("direction = [0, 0, 1]", "direction = [1, 0, 0]", 1);
+    assert!(flat.contains("direction = [1, 0, 0]"));
+    std::fs::write(d.join("flat.toml"), flat).unwrap();
+    let said = warnings(d, &["rig"], "flat.toml");
+    assert_eq!(said.len(), 1, "{said:?}");
+    assert!(said[0].contains("position is undetermined at"), "{said:?}");
+    // The same magnet standing up, as the seed study mounts it: determined everywhere.
+    assert_eq!(
+        warnings(d, &["rig"], configs().join("seed-one-sensor.toml").to_str().unwrap()),
+        Vec::<String>::new()
+    );
+}
+
+/// A saturated or impossible reading is dropped before the solve and counted; a frame left
+/// with no reading says so in its status instead of inventing a pose.
+#[test]
+fn readings_beyond_a_sensors_range_are_dropped_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let ranged = edited(
+        d,
+        "ranged.toml",
+        &[(
+            "id = \"left\"\n",
+            "id = \"left\"\nrange = \"5.5 G\"\n",
+        )],
+    );
+    // Frame 1: both sensors, left reads 1 kT. Frame 2: left alone, 1 kT. Frame 3: left alone,
+    // just below full scale on one axis. Fields in tesla.
+    let samples = "t,sensor,bx,by,bz\n\
+        0.000,left,1000,0,0\n0.000,right,1e-5,2e-5,6e-5\n\
+        0.008,left,0,1000,0\n\
+        0.016,left,1e-5,-5.49e-4,6e-5\n";
+    std::fs::write(d.join("samples.csv"), samples).unwrap();
+    let out = magtrack(
+        &["track", "--config", &ranged, "--samples", "samples.csv", "--out", "poses.csv"],
+        d,
+    );
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("sensor left: 2 readings dropped as not finite or at or beyond its range (5.5000 G)"),
+        "{stderr}"
+    );
+    let poses = std::fs::read_to_string(d.join("poses.csv")).unwrap();
+    let status: Vec<&str> = poses
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(6).unwrap())
+        .collect();
+    assert_eq!(status.len(), 3, "{poses}");
+    assert_eq!(status[1], "no_readings", "{poses}");
+    assert_ne!(status[2], "no_readings", "a reading inside the range is tracked: {poses}");
+
+    // The range itself is checked.
+    let bad = edited(d, "bad.toml", &[("id = \"left\"\n", "id = \"left\"\nrange = \"-1 G\"\n")]);
+    let out = magtrack(&["rig", "--config", &bad], d);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    for needle in ["bad.toml", "sensors[0].range", "must be positive"] {
+        assert!(stderr.contains(needle), "{needle:?} not in {stderr}");
+    }
+}
