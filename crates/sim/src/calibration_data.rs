@@ -66,12 +66,22 @@ pub fn rotation_samples(
 }
 
 /// One peg-board position: the nominal magnet position and, per sensor (rig order), the averaged,
-/// background-subtracted reading (T, sensor frame) with its per-axis standard error.
+/// background-subtracted reading (T, sensor frame), with how many samples went into each mean.
+///
+/// No per-row standard error is given: the spread of quantised samples over the square root of
+/// their count is not the error of their mean (the rounding error of a constant field does not
+/// average away unless white noise dithers it), and the background mean's error is the same in
+/// every row of a sensor. The rig calibration's noise model
+/// (`magtrack_rig_calibration::ReadingNoise::averaged`) works from the sensor's noise and these
+/// counts.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PegReading {
     pub magnet_position: Vector3<f64>,
     pub fields: Vec<Vector3<f64>>,
-    pub standard_errors: Vec<Vector3<f64>>,
+    /// Samples averaged with the magnet at this position (per sensor and axis).
+    pub position_samples: usize,
+    /// Samples averaged into the subtracted background (the same background for every row).
+    pub background_samples: usize,
 }
 
 /// The seed study's peg-board procedure: the background averaged over `background_seconds` with
@@ -104,22 +114,21 @@ pub fn pegboard(
             rng,
         )
     };
-    let average = |magnet: Option<&MagnetState>, seconds: f64, rng: &mut ChaCha8Rng| {
-        let count = ((seconds * rate).round() as usize).max(1);
+    let samples = |seconds: f64| ((seconds * rate).round() as usize).max(1);
+    let (background_samples, position_samples) =
+        (samples(background_seconds), samples(seconds_per_position));
+    let average = |magnet: Option<&MagnetState>, count: usize, rng: &mut ChaCha8Rng| {
         (0..sensors)
             .map(|k| {
                 let mut mean = WindowMean::default();
                 for _ in 0..count {
                     mean.add(&reading(magnet, k, rng));
                 }
-                (
-                    mean.mean().unwrap_or_default(),
-                    mean.std() / (count as f64).sqrt(),
-                )
+                mean.mean().unwrap_or_default()
             })
             .collect::<Vec<_>>()
     };
-    let background = average(None, background_seconds, &mut rng);
+    let background = average(None, background_samples, &mut rng);
     let lo = vector3(&rig.simulation.workspace.min);
     let hi = vector3(&rig.simulation.workspace.max);
     let moment = errors.magnet_rotation * rig.magnet.direction * rig.magnet.strength;
@@ -143,21 +152,16 @@ pub fn pegboard(
                     position: nominal + errors.magnet_position,
                     moment,
                 };
-                let measured = average(Some(&magnet), seconds_per_position, &mut rng);
+                let measured = average(Some(&magnet), position_samples, &mut rng);
                 out.push(PegReading {
                     magnet_position: nominal,
                     fields: measured
                         .iter()
                         .zip(&background)
-                        .map(|((m, _), (b, _))| m - b)
+                        .map(|(m, b)| m - b)
                         .collect(),
-                    standard_errors: measured
-                        .iter()
-                        .zip(&background)
-                        .map(|((_, sm), (_, sb))| {
-                            (sm.component_mul(sm) + sb.component_mul(sb)).map(f64::sqrt)
-                        })
-                        .collect(),
+                    position_samples,
+                    background_samples,
                 });
             }
         }

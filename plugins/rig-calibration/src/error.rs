@@ -20,6 +20,8 @@ pub enum RigCalibrationError {
     DuplicateId(String),
     #[error("sensor {sensor:?}: sigma {sigma:e} T must be positive and finite")]
     Sigma { sensor: String, sigma: f64 },
+    #[error("sensor {sensor:?}: background sigma {sigma:e} T must be non-negative and finite")]
+    BackgroundSigma { sensor: String, sigma: f64 },
     #[error("the nominal magnet moment {0:?} A m^2 must be non-zero and finite")]
     NominalMoment([f64; 3]),
     #[error("sensor {sensor:?}: the nominal pose is not finite")]

@@ -10,15 +10,20 @@
 //! R_i = R0_i Rcorr_i,
 //! ```
 //!
-//! in the rig (peg) frame, whitened by each sensor's sigma: the moment strength m and direction H,
-//! the magnet's offset on its mount e_mag, and per sensor its position offset e_i, rotation
-//! correction Rcorr_i and per-axis scale s_i. B is any [`magtrack_core::FieldModel`].
+//! in the rig (peg) frame, whitened by each sensor's noise ([`noise`]: the part independent
+//! between positions and the subtracted background's, common to all of a sensor's positions):
+//! the moment strength m and direction H, the magnet's offset on its mount e_mag, and per sensor
+//! its position offset e_i, rotation correction Rcorr_i and per-axis scale s_i. B is any
+//! [`magtrack_core::FieldModel`].
 //!
 //! * [`RigProblem`]: the whitened problem with its analytic Jacobian (a
 //!   [`magtrack_core::Problem`]).
 //! * [`calibrate_rig`]: the seed study's schedule (one group at a time in the order m, s, e_mag,
 //!   H, e_sensor, R_sensor, then all jointly), solved with Levenberg-Marquardt (lambda0 = 0.01);
-//!   [`calibrate_rig_with`] also offers the single joint solve from zero errors.
+//!   [`calibrate_rig_with`] also offers the single joint solve from zero errors, and
+//!   [`calibrate_rig_with_noise`] takes each sensor's noise as a [`ReadingNoise`] (the
+//!   background's error common to all its positions; quantisation that averaging does not
+//!   remove).
 //! * The gauge ([`gauge`]): e_mag and a common translation of the sensors are one unknown, and so
 //!   are a common factor on m and all scales. The result fixes e_mag = 0 (sensor offsets relative
 //!   to the magnet's) and, by default, the mean scale factor = 1. Other undetermined or poorly
@@ -40,6 +45,7 @@
 
 mod error;
 pub mod gauge;
+pub mod noise;
 pub mod params;
 mod plugin;
 mod problem;
@@ -48,12 +54,14 @@ mod solve;
 
 pub use error::RigCalibrationError;
 pub use gauge::ScaleGauge;
+pub use noise::ReadingNoise;
 pub use params::{DirectionFrame, ParamGroup, RigParams, SensorParams, PAPER_ORDER};
 pub use plugin::RigCalibrationStage;
 pub use problem::{exp_rotation, right_jacobian, RigProblem};
 pub use report::{RigCalibration, SensorCalibration, StageCost};
 pub use solve::{
-    calibrate_rig, calibrate_rig_with, CalibrationOptions, Schedule, Thresholds, SEED_SATURATION,
+    calibrate_rig, calibrate_rig_with, calibrate_rig_with_noise, CalibrationOptions, Schedule,
+    Thresholds, SEED_SATURATION,
 };
 
 use nalgebra::Vector3;

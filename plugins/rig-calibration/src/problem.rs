@@ -9,6 +9,12 @@
 //! ```
 //!
 //! all in the rig (peg) frame; b_ik is the averaged, background-subtracted reading (sensor frame).
+//! The background's error is common to all positions of a sensor (see [`crate::noise`]): per
+//! sensor and rig axis, the residuals over the positions are whitened with
+//! C^(-1/2) = (I - gamma_i 1 1^T / K) / sigma_i (K positions), i.e. gamma_i times their mean is
+//! subtracted before dividing by the independent part sigma_i; the Jacobian rows likewise. The
+//! background error is taken as isotropic, so whitening in the rig frame equals whitening in the
+//! sensor frame.
 //! Derivatives (before the 1 / sigma_i), with (B, dB/dp, dB/dM) from
 //! [`FieldModel::field_and_jacobian`] at magnet position p_mag_k + e_mag, moment M = m H and point
 //! p_i + e_i:
@@ -20,6 +26,7 @@
 //!   Exp(w + d) = Exp(w) Exp(J_r(w) d) to first order.
 
 use crate::gauge::{free_columns, Column, ScaleGauge};
+use crate::noise::ReadingNoise;
 use crate::params::{
     num_params, sensor_offset, vec3, DirectionFrame, ParamGroup, RigParams, DIRECTION, GLOBALS,
     MAGNET_OFFSET, PER_SENSOR, STRENGTH,
@@ -59,7 +66,8 @@ pub fn exp_rotation(w: &Vector3<f64>) -> Matrix3<f64> {
 pub struct RigProblem<'a> {
     model: &'a dyn FieldModel,
     sensors: Vec<SensorPose>,
-    weights: Vec<f64>,
+    /// Per sensor: (1 / sigma of the independent part, gamma of the common part).
+    whitening: Vec<(f64, f64)>,
     measurements: &'a [PegMeasurement],
     frame: DirectionFrame,
     base: Vec<f64>,
@@ -67,16 +75,34 @@ pub struct RigProblem<'a> {
     full: Vec<f64>,
     /// Per sensor: R_i = R0_i Exp(w_i) and J_r(w_i) at the current point.
     rotations: Vec<(Matrix3<f64>, Matrix3<f64>)>,
+    /// Per rig axis: the mean over positions of one sensor's residuals and Jacobian rows.
+    means: Vec<f64>,
 }
 
 impl<'a> RigProblem<'a> {
     /// The problem for the nominal geometry (sensor poses and moment; `magnet_offset` is ignored),
-    /// per-sensor noise `sigma` (T, 1 sigma per axis, rig order) and the measurements. It starts at
-    /// zero errors, unit scales and the nominal moment, with every parameter free and no gauge.
+    /// per-sensor noise `sigma` (T, 1 sigma per axis, rig order, independent between readings)
+    /// and the measurements. It starts at zero errors, unit scales and the nominal moment, with
+    /// every parameter free and no gauge.
     pub fn new(
         model: &'a dyn FieldModel,
         nominal: &Geometry,
         sigma: &[f64],
+        measurements: &'a [PegMeasurement],
+    ) -> Self {
+        let noise: Vec<ReadingNoise> = sigma
+            .iter()
+            .map(|&s| ReadingNoise::independent(s))
+            .collect();
+        Self::with_noise(model, nominal, &noise, measurements)
+    }
+
+    /// As [`RigProblem::new`], with each sensor's noise split into the part independent between
+    /// positions and the part common to them (the subtracted background's).
+    pub fn with_noise(
+        model: &'a dyn FieldModel,
+        nominal: &Geometry,
+        noise: &[ReadingNoise],
         measurements: &'a [PegMeasurement],
     ) -> Self {
         let n = nominal.sensors.len();
@@ -85,13 +111,17 @@ impl<'a> RigProblem<'a> {
         RigProblem {
             model,
             sensors: nominal.sensors.clone(),
-            weights: sigma.iter().map(|s| 1.0 / s).collect(),
+            whitening: noise
+                .iter()
+                .map(|s| s.whitening(measurements.len()))
+                .collect(),
             measurements,
             frame: DirectionFrame::new(&nominal.moment),
             full: base.clone(),
             base,
             columns,
             rotations: vec![(Matrix3::identity(), Matrix3::identity()); n],
+            means: Vec::new(),
         }
     }
 
@@ -200,7 +230,7 @@ impl Problem for RigProblem<'_> {
                 let scaled = scale.component_mul(&reading);
                 let (rotation, jr) = &self.rotations[i];
                 let corrected = rotation * scaled;
-                let weight = self.weights[i];
+                let weight = self.whitening[i].0;
                 let row = 3 * (k * n_sensors + i);
                 let field = match jac.as_deref_mut() {
                     Some(jac) => {
@@ -248,11 +278,58 @@ impl Problem for RigProblem<'_> {
                 r[row..row + 3].copy_from_slice(residual.as_slice());
             }
         }
+        self.decorrelate(r, jac.as_deref_mut());
         match jac {
             Some(jac) => jac[..3 * n_sensors * self.measurements.len() * n_cols]
                 .iter()
                 .all(|v| v.is_finite()),
             None => true,
+        }
+    }
+}
+
+impl RigProblem<'_> {
+    /// The common-error part of the whitening: per sensor and rig axis, subtracts gamma_i times
+    /// the mean over the positions from the (already 1 / sigma_i-scaled) residuals and Jacobian
+    /// rows.
+    fn decorrelate(&mut self, r: &mut [f64], mut jac: Option<&mut [f64]>) {
+        let n_sensors = self.sensors.len();
+        let positions = self.measurements.len();
+        let n_cols = self.columns.len();
+        let width = 1 + if jac.is_some() { n_cols } else { 0 };
+        self.means.clear();
+        self.means.resize(width, 0.0);
+        for (i, &(_, gamma)) in self.whitening.iter().enumerate() {
+            if gamma == 0.0 || positions == 0 {
+                continue;
+            }
+            let per_position = 1.0 / positions as f64;
+            for c in 0..3 {
+                let rows = (0..positions).map(|k| 3 * (k * n_sensors + i) + c);
+                self.means.fill(0.0);
+                for row in rows.clone() {
+                    self.means[0] += r[row] * per_position;
+                    if let Some(jac) = jac.as_deref() {
+                        for (m, v) in self.means[1..]
+                            .iter_mut()
+                            .zip(&jac[row * n_cols..(row + 1) * n_cols])
+                        {
+                            *m += v * per_position;
+                        }
+                    }
+                }
+                for row in rows {
+                    r[row] -= gamma * self.means[0];
+                    if let Some(jac) = jac.as_deref_mut() {
+                        for (v, m) in jac[row * n_cols..(row + 1) * n_cols]
+                            .iter_mut()
+                            .zip(&self.means[1..])
+                        {
+                            *v -= gamma * m;
+                        }
+                    }
+                }
+            }
         }
     }
 }

@@ -29,6 +29,12 @@ pub struct SensorCalibration {
     /// s_i: per-axis factors applied to the readings (the inverse of the sensor's gains).
     pub scale: [f64; 3],
     pub scale_sigma: [f64; 3],
+    /// The noise the fit assumed, per axis, T: the part of each reading's error independent
+    /// between positions, and the part common to all of them (the subtracted background's).
+    #[serde(default)]
+    pub reading_sigma: f64,
+    #[serde(default)]
+    pub background_sigma: f64,
 }
 
 /// Cost after one stage of the schedule.
@@ -310,6 +316,19 @@ impl RigCalibration {
             d[1],
             d[2]
         );
+        let noise: Vec<String> = self
+            .sensors
+            .iter()
+            .map(|s| {
+                format!(
+                    "{} {:.4} mG per position + {:.4} mG common (background)",
+                    s.id,
+                    s.reading_sigma * 1e7,
+                    s.background_sigma * 1e7
+                )
+            })
+            .collect();
+        let _ = writeln!(out, "noise (1 sigma per axis): {}", noise.join("; "));
         let _ = writeln!(
             out,
             "chi-square {:.2} for {} degrees of freedom (reduced {:.3}); {} residuals, {} \

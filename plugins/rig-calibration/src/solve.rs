@@ -3,6 +3,7 @@
 
 use crate::error::RigCalibrationError;
 use crate::gauge::{free_columns, to_gauge, Column, ScaleGauge, TRANSLATION_GAUGE};
+use crate::noise::ReadingNoise;
 use crate::params::{
     param_names, sensor_offset, sensor_rotation, sensor_scale, vec3, DirectionFrame, RigParams,
     DIRECTION, MAGNET_OFFSET, PAPER_ORDER, STRENGTH,
@@ -127,11 +128,30 @@ pub fn calibrate_rig_with(
     measurements: &[PegMeasurement],
     options: &CalibrationOptions,
 ) -> Result<RigCalibration, RigCalibrationError> {
+    let noise: Vec<ReadingNoise> = sigma
+        .iter()
+        .map(|&s| ReadingNoise::independent(s))
+        .collect();
+    calibrate_rig_with_noise(model, nominal, sensor_ids, &noise, measurements, options)
+}
+
+/// [`calibrate_rig_with`] for readings whose error has a part common to all positions of a
+/// sensor (the subtracted background's): `noise` per sensor, rig order, e.g. from
+/// [`ReadingNoise::averaged`]. The fit is then generalised least squares with that covariance,
+/// and the chi-square and 1-sigma account for both parts.
+pub fn calibrate_rig_with_noise(
+    model: &dyn FieldModel,
+    nominal: &Geometry,
+    sensor_ids: &[String],
+    noise: &[ReadingNoise],
+    measurements: &[PegMeasurement],
+    options: &CalibrationOptions,
+) -> Result<RigCalibration, RigCalibrationError> {
     let gauge = options.apply_gauge.then_some(options.scale_gauge);
-    let mut warnings = check_input(model, nominal, sensor_ids, sigma, measurements, options)?;
+    let mut warnings = check_input(model, nominal, sensor_ids, noise, measurements, options)?;
     let n = nominal.sensors.len();
     let nominal_strength = nominal.moment.norm();
-    let mut problem = RigProblem::new(model, nominal, sigma, measurements);
+    let mut problem = RigProblem::with_noise(model, nominal, noise, measurements);
     let solver = LevenbergMarquardt {
         lambda0: 0.01,
         max_iterations: options.max_iterations,
@@ -298,6 +318,7 @@ pub fn calibrate_rig_with(
     let frame = *problem.direction_frame();
     Ok(assemble(Assembly {
         x: &x,
+        noise,
         covariance: &covariance,
         frame: &frame,
         sensor_ids,
@@ -386,7 +407,7 @@ fn check_input(
     model: &dyn FieldModel,
     nominal: &Geometry,
     sensor_ids: &[String],
-    sigma: &[f64],
+    noise: &[ReadingNoise],
     measurements: &[PegMeasurement],
     options: &CalibrationOptions,
 ) -> Result<Vec<String>, RigCalibrationError> {
@@ -394,7 +415,7 @@ fn check_input(
     if n == 0 {
         return Err(RigCalibrationError::NoSensors);
     }
-    for (what, found) in [("sensor_ids", sensor_ids.len()), ("sigma", sigma.len())] {
+    for (what, found) in [("sensor_ids", sensor_ids.len()), ("sigma", noise.len())] {
         if found != n {
             return Err(RigCalibrationError::Shape {
                 what: what.into(),
@@ -417,10 +438,16 @@ fn check_input(
                 sensor: sensor_ids[i].clone(),
             });
         }
-        if !(sigma[i].is_finite() && sigma[i] > 0.0) {
+        if !(noise[i].position.is_finite() && noise[i].position > 0.0) {
             return Err(RigCalibrationError::Sigma {
                 sensor: sensor_ids[i].clone(),
-                sigma: sigma[i],
+                sigma: noise[i].position,
+            });
+        }
+        if !(noise[i].background.is_finite() && noise[i].background >= 0.0) {
+            return Err(RigCalibrationError::BackgroundSigma {
+                sensor: sensor_ids[i].clone(),
+                sigma: noise[i].background,
             });
         }
     }
@@ -842,6 +869,7 @@ fn direction_rotation(frame: &DirectionFrame, direction: &Vector3<f64>) -> Matri
 
 struct Assembly<'a> {
     x: &'a [f64],
+    noise: &'a [ReadingNoise],
     covariance: &'a DMatrix<f64>,
     frame: &'a DirectionFrame,
     sensor_ids: &'a [String],
@@ -894,6 +922,8 @@ fn assemble(a: Assembly) -> RigCalibration {
                 euler_deg_sigma: propagate(&d_euler, cov, &rotation_indices),
                 scale: arr(&vec3(x, sensor_scale(i))),
                 scale_sigma: sigma3(sensor_scale(i)),
+                reading_sigma: a.noise[i].position,
+                background_sigma: a.noise[i].background,
             }
         })
         .collect();

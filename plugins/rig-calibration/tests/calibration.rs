@@ -15,9 +15,9 @@
 use magtrack_core::{Calibrator, FieldModel, Geometry, MagnetState, Problem, SensorPose};
 use magtrack_dipole::Dipole;
 use magtrack_rig_calibration::{
-    calibrate_rig, calibrate_rig_with, CalibrationOptions, ParamGroup, PegMeasurement,
-    RigCalibration, RigCalibrationError, RigParams, RigProblem, ScaleGauge, Schedule, SensorParams,
-    PAPER_ORDER,
+    calibrate_rig, calibrate_rig_with, calibrate_rig_with_noise, CalibrationOptions, ParamGroup,
+    PegMeasurement, ReadingNoise, RigCalibration, RigCalibrationError, RigParams, RigProblem,
+    ScaleGauge, Schedule, SensorParams, PAPER_ORDER,
 };
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::SeedableRng;
@@ -358,6 +358,43 @@ fn jacobian_matches_central_differences() {
     problem.set_base(&vec![0.0; point.len()]);
     problem.set_free(&PAPER_ORDER, None);
     check_jacobian(&mut problem, &point, &steps);
+
+    // With an error common to a sensor's positions (the background's) the whitening mixes the
+    // rows of one sensor: r = (I - gamma 1 1^T / K) r_independent per sensor and rig axis.
+    let noise = [
+        ReadingNoise {
+            position: NOISE,
+            background: 0.7 * NOISE,
+        },
+        ReadingNoise {
+            position: 2.0 * NOISE,
+            background: 0.3 * NOISE,
+        },
+    ];
+    let mut correlated = RigProblem::with_noise(&model, &geometry, &noise, &data);
+    correlated.set_base(&vec![0.0; point.len()]);
+    correlated.set_free(&PAPER_ORDER, None);
+    check_jacobian(&mut correlated, &point, &steps);
+    let mut independent = RigProblem::new(&model, &geometry, &[NOISE, 2.0 * NOISE], &data);
+    independent.set_base(&vec![0.0; point.len()]);
+    independent.set_free(&PAPER_ORDER, None);
+    let m = correlated.num_residuals();
+    let (mut r, mut r0) = (vec![0.0; m], vec![0.0; m]);
+    assert!(correlated.evaluate(&point, &mut r, None));
+    assert!(independent.evaluate(&point, &mut r0, None));
+    let positions = data.len();
+    for (i, n) in noise.iter().enumerate() {
+        let (_, gamma) = n.whitening(positions);
+        assert!(gamma > 0.1, "{gamma}");
+        for c in 0..3 {
+            let row = |k: usize| correlated.residual_index(k, i) + c;
+            let mean = (0..positions).map(|k| r0[row(k)]).sum::<f64>() / positions as f64;
+            for k in 0..positions {
+                let expected = r0[row(k)] - gamma * mean;
+                assert!((r[row(k)] - expected).abs() <= 1e-9 * expected.abs().max(1.0));
+            }
+        }
+    }
 
     // The gauge-fixed map (e_mag held, last scale eliminated) around the same point.
     problem.set_base(&point);
@@ -812,6 +849,26 @@ fn a_nan_or_saturated_reading_names_position_and_sensor() {
     data[3].readings[0].z = 0.0;
     let err = calibrate_rig(&model, &geometry, &ids(), &[NOISE, 0.0], &data).unwrap_err();
     assert!(matches!(err, RigCalibrationError::Sigma { .. }), "{err}");
+    let noise = [
+        ReadingNoise::independent(NOISE),
+        ReadingNoise {
+            position: NOISE,
+            background: -NOISE,
+        },
+    ];
+    let err = calibrate_rig_with_noise(
+        &model,
+        &geometry,
+        &ids(),
+        &noise,
+        &data,
+        &CalibrationOptions::default(),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(&err, RigCalibrationError::BackgroundSigma { sensor, .. } if sensor == "two"),
+        "{err}"
+    );
     data[5].readings.pop();
     let err = calibrate_rig(&model, &geometry, &ids(), &[NOISE; 2], &data).unwrap_err();
     assert!(err.to_string().contains("readings of position 5"), "{err}");

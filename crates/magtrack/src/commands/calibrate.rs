@@ -8,7 +8,9 @@ use magtrack_background::{BackgroundFile, StoredBackground};
 use magtrack_core::average::WindowMean;
 use magtrack_core::units::{parse_quantity, Dimension};
 use magtrack_core::{Calibrator, Geometry, Invalid, MagnetState, Rig};
-use magtrack_rig_calibration::{calibrate_rig, PegMeasurement, RigCalibrationStage};
+use magtrack_rig_calibration::{
+    calibrate_rig_with_noise, CalibrationOptions, PegMeasurement, ReadingNoise, RigCalibrationStage,
+};
 use magtrack_sim::calibration_data::{pegboard, rotation_samples, RawSample};
 use magtrack_sim::ErrorModel;
 use nalgebra::Vector3;
@@ -261,21 +263,33 @@ fn rig(config: Option<&Path>, measurements: &Path, averaged: usize, out: &Path) 
         }
     }
     let ids: Vec<String> = rig.sensors.iter().map(|s| s.id.clone()).collect();
-    let sigma: Vec<f64> = rig
+    // Each row: the mean of `averaged` samples minus a background mean taken as in the seed
+    // procedure (10 s of background for 4 s per position: 2.5 times as many samples); the
+    // background's error is common to all rows of a sensor.
+    let noise: Vec<ReadingNoise> = rig
         .sensors
         .iter()
         .map(|s| {
-            s.noise.sigma().max(magtrack_tracker::problem::SIGMA_FLOOR) / (averaged as f64).sqrt()
+            let mut noise = ReadingNoise::averaged(&s.noise, averaged, averaged * 5 / 2);
+            noise.position = noise.position.max(magtrack_tracker::problem::SIGMA_FLOOR);
+            noise
         })
         .collect();
     let nominal = Geometry::of_rig(&rig);
-    let calibration = calibrate_rig(rig.magnet.model.as_ref(), &nominal, &ids, &sigma, &pegs)
-        .map_err(|e| {
-            CliError::from(InputError::Data {
-                file: measurements.to_path_buf(),
-                message: e.to_string(),
-            })
-        })?;
+    let calibration = calibrate_rig_with_noise(
+        rig.magnet.model.as_ref(),
+        &nominal,
+        &ids,
+        &noise,
+        &pegs,
+        &CalibrationOptions::default(),
+    )
+    .map_err(|e| {
+        CliError::from(InputError::Data {
+            file: measurements.to_path_buf(),
+            message: e.to_string(),
+        })
+    })?;
     println!("{}", calibration.table());
     for warning in &calibration.warnings {
         eprintln!("magtrack: warning: {warning}");
