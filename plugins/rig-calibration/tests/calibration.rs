@@ -235,9 +235,37 @@ impl Errors {
     }
 
     /// The task's tolerances: 0.1 mm, 0.2 deg, 0.2 %, 0.5 %.
+    const TOLERANCES: [f64; 5] = [0.1, 0.2, 0.2, 2e-3, 5e-3];
+
     fn acceptable(&self) -> bool {
-        self.within(0.1, 0.2, 2e-3, 5e-3)
+        let [offset, rotation, _, scale, strength] = Self::TOLERANCES;
+        self.within(offset, rotation, scale, strength)
     }
+
+    /// Offset (mm), rotation and direction (deg), scale and relative strength, in the order of
+    /// [`Errors::TOLERANCES`].
+    fn values(&self) -> [f64; 5] {
+        [
+            self.offset_mm,
+            self.rotation_deg,
+            self.direction_deg,
+            self.scale,
+            self.strength,
+        ]
+    }
+}
+
+/// The largest reported 1-sigma of each quantity of [`Errors::values`] (a rotation's angle
+/// counts the sigma of its largest Euler angle).
+fn largest_sigma(c: &RigCalibration) -> [f64; 5] {
+    let max = |values: &mut dyn Iterator<Item = f64>| values.fold(0.0, f64::max);
+    [
+        max(&mut c.sensors.iter().flat_map(|s| s.position_offset_sigma)) / MM,
+        max(&mut c.sensors.iter().flat_map(|s| s.euler_deg_sigma)),
+        max(&mut c.direction_euler_deg_sigma.into_iter()),
+        max(&mut c.sensors.iter().flat_map(|s| s.scale_sigma)),
+        c.strength_sigma / c.strength,
+    ]
 }
 
 fn recovery_errors(c: &RigCalibration, truth: &Truth) -> Errors {
@@ -499,8 +527,14 @@ fn noisy_data_recovers_the_table1_errors_within_tolerance() {
             println!("{label}, seed {seed}: {e:?}");
             assert!(c.converged && c.warnings.is_empty(), "{}", c.table());
             assert!(e.acceptable(), "{label}, seed {seed}: {e:?}\n{}", c.table());
-            // The reduced chi-square of a correct model is near 1.
-            assert!((c.reduced_chi_square() - 1.0).abs() < 0.2, "{}", c.table());
+            // The reduced chi-square of a correct noise model: 1 with standard deviation
+            // sqrt(2 / dof); 4 of them over 10 calibrations.
+            let sd = (2.0 / c.dof as f64).sqrt();
+            assert!(
+                (c.reduced_chi_square() - 1.0).abs() < 4.0 * sd,
+                "{}",
+                c.table()
+            );
             // Errors are consistent with the reported 1-sigma (5 sigma, every sensor offset).
             for (s, t) in c.sensors.iter().zip(&truth.sensors) {
                 let expected = t.offset - truth.magnet_offset;
@@ -568,7 +602,14 @@ fn nominal_strength_gauge_reports_absolute_scales() {
 }
 
 /// Does the seed study's staged schedule converge where one joint solve from zero errors does
-/// not? Table 1 errors scaled up, wrong nominal strengths, large mount rotations.
+/// not? Table 1 errors scaled up, wrong nominal strengths, large mount rotations. The README's
+/// claims, held here: over these 25 cases no case where the staged schedule converges and the
+/// joint solve does not, and one the other way (sensor two rolled 90 deg).
+///
+/// A case converges when the calibration says so and recovers every quantity within
+/// [`Errors::TOLERANCES`]. So that the verdicts do not hang on the noise draw, every recovered
+/// quantity of every case must be more than 5 sigma away from its tolerance (the sigma of the
+/// Table 1 case, each case's data having the same noise and positions).
 #[test]
 fn staged_against_joint_from_zero() {
     let geometry_for = |strength: f64| nominal(strength);
@@ -631,6 +672,13 @@ fn staged_against_joint_from_zero() {
             0.52,
         ));
     }
+    assert_eq!(cases.len(), 25, "the README counts the cases");
+    let noise_sigma = {
+        let data = simulate(&cases[0].1, &geometry_for(1.04), &positions, NOISE, 7);
+        let c = calibrate_rig(&model, &geometry_for(1.04), &ids(), &[NOISE; 2], &data).unwrap();
+        largest_sigma(&c)
+    };
+    println!("1-sigma (mm, deg, deg, 1, 1): {noise_sigma:?}");
     println!("case | staged: ok, cost, iterations | joint: ok, cost, iterations");
     let mut staged_only = Vec::new();
     let mut joint_only = Vec::new();
@@ -651,6 +699,15 @@ fn staged_against_joint_from_zero() {
             let e = recovery_errors(&c, truth);
             let iterations: u32 = c.stages.iter().map(|s| s.iterations).sum();
             let ok = e.acceptable() && c.converged;
+            for ((value, tolerance), sigma) in
+                e.values().iter().zip(Errors::TOLERANCES).zip(noise_sigma)
+            {
+                assert!(
+                    (value - tolerance).abs() > 5.0 * sigma,
+                    "{label}, {schedule:?}: error {value:e} within 5 sigma ({sigma:e}) of the \
+                     tolerance {tolerance:e}: the verdict depends on the noise draw"
+                );
+            }
             // A failed calibration is never silent.
             assert!(
                 ok || !c.warnings.is_empty(),
@@ -723,6 +780,8 @@ fn staged_against_joint_from_zero() {
     }
     println!("staged converges, joint does not: {staged_only:?}");
     println!("joint converges, staged does not: {joint_only:?}");
+    assert!(staged_only.is_empty(), "{staged_only:?}");
+    assert_eq!(joint_only, ["sensor two mounted off by (90, 0, 0) deg"]);
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -229,6 +229,14 @@ struct Honesty {
 }
 
 impl Honesty {
+    /// The mean square of the standardised errors and its standard error (see
+    /// [`Honesty::sigma_problem`]).
+    fn mean_square_and_error(&self) -> (f64, f64) {
+        let (mean, se) = mean_and_error(&self.mean_square);
+        let floor = (2.0 / (self.mean_square.len() * self.parameters) as f64).sqrt();
+        (mean, se.max(floor))
+    }
+
     /// Every seed's reduced chi-square within 4 of its standard deviations sqrt(2 / dof) of 1,
     /// and their mean within 4 of its own, sqrt(2 / (dof seeds)).
     fn chi_square_problem(&self) -> Option<String> {
@@ -259,9 +267,7 @@ impl Honesty {
     /// spread of the seeds' mean squares (independent between seeds), and is never taken below
     /// the value for independent errors, sqrt(2 / (seeds parameters)).
     fn sigma_problem(&self) -> Option<String> {
-        let (mean, se) = mean_and_error(&self.mean_square);
-        let floor = (2.0 / (self.mean_square.len() * self.parameters) as f64).sqrt();
-        let se = se.max(floor);
+        let (mean, se) = self.mean_square_and_error();
         ((mean - 1.0).abs() > 4.0 * se).then(|| {
             format!(
                 "mean square of (estimate - truth) / sigma {mean:.3} (RMS {:.3}), outside \
@@ -324,11 +330,15 @@ fn chi_square_and_one_sigma_are_honest_on_simulated_pegboard_data() {
     let seeds = 30;
     let honest = assess(&rig, &errors, seeds, &ReadingNoise::averaged);
     let (chi, _) = mean_and_error(&honest.reduced);
-    let (ms, _) = mean_and_error(&honest.mean_square);
+    let (ms, se) = honest.mean_square_and_error();
+    let chi_band = 4.0 * (2.0 / (honest.dof as f64 * seeds as f64)).sqrt();
     println!(
-        "noise model: mean reduced chi-square {chi:.4} (dof {}), RMS standardised error {:.3} over {seeds} seeds x {} parameters",
+        "noise model: mean reduced chi-square {chi:.4} (band 1 ± {chi_band:.4}, dof {}), RMS \
+         standardised error {:.3} (band {:.3} to {:.3}) over {seeds} seeds x {} parameters",
         honest.dof,
         ms.sqrt(),
+        (1.0 - 4.0 * se).max(0.0).sqrt(),
+        (1.0 + 4.0 * se).sqrt(),
         honest.parameters
     );
     assert_eq!(honest.chi_square_problem(), None);
