@@ -370,7 +370,12 @@ fn simulate_writes_its_outputs_and_is_reproducible() {
         assert!(o.status.success(), "{}", text(&o.stderr));
         let stdout = text(&o.stdout);
         for bin in [
-            "5-10 cm", "10-15 cm", "15-20 cm", "20-25 cm", ">25 cm", "CRLB",
+            "5-10 cm",
+            "10-15 cm",
+            "15-20 cm",
+            "20-25 cm",
+            ">25 cm",
+            "res-equiv",
         ] {
             assert!(stdout.contains(bin), "{bin} missing:\n{stdout}");
         }
@@ -434,6 +439,106 @@ fn every_config_in_the_tree_loads_and_simulates() {
             );
             assert!(out.status.success(), "{p}: {}", text(&out.stderr));
         }
+    }
+}
+
+/// The bound column says what it is: the resolution's noise equivalent when no sensor draws white
+/// noise (the seed rig: 3 mG resolution only), the Cramér-Rao bound when one does (the cube rig),
+/// in the printed table, summary.json and the sweep's CSV and JSON.
+#[test]
+fn simulate_names_the_bound_by_the_noise() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let cube = configs().join("cube-eight-sensors.toml");
+    for (args, column, key, kind) in [
+        (
+            vec!["simulate", "--trials", "1", "--out", "seed"],
+            "res-equiv mm",
+            "resolution_equivalent",
+            "resolution_equivalent",
+        ),
+        (
+            vec![
+                "simulate",
+                "--trials",
+                "1",
+                "--out",
+                "cube",
+                "--config",
+                cube.to_str().unwrap(),
+            ],
+            "CRLB mm",
+            "crlb",
+            "cramer_rao",
+        ),
+    ] {
+        let o = magtrack(&args, d);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let stdout = text(&o.stdout);
+        let other = if column == "CRLB mm" {
+            "res-equiv"
+        } else {
+            "CRLB"
+        };
+        assert!(
+            stdout.contains(column) && !stdout.contains(other),
+            "{stdout}"
+        );
+        let summary: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(d.join(args[4]).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(summary["bound"], kind);
+        for bin in summary["bins"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .chain([&summary["total"]])
+        {
+            assert!(bin[key].as_f64().unwrap() > 0.0, "{key} in {bin}");
+            let other = if key == "crlb" {
+                "resolution_equivalent"
+            } else {
+                "crlb"
+            };
+            assert!(bin.get(other).is_none(), "{other} in {bin}");
+        }
+    }
+    let o = magtrack(
+        &["simulate", "--sweep", "--trials", "1", "--out", "sweep"],
+        d,
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let mut reader = csv::Reader::from_path(d.join("sweep/sweep.csv")).unwrap();
+    let headers = reader.headers().unwrap().clone();
+    let (case, bound) = (
+        headers.iter().position(|h| h == "case").unwrap(),
+        headers.iter().position(|h| h == "bound").unwrap(),
+    );
+    for row in reader.records() {
+        let row = row.unwrap();
+        let want = if row[case].starts_with("white noise") {
+            "crlb"
+        } else {
+            "resolution_equivalent"
+        };
+        assert_eq!(&row[bound], want, "{row:?}");
+    }
+    let sweep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("sweep/sweep.json")).unwrap())
+            .unwrap();
+    for case in sweep["cases"].as_array().unwrap() {
+        let white = case["name"].as_str().unwrap().starts_with("white noise");
+        assert_eq!(
+            case["bound"],
+            if white {
+                "cramer_rao"
+            } else {
+                "resolution_equivalent"
+            },
+            "{}",
+            case["name"]
+        );
     }
 }
 

@@ -1,12 +1,12 @@
 //! One simulation: Monte-Carlo trials of the whole trajectory, each tracked warm-started.
 
 use crate::errors::ErrorModel;
-use crate::trajectory::lissajous;
-use magtrack_core::rig::Rig;
+use crate::trajectory::lissajous_at;
+use magtrack_core::rig::{Rig, SimulationConfig};
 use magtrack_core::{FieldModel, MagnetState, NoiseModel, SensorErrors, Termination};
 use magtrack_tracker::{position_crlb, Tracker};
 use nalgebra::{Matrix3, Vector3};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
@@ -23,7 +23,9 @@ pub struct PointResult {
     pub error: f64,
     /// Sensor-to-magnet distance by the rig's metric, m.
     pub distance: f64,
-    /// sqrt(trace(CRLB)): the bound on the RMS position error at this pose, m (inf if undetermined).
+    /// sqrt(trace((J^T Sigma^-1 J)^-1)) at this pose, quantisation counted as noise of variance
+    /// q^2 / 12, m (inf if undetermined): the Cramér-Rao bound when the readings carry white
+    /// noise, the resolution's noise equivalent when they do not (see [`crate::report::Bound`]).
     pub crlb: f64,
     /// When the rig has calibration stages: the error of a tracker without them, on the same
     /// readings, m.
@@ -35,38 +37,59 @@ pub struct PointResult {
     pub status: Termination,
 }
 
-/// Simulates `rig` with `errors`: every trial runs the full trajectory with its own noise draw
-/// (seed = rig seed + trial). `on_trial_done` is called once per finished trial.
+/// The random stream a trial draws its path from (its noise comes from stream 0).
+const PATH_STREAM: u64 = 1;
+
+/// The generator of trial `trial`: seeded with seed + trial, so a trial is reproducible and does
+/// not depend on how many trials run.
+fn trial_rng(sim: &SimulationConfig, trial: u32, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(sim.seed.wrapping_add(trial as u64));
+    rng.set_stream(stream);
+    rng
+}
+
+/// Where trial `trial` samples the path: an offset of a fraction of one step, uniform in [0, 1),
+/// drawn from the trial's seed.
+pub fn trial_offset(sim: &SimulationConfig, trial: u32) -> f64 {
+    trial_rng(sim, trial, PATH_STREAM).random()
+}
+
+/// The poses trial `trial` tracks: the configured Lissajous path sampled at the trial's own
+/// offset. Without it every trial would track the same poses, and with resolution but no white
+/// noise (readings a function of the pose alone) would repeat one trial exactly.
+pub fn trial_path(sim: &SimulationConfig, trial: u32) -> Vec<Vector3<f64>> {
+    lissajous_at(sim, trial_offset(sim, trial))
+}
+
+/// Simulates `rig` with `errors`: every trial runs the full trajectory on its own poses
+/// ([`trial_path`]) with its own noise draw (seed = rig seed + trial). `on_trial_done` is called
+/// once per finished trial.
 pub fn simulate(
     rig: &Rig,
     errors: &ErrorModel,
     on_trial_done: &(dyn Fn() + Sync),
 ) -> Vec<PointResult> {
-    let path = lissajous(&rig.simulation);
     // The bound for the nominal rig and the noise the simulation draws.
     let geometry = Tracker::uncalibrated(rig)
         .with_noise(&errors.noise)
         .sensors()
         .to_vec();
     let nominal_moment = rig.magnet.direction * rig.magnet.strength;
-    let crlb: Vec<f64> = path
-        .iter()
-        .map(|p| {
-            let state = MagnetState {
-                position: *p,
-                moment: nominal_moment,
-            };
-            position_crlb(rig.magnet.model.as_ref(), &state, &geometry)
-                .map_or(f64::INFINITY, |c| c.trace().sqrt())
-        })
-        .collect();
-    let distance: Vec<f64> = path.iter().map(|p| rig.distance(p)).collect();
+    let bound = |p: &Vector3<f64>| {
+        let state = MagnetState {
+            position: *p,
+            moment: nominal_moment,
+        };
+        position_crlb(rig.magnet.model.as_ref(), &state, &geometry)
+            .map_or(f64::INFINITY, |c| c.trace().sqrt())
+    };
 
     let calibrated = !rig.calibration.is_empty();
     let trials: Vec<Vec<PointResult>> = (0..rig.simulation.trials as u32)
         .into_par_iter()
         .map(|trial| {
-            let mut rng = ChaCha8Rng::seed_from_u64(rig.simulation.seed.wrapping_add(trial as u64));
+            let path = trial_path(&rig.simulation, trial);
+            let mut rng = trial_rng(&rig.simulation, trial, 0);
             let mut tracker = Tracker::new(rig).with_noise(&errors.noise);
             let mut before =
                 calibrated.then(|| Tracker::uncalibrated(rig).with_noise(&errors.noise));
@@ -123,8 +146,8 @@ pub fn simulate(
                         truth: *truth,
                         estimate: pose.position,
                         error: (pose.position - truth).norm(),
-                        distance: distance[index],
-                        crlb: crlb[index],
+                        distance: rig.distance(truth),
+                        crlb: bound(truth),
                         uncalibrated_error,
                         sigma: pose.sigma(),
                         cost: pose.cost,
@@ -169,4 +192,50 @@ pub fn measure(
             value
         }
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn key(p: &Vector3<f64>) -> [u64; 3] {
+        [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()]
+    }
+
+    #[test]
+    fn every_trial_has_its_own_poses_on_the_configured_path() {
+        let sim = SimulationConfig::default();
+        let trials = 10;
+        let mut seen = std::collections::HashSet::new();
+        for trial in 0..trials {
+            let path = trial_path(&sim, trial);
+            assert_eq!(path.len(), sim.trajectory.points);
+            seen.extend(path.iter().map(key));
+        }
+        assert_eq!(
+            seen.len(),
+            trials as usize * sim.trajectory.points,
+            "poses repeated across trials"
+        );
+    }
+
+    #[test]
+    fn trial_paths_are_the_configured_path_at_reproducible_offsets() {
+        let sim = SimulationConfig::default();
+        for trial in 0..10 {
+            let offset = trial_offset(&sim, trial);
+            assert!((0.0..1.0).contains(&offset), "offset {offset}");
+            assert_eq!(trial_path(&sim, trial), lissajous_at(&sim, offset));
+            assert_eq!(trial_path(&sim, trial), trial_path(&sim, trial));
+        }
+        let mut other = sim.clone();
+        other.seed += 100;
+        assert_ne!(trial_offset(&sim, 3), trial_offset(&other, 3));
+        // The offset is in steps: a whole step is the next grid point.
+        let grid = lissajous_at(&sim, 0.0);
+        let shifted = lissajous_at(&sim, 1.0);
+        for k in 0..grid.len() - 1 {
+            assert!((shifted[k] - grid[k + 1]).norm() < 1e-12, "pose {k}");
+        }
+    }
 }

@@ -6,6 +6,13 @@ use nalgebra::Vector3;
 
 /// Points of the Lissajous path p_i(t) = c_i + h_i sin(2 pi cycles_i t + phase_i), t = k / points.
 pub fn lissajous(sim: &SimulationConfig) -> Vec<Vector3<f64>> {
+    lissajous_at(sim, 0.0)
+}
+
+/// The same path sampled at t = (k + offset) / points: `offset` (in steps, [0, 1) keeps t in
+/// [0, 1)) moves every sample along the path by that fraction of one step. Monte-Carlo trials use
+/// their own offset so that no two trials see the same poses.
+pub fn lissajous_at(sim: &SimulationConfig, offset: f64) -> Vec<Vector3<f64>> {
     let lo = vector3(&sim.workspace.min);
     let hi = vector3(&sim.workspace.max);
     let centre = (lo + hi) / 2.0;
@@ -13,7 +20,7 @@ pub fn lissajous(sim: &SimulationConfig) -> Vec<Vector3<f64>> {
     let n = sim.trajectory.points;
     (0..n)
         .map(|k| {
-            let t = k as f64 / n as f64;
+            let t = (k as f64 + offset) / n as f64;
             Vector3::from_fn(|i, _| {
                 let angle = std::f64::consts::TAU * sim.trajectory.cycles[i] * t
                     + sim.trajectory.phase[i].si;

@@ -79,10 +79,11 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
     for stage in &rig.calibration {
         println!("calibration: {}", stage.describe());
     }
-    let points = simulate(rig, &ErrorModel::from_rig(rig), &|| bar.inc(1));
+    let errors = ErrorModel::from_rig(rig);
+    let points = simulate(rig, &errors, &|| bar.inc(1));
     bar.finish_and_clear();
     let seconds = start.elapsed().as_secs_f64();
-    let report = Report::from_points(&points);
+    let report = Report::for_noise(&points, &errors.noise);
     print_table(&mut std::io::stdout(), &report).map_err(CliError::runtime)?;
 
     let points_csv = dir.join("points.csv");
@@ -96,6 +97,7 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
         "poses": points.len(),
         "wall_seconds": seconds,
         "goal_m": magtrack_sim::report::GOAL,
+        "bound": report.bound,
         "bins": report.bins,
         "total": report.total,
         "files": { "points": "points.csv", "plot": "error_vs_distance.svg" },
@@ -116,7 +118,10 @@ fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
     let mut results = Vec::new();
     for case in &cases {
         let points = simulate(rig, &case.errors, &|| bar.inc(1));
-        results.push((case.name.clone(), Report::from_points(&points)));
+        results.push((
+            case.name.clone(),
+            Report::for_noise(&points, &case.errors.noise),
+        ));
     }
     bar.finish_and_clear();
     let seconds = start.elapsed().as_secs_f64();
@@ -128,7 +133,8 @@ fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
             "distance",
             "poses",
             "rms_error_mm",
-            "crlb_mm",
+            "bound_mm",
+            "bound",
             "under_5mm",
             "failed",
         ])
@@ -145,6 +151,7 @@ fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
                     bin.poses.to_string(),
                     format!("{:.4}", bin.rms_error * 1e3),
                     format!("{:.4}", bin.crlb * 1e3),
+                    bin.bound.key().to_string(),
                     format!("{:.4}", bin.under_goal),
                     bin.failed.to_string(),
                 ])
@@ -157,7 +164,7 @@ fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
         "rig": rig.to_json(),
         "wall_seconds": seconds,
         "cases": results.iter().map(|(name, report)| serde_json::json!({
-            "name": name, "bins": report.bins, "total": report.total,
+            "name": name, "bound": report.bound, "bins": report.bins, "total": report.total,
         })).collect::<Vec<_>>(),
     });
     write_json(&dir.join("sweep.json"), &summary)?;
@@ -170,7 +177,8 @@ fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
 }
 
 /// The per-distance table, in millimetres. With calibration, the uncalibrated tracker's RMS error
-/// on the same readings stands beside the calibrated one.
+/// on the same readings stands beside the calibrated one. The bound column is headed by what it
+/// is: "CRLB" with random noise, "res-equiv" (the resolution as noise) without.
 pub fn print_table(out: &mut dyn Write, report: &Report) -> std::io::Result<()> {
     let before = report.total.rms_error_uncalibrated.is_some();
     write!(
@@ -181,7 +189,13 @@ pub fn print_table(out: &mut dyn Write, report: &Report) -> std::io::Result<()> 
     if before {
         write!(out, " {:>12}", "uncal. mm")?;
     }
-    writeln!(out, " {:>12} {:>8} {:>7}", "CRLB mm", "<5 mm", "failed")?;
+    writeln!(
+        out,
+        " {:>12} {:>8} {:>7}",
+        report.bound.column(),
+        "<5 mm",
+        "failed"
+    )?;
     for bin in report.bins.iter().chain(std::iter::once(&report.total)) {
         write!(
             out,
