@@ -29,10 +29,36 @@ fn noise_free_data_is_tracked_to_better_than_a_micrometre() {
     }
 }
 
-/// Monte Carlo at a well-conditioned pose: the RMS error approaches the bound (LM is efficient
-/// here), within 10 % over 4000 trials with a fixed seed.
+/// Monte-Carlo trials per case of the efficiency test.
+const TRIALS: usize = 4000;
+/// The efficiency test's tolerance, in standard deviations of the RMS estimate.
+const SIGMAS: f64 = 4.0;
+
+/// The relative standard deviation of the RMS of `trials` errors of an efficient estimator, whose
+/// errors are Gaussian with covariance `bound` (the CRLB).
+///
+/// With eigenvalues l_j of the bound, one squared error |e|^2 = sum_j l_j z_j^2 (z_j independent
+/// standard normals) has mean sum l_j = trace and variance 2 sum l_j^2. The mean of N of them has
+/// relative standard deviation sqrt(2 sum l_j^2 / N) / sum l_j, and its square root, the RMS,
+/// half of that: sqrt(sum l_j^2 / (2 N)) / sum l_j. That lies between 1/sqrt(6 N) (isotropic
+/// bound) and 1/sqrt(2 N) (one dominant direction): for N = 4000, 0.65 % to 1.1 %.
+fn rms_relative_sd(bound: &nalgebra::Matrix3<f64>, trials: usize) -> f64 {
+    let l = bound.symmetric_eigenvalues();
+    (l.norm_squared() / (2.0 * trials as f64)).sqrt() / l.sum()
+}
+
+/// Whether an RMS error is the bound's to within `SIGMAS` standard deviations of its estimate.
+fn consistent_with_bound(rms: f64, crlb: f64, sd: f64) -> bool {
+    (rms / crlb - 1.0).abs() < SIGMAS * sd
+}
+
+/// Monte Carlo at a well-conditioned pose (12.6 cm from the sensor, 3 mG white noise: the
+/// problem is close to linear, so the bias of the fit is negligible and an efficient estimator's
+/// RMS error is the CRLB): LM and GN reach the bound, within 4 standard deviations of the RMS
+/// estimate over 4000 trials (`rms_relative_sd`). A tracker 5 % off the bound fails the same check
+/// (negative control below).
 #[test]
-fn noisy_rms_error_is_within_ten_percent_of_the_cramer_rao_bound() {
+fn noisy_rms_error_matches_the_cramer_rao_bound_within_its_statistical_band() {
     for (solver, sensors) in [
         ("levenberg-marquardt", 1),
         ("gauss-newton", 1),
@@ -52,10 +78,9 @@ fn noisy_rms_error_is_within_ten_percent_of_the_cramer_rao_bound() {
         let mut tracker = Tracker::new(&rig);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
         let noise = rig.sensors[0].noise;
-        let trials = 4000;
         let mut sum_squared = 0.0;
         let mut readings = vec![(0, Vector3::zeros()); rig.sensors.len()];
-        for _ in 0..trials {
+        for _ in 0..TRIALS {
             for (k, sensor) in rig.sensors.iter().enumerate() {
                 let b = measure(
                     rig.magnet.model.as_ref(),
@@ -74,19 +99,39 @@ fn noisy_rms_error_is_within_ten_percent_of_the_cramer_rao_bound() {
             assert!(pose.status.is_success(), "{:?}", pose.status);
             sum_squared += (pose.position - truth).norm_squared();
         }
-        let rms = (sum_squared / trials as f64).sqrt();
+        let rms = (sum_squared / TRIALS as f64).sqrt();
         let crlb = bound.trace().sqrt();
+        let sd = rms_relative_sd(&bound, TRIALS);
         let ratio = rms / crlb;
-        eprintln!("{solver}, {sensors} sensors: RMS {rms:e} m, CRLB {crlb:e} m, ratio {ratio:.4}");
-        assert!(
-            (ratio - 1.0).abs() < 0.10,
-            "{solver}, {sensors} sensors: RMS {rms:e} m vs CRLB {crlb:e} m (ratio {ratio})"
+        eprintln!(
+            "{solver}, {sensors} sensors: RMS {rms:e} m, CRLB {crlb:e} m, ratio {ratio:.4}, \
+             sd {sd:.4}, tolerance {:.4}",
+            SIGMAS * sd
         );
+        assert!(
+            consistent_with_bound(rms, crlb, sd),
+            "{solver}, {sensors} sensors: RMS {rms:e} m vs CRLB {crlb:e} m (ratio {ratio}, \
+             allowed 1 +- {})",
+            SIGMAS * sd
+        );
+        // Negative control: an estimator 5 % worse, or 5 % better (impossible for an unbiased
+        // one, so a sign of a wrong bound), on the same draws is rejected.
+        for factor in [1.05, 0.95] {
+            assert!(
+                !consistent_with_bound(factor * rms, crlb, sd),
+                "{solver}, {sensors} sensors: the check accepts an RMS {factor} x the measured one"
+            );
+        }
     }
 }
 
+/// Plumbing, not accuracy: the solver's reported covariance and `position_crlb` both compute
+/// (J^T Sigma^-1 J)^-1 from the same Jacobian, so at the truth they must agree to rounding. This
+/// checks that the solver's covariance reaches the pose through the whitening with the rig's
+/// noise (white and resolution), not that the tracker attains the bound: that is
+/// `noisy_rms_error_matches_the_cramer_rao_bound_within_its_statistical_band`.
 #[test]
-fn solver_covariance_matches_the_bound_at_the_truth() {
+fn pose_covariance_is_the_inverse_fisher_matrix_the_bound_computes() {
     let rig = common::rig(&common::one_sensor(
         "1 mG",
         "3 mG",
@@ -200,20 +245,23 @@ fn lm_converges_where_gauss_newton_diverges_from_a_poor_start() {
 
 #[test]
 fn a_failed_solve_is_reported_and_the_tracker_restarts_from_the_initial_guess() {
-    let rig = two_sensor_rig();
+    // Gauss-Newton from the poor start above fails on finite, exact readings: a failed solve.
+    let mut rig = two_sensor_rig();
+    rig.solver = Box::new(magtrack_gauss_newton::GaussNewton::default());
     let mut tracker = Tracker::new(&rig);
-    // Readings that no magnet explains (NaN): the solve must fail and say so.
-    let bad = [
-        (0, Vector3::repeat(f64::NAN)),
-        (1, Vector3::repeat(f64::NAN)),
-    ];
-    tracker.set_guess(Vector3::new(0.1, 0.1, 0.1));
-    let pose = tracker.track(0.0, &bad);
-    assert!(!pose.status.is_success());
+    tracker.set_guess(Vector3::new(0.12, 0.1, 0.02));
+    let pose = tracker.track(0.0, &exact_readings(&rig, Vector3::new(0.0, 0.0, 0.15)));
+    assert!(!pose.status.is_success(), "{:?}", pose.status);
     assert_eq!(tracker.guess(), rig.initial_guess());
     // The next good frame starts from the configured initial guess and converges.
     let truth = Vector3::new(0.01, 0.0, 0.18);
     let pose = tracker.track(1.0, &exact_readings(&rig, truth));
-    assert!(pose.status.is_success());
+    assert!(pose.status.is_success(), "{:?}", pose.status);
     assert!((pose.position - truth).norm() < 1e-6);
+    // Readings that no magnet explains (NaN) are not solved, and say so.
+    let bad = [
+        (0, Vector3::repeat(f64::NAN)),
+        (1, Vector3::repeat(f64::NAN)),
+    ];
+    assert!(!tracker.track(2.0, &bad).status.is_success());
 }
