@@ -119,6 +119,16 @@ fn ellipsoid_background_and_rig_stages_reach_the_error_free_bound() {
         &["simulate", "--config", "calibrated.toml", "--out", "after"],
         d,
     );
+    // The rig calibration was learned after the ellipsoid and the background: without them
+    // before it, it is refused.
+    std::fs::write(d.join("rig-only.toml"), format!("{injected}{rig}")).unwrap();
+    let out = magtrack(&["rig", "--config", "rig-only.toml"], d);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("learned after the stages [ellipsoid, background] but here follows []"),
+        "{stderr}"
+    );
 
     let bound = total(d, "clean")["crlb"].as_f64().unwrap();
     let after = total(d, "after");

@@ -141,6 +141,10 @@ impl Calibrator for RigCalibrationStage {
         field.component_mul_assign(&Vector3::from(self.sensor(sensor).scale));
     }
 
+    fn learned_after(&self) -> Option<&[String]> {
+        self.prepared.as_ref()?.calibration.learned_after.as_deref()
+    }
+
     fn describe(&self) -> String {
         let Some(p) = &self.prepared else {
             return format!("rig calibration from {} (not loaded)", self.file.display());

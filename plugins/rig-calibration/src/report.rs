@@ -93,6 +93,11 @@ pub struct RigCalibration {
     pub sensors: Vec<SensorCalibration>,
     /// Cost after each stage, in order, ending with the joint solve.
     pub stages: Vec<StageCost>,
+    /// The calibration stages (type names, in order) the peg-board readings had been through:
+    /// the per-axis scales correct readings in their output's domain. Set by whoever applied
+    /// them (`magtrack calibrate rig`); absent in older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned_after: Option<Vec<String>>,
 }
 
 impl SensorCalibration {

@@ -951,5 +951,6 @@ fn assemble(a: Assembly) -> RigCalibration {
         warnings: a.warnings,
         sensors,
         stages: a.stages,
+        learned_after: None,
     }
 }

@@ -276,7 +276,7 @@ fn rig(config: Option<&Path>, measurements: &Path, averaged: usize, out: &Path) 
         })
         .collect();
     let nominal = Geometry::of_rig(&rig);
-    let calibration = calibrate_rig_with_noise(
+    let mut calibration = calibrate_rig_with_noise(
         rig.magnet.model.as_ref(),
         &nominal,
         &ids,
@@ -290,6 +290,12 @@ fn rig(config: Option<&Path>, measurements: &Path, averaged: usize, out: &Path) 
             message: e.to_string(),
         })
     })?;
+    calibration.learned_after = Some(
+        rig.calibration
+            .iter()
+            .map(|c| c.typetag_name().to_string())
+            .collect(),
+    );
     println!("{}", calibration.table());
     for warning in &calibration.warnings {
         eprintln!("magtrack: warning: {warning}");
