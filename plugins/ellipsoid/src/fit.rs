@@ -15,6 +15,12 @@
 //! ellipsoid. The calibration follows: bias `b = -M^-1 n` and
 //! `A = F / sqrt(n^T M^-1 n - d) * sqrtm(M)`, so that `v = A (raw - b)` has `|v| = F`.
 //!
+//! That algebraic fit is then refined to the geometric (maximum-likelihood) one, which minimises
+//! the readings' distances from the ellipsoid (the `refine` module); on full coverage the two agree
+//! to the noise, on partial coverage the refinement removes the algebraic fit's bias (a 60 degree
+//! cap, 1 mG noise, 5000 samples: RMS error 1.2e-2 algebraic, 3.1e-3 refined, the linearised
+//! standard error). [`fit_ellipsoid_algebraic`] returns the algebraic fit alone.
+//!
 //! **Only `A^T A` is observable.** A rotation `Q` of the corrected vectors leaves every magnitude,
 //! and so every reading's place on the ellipsoid, unchanged: the data determine `A` only up to
 //! `Q A`. This module returns the symmetric positive-definite root, the usual convention. For a distortion `T` that is itself symmetric it is
@@ -32,6 +38,7 @@
 //! small cap of the sphere, a quadric that is not an ellipsoid, all give a [`FitError`] naming what
 //! is wrong; weak coverage gives a warning naming the poorly determined parameters.
 
+use crate::refine::refine;
 use nalgebra::{DMatrix, Matrix3, Matrix6, SMatrix, SymmetricEigen, Vector3, Vector6};
 
 type Matrix9 = SMatrix<f64, 9, 9>;
@@ -61,6 +68,10 @@ pub const PARAMETERS: [&str; 9] = [
     "cross-axis xy",
 ];
 
+/// Li & Griffiths' k: the constraint k J - I^2 = 1 makes the quadric an ellipsoid; k = 4 admits
+/// every ellipsoid whose shortest axis is at least half its longest.
+const K: f64 = 4.0;
+
 /// Axis names for messages.
 const AXES: [char; 3] = ['x', 'y', 'z'];
 
@@ -73,9 +84,11 @@ const DEGENERATE_CONDITION: f64 = 1e10;
 const WEAK_CONDITION: f64 = 1e3;
 /// Along the weakest direction, a linearised standard error at or above this ([`PARAMETERS`]:
 /// relative gain, bias in units of F) refuses the fit: the noise leaves it undetermined. The
-/// linearisation is that of the geometric (maximum-likelihood) fit; on partial coverage the
-/// algebraic fit's actual error is larger (measured: 1x on a hemisphere, 1.5x on a 60 degree cap,
-/// 2.5x at 50 degrees, 5.5x at 40 degrees, 1 mG noise, 500 samples), hence the low limits.
+/// linearisation is that of the geometric (maximum-likelihood) fit, which the fit returns and
+/// whose actual error stays within it (tuning_table_for_partial_coverage, 1 mG noise, 500
+/// samples, 10 seeds: at most 1.1x on a hemisphere and on 75 and 60 degree caps, 0.9x at 50
+/// degrees). The algebraic fit alone does worse on partial coverage (1.4x at 60 degrees, 2.1x at
+/// 50), and the limits, chosen for it, are kept low.
 const UNDETERMINED_STD: f64 = 0.02;
 /// Above this standard error the fit gets a warning.
 const WEAK_STD: f64 = 0.003;
@@ -199,7 +212,29 @@ pub fn fit_ellipsoid_with(
     expected_magnitude: f64,
     options: &FitOptions,
 ) -> Result<EllipsoidFit, FitError> {
-    fit_with_diagnostics(samples, expected_magnitude, options).map(|(fit, _)| fit)
+    fit_with_diagnostics(samples, expected_magnitude, options, Method::Geometric)
+        .map(|(fit, _)| fit)
+}
+
+/// The algebraic fit alone, without the geometric refinement [`fit_ellipsoid_with`] ends with:
+/// for comparison, or to reproduce a calibration made before the refinement existed. Same checks
+/// and warnings.
+pub fn fit_ellipsoid_algebraic(
+    samples: &[Vector3<f64>],
+    expected_magnitude: f64,
+    options: &FitOptions,
+) -> Result<EllipsoidFit, FitError> {
+    fit_with_diagnostics(samples, expected_magnitude, options, Method::Algebraic)
+        .map(|(fit, _)| fit)
+}
+
+/// Which estimate a fit returns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Method {
+    /// Li & Griffiths' fit (or the unconstrained one for a flat ellipsoid).
+    Algebraic,
+    /// The algebraic fit refined to the maximum-likelihood one (the `refine` module).
+    Geometric,
 }
 
 /// Refuses a sample that is not finite, naming its index.
@@ -242,12 +277,17 @@ pub(crate) struct Diagnostics {
     pub design: Vec<f64>,
     /// Linearised standard error along the weakest direction of the normal matrix.
     pub weakest_std: f64,
+    /// The algebraic fit the refinement started from (bias, matrix).
+    pub algebraic: (Vector3<f64>, Matrix3<f64>),
+    /// Iterations of the refinement (0 without it).
+    pub iterations: usize,
 }
 
 pub(crate) fn fit_with_diagnostics(
     samples: &[Vector3<f64>],
     expected_magnitude: f64,
     options: &FitOptions,
+    method: Method,
 ) -> Result<(EllipsoidFit, Diagnostics), FitError> {
     let f = expected_magnitude;
     if !(f.is_finite() && f > 0.0) {
@@ -388,6 +428,22 @@ pub(crate) fn fit_with_diagnostics(
         }
         (Err(error), None) => return Err(error),
     };
+    let algebraic = (bias, matrix);
+    let (bias, matrix, residual_after, iterations) = match method {
+        Method::Algebraic => (bias, matrix, residual_after, 0),
+        Method::Geometric => {
+            let refined = refine(samples, f, &bias, &matrix);
+            if !refined.converged {
+                warnings.push(format!(
+                    "the geometric refinement of the fit did not converge in {} iterations (its \
+                     last estimate, no worse than the algebraic fit, is used)",
+                    refined.iterations
+                ));
+            }
+            let rms = residual(&refined.matrix, &refined.bias);
+            (refined.bias, refined.matrix, rms, refined.iterations)
+        }
+    };
     let residual_before = residual(&Matrix3::identity(), &Vector3::zeros());
 
     // Coverage: the normal matrix of the 9 calibration parameters at the solution.
@@ -458,10 +514,14 @@ pub(crate) fn fit_with_diagnostics(
         let names = weak_directions(&|value| {
             value * WEAK_CONDITION < largest || std_along(value) > WEAK_STD
         });
+        let algebraic_note = match method {
+            Method::Algebraic => ", and more for the algebraic fit",
+            Method::Geometric => "",
+        };
         warnings.push(format!(
             "weak coverage of orientations (condition number {condition:.0}, 2.5 is ideal; the \
-             weakest combination uncertain to {:.2} %, 1 sigma, linearised, and more for the \
-             algebraic fit): poorly determined: {}",
+             weakest combination uncertain to {:.2} %, 1 sigma, linearised{algebraic_note}): \
+             poorly determined: {}",
             100.0 * weakest_std,
             names.join("; ")
         ));
@@ -496,6 +556,8 @@ pub(crate) fn fit_with_diagnostics(
     let diagnostics = Diagnostics {
         design: singular.iter().map(|s| s / singular[0]).collect(),
         weakest_std,
+        algebraic,
+        iterations,
     };
     Ok((fit, diagnostics))
 }
@@ -550,17 +612,23 @@ fn li_griffiths(r: &DMatrix<f64>) -> Result<[f64; 10], FitError> {
     let rc: Matrix6<f64> = r.fixed_view::<6, 6>(4, 4).into_owned();
     let schur = rc.transpose() * rc;
 
-    // The k = 4 constraint 4J - I^2 = v1^T C1 v1, and its inverse.
+    // The constraint k J - I^2 as the quadratic form v1^T C1 v1. v1 = [a b c f g h] holds the
+    // coefficients of the design columns [x^2 y^2 z^2 2yz 2xz 2xy], which are the paper's own (its
+    // quadric has 2f yz, 2g xz, 2h xy), so I = a + b + c and J = ab + bc + ca - f^2 - g^2 - h^2
+    // (the sum of M's principal 2 x 2 minors) give k J - I^2 = -(a^2 + b^2 + c^2)
+    // + (k - 2)(ab + bc + ca) - k (f^2 + g^2 + h^2): -1 and k/2 - 1 in the diagonal block, -k on the
+    // cross terms' diagonal. (With columns yz, xz, xy the coefficients would be 2f, 2g, 2h and
+    // that entry -k/4.) I and J are invariants of M, so the fit turns with the sensor frame.
     let mut c1 = Matrix6::zeros();
-    let mut c1_inv = Matrix6::zeros();
     for i in 0..3 {
         for j in 0..3 {
-            c1[(i, j)] = if i == j { -1.0 } else { 1.0 };
-            c1_inv[(i, j)] = if i == j { 0.0 } else { 0.5 };
+            c1[(i, j)] = if i == j { -1.0 } else { K / 2.0 - 1.0 };
         }
-        c1[(i + 3, i + 3)] = -1.0;
-        c1_inv[(i + 3, i + 3)] = -1.0;
+        c1[(i + 3, i + 3)] = -K;
     }
+    let c1_inv = c1
+        .try_inverse()
+        .expect("the k = 4 constraint matrix is invertible");
 
     // The generalised eigenproblem (S11 - S12 S22^-1 S21) v1 = lambda C1 v1 has exactly one
     // non-negative eigenvalue (C1 has one positive eigenvalue and the Schur complement is positive
@@ -586,7 +654,7 @@ fn li_griffiths(r: &DMatrix<f64>) -> Result<[f64; 10], FitError> {
         v1 = -v1;
     }
     let constraint = (v1.transpose() * c1 * v1)[0];
-    if !(constraint > 0.0) {
+    if !(constraint.is_finite() && constraint > 0.0) {
         return Err(FitError::NotEllipsoid {
             detail: format!(
                 "4J - I^2 = {constraint:.2e} is not positive (no ellipsoid-type solution of the \
@@ -615,7 +683,7 @@ fn calibration_of(q: &[f64; 10]) -> Result<(Vector3<f64>, Matrix3<f64>), FitErro
     let n = Vector3::new(p, qq, r);
     let eigen = SymmetricEigen::new(m);
     let (lo, hi) = (eigen.eigenvalues.min(), eigen.eigenvalues.max());
-    if !(lo > 1e-12 * hi.abs()) {
+    if !(lo.is_finite() && lo > 1e-12 * hi.abs()) {
         return Err(FitError::NotEllipsoid {
             detail: format!(
                 "M (and so M^-1) is not positive definite: eigenvalues {:.3e}, {:.3e}, {:.3e}",
@@ -628,7 +696,7 @@ fn calibration_of(q: &[f64; 10]) -> Result<(Vector3<f64>, Matrix3<f64>), FitErro
         * eigen.eigenvectors.transpose();
     let bias = -(m_inv * n);
     let kappa = n.dot(&(m_inv * n)) - d;
-    if !(kappa > 0.0) {
+    if !(kappa.is_finite() && kappa > 0.0) {
         return Err(FitError::NotReal {
             detail: format!(
                 "n^T M^-1 n - d = {kappa:.3e} is not positive (the quadric has no real points)"

@@ -1,4 +1,5 @@
-use super::fit::{fit_with_diagnostics, MIN_SAMPLES};
+use super::fit::{fit_with_diagnostics, Method, MIN_SAMPLES};
+use super::refine::{pack, residual};
 use super::*;
 use nalgebra::{Quaternion, Rotation3, SymmetricEigen, UnitQuaternion};
 use rand::{Rng, SeedableRng};
@@ -181,26 +182,50 @@ fn recovers_a_general_distortion_up_to_a_rotation_without_noise() {
 }
 
 #[test]
-fn noisy_rotation_data_recover_gains_and_bias_to_one_percent() {
-    // 1 mG white noise per axis, 500 orientations, fixed seed.
+fn noisy_rotation_data_recover_gains_and_bias_to_the_noise() {
+    // 1 mG white noise per axis (sigma), 500 orientations spread evenly, fixed seed.
+    //
+    // Expected error, from the Fisher information of the maximum-likelihood fit: with the
+    // residuals' Jacobian rows [-u, u_k^2, 2 u_k u_l] (fit::normal_matrix; e the bias in units of
+    // F, S the symmetric relative gain error) and u uniform on the sphere, E[u u^T] = I/3,
+    // E[u_k^4] = 1/5, E[u_k^2 u_l^2] = 1/15 and the odd moments vanish, so J^T J / n is
+    // block-diagonal: I/3 for e, (2I + 11^T)/15 for S_kk, 4I/15 for S_kl. Its inverse scaled by
+    // (sigma / F)^2 / n, with sigma / (F sqrt(n)) = 1e-7 / (5.5e-5 sqrt(500)) = 8.1e-5, gives
+    // standard errors sqrt(3) 8.1e-5 = 1.4e-4 (bias / F), sqrt(6) 8.1e-5 = 2.0e-4 (A_kk) and
+    // sqrt(15/4) 8.1e-5 = 1.6e-4 (A_kl), A being within 8 % of I. A Monte Carlo over 400 seeds
+    // (monte_carlo_of_the_noisy_recovery) measures 1.41e-4, 1.99e-4, 1.61e-4 for both
+    // distortions. The limits are 4 sigma of the larger: 8e-4 for A, 5.6e-4 for b / F (the worst
+    // of 400 seeds reached 3.6 sigma).
+    //
+    // The RMS residual |A (raw - b)| - F is the noise along the field, A n projected on u, minus
+    // 9 degrees of freedom: sigma sqrt(|T^-1|_F^2 / 3 (n - 9) / n), with a relative spread of
+    // 1 / sqrt(2 n) = 3.2 % (measured 3.1 %); the limit is 4 times that.
     let f = earth().norm();
+    let n = 500;
     for (name, t) in [
         ("symmetric", symmetric_distortion()),
         ("general", general_distortion()),
     ] {
-        let samples = readings(&t, &bias(), 1e-7, 500, 3);
+        let samples = readings(&t, &bias(), 1e-7, n, 3);
         let fit = fit_ellipsoid(&samples, f).unwrap();
         let expected = expected_matrix(&t);
         let gain_error = (fit.matrix - expected).abs().max();
         let bias_error = (fit.bias - bias()).abs().max() / f;
+        let predicted = 1e-7
+            * (t.try_inverse().unwrap().norm_squared() / 3.0 * (n - 9) as f64 / n as f64).sqrt();
         println!(
-            "{name}, 1 mG noise, 500 samples: max |A - A0| = {gain_error:.2e}, max |b - b0| / F = \
-             {bias_error:.2e}, residual before {:.3e} T, after {:.3e} T, condition {:.2}",
+            "{name}, 1 mG noise, {n} samples: max |A - A0| = {gain_error:.2e}, max |b - b0| / F = \
+             {bias_error:.2e}, residual before {:.3e} T, after {:.3e} T (predicted {predicted:.3e} \
+             T), condition {:.2}",
             fit.residual_before, fit.residual_after, fit.condition
         );
-        assert!(gain_error < 0.01 && bias_error < 0.01);
-        // Onto the sphere to the noise: the residual is about the noise along the field.
-        assert!(fit.residual_after < 1.5e-7 && fit.residual_after > 0.5e-7);
+        assert!(gain_error < 8e-4 && bias_error < 5.6e-4);
+        let spread = 1.0 / (2.0 * n as f64).sqrt();
+        assert!(
+            (fit.residual_after / predicted - 1.0).abs() < 4.0 * spread,
+            "{} against {predicted}",
+            fit.residual_after
+        );
         assert!(fit.warnings.is_empty(), "{:?}", fit.warnings);
     }
 }
@@ -337,7 +362,12 @@ fn refuses_readings_on_one_plane() {
         .iter()
         .map(|s| s + Vector3::from_fn(|_, _| white.sample(&mut rng)))
         .collect();
-    let result = fit_with_diagnostics(&noisy, earth().norm(), &FitOptions::default());
+    let result = fit_with_diagnostics(
+        &noisy,
+        earth().norm(),
+        &FitOptions::default(),
+        Method::Geometric,
+    );
     if let Ok((_, d)) = &result {
         println!("noisy plane: {d:?}");
     }
@@ -358,7 +388,7 @@ fn coverage_of_orientations_is_judged() {
     let expected = expected_matrix(&general_distortion());
     let fit_cap = |half_angle: f64, noise: f64| {
         let samples = cap(half_angle.to_radians(), noise, 500, 10);
-        let result = fit_with_diagnostics(&samples, f, &FitOptions::default());
+        let result = fit_with_diagnostics(&samples, f, &FitOptions::default(), Method::Geometric);
         match &result {
             Ok((fit, d)) => println!(
                 "cap {half_angle} deg, noise {noise:e}: condition {:.3e}, weakest std {:.2e}, \
@@ -437,34 +467,39 @@ fn recovers_an_ellipsoid_flatter_than_the_k4_constraint_allows() {
 #[test]
 #[ignore = "tuning table: cargo test --release -p magtrack-ellipsoid tuning -- --ignored --nocapture"]
 fn tuning_table_for_partial_coverage() {
-    // Actual error of the algebraic fit against the linearised standard error it reports, over
-    // caps of the sphere, 1 mG noise, 500 samples, 10 seeds each.
+    // Actual error of the algebraic and of the refined fit against the linearised standard error
+    // the fit reports, over caps of the sphere, 1 mG noise, 500 samples, 10 seeds each.
     let f = earth().norm();
     let expected = expected_matrix(&general_distortion());
+    let error = |(b, a): (Vector3<f64>, Matrix3<f64>)| {
+        (a - expected).abs().max().max((b - bias()).abs().max() / f)
+    };
     for half_angle in [90.0, 75.0, 60.0, 50.0, 40.0, 30.0] {
         let mut rows = Vec::new();
         for seed in 0..10 {
             let samples = cap(f64::to_radians(half_angle), 1e-7, 500, 100 + seed);
             rows.push(
-                match fit_with_diagnostics(&samples, f, &FitOptions::default()) {
+                match fit_with_diagnostics(&samples, f, &FitOptions::default(), Method::Geometric) {
                     Ok((fit, d)) => {
-                        let error = (fit.matrix - expected)
-                            .abs()
-                            .max()
-                            .max((fit.bias - bias()).abs().max() / f);
+                        let refined = error((fit.bias, fit.matrix));
+                        let algebraic = error(d.algebraic);
                         format!(
-                            "cond {:.0e} std {:.1e} error {:.1e} ({:.1}x)",
+                            "cond {:.0e} std {:.1e} algebraic {:.1e} ({:.1}x) refined {:.1e} \
+                             ({:.1}x, {} it)",
                             fit.condition,
                             d.weakest_std,
-                            error,
-                            error / d.weakest_std
+                            algebraic,
+                            algebraic / d.weakest_std,
+                            refined,
+                            refined / d.weakest_std,
+                            d.iterations
                         )
                     }
                     Err(_) => "refused".to_string(),
                 },
             );
         }
-        println!("cap {half_angle} deg: {}", rows.join(" | "));
+        println!("cap {half_angle} deg:\n  {}", rows.join("\n  "));
     }
 }
 
@@ -511,7 +546,12 @@ fn the_file_round_trips_and_refuses_what_it_cannot_use() {
         "{text}"
     );
     let read = read_file(&path).unwrap();
-    assert_eq!(read, fits);
+    let written: Vec<StoredCalibration> = fits
+        .iter()
+        .map(|(id, fit)| StoredCalibration::of(id, fit))
+        .collect();
+    assert_eq!(read, written);
+    assert_eq!(read[0].correction(), (fits[0].1.bias, fits[0].1.matrix));
 
     let bad = |body: &str| {
         std::fs::write(&path, body).unwrap();
@@ -538,6 +578,87 @@ fn the_file_round_trips_and_refuses_what_it_cannot_use() {
     assert!(missing.contains("missing field"), "{missing}");
     assert!(bad("sensors = []\n").contains("no sensor"));
     assert!(read_file(&folder.0.join("absent.toml")).is_err());
+}
+
+#[test]
+fn a_file_with_only_id_bias_and_matrix_is_a_correction() {
+    // As a vendor tool (or MATLAB's magcal, matrix = A^T) gives it: no diagnostics.
+    let folder = Folder::new("vendor");
+    let path = folder.0.join("vendor.toml");
+    std::fs::write(
+        &path,
+        "[[sensors]]\nid = \"a\"\nbias = [1.2e-5, -8e-6, 2e-5]\n\
+         matrix = [[0.93, -0.02, 0.01], [-0.02, 1.07, 0.03], [0.01, 0.03, 0.98]]\n\n\
+         [[sensors]]\nid = \"b\"\nbias = [0, 0, 0]\nmatrix = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n\
+         expected_magnitude = 5.5e-5\n",
+    )
+    .unwrap();
+    let read = read_file(&path).unwrap();
+    assert_eq!(read.len(), 2);
+    assert_eq!(read[0].id, "a");
+    assert_eq!(read[0].expected_magnitude, None);
+    assert_eq!(read[0].samples, None);
+    assert_eq!(read[1].expected_magnitude, Some(5.5e-5));
+    let (b, a) = read[0].correction();
+    assert_eq!(b, Vector3::new(1.2e-5, -8e-6, 2e-5));
+    assert_eq!(a[(1, 2)], 0.03);
+
+    // The stage applies it.
+    let mut stage = Ellipsoid::new("vendor.toml");
+    stage
+        .prepare(&["a".to_string(), "b".to_string()], &folder.0)
+        .unwrap();
+    let raw = Vector3::new(3e-5, -2e-5, 4e-5);
+    let mut field = raw;
+    stage.correct(0, &mut field);
+    assert_eq!(field, a * (raw - b));
+    // Written again by this crate (a fit has every diagnostic), the optional keys come back.
+    let refit = &two_fits()[0].1;
+    write_file(&path, &[("a".to_string(), refit.clone())]).unwrap();
+    assert_eq!(read_file(&path).unwrap()[0].samples, Some(refit.samples));
+}
+
+#[test]
+fn a_malformed_file_names_the_file_key_and_value() {
+    let folder = Folder::new("malformed");
+    let path = folder.0.join("bad-cal.toml");
+    let bad = |body: &str| {
+        std::fs::write(&path, body).unwrap();
+        let error = read_file(&path).unwrap_err().to_string();
+        println!("{error}");
+        assert!(error.contains("bad-cal.toml"), "{error}");
+        error
+    };
+    let good =
+        "[[sensors]]\nid = \"a\"\nbias = [0, 0, 0]\nmatrix = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n\n";
+    let text = bad(&format!(
+        "{good}[[sensors]]\nid = \"b\"\nbias = [0, \"x\", 0]\nmatrix = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n"
+    ));
+    assert!(
+        text.contains("sensors[1].bias") && text.contains("\"x\"") && text.contains("line 8"),
+        "{text}"
+    );
+    let short = bad(&format!(
+        "{good}[[sensors]]\nid = \"b\"\nbias = [0, 0, 0]\nmatrix = [[1, 0, 0], [0, 1]]\n"
+    ));
+    assert!(
+        short.contains("sensors[1].matrix") && short.contains("length 2"),
+        "{short}"
+    );
+    let nan = bad(
+        "[[sensors]]\nid = \"a\"\nbias = [0, nan, 0]\nmatrix = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n",
+    );
+    assert!(
+        nan.contains("sensors[0].bias[1]") && nan.contains("NaN"),
+        "{nan}"
+    );
+    let negative = bad(&format!("{good}[[sensors]]\nid = \"b\"\nbias = [0, 0, 0]\nmatrix = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\nexpected_magnitude = -5.5e-5\n"));
+    assert!(
+        negative.contains("sensors[1].expected_magnitude") && negative.contains("-0.000055"),
+        "{negative}"
+    );
+    let missing = bad("[[sensors]]\nid = \"a\"\nbias = [0, 0, 0]\n");
+    assert!(missing.contains("missing field `matrix`"), "{missing}");
 }
 
 #[test]
@@ -600,4 +721,169 @@ fn the_calibrator_loads_a_file_and_corrects_readings() {
         .unwrap();
     assert_eq!(info.keys.len(), 1);
     assert_eq!(info.keys[0].name, "file");
+}
+
+#[test]
+fn the_k4_fit_turns_with_the_sensor_frame() {
+    // Li & Griffiths' constraint 4J - I^2 is built from invariants of M (its trace and the sum of
+    // its principal minors), so the algebraic fit of readings in a turned sensor frame, R raw, is
+    // the fit turned: R b and R A R^T. Where the constraint matters (noisy readings covering only
+    // a cap, soft iron with off-diagonal terms), a constraint that is not invariant, such as one
+    // weighting the cross terms f, g, h of the 2yz, 2xz, 2xy columns by -1 instead of -4, breaks
+    // this by far more than rounding.
+    let f = earth().norm();
+    let turn = Rotation3::from_euler_angles(0.7, -1.1, 2.3).into_inner();
+    for (half_angle, noise, n, seed) in [(60.0, 1e-7, 500, 20), (40.0, 2e-8, 1000, 21)] {
+        let samples = cap(f64::to_radians(half_angle), noise, n, seed);
+        let turned: Vec<Vector3<f64>> = samples.iter().map(|s| turn * s).collect();
+        let options = FitOptions::default();
+        let fit = fit_ellipsoid_algebraic(&samples, f, &options).unwrap();
+        let fit_turned = fit_ellipsoid_algebraic(&turned, f, &options).unwrap();
+        for fit in [&fit, &fit_turned] {
+            assert!(
+                !fit.warnings.iter().any(|w| w.contains("unconstrained")),
+                "{:?}",
+                fit.warnings
+            );
+        }
+        let matrix_error =
+            (fit_turned.matrix - turn * fit.matrix * turn.transpose()).norm() / fit.matrix.norm();
+        let bias_error = (fit_turned.bias - turn * fit.bias).norm() / f;
+        println!(
+            "cap {half_angle} deg, noise {noise:e}, {n} samples: turned fit against fit turned: \
+             matrix {matrix_error:.1e}, bias {bias_error:.1e} F (fit error {:.1e})",
+            (fit.matrix - expected_matrix(&general_distortion()))
+                .abs()
+                .max()
+        );
+        // Rounding, amplified by the cap's conditioning: 1e-14 measured.
+        assert!(matrix_error < 1e-11 && bias_error < 1e-11);
+    }
+}
+
+#[test]
+fn refinement_jacobian_matches_finite_differences() {
+    // At random calibrations and readings off the ellipsoid (so that the residual, and with it
+    // the derivative of the weight, is not zero): central differences, step 1e-6, agree to their
+    // truncation and rounding error (~1e-11).
+    let mut rng = ChaCha8Rng::seed_from_u64(30);
+    let mut unit = || rng.random::<f64>() * 2.0 - 1.0;
+    for _ in 0..20 {
+        let bias = Vector3::new(unit(), unit(), unit()) * 0.3;
+        let m = Matrix3::new(
+            unit(),
+            unit(),
+            unit(),
+            unit(),
+            unit(),
+            unit(),
+            unit(),
+            unit(),
+            unit(),
+        );
+        let matrix = Matrix3::identity() + (m + m.transpose()) * 0.1;
+        let p = pack(&bias, &matrix, 1.0);
+        let direction = Vector3::new(unit(), unit(), unit()).normalize();
+        let x = matrix.try_inverse().unwrap() * direction * (1.0 + 0.05 * unit()) + bias;
+        let (_, gradient) = residual(&p, &x);
+        for k in 0..9 {
+            let h = 1e-6;
+            let mut up = p;
+            up[k] += h;
+            let mut down = p;
+            down[k] -= h;
+            let difference = (residual(&up, &x).0 - residual(&down, &x).0) / (2.0 * h);
+            assert!(
+                (gradient[k] - difference).abs() < 1e-8,
+                "parameter {k}: analytic {} against difference {difference}",
+                gradient[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn refinement_beats_the_algebraic_fit_on_a_cap() {
+    // Readings within 60 degrees of one direction, 1 mG noise, 5000 samples, 10 seeds. The
+    // algebraic fit's error there is mostly bias (the k = 4 fit leans towards a sphere): over 20
+    // other seeds its RMS error is 1.47e-2 with 500 samples and 1.43e-2 with 5000. The refined
+    // (maximum-likelihood) fit's error is statistical, about the linearised standard error: 3.9e-3
+    // against 3.1e-3 over those 20 seeds, better than the algebraic fit in 20 of 20; here
+    // 3.06e-3 against 3.12e-3 and 1.15e-2 algebraic, 10 of 10. An RMS over 10 seeds scatters by
+    // ~25 %: the limits leave room for that, and no more than a factor 2 for the refined error
+    // against its standard error.
+    let f = earth().norm();
+    let expected = expected_matrix(&general_distortion());
+    let error = |(b, a): (Vector3<f64>, Matrix3<f64>)| {
+        ((a - expected).norm_squared() + ((b - bias()) / f).norm_squared()).sqrt()
+    };
+    let (mut algebraic, mut refined, mut std, mut better) = (0.0, 0.0, 0.0, 0);
+    let seeds = 10;
+    for seed in 0..seeds {
+        let samples = cap(60f64.to_radians(), 1e-7, 5000, 200 + seed);
+        let (fit, d) =
+            fit_with_diagnostics(&samples, f, &FitOptions::default(), Method::Geometric).unwrap();
+        let (e_algebraic, e_refined) = (error(d.algebraic), error((fit.bias, fit.matrix)));
+        println!(
+            "seed {seed}: error algebraic {e_algebraic:.2e}, refined {e_refined:.2e} ({} \
+             iterations), linearised std {:.2e}",
+            d.iterations, d.weakest_std
+        );
+        algebraic += e_algebraic.powi(2);
+        refined += e_refined.powi(2);
+        std += d.weakest_std.powi(2);
+        better += usize::from(e_refined < e_algebraic);
+    }
+    let rms = |sum: f64| (sum / seeds as f64).sqrt();
+    let (algebraic, refined, std) = (rms(algebraic), rms(refined), rms(std));
+    println!(
+        "cap 60 deg, 1 mG, 5000 samples: RMS error algebraic {algebraic:.2e}, refined \
+         {refined:.2e}, linearised std {std:.2e}; refined better in {better} of {seeds}"
+    );
+    assert!(
+        refined < 0.5 * algebraic,
+        "{refined:e} against {algebraic:e}"
+    );
+    assert!(refined < 2.0 * std, "{refined:e} against std {std:e}");
+    assert!(better >= 8, "{better}");
+}
+
+#[test]
+#[ignore = "Monte Carlo: cargo test --release -p magtrack-ellipsoid monte_carlo -- --ignored --nocapture"]
+fn monte_carlo_of_the_noisy_recovery() {
+    // The spread of the errors the noisy-recovery test measures, over 400 seeds, against the
+    // Fisher-information prediction in that test's comment.
+    let f = earth().norm();
+    for (name, t) in [
+        ("symmetric", symmetric_distortion()),
+        ("general", general_distortion()),
+    ] {
+        let expected = expected_matrix(&t);
+        let seeds = 400;
+        let (mut gain, mut cross, mut offset, mut residual, mut worst) =
+            (0.0, 0.0, 0.0, 0.0, 0.0f64);
+        let predicted =
+            1e-7 * ((t.try_inverse().unwrap().norm_squared() / 3.0) * (491.0 / 500.0)).sqrt();
+        for seed in 0..seeds {
+            let samples = readings(&t, &bias(), 1e-7, 500, 1000 + seed);
+            let fit = fit_ellipsoid(&samples, f).unwrap();
+            let e = fit.matrix - expected;
+            gain += (0..3).map(|k| e[(k, k)].powi(2)).sum::<f64>() / 3.0;
+            cross += (e[(1, 2)].powi(2) + e[(0, 2)].powi(2) + e[(0, 1)].powi(2)) / 3.0;
+            offset += ((fit.bias - bias()) / f).norm_squared() / 3.0;
+            residual += (fit.residual_after / predicted - 1.0).powi(2);
+            worst = worst
+                .max(e.abs().max() / 2e-4)
+                .max((fit.bias - bias()).abs().max() / f / 1.4e-4);
+        }
+        let rms = |sum: f64| (sum / seeds as f64).sqrt();
+        println!(
+            "{name}: std of A_kk {:.2e}, A_kl {:.2e}, b_k / F {:.2e}; relative std of the \
+             residual against its prediction {:.2e}; worst error over seeds {worst:.1} sigma",
+            rms(gain),
+            rms(cross),
+            rms(offset),
+            rms(residual)
+        );
+    }
 }

@@ -85,28 +85,34 @@ mod tests {
 
     #[test]
     fn matches_the_published_wmm2025_test_values() {
+        let mut worst: f64 = 0.0;
         for (year, height_km, lat, lon, f_nt, rate) in NCEI {
             // 2025.0 is 1 January; 2027.5 falls between 2 and 3 July (day 183.5 of 365): take
-            // 3 July, 0.5 day late, and allow for the field's drift over that half day.
+            // 3 July, which the model places at 2027 + 183/365, half a day late, and move the
+            // published value along the model's (linear) secular variation by that half day
+            // (0.04 and 0.11 nT here; the rate's rounding adds 1e-4 nT).
             let (date, late_years) = if year == 2025.0 {
                 ((2025, 1, 1), 0.0)
             } else {
                 ((2027, 7, 3), 0.5 / 365.0)
             };
+            let published = f_nt + rate * late_years;
             let f = wmm_magnitude(lat, lon, height_km * 1000.0, date).unwrap() * 1e9;
-            // Half the printed digit, plus the crate's f32 arithmetic (its own tests allow 0.2 nT),
-            // plus the date offset.
-            let tolerance = 0.05 + 0.2 + rate.abs() * late_years;
+            // Half the printed digit, plus the crate's f32 arithmetic: one unit in the last place
+            // of 55000 nT is 0.004 nT, 0.02 nT allows five.
+            let tolerance = 0.05 + 0.02;
             println!(
-                "WMM2025 {year} {height_km} km {lat} {lon}: F {f:.2} nT, published {f_nt} nT, \
-                 difference {:.3} nT (tolerance {tolerance:.3})",
-                f - f_nt
+                "WMM2025 {year} {height_km} km {lat} {lon}: F {f:.3} nT, published {f_nt} nT \
+                 ({published:.3} nT on the day taken), difference {:.3} nT",
+                f - published
             );
             assert!(
-                (f - f_nt).abs() <= tolerance,
-                "{year} {lat} {lon}: {f} nT against {f_nt} nT"
+                (f - published).abs() <= tolerance,
+                "{year} {lat} {lon}: {f} nT against {published} nT"
             );
+            worst = worst.max((f - published).abs());
         }
+        println!("largest difference {worst:.3} nT (tolerance 0.07 nT)");
     }
 
     #[test]
