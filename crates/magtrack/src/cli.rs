@@ -154,10 +154,15 @@ pub enum CalibrateCommand {
         /// (T, sensor frame), averaged per position and background-subtracted.
         #[arg(long)]
         measurements: PathBuf,
-        /// Samples averaged into each row (the seed study: 4 s at 125 Hz = 500); the readings'
-        /// sigma is the sensor's noise sigma over its square root.
+        /// Samples averaged into each row (the seed study: 4 s at 125 Hz = 500).
         #[arg(long, default_value_t = 500)]
         averaged: usize,
+        /// Samples averaged into the background subtracted from every row of a sensor (default:
+        /// 2.5 times --averaged, the seed study's 10 s of background for 4 s per position). With
+        /// the sensor's noise and resolution, both set the rows' sigma: the position's mean, and
+        /// the background's error common to all rows of the sensor.
+        #[arg(long)]
+        background_averaged: Option<usize>,
         /// Calibration file to write; the Figure-3 plot goes beside it (same name, .svg).
         #[arg(long)]
         out: PathBuf,

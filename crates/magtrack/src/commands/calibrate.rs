@@ -36,8 +36,15 @@ pub fn run(what: CalibrateCommand) -> Result<()> {
             config,
             measurements,
             averaged,
+            background_averaged,
             out,
-        } => rig(config.as_deref(), &measurements, averaged, &out),
+        } => rig(
+            config.as_deref(),
+            &measurements,
+            averaged,
+            background_averaged.unwrap_or(averaged * 5 / 2),
+            &out,
+        ),
         CalibrateCommand::Background {
             config,
             samples,
@@ -221,14 +228,25 @@ fn read_pegboard(rig: &Rig, path: &Path) -> Result<Vec<PegMeasurement>> {
     Ok(pegs)
 }
 
-fn rig(config: Option<&Path>, measurements: &Path, averaged: usize, out: &Path) -> Result<()> {
+fn rig(
+    config: Option<&Path>,
+    measurements: &Path,
+    averaged: usize,
+    background_averaged: usize,
+    out: &Path,
+) -> Result<()> {
     let rig = crate::load_rig(config)?;
-    if averaged == 0 {
-        return Err(InputError::Value {
-            file: "--averaged".into(),
-            invalid: Invalid::new("averaged", 0, "must be at least 1"),
+    for (flag, count) in [
+        ("averaged", averaged),
+        ("background-averaged", background_averaged),
+    ] {
+        if count == 0 {
+            return Err(InputError::Value {
+                file: format!("--{flag}").into(),
+                invalid: Invalid::new(flag, 0, "must be at least 1"),
+            }
+            .into());
         }
-        .into());
     }
     if let Some(i) = rig
         .calibration
@@ -263,14 +281,14 @@ fn rig(config: Option<&Path>, measurements: &Path, averaged: usize, out: &Path) 
         }
     }
     let ids: Vec<String> = rig.sensors.iter().map(|s| s.id.clone()).collect();
-    // Each row: the mean of `averaged` samples minus a background mean taken as in the seed
-    // procedure (10 s of background for 4 s per position: 2.5 times as many samples); the
-    // background's error is common to all rows of a sensor.
+    // Each row: the mean of `averaged` samples minus a background mean of `background_averaged`
+    // (the seed procedure: 10 s of background for 4 s per position); the background's error is
+    // common to all rows of a sensor.
     let noise: Vec<ReadingNoise> = rig
         .sensors
         .iter()
         .map(|s| {
-            let mut noise = ReadingNoise::averaged(&s.noise, averaged, averaged * 5 / 2);
+            let mut noise = ReadingNoise::averaged(&s.noise, averaged, background_averaged);
             noise.position = noise.position.max(magtrack_tracker::problem::SIGMA_FLOOR);
             noise
         })
