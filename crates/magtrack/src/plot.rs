@@ -1,27 +1,82 @@
-//! Plots (SVG): error against distance, and the sweep's RMS error per case.
+//! Plots: error against distance, the sweep's RMS error per case, and measured against modelled
+//! field. Each is drawn once as SVG and written with a PNG beside it (same stem, `.png`) that is
+//! that SVG rendered with the font this crate carries, so the PNG looks the same on every machine,
+//! fonts installed or not.
 
 use crate::error::{CliError, Result};
 use magtrack_sim::{PointResult, Report};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use resvg::tiny_skia;
+use resvg::usvg::{self, fontdb};
 use std::path::Path;
+use std::sync::{Arc, OnceLock};
 
 type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
 
-/// An SVG of `size` at `path`: a white page handed to `draw`, then written; a failure names the file.
+/// Liberation Sans 2.1.5 Regular (SIL OFL 1.1; see `assets/`), the only face PNGs are set in.
+const FONT: &[u8] = include_bytes!("../assets/LiberationSans-Regular.ttf");
+
+/// The family name inside [`FONT`].
+pub const FONT_FAMILY: &str = "Liberation Sans";
+
+/// The font database PNGs are rendered with: the embedded face alone, set as every generic family.
+/// Plots ask for `sans-serif`; a name the database lacks falls back to `serif` in usvg, which is
+/// this face too. No system font is looked up.
+pub fn fonts() -> Arc<fontdb::Database> {
+    static FONTS: OnceLock<Arc<fontdb::Database>> = OnceLock::new();
+    FONTS
+        .get_or_init(|| {
+            let mut db = fontdb::Database::new();
+            db.load_font_source(fontdb::Source::Binary(Arc::new(FONT)));
+            db.set_sans_serif_family(FONT_FAMILY);
+            db.set_serif_family(FONT_FAMILY);
+            db.set_monospace_family(FONT_FAMILY);
+            db.set_cursive_family(FONT_FAMILY);
+            db.set_fantasy_family(FONT_FAMILY);
+            Arc::new(db)
+        })
+        .clone()
+}
+
+/// `svg` rendered to PNG bytes at its own size (one pixel per SVG unit), text set from `fonts`.
+pub fn rasterise(svg: &str, fonts: Arc<fontdb::Database>) -> std::result::Result<Vec<u8>, String> {
+    let options = usvg::Options {
+        font_family: FONT_FAMILY.to_string(),
+        fontdb: fonts,
+        ..usvg::Options::default()
+    };
+    let tree = usvg::Tree::from_str(svg, &options).map_err(|e| e.to_string())?;
+    let size = tree.size().to_int_size();
+    let mut pixmap = tiny_skia::Pixmap::new(size.width(), size.height())
+        .ok_or_else(|| format!("cannot hold a {}x{} page", size.width(), size.height()))?;
+    resvg::render(&tree, tiny_skia::Transform::default(), &mut pixmap.as_mut());
+    pixmap.encode_png().map_err(|e| e.to_string())
+}
+
+/// A plot of `size` drawn by `draw` on a white page, written to `path` (SVG) and beside it as PNG
+/// (same stem); a failure names the file.
 fn render(
     path: &Path,
     size: (u32, u32),
     draw: impl FnOnce(&DrawingArea<SVGBackend, Shift>) -> DrawResult,
 ) -> Result<()> {
-    let result = (|| -> DrawResult {
-        let root = SVGBackend::new(path, size).into_drawing_area();
+    let fail = |file: &Path, what: &str, e: &dyn std::fmt::Display| {
+        CliError::runtime(format!("{}: cannot {what} the plot: {e}", file.display()))
+    };
+    let mut svg = String::new();
+    (|| -> DrawResult {
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
         root.fill(&WHITE)?;
         draw(&root)?;
         root.present()?;
         Ok(())
-    })();
-    result.map_err(|e| CliError::runtime(format!("{}: cannot draw the plot: {e}", path.display())))
+    })()
+    .map_err(|e| fail(path, "draw", &e))?;
+    std::fs::write(path, &svg).map_err(|e| fail(path, "write", &e))?;
+    let png_path = path.with_extension("png");
+    let png = rasterise(&svg, fonts()).map_err(|e| fail(&png_path, "render", &e))?;
+    std::fs::write(&png_path, png).map_err(|e| fail(&png_path, "write", &e))
 }
 
 /// Most points drawn in a scatter; beyond that every k-th is drawn (the file stays small).
@@ -62,7 +117,7 @@ pub fn error_vs_distance(
                 .map(|p| p.error * 1e3)
                 .chain(report.bins.iter().map(|b| b.crlb * 1e3)),
         );
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(
                 format!("{title}: position error vs distance"),
                 ("sans-serif", 22),
@@ -139,7 +194,7 @@ pub fn sweep(path: &Path, title: &str, cases: &[(String, Report)]) -> Result<()>
                 .iter()
                 .flat_map(|(_, r)| r.bins.iter().map(|b| b.rms_error * 1e3)),
         );
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(
                 format!("{title}: one error source at a time"),
                 ("sans-serif", 22),
@@ -244,4 +299,34 @@ pub fn measured_vs_modelled(
         }
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_embedded_face_is_every_generic_family() {
+        let db = fonts();
+        let faces: Vec<_> = db.faces().collect();
+        assert_eq!(faces.len(), 1, "one embedded face, no system fonts");
+        assert!(faces[0]
+            .families
+            .iter()
+            .any(|(name, _)| name == FONT_FAMILY));
+        for family in [
+            fontdb::Family::SansSerif,
+            fontdb::Family::Serif,
+            fontdb::Family::Monospace,
+            fontdb::Family::Cursive,
+            fontdb::Family::Fantasy,
+            fontdb::Family::Name(FONT_FAMILY),
+        ] {
+            let query = fontdb::Query {
+                families: &[family],
+                ..fontdb::Query::default()
+            };
+            assert_eq!(db.query(&query), Some(faces[0].id), "{family:?}");
+        }
+    }
 }

@@ -386,6 +386,9 @@ fn simulate_writes_its_outputs_and_is_reproducible() {
         assert!(d.join(out).join("points.csv").exists());
         let svg = std::fs::read_to_string(d.join(out).join("error_vs_distance.svg")).unwrap();
         assert!(svg.starts_with("<svg") && svg.contains("Cramér-Rao bound"));
+        let png = std::fs::read(d.join(out).join("error_vs_distance.png")).unwrap();
+        assert!(png.starts_with(b"\x89PNG"), "a PNG beside the SVG");
+        assert_eq!(summary["files"]["plot_png"], "error_vs_distance.png");
         summary["bins"].clone()
     };
     let first = run("a");
@@ -421,7 +424,9 @@ fn simulate_writes_its_outputs_and_is_reproducible() {
     ] {
         assert!(table.contains(case), "{case} missing from sweep.csv");
     }
-    assert!(d.join("sweep/sweep.svg").exists() && d.join("sweep/sweep.json").exists());
+    for file in ["sweep.svg", "sweep.png", "sweep.json"] {
+        assert!(d.join("sweep").join(file).exists(), "{file} missing");
+    }
 }
 
 #[test]
@@ -608,7 +613,7 @@ fn calibration_flow_recovers_the_injected_errors() {
         "{table}"
     );
     assert!(
-        d.join("rig.svg").exists(),
+        d.join("rig.svg").exists() && d.join("rig.png").exists(),
         "the Figure-3 plot is written beside the calibration"
     );
     let calibration: toml::Value =

@@ -341,9 +341,10 @@ fn rig(
     let plot = out.with_extension("svg");
     crate::plot::measured_vs_modelled(&plot, &rig.name, &before, &after)?;
     println!(
-        "wrote {} and {}; use it with [[calibration]] type = \"rig\", file = \"{}\"",
+        "wrote {}, {} and {}; use it with [[calibration]] type = \"rig\", file = \"{}\"",
         out.display(),
         plot.display(),
+        plot.with_extension("png").display(),
         out.display()
     );
     Ok(())

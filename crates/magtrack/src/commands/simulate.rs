@@ -100,11 +100,15 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
         "bound": report.bound,
         "bins": report.bins,
         "total": report.total,
-        "files": { "points": "points.csv", "plot": "error_vs_distance.svg" },
+        "files": {
+            "points": "points.csv",
+            "plot": "error_vs_distance.svg",
+            "plot_png": "error_vs_distance.png",
+        },
     });
     write_json(&dir.join("summary.json"), &summary)?;
     println!(
-        "{} poses in {seconds:.2} s; wrote {}/summary.json, points.csv, error_vs_distance.svg",
+        "{} poses in {seconds:.2} s; wrote {}/summary.json, points.csv, error_vs_distance.svg, error_vs_distance.png",
         points.len(),
         dir.display()
     );
@@ -169,7 +173,7 @@ fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
     });
     write_json(&dir.join("sweep.json"), &summary)?;
     println!(
-        "\n{} cases in {seconds:.2} s; wrote {}/sweep.csv, sweep.json, sweep.svg",
+        "\n{} cases in {seconds:.2} s; wrote {}/sweep.csv, sweep.json, sweep.svg, sweep.png",
         results.len(),
         dir.display()
     );
