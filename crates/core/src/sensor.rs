@@ -17,6 +17,9 @@ pub struct SensorErrors {
     pub position_offset: Vector3<f64>,
     /// True sensor-to-rig rotation = nominal rotation * this (R_sensor error).
     pub rotation_offset: Matrix3<f64>,
+    /// Full scale, T: a component beyond it reads as the limit (saturation), as real parts do.
+    /// The rig's `range` of the sensor.
+    pub full_scale: Option<f64>,
 }
 
 impl Default for SensorErrors {
@@ -27,6 +30,7 @@ impl Default for SensorErrors {
             bias: Vector3::zeros(),
             position_offset: Vector3::zeros(),
             rotation_offset: Matrix3::identity(),
+            full_scale: None,
         }
     }
 }

@@ -152,3 +152,33 @@ fn readings_beyond_a_sensors_range_are_dropped_and_counted() {
         assert!(stderr.contains(needle), "{needle:?} not in {stderr}");
     }
 }
+
+/// The simulator saturates a sensor at its range, as the part does. The seed path keeps the
+/// magnet beyond the PhidgetSpatial's 5.5 G (about 7 cm on the axis), so take a 2 G part (about
+/// 10 cm on the axis): the nearest bin's saturated frames are dropped and reported failed
+/// (`no_readings`), and the far ones are tracked exactly as without a range.
+#[test]
+fn the_simulator_saturates_at_the_range_and_the_tracker_drops_those_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let one = std::fs::read_to_string(configs().join("seed-one-sensor.toml")).unwrap();
+    let ranged = one.replacen("\n[sensors.noise]", "range = \"2 G\"\n\n[sensors.noise]", 1);
+    assert!(ranged.contains("range ="), "the seed config changed shape");
+    std::fs::write(d.join("ranged.toml"), ranged).unwrap();
+    std::fs::write(d.join("plain.toml"), one).unwrap();
+    let bins = |config: &str, out: &str| -> Vec<serde_json::Value> {
+        let run = magtrack(&["simulate", "--config", config, "--out", out], d);
+        assert!(run.status.success(), "{}", text(&run.stderr));
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join(out).join("summary.json")).unwrap()).unwrap();
+        summary["bins"].as_array().unwrap().clone()
+    };
+    let (plain, ranged) = (bins("plain.toml", "plain"), bins("ranged.toml", "ranged"));
+    let failed = |b: &serde_json::Value| b["failed"].as_u64().unwrap();
+    assert_eq!(failed(&plain[0]), 0);
+    assert!(failed(&ranged[0]) > 0, "5-10 cm: {}", ranged[0]);
+    for (p, r) in plain.iter().zip(&ranged).skip(2) {
+        assert_eq!(failed(r), 0, "{r}");
+        assert_eq!(p["rms_error"], r["rms_error"], "far from the sensor nothing saturates");
+    }
+}

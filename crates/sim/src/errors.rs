@@ -29,7 +29,10 @@ impl ErrorModel {
             sensors: rig
                 .sensors
                 .iter()
-                .map(|s| s.driver.simulated_errors().unwrap_or_default())
+                .map(|s| SensorErrors {
+                    full_scale: s.range,
+                    ..s.driver.simulated_errors().unwrap_or_default()
+                })
                 .collect(),
             magnet_position: vector3(&rig.simulation.magnet_position_error),
             magnet_rotation: Rotation3::from_euler_angles(roll, pitch, yaw).into_inner(),

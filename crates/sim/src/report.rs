@@ -162,13 +162,19 @@ fn summarise<'a>(
 ) -> BinSummary {
     let (mut n, mut se, mut bound_squared, mut under, mut failed) =
         (0usize, 0.0, 0.0, 0usize, 0usize);
+    // A frame with no reading left (all saturated) has no position: it counts as failed and
+    // not under the goal, and stays out of the RMS rather than making it NaN.
+    let mut located = 0usize;
     let mut uncalibrated: Option<f64> = None;
     for p in points {
         n += 1;
         if let Some(e) = p.uncalibrated_error {
             *uncalibrated.get_or_insert(0.0) += e * e;
         }
-        se += p.error * p.error;
+        if p.error.is_finite() {
+            se += p.error * p.error;
+            located += 1;
+        }
         bound_squared += p.crlb * p.crlb;
         under += (p.error < GOAL) as usize;
         failed += (!p.status.is_success()) as usize;
@@ -179,7 +185,11 @@ fn summarise<'a>(
         lower,
         upper,
         poses: n,
-        rms_error: mean(se).sqrt(),
+        rms_error: if located > 0 {
+            (se / located as f64).sqrt()
+        } else {
+            f64::NAN
+        },
         crlb: mean(bound_squared).sqrt(),
         bound,
         under_goal: mean(under as f64),

@@ -186,6 +186,10 @@ pub fn measure(
     Vector3::from_fn(|i, _| {
         let e: f64 = StandardNormal.sample(rng);
         let value = field_sensor[i] + errors.bias[i] + noise.white * e;
+        let value = match errors.full_scale {
+            Some(limit) => value.clamp(-limit, limit),
+            None => value,
+        };
         if noise.resolution > 0.0 {
             (value / noise.resolution).round() * noise.resolution
         } else {

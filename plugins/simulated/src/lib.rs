@@ -73,6 +73,8 @@ impl Sensor for Simulated {
             bias: vector3(&self.bias),
             position_offset: vector3(&self.position_error),
             rotation_offset: Rotation3::from_euler_angles(roll, pitch, yaw).into_inner(),
+            // The rig's `range`, which the simulator's error model adds.
+            full_scale: None,
         })
     }
 
