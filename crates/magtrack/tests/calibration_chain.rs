@@ -230,6 +230,15 @@ fn a_stored_background_is_learned_and_used_after_the_same_stages() {
     // The same stages before it: accepted.
     std::fs::write(d.join("right.toml"), format!("{base}{ellipsoid}{stored}")).unwrap();
     ok(&["rig", "--config", "right.toml"], d);
+    // The ellipsoid, fitted to raw readings, comes first or not at all.
+    std::fs::write(d.join("late.toml"), format!("{base}\n[[calibration]]\ntype = \"background\"\nwindow = \"1 s\"\n{ellipsoid}")).unwrap();
+    let out = magtrack(&["rig", "--config", "late.toml"], d);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("calibration[1]") && stderr.contains("learned after the stages [] but here follows [background]"),
+        "{stderr}"
+    );
     // Before the ellipsoid, or without it: refused, naming the stage and both orders.
     for (name, stages) in [
         ("before.toml", format!("{stored}{ellipsoid}")),

@@ -138,6 +138,12 @@ impl Calibrator for Ellipsoid {
         }
     }
 
+    /// A hard- and soft-iron correction, ours or a vendor's, is fitted to raw readings: it
+    /// applies first, before any other stage.
+    fn learned_after(&self) -> Option<&[String]> {
+        Some(&[])
+    }
+
     fn describe(&self) -> String {
         if !self.prepared {
             return format!(
