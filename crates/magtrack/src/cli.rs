@@ -163,7 +163,7 @@ pub enum CalibrateCommand {
         /// the background's error common to all rows of the sensor.
         #[arg(long)]
         background_averaged: Option<usize>,
-        /// Calibration file to write; the Figure-3 plot goes beside it (same name, .svg).
+        /// Calibration file to write; the Figure-3 plot goes beside it (same name, .svg and .png).
         #[arg(long)]
         out: PathBuf,
     },

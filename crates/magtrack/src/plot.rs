@@ -98,7 +98,8 @@ fn y_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     ((lo / 2.0).max(1e-6), (hi * 2.0).max(10.0))
 }
 
-/// Scatter of position error (mm, log) against distance (cm), with RMS error, CRLB and the 5 mm goal.
+/// Scatter of position error (mm, log) against distance (cm), with RMS error, the bound (named by
+/// its kind: a CRLB only with random noise) and the 5 mm goal.
 pub fn error_vs_distance(
     path: &Path,
     title: &str,
@@ -167,7 +168,7 @@ pub fn error_vs_distance(
             .collect();
         chart
             .draw_series(LineSeries::new(bound, BLACK.stroke_width(2)))?
-            .label("Cramér-Rao bound")
+            .label(report.bound.legend())
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
         chart
             .draw_series(LineSeries::new(

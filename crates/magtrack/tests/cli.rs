@@ -385,7 +385,9 @@ fn simulate_writes_its_outputs_and_is_reproducible() {
         .unwrap();
         assert!(d.join(out).join("points.csv").exists());
         let svg = std::fs::read_to_string(d.join(out).join("error_vs_distance.svg")).unwrap();
-        assert!(svg.starts_with("<svg") && svg.contains("Cramér-Rao bound"));
+        // Resolution only: the legend names the bound for what it is, not a Cramér-Rao bound.
+        assert!(svg.starts_with("<svg") && svg.contains("resolution as noise"));
+        assert!(!svg.contains("Cramér-Rao"));
         let png = std::fs::read(d.join(out).join("error_vs_distance.png")).unwrap();
         assert!(png.starts_with(b"\x89PNG"), "a PNG beside the SVG");
         assert_eq!(summary["files"]["plot_png"], "error_vs_distance.png");
