@@ -563,8 +563,7 @@ fn calibration_flow_recovers_the_injected_errors() {
             "driver = { type = \"simulated\" }",
             "driver = { type = \"simulated\", scale = [1.01, 0.99, 1.02], non_orthogonality = [0.01, -0.005, 0.008], bias = [\"20 mG\", \"-10 mG\", \"5 mG\"], position_error = [\"-0.47 mm\", \"-0.08 mm\", \"0.56 mm\"], rotation_error = [\"-0.08 deg\", \"0.33 deg\", \"-0.07 deg\"] }",
             1,
-        )
-        .replacen("trials = 10", "trials = 2", 1);
+        );
     std::fs::write(d.join("injected.toml"), &injected).unwrap();
     let ok = |args: &[&str]| {
         let out = magtrack(args, d);
@@ -600,7 +599,7 @@ fn calibration_flow_recovers_the_injected_errors() {
         format!("{injected}\n[[calibration]]\ntype = \"ellipsoid\"\nfile = \"sensor.toml\"\n"),
     )
     .unwrap();
-    let table = ok(&[
+    let table_text = ok(&[
         "calibrate",
         "rig",
         "--config",
@@ -611,8 +610,8 @@ fn calibration_flow_recovers_the_injected_errors() {
         "rig.toml",
     ]);
     assert!(
-        table.contains("sensor left") && table.contains("magnet strength"),
-        "{table}"
+        table_text.contains("sensor left") && table_text.contains("magnet strength"),
+        "{table_text}"
     );
     assert!(
         d.join("rig.svg").exists() && d.join("rig.png").exists(),
@@ -636,7 +635,27 @@ fn calibration_flow_recovers_the_injected_errors() {
         format!("{injected}\n[[calibration]]\ntype = \"ellipsoid\"\nfile = \"sensor.toml\"\n\n[[calibration]]\ntype = \"rig\"\nfile = \"rig.toml\"\n"),
     )
     .unwrap();
-    ok(&["simulate", "--config", "calibrated.toml", "--out", "after"]);
+    let tracked = ok(&["simulate", "--config", "calibrated.toml", "--out", "after"]);
+    // The README quotes this run: its table, and each figure in the sentence before it
+    // (README wording, then what the commands print), to the digit printed.
+    let readme = std::fs::read_to_string(configs().join("../README.md")).unwrap();
+    let start = readme.find("the bound:\n\n```text\n").expect("the flow's table in the README") + 19;
+    let table = &readme[start..start + readme[start..].find("```").unwrap()];
+    assert!(tracked.contains(table), "README table:\n{table}\nsimulate printed:\n{tracked}");
+    for (quoted, printed) in [
+        ("bias as 19.94/-10.04/5.00 mG", "bias (19.94, -10.04, 5.00) mG"),
+        ("from 14.6 mG to 1.3 mG", "sphericity RMS 14.584 mG before, 1.331 mG after"),
+        ("offset as -0.472/-0.079/0.560 mm", "-0.472 ± 0.001, -0.079 ± 0.001, 0.560 ± 0.001"),
+        ("rotation as -0.083/0.343/-0.069 deg", "-0.083 ± 0.001, 0.343 ± 0.001, -0.069 ± 0.001"),
+        ("chi-square 1.63", "(reduced 1.630)"),
+    ] {
+        let readme_flat = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+        assert!(readme_flat.contains(quoted), "the README no longer says {quoted:?}");
+        assert!(
+            sensor.contains(printed) || table_text.contains(printed),
+            "{quoted:?}: {printed:?} not printed:\n{sensor}\n{table_text}"
+        );
+    }
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("after/summary.json")).unwrap())
             .unwrap();
