@@ -244,24 +244,37 @@ fn lm_converges_where_gauss_newton_diverges_from_a_poor_start() {
 }
 
 #[test]
-fn a_failed_solve_is_reported_and_the_tracker_restarts_from_the_initial_guess() {
-    // Gauss-Newton from the poor start above fails on finite, exact readings: a failed solve.
+fn a_failed_solve_is_acquired_afresh_and_what_no_pose_explains_is_refused() {
+    // Gauss-Newton from the poor start above fails on finite, exact readings; the tracker then
+    // searches the workspace and finds the pose.
     let mut rig = two_sensor_rig();
     rig.solver = Box::new(magtrack_gauss_newton::GaussNewton::default());
     let mut tracker = Tracker::new(&rig);
     tracker.set_guess(Vector3::new(0.12, 0.1, 0.02));
-    let pose = tracker.track(0.0, &exact_readings(&rig, Vector3::new(0.0, 0.0, 0.15)));
-    assert!(!pose.status.is_success(), "{:?}", pose.status);
-    assert_eq!(tracker.guess(), rig.initial_guess());
-    // The next good frame starts from the configured initial guess and converges.
-    let truth = Vector3::new(0.01, 0.0, 0.18);
-    let pose = tracker.track(1.0, &exact_readings(&rig, truth));
+    let truth = Vector3::new(0.0, 0.0, 0.15);
+    let pose = tracker.track(0.0, &exact_readings(&rig, truth));
     assert!(pose.status.is_success(), "{:?}", pose.status);
+    assert!(pose.acquired);
+    assert!((pose.position - truth).norm() < 1e-6, "{}", pose.position);
+    assert_eq!(tracker.acquisitions(), (1, 1));
+    // The next frame starts from there, and needs no search.
+    let truth = Vector3::new(0.01, 0.0, 0.16);
+    let pose = tracker.track(1.0, &exact_readings(&rig, truth));
+    assert!(pose.status.is_success() && !pose.acquired, "{pose:?}");
     assert!((pose.position - truth).norm() < 1e-6);
-    // Readings that no magnet explains (NaN) are not solved, and say so.
+    // 500 G on both sensors: only a magnet within about 2 cm of them, outside the workspace and
+    // its margin, could make that. Refused, never converged.
+    let strong = [
+        (0, Vector3::new(0.0, 0.0, 0.05)),
+        (1, Vector3::new(0.0, 0.0, 0.05)),
+    ];
+    let pose = tracker.track(2.0, &strong);
+    assert!(!pose.status.is_success(), "{pose:?}");
+    assert_eq!(tracker.acquisitions(), (2, 1));
+    // Readings that are not numbers are not solved, and say so.
     let bad = [
         (0, Vector3::repeat(f64::NAN)),
         (1, Vector3::repeat(f64::NAN)),
     ];
-    assert!(!tracker.track(2.0, &bad).status.is_success());
+    assert_eq!(tracker.track(3.0, &bad).status.as_str(), "no_readings");
 }

@@ -188,6 +188,55 @@ pub struct TrackingConfig {
     pub initial_guess: Option<[Length; 3]>,
     #[serde(default)]
     pub distance: DistanceMetric,
+    /// When a solved pose counts as supported by the data; otherwise the tracker re-acquires.
+    #[serde(default)]
+    pub gate: GateConfig,
+}
+
+/// The tests a converged pose must pass to be reported as converged.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GateConfig {
+    /// Chi-square test: a pose whose cost exceeds the (1 - p) quantile for its degrees of
+    /// freedom is rejected. The chance of rejecting a right pose is p.
+    #[serde(default = "default_gate_p")]
+    pub p: f64,
+    /// How far outside the workspace (`[simulation.workspace]`, the tracked volume) a pose may lie.
+    #[serde(default = "default_workspace_margin")]
+    pub workspace_margin: Length,
+    /// How close to a sensor a pose may come (the part itself, where no reading is valid).
+    #[serde(default = "default_keep_out")]
+    pub keep_out: Length,
+    /// Starts per axis of the workspace grid acquisition solves from (n^3 starts).
+    #[serde(default = "default_acquisition_grid")]
+    pub acquisition_grid: usize,
+}
+
+fn default_gate_p() -> f64 {
+    1e-6
+}
+
+fn default_workspace_margin() -> Length {
+    Length::new(0.02)
+}
+
+fn default_keep_out() -> Length {
+    Length::new(0.01)
+}
+
+fn default_acquisition_grid() -> usize {
+    3
+}
+
+impl Default for GateConfig {
+    fn default() -> Self {
+        GateConfig {
+            p: default_gate_p(),
+            workspace_margin: default_workspace_margin(),
+            keep_out: default_keep_out(),
+            acquisition_grid: default_acquisition_grid(),
+        }
+    }
 }
 
 fn position_only() -> Vec<EstimatedState> {
@@ -200,6 +249,7 @@ impl Default for TrackingConfig {
             estimate: position_only(),
             initial_guess: None,
             distance: DistanceMetric::Mean,
+            gate: GateConfig::default(),
         }
     }
 }
@@ -491,6 +541,7 @@ impl Rig {
         };
         solver.validate().map_err(|e| e.within("solver"))?;
         check_simulation(&config.simulation)?;
+        check_gate(&config.tracking.gate)?;
         let ids: Vec<String> = sensors.iter().map(|s| s.id.clone()).collect();
         let base_dir = source.parent().unwrap_or(Path::new("."));
         let mut calibration = config.calibration;
@@ -598,6 +649,32 @@ impl Rig {
             },
         })
     }
+}
+
+fn check_gate(gate: &GateConfig) -> Result<(), Invalid> {
+    if !(gate.p > 0.0 && gate.p < 1.0) {
+        return Err(Invalid::new("tracking.gate.p", gate.p, "must be between 0 and 1"));
+    }
+    for (key, value) in [
+        ("workspace_margin", gate.workspace_margin.si),
+        ("keep_out", gate.keep_out.si),
+    ] {
+        if !(value >= 0.0 && value.is_finite()) {
+            return Err(Invalid::new(
+                format!("tracking.gate.{key}"),
+                format!("{value} m"),
+                "must be zero or positive",
+            ));
+        }
+    }
+    if !(1..=10).contains(&gate.acquisition_grid) {
+        return Err(Invalid::new(
+            "tracking.gate.acquisition_grid",
+            gate.acquisition_grid,
+            "must be 1 to 10 (starts per axis)",
+        ));
+    }
+    Ok(())
 }
 
 fn check_simulation(sim: &SimulationConfig) -> Result<(), Invalid> {

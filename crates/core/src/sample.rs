@@ -27,6 +27,9 @@ pub struct Pose {
     pub cost: f64,
     pub iterations: u32,
     pub status: Termination,
+    /// Whether the pose came from acquisition (a search of the workspace) rather than the solve
+    /// from the last pose.
+    pub acquired: bool,
 }
 
 impl Pose {

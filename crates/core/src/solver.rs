@@ -37,6 +37,9 @@ pub enum Termination {
     NumericalFailure,
     /// Every reading of the frame was dropped (saturated, beyond range, not finite): no solve.
     NoReadings,
+    /// The solve ended but the data do not support the pose (chi-square, workspace, keep-out),
+    /// and acquisition found none that they do.
+    Rejected,
 }
 
 impl Termination {
@@ -61,11 +64,12 @@ impl Termination {
             Termination::Diverged => "diverged",
             Termination::NumericalFailure => "numerical_failure",
             Termination::NoReadings => "no_readings",
+            Termination::Rejected => "rejected",
         }
     }
 
     /// Every termination, in the order the pose payload numbers them.
-    pub const ALL: [Termination; 8] = [
+    pub const ALL: [Termination; 9] = [
         Termination::ConvergedGradient,
         Termination::ConvergedStep,
         Termination::ConvergedCost,
@@ -74,6 +78,7 @@ impl Termination {
         Termination::Diverged,
         Termination::NumericalFailure,
         Termination::NoReadings,
+        Termination::Rejected,
     ];
 }
 

@@ -21,6 +21,10 @@ pub struct TrackerSummary {
     pub calibration_samples: u64,
     pub frames: u64,
     pub failed: u64,
+    /// Frames whose warm-started solve the gate refused, so that the workspace was searched,
+    /// and of those the ones recovered.
+    pub acquisitions: u64,
+    pub recovered: u64,
     /// Per sensor: samples missing by sequence number.
     pub gaps: Vec<u64>,
     /// Per sensor: times it went silent.
@@ -34,12 +38,14 @@ impl TrackerSummary {
     pub fn describe(&self, rig: &Rig) -> String {
         let rate = |n: u64| n as f64 / self.seconds.max(1e-9);
         let mut text = format!(
-            "{} samples ({:.1}/s), {} frames ({:.1}/s), {} failed solves, {} calibration samples, {:.1} s",
+            "{} samples ({:.1}/s), {} frames ({:.1}/s), {} failed or rejected, acquisition on {} frames ({} recovered), {} calibration samples, {:.1} s",
             self.samples,
             rate(self.samples),
             self.frames,
             rate(self.frames),
             self.failed,
+            self.acquisitions,
+            self.recovered,
             self.calibration_samples,
             self.seconds
         );
@@ -218,6 +224,7 @@ impl<'r> Pipeline<'r> {
         self.summary.frames += 1;
         self.summary.failed += (!pose.status.is_success()) as u64;
         self.summary.dropped.copy_from_slice(self.tracker.dropped());
+        (self.summary.acquisitions, self.summary.recovered) = self.tracker.acquisitions();
         out(&pose, &frame);
         self.frames.recycle(frame);
     }

@@ -33,4 +33,7 @@ pub fn warn_about(rig: &Rig) {
     for warning in magtrack_tracker::rig_warnings(rig) {
         eprintln!("magtrack: warning: {}: {warning}", rig.source.display());
     }
+    for note in magtrack_tracker::rig_notes(rig) {
+        eprintln!("magtrack: note: {}: {note}", rig.source.display());
+    }
 }

@@ -151,6 +151,7 @@ fn points() -> Vec<PointResult> {
                 cost: 1.0,
                 iterations: 4,
                 status: Termination::ConvergedStep,
+                acquired: false,
             }
         })
         .collect()

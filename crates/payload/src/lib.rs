@@ -46,7 +46,7 @@ pub struct PosePayload {
 }
 
 /// Numbers for the solver's termination in [`PosePayload::status`]; 0-3 are successes.
-pub const STATUS_NAMES: [&str; 8] = [
+pub const STATUS_NAMES: [&str; 9] = [
     "converged_gradient",
     "converged_step",
     "converged_cost",
@@ -55,6 +55,7 @@ pub const STATUS_NAMES: [&str; 8] = [
     "diverged",
     "numerical_failure",
     "no_readings",
+    "rejected",
 ];
 
 /// The number of a termination name, as in [`STATUS_NAMES`]; a name it does not know is

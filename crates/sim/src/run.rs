@@ -35,6 +35,9 @@ pub struct PointResult {
     pub cost: f64,
     pub iterations: u32,
     pub status: Termination,
+    /// Whether the gate refused the warm-started solve, so that the tracker searched the
+    /// workspace for this pose.
+    pub acquired: bool,
 }
 
 /// The random stream a trial draws its path from (its noise comes from stream 0).
@@ -153,6 +156,7 @@ pub fn simulate(
                         cost: pose.cost,
                         iterations: pose.iterations,
                         status: pose.status,
+                        acquired: pose.acquired,
                     }
                 })
                 .collect();

@@ -113,3 +113,17 @@ fn undetermined_position(rig: &Rig, min: &Vector3<f64>, max: &Vector3<f64>) -> O
         direction.z
     ))
 }
+
+/// What a user should know of how the rig is tracked, though nothing is wrong with it.
+pub fn rig_notes(rig: &Rig) -> Vec<String> {
+    let mut notes = Vec::new();
+    let readings = 3 * rig.sensors.len();
+    if readings <= 3 {
+        notes.push(format!(
+            "{readings} readings per frame for 3 unknowns leave no degrees of freedom: the chi-square test of a pose is impossible, and a wrong pose (the mirror image through the sensor) is refused only by the workspace (with its {} m margin) and the keep-out radius",
+            rig.tracking.gate.workspace_margin.si
+        ));
+    }
+    notes
+}
+

@@ -3,10 +3,11 @@
 
 pub mod checks;
 pub mod crlb;
+pub mod gate;
 pub mod problem;
 pub mod tracker;
 
-pub use checks::rig_warnings;
+pub use checks::{rig_notes, rig_warnings};
 pub use crlb::position_crlb;
 pub use problem::{PositionProblem, SensorGeometry};
 pub use tracker::Tracker;

@@ -1,8 +1,11 @@
-//! The tracker: one solve per frame, warm-started from the last good pose as in the seed study;
-//! a failed solve is reported in the pose's status and the next frame restarts from the
-//! configured initial guess instead of carrying a bad estimate forward. The rig's calibration
+//! The tracker: one solve per frame, warm-started from the last good pose as in the seed study.
+//! A pose is reported converged only when the gate says the data support it (chi-square,
+//! workspace, keep-out); otherwise the tracker acquires afresh from a grid over the workspace,
+//! and if nothing there passes either, the pose is reported `rejected`. A solve that failed
+//! outright does not carry its estimate forward: the next one starts from the initial guess. The rig's calibration
 //! stages correct each reading and refine the geometry the tracker assumes.
 
+use crate::gate::{Gate, Verdict};
 use crate::problem::{PositionProblem, SensorGeometry, SIGMA_FLOOR};
 use magtrack_core::rig::Rig;
 use magtrack_core::{Calibrator, Geometry, NoiseModel, Pose, Termination, Workspace};
@@ -24,6 +27,10 @@ pub struct Tracker<'r> {
     workspace: Workspace,
     initial_guess: Vector3<f64>,
     guess: Vector3<f64>,
+    gate: Gate,
+    /// Frames acquisition ran on, and those it recovered.
+    acquisitions: u64,
+    recovered: u64,
 }
 
 impl<'r> Tracker<'r> {
@@ -66,6 +73,9 @@ impl<'r> Tracker<'r> {
             magnet_offset: geometry.magnet_offset,
             initial_guess,
             guess: initial_guess,
+            gate: Gate::of_rig(rig),
+            acquisitions: 0,
+            recovered: 0,
         }
     }
 
@@ -147,34 +157,118 @@ impl<'r> Tracker<'r> {
                 cost: f64::NAN,
                 iterations: 0,
                 status: Termination::NoReadings,
+                acquired: false,
             };
         }
+        let warm = self.solve_from(self.guess);
+        let readings = self.corrected.len();
+        let verdict = self.verdict(&warm, readings);
+        let (best, acquired) = if verdict == Verdict::Supported {
+            (Some(warm), false)
+        } else {
+            // The warm start failed or landed where the data do not support it: search the
+            // workspace, and keep the supported solution that fits best.
+            self.acquisitions += 1;
+            let mut best: Option<Candidate> = None;
+            for k in 0..self.gate.starts().len() {
+                let candidate = self.solve_from(self.gate.starts()[k]);
+                if self.verdict(&candidate, readings) == Verdict::Supported
+                    && best.is_none_or(|b| candidate.cost < b.cost)
+                {
+                    best = Some(candidate);
+                }
+            }
+            self.recovered += best.is_some() as u64;
+            (best, true)
+        };
+        let (chosen, status) = match best {
+            Some(c) => (c, c.termination),
+            // Nothing the data support: say so, with the warm solve's numbers for inspection.
+            None if warm.termination.is_success() => (warm, Termination::Rejected),
+            None => (warm, warm.termination),
+        };
+        // A converged solve is where the next frame starts, even one the gate refused (a
+        // misfit, or at the workspace's edge): the gate checks the next frame's result again.
+        // A solve that failed outright starts the next frame afresh.
+        self.guess = if chosen.termination.is_success() {
+            chosen.magnet
+        } else {
+            self.initial_guess
+        };
+        Pose {
+            t,
+            position: chosen.magnet - self.magnet_offset,
+            covariance: chosen.covariance,
+            cost: chosen.cost,
+            iterations: chosen.iterations,
+            status,
+            acquired,
+        }
+    }
+
+    /// One solve of the current frame from `start`.
+    fn solve_from(&mut self, start: Vector3<f64>) -> Candidate {
         let mut problem = PositionProblem {
             model: self.rig.magnet.model.as_ref(),
             moment: self.moment,
             sensors: &self.sensors,
             readings: &self.corrected,
         };
-        let mut x = [self.guess.x, self.guess.y, self.guess.z];
+        let mut x = [start.x, start.y, start.z];
         let report = self
             .rig
             .solver
             .solve(&mut problem, &mut x, &mut self.workspace);
         let magnet = Vector3::from(x);
-        let covariance = if report.has_covariance {
-            Matrix3::from_row_slice(self.workspace.covariance())
-        } else {
-            Matrix3::from_element(f64::NAN)
-        };
-        let ok = report.termination.is_success() && magnet.iter().all(|v| v.is_finite());
-        self.guess = if ok { magnet } else { self.initial_guess };
-        Pose {
-            t,
-            position: magnet - self.magnet_offset,
-            covariance,
+        let finite = magnet.iter().all(|v| v.is_finite());
+        Candidate {
+            magnet,
+            covariance: if report.has_covariance {
+                Matrix3::from_row_slice(self.workspace.covariance())
+            } else {
+                Matrix3::from_element(f64::NAN)
+            },
             cost: report.cost,
             iterations: report.iterations,
-            status: report.termination,
+            termination: if finite {
+                report.termination
+            } else {
+                Termination::NumericalFailure
+            },
         }
     }
+
+    /// Whether a solve converged to a pose the data support.
+    fn verdict(&self, c: &Candidate, readings: usize) -> Verdict {
+        if !c.termination.is_success() {
+            return Verdict::Misfit;
+        }
+        self.gate.check(
+            &c.magnet,
+            c.cost,
+            readings,
+            self.sensors.iter().map(|s| s.position),
+        )
+    }
+
+    /// Frames whose first solve the gate refused, so that acquisition ran, and of those the
+    /// ones it recovered.
+    pub fn acquisitions(&self) -> (u64, u64) {
+        (self.acquisitions, self.recovered)
+    }
+
+    /// The gate poses pass (chi-square, workspace, keep-out).
+    pub fn gate(&self) -> &Gate {
+        &self.gate
+    }
+}
+
+/// One solve's outcome, kept while acquisition compares them.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    magnet: Vector3<f64>,
+    covariance: Matrix3<f64>,
+    cost: f64,
+    iterations: u32,
+    termination: Termination,
 }

@@ -90,6 +90,13 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
     write_points(&points_csv, &points)?;
     let svg = dir.join("error_vs_distance.svg");
     plot::error_vs_distance(&svg, &rig.name, &points, &report)?;
+    let acquired = points.iter().filter(|p| p.acquired);
+    let recovered = acquired.clone().filter(|p| p.status.is_success()).count();
+    let acquisition = serde_json::json!({ "frames": acquired.count(), "recovered": recovered });
+    println!(
+        "acquisition (the warm-started solve refused by the gate, the workspace searched): {} frames, {} recovered",
+        acquisition["frames"], acquisition["recovered"]
+    );
     let summary = serde_json::json!({
         "rig": rig.to_json(),
         "trials": rig.simulation.trials,
@@ -100,6 +107,7 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
         "bound": report.bound,
         "bins": report.bins,
         "total": report.total,
+        "acquisition": acquisition,
         "files": {
             "points": "points.csv",
             "plot": "error_vs_distance.svg",

@@ -88,6 +88,10 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
         "magtrack: tracked {} frames ({} solves did not converge)",
         frames.poses, frames.failed
     );
+    let (acquisitions, recovered) = frames.tracker.acquisitions();
+    eprintln!(
+        "magtrack: acquisition (the warm-started solve refused by the gate, the workspace searched) ran on {acquisitions} frames, recovered {recovered}"
+    );
     for (sensor, dropped) in rig.sensors.iter().zip(frames.tracker.dropped()) {
         if *dropped > 0 {
             eprintln!(

@@ -1,0 +1,199 @@
+//! Frames at independent random poses in the workspace (the magnet lifted and put down
+//! elsewhere, a fast move, a first frame far from the guess), not a smooth path that starts at
+//! the answer: the tracker must find each pose or say it failed, never report a wrong pose as
+//! converged. Readings carry 1 mG white noise and 3 mG resolution.
+
+use magtrack_core::{MagnetState, Rig};
+use magtrack_sim::run::measure;
+use magtrack_sim::ErrorModel;
+use magtrack_tracker::{position_crlb, Tracker};
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+
+/// The rig in `configs/` with 1 mG white noise.
+fn rig(name: &str) -> Rig {
+    magtrack::plugins::link();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(name);
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("white = \"0 mG\"", "white = \"1 mG\"");
+    Rig::parse(&text, &path).unwrap()
+}
+
+
+
+struct Outcome {
+    frames: usize,
+    /// Within 5 sigma of the bound (or 1 mm) and reported converged.
+    right: usize,
+    /// Reported converged but not right: the failure that must not happen.
+    wrong_but_converged: usize,
+    /// Reported failed or rejected.
+    refused: usize,
+    acquisitions: u64,
+    recovered: u64,
+}
+
+fn track_random_poses(rig: &Rig, frames: usize, seed: u64) -> Outcome {
+    let errors = ErrorModel::from_rig(rig);
+    let mut tracker = Tracker::new(rig).with_noise(&errors.noise);
+    let geometry = tracker.sensors().to_vec();
+    let moment = rig.magnet.direction * rig.magnet.strength;
+    let w = &rig.simulation.workspace;
+    let (min, max) = (
+        magtrack_core::units::vector3(&w.min),
+        magtrack_core::units::vector3(&w.max),
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut outcome = Outcome {
+        frames,
+        right: 0,
+        wrong_but_converged: 0,
+        refused: 0,
+        acquisitions: 0,
+        recovered: 0,
+    };
+    let mut readings = vec![(0, Vector3::zeros()); rig.sensors.len()];
+    for frame in 0..frames {
+        let truth = min + (max - min).component_mul(&Vector3::from_fn(|_, _| rng.random::<f64>()));
+        let magnet = MagnetState {
+            position: truth,
+            moment,
+        };
+        for (k, reading) in readings.iter_mut().enumerate() {
+            let s = &rig.sensors[k];
+            *reading = (
+                k,
+                measure(
+                    rig.magnet.model.as_ref(),
+                    Some(&magnet),
+                    errors.background,
+                    &s.position,
+                    &s.rotation,
+                    &errors.sensors[k],
+                    &errors.noise[k],
+                    &mut rng,
+                ),
+            );
+        }
+        let pose = tracker.track(frame as f64, &readings);
+        let sigma = position_crlb(rig.magnet.model.as_ref(), &magnet, &geometry)
+            .map_or(f64::INFINITY, |c| c.trace().sqrt());
+        let right = (pose.position - truth).norm() <= (5.0 * sigma).max(1e-3);
+        match (pose.status.is_success(), right) {
+            (true, true) => outcome.right += 1,
+            (true, false) => outcome.wrong_but_converged += 1,
+            (false, _) => outcome.refused += 1,
+        }
+    }
+    (outcome.acquisitions, outcome.recovered) = tracker.acquisitions();
+    outcome
+}
+
+fn report(name: &str, o: &Outcome) {
+    let pct = |n: usize| 100.0 * n as f64 / o.frames as f64;
+    eprintln!(
+        "{name}: {} random frames: {:.2} % right, {:.2} % wrong but converged, {:.2} % refused; acquisition ran {} times, recovered {}",
+        o.frames,
+        pct(o.right),
+        pct(o.wrong_but_converged),
+        pct(o.refused),
+        o.acquisitions,
+        o.recovered
+    );
+}
+
+#[test]
+fn two_and_eight_sensor_rigs_find_random_poses_and_never_report_a_wrong_one() {
+    for name in ["seed-two-sensors.toml", "cube-eight-sensors.toml"] {
+        let o = track_random_poses(&rig(name), 2000, 7);
+        report(name, &o);
+        assert!(o.right as f64 >= 0.99 * o.frames as f64, "{name}: {} right", o.right);
+        assert!(
+            o.wrong_but_converged as f64 <= 0.005 * o.frames as f64,
+            "{name}: {} wrong but converged",
+            o.wrong_but_converged
+        );
+    }
+}
+
+/// The negative control: the tracker as it was before the gate (solve warm-started from the
+/// last converged pose, converged taken at its word) on the same frames comes out wrong but
+/// converged on many (mirror solutions, which the warm start then keeps), so the test above
+/// can fail.
+#[test]
+fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
+    for name in ["seed-two-sensors.toml", "cube-eight-sensors.toml"] {
+        let rig = rig(name);
+        let errors = ErrorModel::from_rig(&rig);
+        let tracker = Tracker::new(&rig).with_noise(&errors.noise);
+        let sensors = tracker.sensors().to_vec();
+        let moment = rig.magnet.direction * rig.magnet.strength;
+        let (min, max) = (
+            magtrack_core::units::vector3(&rig.simulation.workspace.min),
+            magtrack_core::units::vector3(&rig.simulation.workspace.max),
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut workspace = magtrack_core::Workspace::new(3, 3 * sensors.len());
+        let mut guess = rig.initial_guess();
+        let (frames, mut wrong_but_converged) = (2000, 0);
+        for _ in 0..frames {
+            let truth = min + (max - min).component_mul(&Vector3::from_fn(|_, _| rng.random::<f64>()));
+            let magnet = MagnetState { position: truth, moment };
+            let readings: Vec<(usize, Vector3<f64>)> = (0..sensors.len())
+                .map(|k| {
+                    let s = &rig.sensors[k];
+                    let b = measure(
+                        rig.magnet.model.as_ref(),
+                        Some(&magnet),
+                        errors.background,
+                        &s.position,
+                        &s.rotation,
+                        &errors.sensors[k],
+                        &errors.noise[k],
+                        &mut rng,
+                    );
+                    (k, b)
+                })
+                .collect();
+            let mut problem = magtrack_tracker::PositionProblem {
+                model: rig.magnet.model.as_ref(),
+                moment,
+                sensors: &sensors,
+                readings: &readings,
+            };
+            let mut x = [guess.x, guess.y, guess.z];
+            let report = rig.solver.solve(&mut problem, &mut x, &mut workspace);
+            let estimate = Vector3::from(x);
+            let sigma = position_crlb(rig.magnet.model.as_ref(), &magnet, &sensors)
+                .map_or(f64::INFINITY, |c| c.trace().sqrt());
+            let right = (estimate - truth).norm() <= (5.0 * sigma).max(1e-3);
+            if report.termination.is_success() {
+                wrong_but_converged += !right as usize;
+                guess = estimate;
+            } else {
+                guess = rig.initial_guess();
+            }
+        }
+        eprintln!(
+            "{name} without the gate: {:.1} % of {frames} random frames wrong but converged",
+            100.0 * wrong_but_converged as f64 / frames as f64
+        );
+        assert!(
+            wrong_but_converged as f64 > 0.05 * frames as f64,
+            "{name}: only {wrong_but_converged} wrong but converged without the gate"
+        );
+    }
+}
+
+/// One sensor has no degrees of freedom left for a chi-square test (3 readings, 3 unknowns), and
+/// every reading has a mirror solution through the sensor: only the workspace tells them apart.
+/// The rate is reported; the test holds what the gate can promise there.
+#[test]
+fn one_sensor_rate_on_random_poses() {
+    let o = track_random_poses(&rig("seed-one-sensor.toml"), 2000, 7);
+    report("seed-one-sensor.toml", &o);
+    assert!(o.right as f64 >= 0.9 * o.frames as f64, "{} right", o.right);
+}
