@@ -6,7 +6,7 @@
 use magtrack_core::{MagnetState, Rig};
 use magtrack_sim::run::measure;
 use magtrack_sim::ErrorModel;
-use magtrack_tracker::{position_crlb, Tracker};
+use magtrack_tracker::{position_crlb, SensorGeometry, Tracker};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -24,6 +24,48 @@ fn rig(name: &str) -> Rig {
 
 
 
+/// A magnet at a uniformly random position in the workspace, and every sensor's reading of it.
+fn random_frame(
+    rig: &Rig,
+    errors: &ErrorModel,
+    rng: &mut ChaCha8Rng,
+) -> (MagnetState, Vec<(usize, Vector3<f64>)>) {
+    let w = &rig.simulation.workspace;
+    let (min, max) = (
+        magtrack_core::units::vector3(&w.min),
+        magtrack_core::units::vector3(&w.max),
+    );
+    let u = Vector3::from_fn(|_, _| rng.random::<f64>());
+    let magnet = MagnetState {
+        position: min + (max - min).component_mul(&u),
+        moment: rig.magnet.direction * rig.magnet.strength,
+    };
+    let readings = (0..rig.sensors.len())
+        .map(|k| {
+            let s = &rig.sensors[k];
+            let b = measure(
+                rig.magnet.model.as_ref(),
+                Some(&magnet),
+                errors.background,
+                &s.position,
+                &s.rotation,
+                &errors.sensors[k],
+                &errors.noise[k],
+                rng,
+            );
+            (k, b)
+        })
+        .collect();
+    (magnet, readings)
+}
+
+/// Right: within 5 sigma of the position bound at the truth, or 1 mm.
+fn is_right(rig: &Rig, sensors: &[SensorGeometry], magnet: &MagnetState, estimate: &Vector3<f64>) -> bool {
+    let sigma = position_crlb(rig.magnet.model.as_ref(), magnet, sensors)
+        .map_or(f64::INFINITY, |c| c.trace().sqrt());
+    (estimate - magnet.position).norm() <= (5.0 * sigma).max(1e-3)
+}
+
 struct Outcome {
     frames: usize,
     /// Within 5 sigma of the bound (or 1 mm) and reported converged.
@@ -40,12 +82,6 @@ fn track_random_poses(rig: &Rig, frames: usize, seed: u64) -> Outcome {
     let errors = ErrorModel::from_rig(rig);
     let mut tracker = Tracker::new(rig).with_noise(&errors.noise);
     let geometry = tracker.sensors().to_vec();
-    let moment = rig.magnet.direction * rig.magnet.strength;
-    let w = &rig.simulation.workspace;
-    let (min, max) = (
-        magtrack_core::units::vector3(&w.min),
-        magtrack_core::units::vector3(&w.max),
-    );
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut outcome = Outcome {
         frames,
@@ -55,33 +91,10 @@ fn track_random_poses(rig: &Rig, frames: usize, seed: u64) -> Outcome {
         acquisitions: 0,
         recovered: 0,
     };
-    let mut readings = vec![(0, Vector3::zeros()); rig.sensors.len()];
     for frame in 0..frames {
-        let truth = min + (max - min).component_mul(&Vector3::from_fn(|_, _| rng.random::<f64>()));
-        let magnet = MagnetState {
-            position: truth,
-            moment,
-        };
-        for (k, reading) in readings.iter_mut().enumerate() {
-            let s = &rig.sensors[k];
-            *reading = (
-                k,
-                measure(
-                    rig.magnet.model.as_ref(),
-                    Some(&magnet),
-                    errors.background,
-                    &s.position,
-                    &s.rotation,
-                    &errors.sensors[k],
-                    &errors.noise[k],
-                    &mut rng,
-                ),
-            );
-        }
+        let (magnet, readings) = random_frame(rig, &errors, &mut rng);
         let pose = tracker.track(frame as f64, &readings);
-        let sigma = position_crlb(rig.magnet.model.as_ref(), &magnet, &geometry)
-            .map_or(f64::INFINITY, |c| c.trace().sqrt());
-        let right = (pose.position - truth).norm() <= (5.0 * sigma).max(1e-3);
+        let right = is_right(rig, &geometry, &magnet, &pose.position);
         match (pose.status.is_success(), right) {
             (true, true) => outcome.right += 1,
             (true, false) => outcome.wrong_but_converged += 1,
@@ -130,46 +143,22 @@ fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
         let errors = ErrorModel::from_rig(&rig);
         let tracker = Tracker::new(&rig).with_noise(&errors.noise);
         let sensors = tracker.sensors().to_vec();
-        let moment = rig.magnet.direction * rig.magnet.strength;
-        let (min, max) = (
-            magtrack_core::units::vector3(&rig.simulation.workspace.min),
-            magtrack_core::units::vector3(&rig.simulation.workspace.max),
-        );
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let mut workspace = magtrack_core::Workspace::new(3, 3 * sensors.len());
         let mut guess = rig.initial_guess();
         let (frames, mut wrong_but_converged) = (2000, 0);
         for _ in 0..frames {
-            let truth = min + (max - min).component_mul(&Vector3::from_fn(|_, _| rng.random::<f64>()));
-            let magnet = MagnetState { position: truth, moment };
-            let readings: Vec<(usize, Vector3<f64>)> = (0..sensors.len())
-                .map(|k| {
-                    let s = &rig.sensors[k];
-                    let b = measure(
-                        rig.magnet.model.as_ref(),
-                        Some(&magnet),
-                        errors.background,
-                        &s.position,
-                        &s.rotation,
-                        &errors.sensors[k],
-                        &errors.noise[k],
-                        &mut rng,
-                    );
-                    (k, b)
-                })
-                .collect();
+            let (magnet, readings) = random_frame(&rig, &errors, &mut rng);
             let mut problem = magtrack_tracker::PositionProblem {
                 model: rig.magnet.model.as_ref(),
-                moment,
+                moment: magnet.moment,
                 sensors: &sensors,
                 readings: &readings,
             };
             let mut x = [guess.x, guess.y, guess.z];
             let report = rig.solver.solve(&mut problem, &mut x, &mut workspace);
             let estimate = Vector3::from(x);
-            let sigma = position_crlb(rig.magnet.model.as_ref(), &magnet, &sensors)
-                .map_or(f64::INFINITY, |c| c.trace().sqrt());
-            let right = (estimate - truth).norm() <= (5.0 * sigma).max(1e-3);
+            let right = is_right(&rig, &sensors, &magnet, &estimate);
             if report.termination.is_success() {
                 wrong_but_converged += !right as usize;
                 guess = estimate;

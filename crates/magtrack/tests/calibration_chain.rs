@@ -1,24 +1,10 @@
 //! Calibration stages compose in order: each learns from the readings as the stages before it
 //! leave them, and a stored calibration is used only after the stages it was learned after.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn magtrack(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_magtrack"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("magtrack runs")
-}
-
-fn configs() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
+use common::{configs, magtrack, text};
+use std::path::Path;
 
 fn ok(args: &[&str], dir: &Path) -> String {
     let out = magtrack(args, dir);

@@ -1,24 +1,10 @@
 //! The command line as a user meets it: every verb, and every kind of bad input giving a clear
 //! message (file, key path or line, value), exit status 2 and no panic.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn magtrack(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_magtrack"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("magtrack runs")
-}
-
-fn configs() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
+use common::{configs, magtrack, text};
+use std::path::Path;
 
 /// Runs magtrack on a config and expects exit 2 with every `needle` in the message.
 fn expect_input_error(args: &[&str], dir: &Path, needles: &[&str]) {

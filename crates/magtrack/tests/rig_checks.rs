@@ -1,24 +1,10 @@
 //! Degenerate rigs are warned about when loaded, and impossible readings are dropped and
 //! counted instead of tracked.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn magtrack(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_magtrack"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("magtrack runs")
-}
-
-fn configs() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
+use common::{configs, magtrack, text};
+use std::path::Path;
 
 /// The seed's two-sensor rig with `from` replaced by `to`, written as `dir/name`.
 fn edited(dir: &Path, name: &str, edits: &[(&str, &str)]) -> String {
