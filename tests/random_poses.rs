@@ -138,7 +138,8 @@ fn two_and_eight_sensor_rigs_find_random_poses_and_never_report_a_wrong_one() {
 /// can fail.
 #[test]
 fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
-    for name in ["seed-two-sensors.toml", "cube-eight-sensors.toml"] {
+    // The README quotes these rates, as printed.
+    for (name, quoted) in [("seed-two-sensors.toml", "56.6"), ("cube-eight-sensors.toml", "7.3")] {
         let rig = rig(name);
         let errors = ErrorModel::from_rig(&rig);
         let tracker = Tracker::new(&rig).with_noise(&errors.noise);
@@ -174,6 +175,8 @@ fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
             wrong_but_converged as f64 > 0.05 * frames as f64,
             "{name}: only {wrong_but_converged} wrong but converged without the gate"
         );
+        let rate = format!("{:.1}", 100.0 * wrong_but_converged as f64 / frames as f64);
+        assert_eq!(rate, quoted, "{name}: the README's rate");
     }
 }
 

@@ -168,3 +168,19 @@ fn the_simulator_saturates_at_the_range_and_the_tracker_drops_those_frames() {
         assert_eq!(p["rms_error"], r["rms_error"], "far from the sensor nothing saturates");
     }
 }
+
+/// The README's complete rig example is a rig that loads.
+#[test]
+fn the_readme_rig_example_loads() {
+    let readme = std::fs::read_to_string(configs().join("../README.md")).unwrap();
+    let start = readme.find("A complete example").expect("the example in the README");
+    let block = &readme[start..];
+    let body = &block[block.find("```toml\n").unwrap() + 8..];
+    let example = &body[..body.find("```").unwrap()];
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("example.toml"), example).unwrap();
+    let out = magtrack(&["rig", "--config", "example.toml"], dir.path());
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let rig: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(rig["sensors"][0]["range"], 5.5e-4);
+}
