@@ -2,22 +2,22 @@
 //! directly and through the `&dyn FieldModel` the tracker uses, against the central-difference
 //! Jacobian every model without an analytic one falls back to.
 //!
-//! The magnet sits where the solver benches put it, (0.03, -0.02, 0.15) m with a 1.04 A m^2
-//! moment along z, and the field is taken at a sensor at the origin, about 15.4 cm away.
+//! The magnet sits where the solver benches put it (`magtrack_fixtures::cube`: (0.03, -0.02,
+//! 0.15) m with a 1.04 A m^2 moment along z), and the field is taken at a sensor at the origin,
+//! about 15.4 cm away.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use magtrack_core::field::central_difference_jacobian;
 use magtrack_core::{FieldModel, MagnetState};
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
+use magtrack_fixtures::cube::{moment, truth, MOMENT};
 use nalgebra::Vector3;
 use std::hint::black_box;
 
-const MOMENT: f64 = 1.04;
-
 fn dipole(c: &mut Criterion) {
     let state = MagnetState {
-        position: Vector3::new(0.03, -0.02, 0.15),
-        moment: Vector3::new(0.0, 0.0, MOMENT),
+        position: truth(),
+        moment: moment(),
     };
     let point = Vector3::zeros();
     let r = point - state.position;

@@ -35,56 +35,21 @@
 
 use magtrack_core::Rig;
 use magtrack_ipc::{service_name, Node, PosePayload, SamplePayload, Topic};
+use magtrack_fixtures::alloc::{allocations_on_this_thread, CountingAllocator};
+use magtrack_fixtures::cube;
 use magtrack_live::{monotonic_ns, tracker_service};
 use nalgebra::Vector3;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::io::{BufRead, Write};
 use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
 // ---------------------------------------------------------------------------------------------
-// Allocation counting: every thread counts its own allocations; the tracker thread publishes its
-// count from the `on_pose` callback.
-
-struct CountingAllocator;
-
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note_allocation() {
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-}
-
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note_allocation();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
+// Allocation counting (`magtrack_fixtures::alloc`): every thread counts its own allocations; the
+// tracker thread publishes its count from the `on_pose` callback.
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
-
-fn allocations_here() -> u64 {
-    ALLOCATIONS.with(Cell::get)
-}
 
 // ---------------------------------------------------------------------------------------------
 // The tracker's stderr to a file while it runs (its gap reports would flood the table).
@@ -226,32 +191,17 @@ fn thread_cpu_ns(tid: u64) -> Option<u64> {
 // ---------------------------------------------------------------------------------------------
 // Rigs and readings.
 
-const MOMENT: &str = "1.04 A m^2";
-
+/// The cube rig's sensor positions (`magtrack_fixtures::cube`), m.
 fn sensor_positions(count: usize) -> Vec<[f64; 3]> {
-    match count {
-        1 => vec![[0.0, 0.0, 0.0]],
-        8 => {
-            let mut p = Vec::new();
-            for z in [0.0, 0.4] {
-                for y in [-0.2, 0.2] {
-                    for x in [-0.2, 0.2] {
-                        p.push([x, y, z]);
-                    }
-                }
-            }
-            p
-        }
-        _ => unreachable!("1 or 8 sensors"),
-    }
+    cube::positions(count).into_iter().map(Into::into).collect()
 }
 
 /// Centre of the path: 15 cm above the single sensor, the cube's centre for eight.
 fn path_centre(count: usize) -> Vector3<f64> {
     if count == 1 {
-        Vector3::new(0.03, -0.02, 0.15)
+        cube::truth()
     } else {
-        Vector3::new(0.0, 0.0, 0.2)
+        Vector3::new(0.0, 0.0, cube::EDGE / 2.0)
     }
 }
 
@@ -286,11 +236,12 @@ fn rig(tag: &str, count: usize) -> Rig {
     let start = path(count)[0];
     let mut text = format!(
         "name = \"{}\"\n\n[[magnets]]\nposition = [{}, {}, {}]\ndirection = [0, 0, 1]\n\
-         [magnets.model]\ntype = \"dipole\"\nmoment = \"{MOMENT}\"\n",
+         [magnets.model]\ntype = \"dipole\"\nmoment = \"{} A m^2\"\n",
         unique_rig_name(tag),
         start.x,
         start.y,
-        start.z
+        start.z,
+        cube::MOMENT
     );
     for (k, p) in sensor_positions(count).iter().enumerate() {
         text.push_str(&format!(
@@ -395,7 +346,7 @@ fn spawn_server(
                     let on_pose = |_: &magtrack_core::Pose, t_ns: u64| {
                         shared
                             .allocations
-                            .store(allocations_here(), Ordering::Relaxed);
+                            .store(allocations_on_this_thread(), Ordering::Relaxed);
                         shared.poses.fetch_add(1, Ordering::Relaxed);
                         if let Some(f) = shared.frame_of(t_ns) {
                             shared.done_ns[f].store(monotonic_ns(), Ordering::Release);
@@ -531,9 +482,9 @@ impl Client {
             if k + 1 == self.sensors {
                 self.published_ns[f] = monotonic_ns();
             }
-            let before = allocations_here();
+            let before = allocations_on_this_thread();
             self.samples.send(sample).expect("send a sample");
-            self.send_allocations += allocations_here() - before;
+            self.send_allocations += allocations_on_this_thread() - before;
             self.sends += 1;
         }
         f

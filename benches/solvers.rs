@@ -3,89 +3,24 @@
 //! against the `levenberg-marquardt` crate on the identical problem (same residuals, whitened by
 //! the same sigma, same analytic Jacobian).
 //!
-//! Set-up: a 1.04 A m^2 moment along z at (0.03, -0.02, 0.15) m; 1 sensor at the origin, or 8 at
-//! the corners of a 40 cm cube (x, y = +-0.2 m, z = 0 or 0.4 m); sigma^2 = white^2 + q^2 / 12 with
-//! white = 0.1 uT and q = 0.3 uT; readings = the exact field plus a fixed ~0.1 uT perturbation; warm
-//! start = truth + (1, -1, 0.5) mm, about one 125 Hz frame of motion.
+//! Set-up: the cube rig of `magtrack_fixtures::cube` (a 1.04 A m^2 moment along z at
+//! (0.03, -0.02, 0.15) m; 1 sensor at the origin, or 8 at the corners of a 40 cm cube; readings =
+//! the exact field plus a fixed ~0.1 uT perturbation; warm start = truth + (1, -1, 0.5) mm, about
+//! one 125 Hz frame of motion), as the no-allocation tests use it.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt as CrateLm};
 use magtrack_core::{FieldModel, Problem, Solver, Workspace};
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
+use magtrack_fixtures::cube::{moment, readings, sensors, truth, warm_start, MOMENT};
 use magtrack_gauss_newton::GaussNewton;
 use magtrack_lm::LevenbergMarquardt;
 use magtrack_tracker::{PositionProblem, SensorGeometry};
-use nalgebra::{Dyn, Matrix3, OMatrix, OVector, Owned, Vector3, U3};
+use nalgebra::{Dyn, OMatrix, OVector, Owned, Vector3, U3};
 use std::hint::black_box;
 
-const MOMENT: f64 = 1.04;
-const TRUTH: [f64; 3] = [0.03, -0.02, 0.15];
-const WARM_OFFSET: [f64; 3] = [1e-3, -1e-3, 0.5e-3];
-/// Amplitude of the fixed perturbation added to the exact readings, T.
-const PERTURBATION: f64 = 1e-7;
 /// How close the three solvers' estimates must be, m.
 const AGREEMENT: f64 = 1e-9;
-
-fn sigma() -> f64 {
-    let (white, resolution) = (1e-7_f64, 3e-7_f64);
-    (white * white + resolution * resolution / 12.0).sqrt()
-}
-
-fn moment() -> Vector3<f64> {
-    Vector3::new(0.0, 0.0, MOMENT)
-}
-
-fn truth() -> Vector3<f64> {
-    Vector3::from(TRUTH)
-}
-
-fn warm_start() -> [f64; 3] {
-    [
-        TRUTH[0] + WARM_OFFSET[0],
-        TRUTH[1] + WARM_OFFSET[1],
-        TRUTH[2] + WARM_OFFSET[2],
-    ]
-}
-
-fn sensors(count: usize) -> Vec<SensorGeometry> {
-    let positions: Vec<Vector3<f64>> = match count {
-        1 => vec![Vector3::zeros()],
-        8 => {
-            let mut p = Vec::with_capacity(8);
-            for &z in &[0.0, 0.4] {
-                for &y in &[-0.2, 0.2] {
-                    for &x in &[-0.2, 0.2] {
-                        p.push(Vector3::new(x, y, z));
-                    }
-                }
-            }
-            p
-        }
-        _ => unreachable!("benchmarked with 1 or 8 sensors"),
-    };
-    positions
-        .into_iter()
-        .map(|position| SensorGeometry {
-            position,
-            rig_to_sensor: Matrix3::identity(),
-            weight: 1.0 / sigma(),
-        })
-        .collect()
-}
-
-/// Exact model field at the truth (sensor frame) plus a fixed, deterministic ~0.1 uT perturbation.
-fn readings(sensors: &[SensorGeometry]) -> Vec<(usize, Vector3<f64>)> {
-    sensors
-        .iter()
-        .enumerate()
-        .map(|(k, s)| {
-            let exact = s.rig_to_sensor * dipole_field(&moment(), &(s.position - truth()));
-            let perturbation =
-                Vector3::from_fn(|i, _| PERTURBATION * (1.7 * (3 * k + i) as f64 + 0.3).sin());
-            (k, exact + perturbation)
-        })
-        .collect()
-}
 
 /// The same problem as [`PositionProblem`] for the `levenberg-marquardt` crate.
 #[derive(Clone)]
