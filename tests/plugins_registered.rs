@@ -1,6 +1,6 @@
 //! Every in-tree plugin is linked into the binary and registered under its stable name.
 
-use magtrack_core::catalog;
+use magtrack_core::{catalog, PluginKind};
 
 #[test]
 fn every_expected_plugin_is_registered() {
@@ -16,17 +16,65 @@ fn every_expected_plugin_is_registered() {
                 .collect::<Vec<_>>()
         );
     }
+    // And nothing else: every registered name of every kind is on the list, and every kind has one.
+    for kind in [
+        PluginKind::FieldModel,
+        PluginKind::Sensor,
+        PluginKind::Solver,
+        PluginKind::Calibrator,
+    ] {
+        let expected: Vec<&str> = magtrack::plugins::EXPECTED
+            .iter()
+            .filter(|(k, _)| *k == kind)
+            .map(|(_, name)| *name)
+            .collect();
+        assert!(!expected.is_empty(), "no {} plugin expected", kind.name());
+        for name in catalog::names(kind) {
+            assert!(
+                expected.contains(&name),
+                "{} plugin `{name}` is registered but not in magtrack::plugins' list",
+                kind.name()
+            );
+        }
+    }
+    // The check can fail: a name nobody registered is not in the catalog.
+    assert!(!catalog::names(PluginKind::Sensor).contains(&"no-such-driver"));
+}
+
+/// Package names of the crates under `plugins/`, as Rust names (`_` for `-`).
+fn plugin_crates_in_the_tree() -> Vec<String> {
+    let plugins_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("plugins");
+    let mut names: Vec<String> = std::fs::read_dir(plugins_dir)
+        .unwrap()
+        .map(|entry| {
+            let manifest = entry.unwrap().path().join("Cargo.toml");
+            let text = std::fs::read_to_string(&manifest).unwrap();
+            let manifest: toml::Table = toml::from_str(&text).unwrap();
+            manifest["package"]["name"]
+                .as_str()
+                .unwrap()
+                .replace('-', "_")
+        })
+        .collect();
+    names.sort();
+    names
 }
 
 #[test]
-fn every_plugin_crate_in_the_tree_is_expected() {
-    let plugins_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("plugins");
-    let crates = std::fs::read_dir(plugins_dir).unwrap().count();
+fn every_plugin_crate_in_the_tree_is_linked() {
+    let mut linked: Vec<String> = magtrack::plugins::CRATES
+        .iter()
+        .map(|c| c.to_string())
+        .collect();
+    linked.sort();
+    let in_tree = plugin_crates_in_the_tree();
     assert_eq!(
-        crates,
-        magtrack::plugins::EXPECTED.len(),
-        "a crate under plugins/ is missing from magtrack::plugins::EXPECTED (and maybe from link())"
+        in_tree, linked,
+        "the crates under plugins/ and magtrack::plugins' list differ"
     );
+    // The comparison can fail: a crate missing from the list is seen.
+    assert!(in_tree.contains(&"magtrack_dipole".to_string()));
+    assert_ne!(in_tree, linked[1..].to_vec());
 }
 
 #[test]

@@ -1,38 +1,39 @@
 //! Links every in-tree plugin into the binary. A plugin crate nothing references is not linked and
-//! its registrations vanish; naming each one here keeps them, and a test checks the names.
+//! its registrations vanish. The one list below names each plugin crate with the names it
+//! registers; `link()`, [`CRATES`] and [`EXPECTED`] all derive from it, and tests check the names
+//! against the catalog and the crates against `plugins/`. Adding an in-tree plugin: its Cargo
+//! dependency, a `pub fn link() {}` anchor in the crate, and one line here.
 
-extern crate magtrack_background;
-extern crate magtrack_dipole;
-extern crate magtrack_ellipsoid;
-extern crate magtrack_gauss_newton;
-extern crate magtrack_lm;
-extern crate magtrack_phidget;
-extern crate magtrack_rig_calibration;
-extern crate magtrack_serial;
-extern crate magtrack_simulated;
+use magtrack_core::PluginKind;
 
-/// The plugin names this build must register, by kind.
-pub const EXPECTED: &[(magtrack_core::PluginKind, &str)] = &[
-    (magtrack_core::PluginKind::FieldModel, "dipole"),
-    (magtrack_core::PluginKind::Sensor, "simulated"),
-    (magtrack_core::PluginKind::Sensor, "serial"),
-    (magtrack_core::PluginKind::Sensor, "phidget"),
-    (magtrack_core::PluginKind::Solver, "levenberg-marquardt"),
-    (magtrack_core::PluginKind::Solver, "gauss-newton"),
-    (magtrack_core::PluginKind::Calibrator, "background"),
-    (magtrack_core::PluginKind::Calibrator, "ellipsoid"),
-    (magtrack_core::PluginKind::Calibrator, "rig"),
-];
+/// From `crate: Kind "name", ...;` lines: the `extern crate`s, [`CRATES`], [`EXPECTED`] and
+/// `link()`.
+macro_rules! in_tree_plugins {
+    ($($krate:ident: $($kind:ident $name:literal),+;)+) => {
+        $(extern crate $krate;)+
 
-/// Forces the linker to keep each plugin crate (their `inventory` registrations live in them).
-pub fn link() {
-    let _ = std::hint::black_box(magtrack_dipole::dipole_field as fn(_, _) -> _);
-    let _ = std::hint::black_box(magtrack_lm::LevenbergMarquardt::default());
-    let _ = std::hint::black_box(magtrack_gauss_newton::GaussNewton::default());
-    let _ = std::hint::black_box(magtrack_simulated::Simulated::default());
-    let _ = std::hint::black_box(magtrack_serial::Serial::new("/dev/ttyACM0", "uT"));
-    let _ = std::hint::black_box(magtrack_phidget::Phidget::default());
-    let _ = std::hint::black_box(magtrack_background::Background::default());
-    let _ = std::hint::black_box(magtrack_ellipsoid::Ellipsoid::new("cal.toml"));
-    let _ = std::hint::black_box(magtrack_rig_calibration::RigCalibrationStage::new(""));
+        /// The in-tree plugin crates this build links (Rust names, `_` for `-`).
+        pub const CRATES: &[&str] = &[$(stringify!($krate)),+];
+
+        /// The plugin names this build must register, by kind.
+        pub const EXPECTED: &[(PluginKind, &str)] = &[$($((PluginKind::$kind, $name)),+),+];
+
+        /// Forces the linker to keep each plugin crate (their `inventory` registrations live in
+        /// them): each crate's `link` anchor is referenced by address.
+        pub fn link() {
+            $(let _ = std::hint::black_box($krate::link as fn());)+
+        }
+    };
+}
+
+in_tree_plugins! {
+    magtrack_dipole: FieldModel "dipole";
+    magtrack_simulated: Sensor "simulated";
+    magtrack_serial: Sensor "serial";
+    magtrack_phidget: Sensor "phidget";
+    magtrack_lm: Solver "levenberg-marquardt";
+    magtrack_gauss_newton: Solver "gauss-newton";
+    magtrack_background: Calibrator "background";
+    magtrack_ellipsoid: Calibrator "ellipsoid";
+    magtrack_rig_calibration: Calibrator "rig";
 }

@@ -10,6 +10,11 @@ use magtrack_core::{FieldJacobian, FieldModel, Invalid, MagnetState, MU0};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
+/// Link anchor: `magtrack::plugins::link` references it so that a binary keeps this crate and its
+/// plugin registrations. Never inlined, so the reference reaches this crate.
+#[inline(never)]
+pub fn link() {}
+
 /// A point dipole. Give `moment`, or `remanence` with `volume`, or `remanence` with `diameter` and
 /// `height` (a cylinder magnetised along its axis).
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -53,6 +53,11 @@ use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// Link anchor: `magtrack::plugins::link` references it so that a binary keeps this crate and its
+/// plugin registrations. Never inlined, so the reference reaches this crate.
+#[inline(never)]
+pub fn link() {}
+
 /// The `ellipsoid` calibration stage: applies a stored hard- and soft-iron calibration.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

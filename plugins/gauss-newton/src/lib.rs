@@ -10,6 +10,11 @@ use magtrack_core::solver::{
 use magtrack_core::{Invalid, Problem, SolveReport, Solver, Termination, Workspace};
 use serde::{Deserialize, Serialize};
 
+/// Link anchor: `magtrack::plugins::link` references it so that a binary keeps this crate and its
+/// plugin registrations. Never inlined, so the reference reaches this crate.
+#[inline(never)]
+pub fn link() {}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GaussNewton {

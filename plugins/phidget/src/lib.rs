@@ -29,6 +29,11 @@ pub use source::{
     QUEUE_OVERFLOW, TESLA_PER_GAUSS, UNKNOWN_VALUE,
 };
 
+/// Link anchor: `magtrack::plugins::link` references it so that a binary keeps this crate and its
+/// plugin registrations. Never inlined, so the reference reaches this crate.
+#[inline(never)]
+pub fn link() {}
+
 /// The names tried, in order, when no `library` is given: the file names the dynamic loader
 /// searches its path for.
 #[cfg(target_os = "linux")]

@@ -66,6 +66,11 @@ pub use solve::{
 
 use nalgebra::Vector3;
 
+/// Link anchor: `magtrack::plugins::link` references it so that a binary keeps this crate and its
+/// plugin registrations. Never inlined, so the reference reaches this crate.
+#[inline(never)]
+pub fn link() {}
+
 /// The readings with the magnet at one peg position.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PegMeasurement {

@@ -52,6 +52,11 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+/// Link anchor: `magtrack::plugins::link` references it so that a binary keeps this crate and its
+/// plugin registrations. Never inlined, so the reference reaches this crate.
+#[inline(never)]
+pub fn link() {}
+
 /// The `serial` sensor driver's options.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -12,6 +12,11 @@ use serde::{Deserialize, Serialize};
 
 pub mod live;
 
+/// Link anchor: `magtrack::plugins::link` references it so that a binary keeps this crate and its
+/// plugin registrations. Never inlined, so the reference reaches this crate.
+#[inline(never)]
+pub fn link() {}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Simulated {
