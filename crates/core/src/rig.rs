@@ -165,6 +165,10 @@ pub struct NoiseConfig {
 #[serde(rename_all = "snake_case")]
 pub enum EstimatedState {
     Position,
+    /// The moment's direction (2 degrees of freedom: an axially symmetric magnet's axis).
+    Direction,
+    /// The moment's magnitude, A m^2.
+    Strength,
 }
 
 /// How a pose's sensor-to-magnet distance is measured for the report bins.
@@ -542,6 +546,7 @@ impl Rig {
         solver.validate().map_err(|e| e.within("solver"))?;
         check_simulation(&config.simulation)?;
         check_gate(&config.tracking.gate)?;
+        check_estimate(&config.tracking.estimate, sensors.len())?;
         let ids: Vec<String> = sensors.iter().map(|s| s.id.clone()).collect();
         let base_dir = source.parent().unwrap_or(Path::new("."));
         let mut calibration = config.calibration;
@@ -649,6 +654,46 @@ impl Rig {
             },
         })
     }
+}
+
+/// The estimated states: position among them, each once, and no more unknowns than readings.
+fn check_estimate(estimate: &[EstimatedState], sensors: usize) -> Result<(), Invalid> {
+    let names = format!("{estimate:?}");
+    if !estimate.contains(&EstimatedState::Position) {
+        return Err(Invalid::new(
+            "tracking.estimate",
+            names,
+            "must contain \"position\"",
+        ));
+    }
+    for (i, state) in estimate.iter().enumerate() {
+        if estimate[..i].contains(state) {
+            return Err(Invalid::new(
+                "tracking.estimate",
+                names,
+                format!("{state:?} is listed twice"),
+            ));
+        }
+    }
+    let unknowns: usize = estimate
+        .iter()
+        .map(|s| match s {
+            EstimatedState::Position => 3,
+            EstimatedState::Direction => 2,
+            EstimatedState::Strength => 1,
+        })
+        .sum();
+    if unknowns > 3 * sensors {
+        return Err(Invalid::new(
+            "tracking.estimate",
+            names,
+            format!(
+                "{unknowns} unknowns but {sensors} sensor(s) give {} readings per frame: add sensors or estimate fewer states",
+                3 * sensors
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn check_gate(gate: &GateConfig) -> Result<(), Invalid> {

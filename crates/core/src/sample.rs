@@ -23,6 +23,13 @@ pub struct Pose {
     pub position: Vector3<f64>,
     /// Position covariance from the solver, m^2 (NaN when singular).
     pub covariance: Matrix3<f64>,
+    /// The moment's unit direction, rig frame: estimated, or the one the tracker holds fixed.
+    pub direction: Vector3<f64>,
+    /// The moment's magnitude, A m^2: estimated, or fixed.
+    pub strength: f64,
+    /// 1-sigma angle of the direction, rad, and of the strength, A m^2 (NaN when not estimated).
+    pub sigma_direction: f64,
+    pub sigma_strength: f64,
     /// Final chi-square (sum of whitened squared residuals).
     pub cost: f64,
     pub iterations: u32,
@@ -45,7 +52,7 @@ impl Pose {
 
 impl Pose {
     /// The columns of the poses CSV (`magtrack track`, the live CSV sink): a public interface.
-    pub const CSV_COLUMNS: [&'static str; 10] = [
+    pub const CSV_COLUMNS: [&'static str; 16] = [
         "t",
         "x",
         "y",
@@ -56,11 +63,19 @@ impl Pose {
         "sigma_x",
         "sigma_y",
         "sigma_z",
+        "hx",
+        "hy",
+        "hz",
+        "moment",
+        "sigma_direction",
+        "sigma_moment",
     ];
 
-    /// This pose as a record in [`Pose::CSV_COLUMNS`] order.
-    pub fn csv_record(&self) -> [String; 10] {
+    /// This pose as a record in [`Pose::CSV_COLUMNS`] order; a sigma of a state not estimated
+    /// is empty.
+    pub fn csv_record(&self) -> [String; 16] {
         let s = self.sigma();
+        let sigma = |v: f64| if v.is_nan() { String::new() } else { format!("{v:e}") };
         [
             format!("{}", self.t),
             format!("{:e}", self.position.x),
@@ -72,6 +87,12 @@ impl Pose {
             format!("{:e}", s.x),
             format!("{:e}", s.y),
             format!("{:e}", s.z),
+            format!("{:e}", self.direction.x),
+            format!("{:e}", self.direction.y),
+            format!("{:e}", self.direction.z),
+            format!("{:e}", self.strength),
+            sigma(self.sigma_direction),
+            sigma(self.sigma_strength),
         ]
     }
 }

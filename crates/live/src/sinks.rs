@@ -55,7 +55,11 @@ impl Sink {
             }
             Sink::OpenIgtLink(server) => {
                 if pose.status.is_success() {
-                    server.send_pose(&pose.position, &Matrix3::identity(), t_ns);
+                    // The axis as a rotation of the magnet's z (identity while the direction is
+                    // held at +z; see `axis_rotation` for the roll convention).
+                    let rotation: Matrix3<f64> =
+                        magtrack_tracker::state::axis_rotation(&pose.direction).into();
+                    server.send_pose(&pose.position, &rotation, t_ns);
                 }
                 Ok(())
             }

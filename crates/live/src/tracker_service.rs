@@ -253,7 +253,6 @@ pub fn run(
         eprintln!("magtrack tracker: calibration: {}", stage.describe());
     }
     let mut pipeline = Pipeline::new(rig);
-    let strength = pipeline.strength();
     // Said once subscribed and publishing, so that whoever starts the sensors or a replay next
     // (a user, a script, a test) can wait for this line instead of guessing a delay.
     eprintln!(
@@ -264,7 +263,7 @@ pub fn run(
     let started = Instant::now();
     let mut sequence = 0u64;
     let mut out = |pose: &Pose, frame: &Frame| {
-        if let Err(e) = poses.send(to_payload(pose, frame, sequence, strength)) {
+        if let Err(e) = poses.send(to_payload(pose, frame, sequence)) {
             eprintln!("magtrack tracker: pose channel: {e}");
         }
         sequence += 1;
@@ -292,7 +291,7 @@ pub fn run(
     Ok(summary)
 }
 
-fn to_payload(pose: &Pose, frame: &Frame, sequence: u64, strength: f64) -> PosePayload {
+fn to_payload(pose: &Pose, frame: &Frame, sequence: u64) -> PosePayload {
     let mut covariance = [0.0; 9];
     for i in 0..3 {
         for j in 0..3 {
@@ -303,8 +302,11 @@ fn to_payload(pose: &Pose, frame: &Frame, sequence: u64, strength: f64) -> PoseP
         t_ns: frame.t_ns,
         sequence,
         position: pose.position.into(),
-        orientation: [1.0, 0.0, 0.0, 0.0],
-        strength,
+        orientation: {
+            let q = magtrack_tracker::state::axis_rotation(&pose.direction);
+            [q.w, q.i, q.j, q.k]
+        },
+        strength: pose.strength,
         covariance,
         cost: pose.cost,
         iterations: pose.iterations,

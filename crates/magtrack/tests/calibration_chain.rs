@@ -19,11 +19,16 @@ fn total(dir: &Path, out: &str) -> serde_json::Value {
     summary["total"].clone()
 }
 
-/// The seed's two-sensor rig with 1 mG white noise (so the bound is a Cramér-Rao bound).
+/// The seed's two-sensor rig with 1 mG white noise (so the bound is a Cramér-Rao bound), 3
+/// trials: 9000 poses hold an RMS to about 1 %, ample for a 1.2x test, and the uncalibrated
+/// tracker beside the calibrated one, refused on every frame, searches the workspace each time.
 fn noisy_two_sensors() -> String {
-    std::fs::read_to_string(configs().join("seed-two-sensors.toml"))
+    let text = std::fs::read_to_string(configs().join("seed-two-sensors.toml"))
         .unwrap()
         .replace("white = \"0 mG\"", "white = \"1 mG\"")
+        .replacen("trials = 10", "trials = 3", 1);
+    assert!(text.contains("trials = 3"));
+    text
 }
 
 /// Hard iron (20 mG bias), soft iron (1-2 % scale, cross-axis gains), mount errors, and the

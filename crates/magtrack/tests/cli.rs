@@ -326,7 +326,13 @@ fn track_recovers_poses_from_samples_and_survives_bad_rows() {
             "status",
             "sigma_x",
             "sigma_y",
-            "sigma_z"
+            "sigma_z",
+            "hx",
+            "hy",
+            "hz",
+            "moment",
+            "sigma_direction",
+            "sigma_moment"
         ]
     );
     let poses: Vec<csv::StringRecord> = reader.records().map(|r| r.unwrap()).collect();
@@ -337,6 +343,10 @@ fn track_recovers_poses_from_samples_and_survives_bad_rows() {
         assert!(error < 1e-6, "pose {pose:?} vs truth {:?}", (x, y, z));
         assert!(pose[6].starts_with("converged"), "{pose:?}");
         assert!(get(7) > 0.0 && get(7).is_finite());
+        // Position only: the direction and strength are the rig's, with no sigma.
+        assert_eq!((get(10), get(11), get(12)), (0.0, 0.0, 1.0), "{pose:?}");
+        assert!((get(13) - 1.044).abs() < 1e-3, "{pose:?}");
+        assert_eq!((&pose[14], &pose[15]), ("", ""), "{pose:?}");
     }
 
     std::fs::write(d.join("short.csv"), "t,sensor,bx,by\n0,left,0,0\n").unwrap();

@@ -4,7 +4,9 @@ use crate::errors::ErrorModel;
 use crate::trajectory::lissajous_at;
 use magtrack_core::rig::{Rig, SimulationConfig};
 use magtrack_core::{FieldModel, MagnetState, NoiseModel, SensorErrors, Termination};
-use magtrack_tracker::{position_crlb, Tracker};
+use magtrack_tracker::pose_problem::crlb;
+use magtrack_tracker::state::Layout;
+use magtrack_tracker::Tracker;
 use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -78,13 +80,16 @@ pub fn simulate(
         .sensors()
         .to_vec();
     let nominal_moment = rig.magnet.direction * rig.magnet.strength;
+    // The position block of the bound for every state the rig estimates.
+    let layout = Layout::of(&rig.tracking.estimate).unwrap_or(Layout::POSITION);
     let bound = |p: &Vector3<f64>| {
         let state = MagnetState {
             position: *p,
             moment: nominal_moment,
         };
-        position_crlb(rig.magnet.model.as_ref(), &state, &geometry)
-            .map_or(f64::INFINITY, |c| c.trace().sqrt())
+        crlb(rig.magnet.model.as_ref(), layout, &state, &geometry).map_or(f64::INFINITY, |c| {
+            (c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt()
+        })
     };
 
     let calibrated = !rig.calibration.is_empty();

@@ -118,9 +118,12 @@ fn undetermined_position(rig: &Rig, min: &Vector3<f64>, max: &Vector3<f64>) -> O
 pub fn rig_notes(rig: &Rig) -> Vec<String> {
     let mut notes = Vec::new();
     let readings = 3 * rig.sensors.len();
-    if readings <= 3 {
+    let unknowns = crate::state::Layout::of(&rig.tracking.estimate)
+        .unwrap_or(crate::state::Layout::POSITION)
+        .dim();
+    if readings <= unknowns {
         notes.push(format!(
-            "{readings} readings per frame for 3 unknowns leave no degrees of freedom: the chi-square test of a pose is impossible, and a wrong pose (the mirror image through the sensor) is refused only by the workspace (with its {} m margin) and the keep-out radius",
+            "{readings} readings per frame for {unknowns} unknowns leave no degrees of freedom: the chi-square test of a pose is impossible, and a wrong pose (the mirror image through the sensor) is refused only by the workspace (with its {} m margin) and the keep-out radius",
             rig.tracking.gate.workspace_margin.si
         ));
     }

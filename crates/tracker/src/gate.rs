@@ -23,7 +23,8 @@ pub enum Verdict {
 #[derive(Debug, Clone)]
 pub struct Gate {
     /// Indexed by the number of readings in the frame: the (1 - p) quantile of chi-square with
-    /// 3 n - 3 degrees of freedom; infinite where there are none (the test is impossible).
+    /// 3 n minus the unknowns degrees of freedom; infinite where there are none (the test is
+    /// impossible).
     chi_square_limit: Vec<f64>,
     min: Vector3<f64>,
     max: Vector3<f64>,
@@ -41,7 +42,8 @@ pub fn chi_square_quantile(dof: usize, p: f64) -> f64 {
 }
 
 impl Gate {
-    pub fn of_rig(rig: &Rig) -> Gate {
+    /// The gate of `rig` for solves of `unknowns` parameters.
+    pub fn of_rig(rig: &Rig, unknowns: usize) -> Gate {
         let config = &rig.tracking.gate;
         let margin = Vector3::repeat(config.workspace_margin.si);
         let (min, max) = (
@@ -61,7 +63,9 @@ impl Gate {
         }
         Gate {
             chi_square_limit: (0..=rig.sensors.len())
-                .map(|readings| chi_square_quantile((3 * readings).saturating_sub(3), config.p))
+                .map(|readings| {
+                    chi_square_quantile((3 * readings).saturating_sub(unknowns), config.p)
+                })
                 .collect(),
             min: min - margin,
             max: max + margin,

@@ -4,7 +4,9 @@
 pub mod checks;
 pub mod crlb;
 pub mod gate;
+pub mod pose_problem;
 pub mod problem;
+pub mod state;
 pub mod tracker;
 
 pub use checks::{rig_notes, rig_warnings};

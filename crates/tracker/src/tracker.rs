@@ -6,7 +6,9 @@
 //! stages correct each reading and refine the geometry the tracker assumes.
 
 use crate::gate::{Gate, Verdict};
-use crate::problem::{PositionProblem, SensorGeometry, SIGMA_FLOOR};
+use crate::pose_problem::PoseProblem;
+use crate::problem::{SensorGeometry, SIGMA_FLOOR};
+use crate::state::{DirectionChart, Layout};
 use magtrack_core::rig::Rig;
 use magtrack_core::{Calibrator, Geometry, NoiseModel, Pose, Termination, Workspace};
 use nalgebra::{Matrix3, Vector3};
@@ -15,8 +17,16 @@ pub struct Tracker<'r> {
     rig: &'r Rig,
     stages: Vec<Box<dyn Calibrator>>,
     sensors: Vec<SensorGeometry>,
-    /// Moment vector the tracker assumes, A m^2.
+    /// Moment vector the tracker assumes (after calibration), A m^2: the fixed direction and
+    /// strength, and the scale of the strength parameter.
     moment: Vector3<f64>,
+    /// The states estimated besides position.
+    layout: Layout,
+    /// The moment's direction and strength now: fixed, or the last estimate.
+    direction: Vector3<f64>,
+    strength: f64,
+    /// Parameters of one solve (reused; at most 6).
+    x: [f64; 6],
     /// Magnet centre minus the tracked point, m.
     magnet_offset: Vector3<f64>,
     corrected: Vec<(usize, Vector3<f64>)>,
@@ -61,19 +71,25 @@ impl<'r> Tracker<'r> {
             })
             .collect::<Vec<_>>();
         let initial_guess = rig.initial_guess();
+        // The rig checked the list when it loaded; position alone if it could not say more.
+        let layout = Layout::of(&rig.tracking.estimate).unwrap_or(Layout::POSITION);
         Tracker {
             rig,
             stages,
-            workspace: Workspace::new(3, 3 * sensors.len()),
+            workspace: Workspace::new(layout.dim(), 3 * sensors.len()),
             corrected: Vec::with_capacity(sensors.len()),
             ranges: rig.sensors.iter().map(|s| s.range).collect(),
             dropped: vec![0; sensors.len()],
             sensors,
             moment: geometry.moment,
+            layout,
+            direction: geometry.moment.normalize(),
+            strength: geometry.moment.norm(),
+            x: [0.0; 6],
             magnet_offset: geometry.magnet_offset,
             initial_guess,
             guess: initial_guess,
-            gate: Gate::of_rig(rig),
+            gate: Gate::of_rig(rig, layout.dim()),
             acquisitions: 0,
             recovered: 0,
         }
@@ -154,13 +170,17 @@ impl<'r> Tracker<'r> {
                 t,
                 position: Vector3::from_element(f64::NAN),
                 covariance: Matrix3::from_element(f64::NAN),
+                direction: self.direction,
+                strength: self.strength,
+                sigma_direction: f64::NAN,
+                sigma_strength: f64::NAN,
                 cost: f64::NAN,
                 iterations: 0,
                 status: Termination::NoReadings,
                 acquired: false,
             };
         }
-        let warm = self.solve_from(self.guess);
+        let warm = self.solve_from(self.guess, self.direction);
         let readings = self.corrected.len();
         let verdict = self.verdict(&warm, readings);
         let (best, acquired) = if verdict == Verdict::Supported {
@@ -170,12 +190,25 @@ impl<'r> Tracker<'r> {
             // workspace, and keep the supported solution that fits best.
             self.acquisitions += 1;
             let mut best: Option<Candidate> = None;
+            // With the direction estimated, each start is tried along the six axis directions
+            // too: a solve turns the axis by less than 90 degrees from where it starts.
+            let turns = if self.layout.direction { 7 } else { 1 };
             for k in 0..self.gate.starts().len() {
-                let candidate = self.solve_from(self.gate.starts()[k]);
-                if self.verdict(&candidate, readings) == Verdict::Supported
-                    && best.is_none_or(|b| candidate.cost < b.cost)
-                {
-                    best = Some(candidate);
+                for turn in 0..turns {
+                    let direction = match turn {
+                        0 => self.nominal_direction(),
+                        t => {
+                            let axis = (t - 1) / 2;
+                            let sign = if t % 2 == 0 { -1.0 } else { 1.0 };
+                            Vector3::ith(axis, sign)
+                        }
+                    };
+                    let candidate = self.solve_from(self.gate.starts()[k], direction);
+                    if self.verdict(&candidate, readings) == Verdict::Supported
+                        && best.is_none_or(|b| candidate.cost < b.cost)
+                    {
+                        best = Some(candidate);
+                    }
                 }
             }
             self.recovered += best.is_some() as u64;
@@ -190,15 +223,23 @@ impl<'r> Tracker<'r> {
         // A converged solve is where the next frame starts, even one the gate refused (a
         // misfit, or at the workspace's edge): the gate checks the next frame's result again.
         // A solve that failed outright starts the next frame afresh.
-        self.guess = if chosen.termination.is_success() {
-            chosen.magnet
+        if chosen.termination.is_success() {
+            self.guess = chosen.magnet;
+            self.direction = chosen.direction;
+            self.strength = chosen.strength;
         } else {
-            self.initial_guess
-        };
+            self.guess = self.initial_guess;
+            self.direction = self.nominal_direction();
+            self.strength = self.moment.norm();
+        }
         Pose {
             t,
             position: chosen.magnet - self.magnet_offset,
             covariance: chosen.covariance,
+            direction: chosen.direction,
+            strength: chosen.strength,
+            sigma_direction: chosen.sigma_direction,
+            sigma_strength: chosen.sigma_strength,
             cost: chosen.cost,
             iterations: chosen.iterations,
             status,
@@ -206,28 +247,58 @@ impl<'r> Tracker<'r> {
         }
     }
 
-    /// One solve of the current frame from `start`.
-    fn solve_from(&mut self, start: Vector3<f64>) -> Candidate {
-        let mut problem = PositionProblem {
+    fn nominal_direction(&self) -> Vector3<f64> {
+        self.moment.normalize()
+    }
+
+    /// The states the tracker estimates besides position.
+    pub fn layout(&self) -> Layout {
+        self.layout
+    }
+
+    /// One solve of the current frame from a magnet at `start` with its moment along
+    /// `direction` and of the current strength.
+    fn solve_from(&mut self, start: Vector3<f64>, direction: Vector3<f64>) -> Candidate {
+        let layout = self.layout;
+        let mut problem = PoseProblem {
             model: self.rig.magnet.model.as_ref(),
-            moment: self.moment,
+            layout,
+            chart: DirectionChart::at(&direction),
+            strength: self.moment.norm(),
             sensors: &self.sensors,
             readings: &self.corrected,
         };
-        let mut x = [start.x, start.y, start.z];
-        let report = self
-            .rig
-            .solver
-            .solve(&mut problem, &mut x, &mut self.workspace);
-        let magnet = Vector3::from(x);
-        let finite = magnet.iter().all(|v| v.is_finite());
+        let n = layout.dim();
+        let x = &mut self.x[..n];
+        problem.parameters(&start, self.strength, x);
+        let report = self.rig.solver.solve(&mut problem, x, &mut self.workspace);
+        let magnet = Vector3::new(x[0], x[1], x[2]);
+        let (direction, strength) = (problem.direction(x), problem.strength_at(x));
+        let finite = x.iter().all(|v| v.is_finite());
+        let c = self.workspace.covariance();
+        let covariance = if report.has_covariance {
+            Matrix3::from_fn(|i, j| c[i * n + j])
+        } else {
+            Matrix3::from_element(f64::NAN)
+        };
+        // At the estimate the chart's coordinates are small angles along e1, e2 (exactly so
+        // at its centre), so the direction's 1-sigma angle is the root of the block's trace.
+        let block = |i: usize, k: usize| {
+            if report.has_covariance {
+                (0..k).map(|d| c[(i + d) * n + i + d]).sum::<f64>().sqrt()
+            } else {
+                f64::NAN
+            }
+        };
         Candidate {
             magnet,
-            covariance: if report.has_covariance {
-                Matrix3::from_row_slice(self.workspace.covariance())
-            } else {
-                Matrix3::from_element(f64::NAN)
-            },
+            covariance,
+            direction,
+            strength,
+            sigma_direction: layout.direction_index().map_or(f64::NAN, |i| block(i, 2)),
+            sigma_strength: layout
+                .strength_index()
+                .map_or(f64::NAN, |i| block(i, 1) * self.moment.norm()),
             cost: report.cost,
             iterations: report.iterations,
             termination: if finite {
@@ -267,7 +338,13 @@ impl<'r> Tracker<'r> {
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
     magnet: Vector3<f64>,
+    /// Position block of the solve's covariance, m^2.
     covariance: Matrix3<f64>,
+    direction: Vector3<f64>,
+    strength: f64,
+    /// 1-sigma of the direction (rad) and strength (A m^2); NaN when not estimated.
+    sigma_direction: f64,
+    sigma_strength: f64,
     cost: f64,
     iterations: u32,
     termination: Termination,

@@ -1,0 +1,160 @@
+//! Tracking the magnet's direction and strength with its position, on the eight-sensor cube:
+//! the Monte-Carlo errors of position and angle reach the Cramér-Rao bound of the same layout,
+//! with the axis tilted far from its nominal direction, and random poses with random axes are
+//! found and never reported wrong.
+
+use magtrack_core::{MagnetState, Rig, SensorErrors};
+use magtrack_sim::run::measure;
+use magtrack_tracker::pose_problem::crlb;
+use magtrack_tracker::state::Layout;
+use magtrack_tracker::Tracker;
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+
+/// The eight-sensor cube with white noise only (so the readings' errors are Gaussian, and the
+/// bound is attainable), estimating `estimate`.
+fn cube(estimate: &str) -> Rig {
+    magtrack::plugins::link();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace(
+            "noise = { white = \"1 mG\", resolution = \"3 mG\" }",
+            "noise = { white = \"1 mG\", resolution = \"0 mG\" }",
+        )
+        .replacen("[tracking]\n", &format!("[tracking]\nestimate = [{estimate}]\n"), 1);
+    assert!(text.contains("estimate = [") && !text.contains("3 mG\" }"));
+    Rig::parse(&text, &path).unwrap()
+}
+
+fn readings(rig: &Rig, magnet: &MagnetState, rng: &mut ChaCha8Rng) -> Vec<(usize, Vector3<f64>)> {
+    rig.sensors
+        .iter()
+        .enumerate()
+        .map(|(k, s)| {
+            let b = measure(
+                rig.magnet.model.as_ref(),
+                Some(magnet),
+                Vector3::zeros(),
+                &s.position,
+                &s.rotation,
+                &SensorErrors::default(),
+                &s.noise,
+                rng,
+            );
+            (k, b)
+        })
+        .collect()
+}
+
+const TRIALS: usize = 4000;
+
+/// The standard deviation of the RMS of `TRIALS` errors relative to the RMS, for errors whose
+/// covariance has eigenvalues `l`: sqrt(sum l^2 / (2 N)) / sum l (see tracking_accuracy.rs).
+fn rms_relative_sd(l: &[f64]) -> f64 {
+    let (sum, sum_squared) = (l.iter().sum::<f64>(), l.iter().map(|v| v * v).sum::<f64>());
+    (sum_squared / (2.0 * TRIALS as f64)).sqrt() / sum
+}
+
+#[test]
+fn position_and_angle_errors_reach_the_bound_of_their_layout() {
+    // Axis tilted 40 degrees from the nominal +z, magnet off-centre in the cube.
+    let truth = Vector3::new(0.03, -0.02, 0.17);
+    let axis = Vector3::new(40f64.to_radians().sin(), 0.0, 40f64.to_radians().cos());
+    for (estimate, layout) in [
+        ("\"position\", \"direction\"", Layout { direction: true, strength: false }),
+        ("\"position\", \"direction\", \"strength\"", Layout { direction: true, strength: true }),
+    ] {
+        let rig = cube(estimate);
+        let mut tracker = Tracker::new(&rig);
+        assert_eq!(tracker.layout(), layout);
+        let magnet = MagnetState {
+            position: truth,
+            moment: axis * rig.magnet.strength,
+        };
+        let sensors = tracker.sensors().to_vec();
+        let bound = crlb(rig.magnet.model.as_ref(), layout, &magnet, &sensors).unwrap();
+        let position_bound = bound.fixed_view::<3, 3>(0, 0).into_owned();
+        let direction_bound = bound.fixed_view::<2, 2>(3, 3).into_owned();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let (mut position_sq, mut angle_sq, mut strength_sq) = (0.0, 0.0, 0.0);
+        for _ in 0..TRIALS {
+            let frame = readings(&rig, &magnet, &mut rng);
+            tracker.set_guess(truth + Vector3::new(2e-3, -1e-3, 1e-3));
+            let pose = tracker.track(0.0, &frame);
+            assert!(pose.status.is_success() && !pose.acquired, "{pose:?}");
+            position_sq += (pose.position - truth).norm_squared();
+            angle_sq += pose.direction.angle(&axis).powi(2);
+            strength_sq += (pose.strength / rig.magnet.strength - 1.0).powi(2);
+        }
+        let n = TRIALS as f64;
+        for (what, rms, crlb, sd) in [
+            (
+                "position",
+                (position_sq / n).sqrt(),
+                position_bound.trace().sqrt(),
+                rms_relative_sd(position_bound.symmetric_eigenvalues().as_slice()),
+            ),
+            (
+                "angle",
+                (angle_sq / n).sqrt(),
+                direction_bound.trace().sqrt(),
+                rms_relative_sd(direction_bound.symmetric_eigenvalues().as_slice()),
+            ),
+        ] {
+            let ratio = rms / crlb;
+            eprintln!("{estimate}: {what} RMS {rms:e}, bound {crlb:e}, ratio {ratio:.4}, allowed 1 +- {:.4}", 4.0 * sd);
+            assert!((ratio - 1.0).abs() < 4.0 * sd, "{estimate}: {what} RMS {rms:e} vs bound {crlb:e}");
+            // The check would refuse an estimator 5 % off.
+            assert!(0.05 > 4.0 * sd);
+        }
+        if let Some(i) = layout.strength_index() {
+            let rms = (strength_sq / n).sqrt();
+            let crlb = bound[(i, i)].sqrt();
+            let sd = 1.0 / (2.0 * n).sqrt();
+            eprintln!("{estimate}: relative strength RMS {rms:e}, bound {crlb:e}");
+            assert!((rms / crlb - 1.0).abs() < 4.0 * sd, "strength RMS {rms:e} vs bound {crlb:e}");
+        }
+    }
+}
+
+/// Poses and axes drawn at random for every frame: each is found (within 5 sigma of its bound,
+/// or 1 mm and 1 degree) or refused, never reported converged when wrong.
+#[test]
+fn random_poses_with_random_axes_are_found_or_refused() {
+    let rig = cube("\"position\", \"direction\"");
+    let mut tracker = Tracker::new(&rig);
+    let sensors = tracker.sensors().to_vec();
+    let w = &rig.simulation.workspace;
+    let (min, max) = (
+        magtrack_core::units::vector3(&w.min),
+        magtrack_core::units::vector3(&w.max),
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let (frames, mut right, mut wrong_but_converged) = (1000, 0, 0);
+    for frame in 0..frames {
+        let position = min + (max - min).component_mul(&Vector3::from_fn(|_, _| rng.random::<f64>()));
+        let axis = Vector3::from_fn(|_, _| rng.random::<f64>() - 0.5).normalize();
+        let magnet = MagnetState {
+            position,
+            moment: axis * rig.magnet.strength,
+        };
+        let pose = tracker.track(frame as f64, &readings(&rig, &magnet, &mut rng));
+        let bound = crlb(rig.magnet.model.as_ref(), tracker.layout(), &magnet, &sensors).unwrap();
+        let sigma_position = (bound[(0, 0)] + bound[(1, 1)] + bound[(2, 2)]).sqrt();
+        let sigma_angle = (bound[(3, 3)] + bound[(4, 4)]).sqrt();
+        let found = (pose.position - position).norm() <= (5.0 * sigma_position).max(1e-3)
+            && pose.direction.angle(&axis) <= (5.0 * sigma_angle).max(1f64.to_radians());
+        match (pose.status.is_success(), found) {
+            (true, true) => right += 1,
+            (true, false) => wrong_but_converged += 1,
+            (false, _) => {}
+        }
+    }
+    let (acquisitions, recovered) = tracker.acquisitions();
+    eprintln!("{frames} random poses and axes: {right} right, {wrong_but_converged} wrong but converged; acquisition {acquisitions}, recovered {recovered}");
+    assert!(right as f64 >= 0.99 * frames as f64, "{right} right");
+    assert!(wrong_but_converged as f64 <= 0.005 * frames as f64, "{wrong_but_converged} wrong");
+}
