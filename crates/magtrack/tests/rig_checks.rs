@@ -184,3 +184,26 @@ fn the_readme_rig_example_loads() {
     let rig: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(rig["sensors"][0]["range"], 5.5e-4);
 }
+
+/// More unknowns than readings, or an estimate without position, is refused when the rig loads.
+#[test]
+fn an_estimate_the_readings_cannot_determine_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let one = std::fs::read_to_string(configs().join("seed-one-sensor.toml")).unwrap();
+    for (name, estimate, needle) in [
+        ("six.toml", "[\"position\", \"direction\", \"strength\"]", "6 unknowns but 1 sensor(s) give 3 readings per frame"),
+        ("no-position.toml", "[\"direction\"]", "must contain \"position\""),
+        ("twice.toml", "[\"position\", \"position\"]", "listed twice"),
+    ] {
+        let config = one.replacen("estimate = [\"position\"]", &format!("estimate = {estimate}"), 1);
+        assert_ne!(config, one, "the seed config changed shape");
+        std::fs::write(d.join(name), config).unwrap();
+        let out = magtrack(&["rig", "--config", name], d);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
+        for n in [name, "tracking.estimate", needle] {
+            assert!(stderr.contains(n), "{name}: {n:?} not in {stderr}");
+        }
+    }
+}
