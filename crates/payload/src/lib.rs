@@ -30,7 +30,8 @@ pub struct PosePayload {
     pub sequence: u64,
     /// Tracked point, m, rig frame.
     pub position: [f64; 3],
-    /// Orientation as a unit quaternion (w, x, y, z); identity while orientation is not estimated.
+    /// The magnet's axis as a unit quaternion (w, x, y, z): the rotation taking its z to the axis by
+    /// the shortest arc (identity while the axis is +z, as when it is not estimated).
     pub orientation: [f64; 4],
     /// Moment magnitude, A m^2 (the configured one while strength is not estimated).
     pub strength: f64,

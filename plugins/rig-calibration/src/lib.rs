@@ -23,7 +23,8 @@
 //!   [`calibrate_rig_with`] also offers the single joint solve from zero errors, and
 //!   [`calibrate_rig_with_noise`] takes each sensor's noise as a [`ReadingNoise`] (the
 //!   background's error common to all its positions; quantisation that averaging does not
-//!   remove).
+//!   remove), and [`calibrate_rig_with_solver`] solves with any registered
+//!   [`magtrack_core::Solver`] instead of the default [`seed_solver`].
 //! * The gauge ([`gauge`]): e_mag and a common translation of the sensors are one unknown, and so
 //!   are a common factor on m and all scales. The result fixes e_mag = 0 (sensor offsets relative
 //!   to the magnet's) and, by default, the mean scale factor = 1. Other undetermined or poorly
@@ -60,8 +61,8 @@ pub use plugin::RigCalibrationStage;
 pub use problem::{exp_rotation, right_jacobian, RigProblem};
 pub use report::{RigCalibration, SensorCalibration, StageCost};
 pub use solve::{
-    calibrate_rig, calibrate_rig_with, calibrate_rig_with_noise, CalibrationOptions, Schedule,
-    Thresholds, SEED_SATURATION,
+    calibrate_rig, calibrate_rig_with, calibrate_rig_with_noise, calibrate_rig_with_solver,
+    seed_solver, CalibrationOptions, Schedule, Thresholds, SEED_SATURATION,
 };
 
 use nalgebra::Vector3;

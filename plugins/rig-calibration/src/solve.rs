@@ -78,7 +78,8 @@ pub struct CalibrationOptions {
     /// The readings are background-subtracted: for a conservative check give the sensor's range
     /// minus the background magnitude. Default: the seed sensor's +-5.5 G.
     pub saturation: Option<f64>,
-    /// Iteration limit of each solve.
+    /// Iteration limit of each solve by the default solver ([`seed_solver`]); a solver given to
+    /// [`calibrate_rig_with_solver`] keeps its own.
     pub max_iterations: u32,
     pub thresholds: Thresholds,
 }
@@ -147,16 +148,45 @@ pub fn calibrate_rig_with_noise(
     measurements: &[PegMeasurement],
     options: &CalibrationOptions,
 ) -> Result<RigCalibration, RigCalibrationError> {
+    let solver = seed_solver(options.max_iterations);
+    calibrate_rig_with_solver(
+        model,
+        nominal,
+        sensor_ids,
+        noise,
+        measurements,
+        options,
+        &solver,
+    )
+}
+
+/// The solver the calibration uses where the caller does not choose one: the seed study's
+/// Levenberg-Marquardt (magtrack's, lambda0 = 0.01) with `max_iterations` per solve.
+pub fn seed_solver(max_iterations: u32) -> LevenbergMarquardt {
+    LevenbergMarquardt {
+        lambda0: 0.01,
+        max_iterations,
+        ..LevenbergMarquardt::default()
+    }
+}
+
+/// [`calibrate_rig_with_noise`] with any [`Solver`] for every stage and the joint solve (its own
+/// iteration limit applies; `options.max_iterations` does not). A solver that stops short of a
+/// minimum shows in [`RigCalibration::stages`] and in a warning about the joint solve.
+pub fn calibrate_rig_with_solver(
+    model: &dyn FieldModel,
+    nominal: &Geometry,
+    sensor_ids: &[String],
+    noise: &[ReadingNoise],
+    measurements: &[PegMeasurement],
+    options: &CalibrationOptions,
+    solver: &dyn Solver,
+) -> Result<RigCalibration, RigCalibrationError> {
     let gauge = options.apply_gauge.then_some(options.scale_gauge);
     let mut warnings = check_input(model, nominal, sensor_ids, noise, measurements, options)?;
     let n = nominal.sensors.len();
     let nominal_strength = nominal.moment.norm();
     let mut problem = RigProblem::with_noise(model, nominal, noise, measurements);
-    let solver = LevenbergMarquardt {
-        lambda0: 0.01,
-        max_iterations: options.max_iterations,
-        ..LevenbergMarquardt::default()
-    };
     let mut ws = Workspace::default();
     let mut x = RigParams::nominal(nominal_strength, n).to_vec();
 
@@ -170,7 +200,7 @@ pub fn calibrate_rig_with_noise(
         for group in PAPER_ORDER {
             let report = solve_stage(
                 &mut problem,
-                &solver,
+                solver,
                 &mut ws,
                 &mut x,
                 free_columns(n, &[group], None),
@@ -182,7 +212,7 @@ pub fn calibrate_rig_with_noise(
         to_gauge(&mut x, gauge, nominal_strength);
     }
     let columns = free_columns(n, &PAPER_ORDER, gauge);
-    let mut report = solve_stage(&mut problem, &solver, &mut ws, &mut x, columns.clone());
+    let mut report = solve_stage(&mut problem, solver, &mut ws, &mut x, columns.clone());
     stages.push(stage_cost("joint", &report));
     // R_i diag(s_i) is what the data determines: a half turn of a sensor about one axis is the
     // same as negating its other two scale factors. Prefer positive scales, then polish.
@@ -190,7 +220,7 @@ pub fn calibrate_rig_with_noise(
         if let Some(gauge) = gauge {
             to_gauge(&mut x, gauge, nominal_strength);
         }
-        report = solve_stage(&mut problem, &solver, &mut ws, &mut x, columns.clone());
+        report = solve_stage(&mut problem, solver, &mut ws, &mut x, columns.clone());
         stages.push(stage_cost("joint (positive scales)", &report));
     }
     if x[STRENGTH] < 0.0 {

@@ -14,10 +14,11 @@
 
 use magtrack_core::{Calibrator, FieldModel, Geometry, MagnetState, Problem, SensorPose};
 use magtrack_dipole::Dipole;
+use magtrack_gauss_newton::GaussNewton;
 use magtrack_rig_calibration::{
-    calibrate_rig, calibrate_rig_with, calibrate_rig_with_noise, CalibrationOptions, ParamGroup,
-    PegMeasurement, ReadingNoise, RigCalibration, RigCalibrationError, RigParams, RigProblem,
-    ScaleGauge, Schedule, SensorParams, PAPER_ORDER,
+    calibrate_rig, calibrate_rig_with, calibrate_rig_with_noise, calibrate_rig_with_solver,
+    seed_solver, CalibrationOptions, ParamGroup, PegMeasurement, ReadingNoise, RigCalibration,
+    RigCalibrationError, RigParams, RigProblem, ScaleGauge, Schedule, SensorParams, PAPER_ORDER,
 };
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::SeedableRng;
@@ -782,6 +783,104 @@ fn staged_against_joint_from_zero() {
     println!("joint converges, staged does not: {joint_only:?}");
     assert!(staged_only.is_empty(), "{staged_only:?}");
     assert_eq!(joint_only, ["sensor two mounted off by (90, 0, 0) deg"]);
+}
+
+// ---------------------------------------------------------------------------------------------
+// The solver
+
+/// The largest difference between two calibrations' values, relative to the first's 1-sigma.
+fn gap_in_sigma(a: &RigCalibration, b: &RigCalibration) -> f64 {
+    let mut gap = (a.strength - b.strength).abs() / a.strength_sigma;
+    for (s, t) in a.sensors.iter().zip(&b.sensors) {
+        for k in 0..3 {
+            gap = gap
+                .max((s.position_offset[k] - t.position_offset[k]).abs() / s.position_offset_sigma[k])
+                .max((s.scale[k] - t.scale[k]).abs() / s.scale_sigma[k]);
+        }
+    }
+    gap
+}
+
+#[test]
+fn the_default_solver_is_the_seed_studys_levenberg_marquardt() {
+    let (geometry, data) = table1_data(&two_layers(), NOISE);
+    let model = Dipole::with_moment(1.04);
+    let default = calibrate_rig(&model, &geometry, &ids(), &[NOISE; 2], &data).unwrap();
+    let noise = [ReadingNoise::independent(NOISE); 2];
+    let options = CalibrationOptions::default();
+    let solver = seed_solver(options.max_iterations);
+    assert_eq!(solver.lambda0, 0.01);
+    let chosen = calibrate_rig_with_solver(
+        &model, &geometry, &ids(), &noise, &data, &options, &solver,
+    )
+    .unwrap();
+    assert_eq!(default.to_toml().unwrap(), chosen.to_toml().unwrap());
+    // The solver given is the one used: one iteration per solve cannot reach the minimum.
+    let short = calibrate_rig_with_solver(
+        &model,
+        &geometry,
+        &ids(),
+        &noise,
+        &data,
+        &options,
+        &seed_solver(1),
+    )
+    .unwrap();
+    assert!(!short.converged, "{}", short.table());
+    assert!(short.stages.iter().skip(1).all(|s| s.iterations <= 1), "{}", short.table());
+    assert!(
+        short.warnings.iter().any(|w| w.contains("the joint solve ended with")),
+        "{:?}",
+        short.warnings
+    );
+}
+
+#[test]
+fn gauss_newton_calibrates_from_the_staged_starts_too() {
+    let geometry = nominal(1.04);
+    let truth = table1_truth(1.0);
+    let model = Dipole::with_moment(1.04);
+    let noise = [ReadingNoise::independent(NOISE); 2];
+    let gauss_newton = GaussNewton::default();
+    // Noise-free: the injected errors, to the same tolerances as Levenberg-Marquardt's.
+    let data = simulate(&truth, &geometry, &two_layers(), 0.0, 1);
+    let c = calibrate_rig_with_solver(
+        &model,
+        &geometry,
+        &ids(),
+        &noise,
+        &data,
+        &options(Schedule::Staged),
+        &gauss_newton,
+    )
+    .unwrap();
+    let e = recovery_errors(&c, &truth);
+    println!("noise-free, Gauss-Newton: {e:?}, cost {:e}\n{}", c.cost, c.table());
+    assert!(c.converged && c.warnings.is_empty(), "{}", c.table());
+    assert!(e.within(1e-6, 1e-6, 1e-9, 1e-9), "{e:?}\n{}", c.table());
+    assert!(c.cost < 1e-12, "{}", c.table());
+    // Noisy: within the Table 1 tolerances, and at Levenberg-Marquardt's minimum.
+    for seed in 1..=3 {
+        let data = simulate(&truth, &geometry, &two_layers(), NOISE, seed);
+        let gn = calibrate_rig_with_solver(
+            &model,
+            &geometry,
+            &ids(),
+            &noise,
+            &data,
+            &CalibrationOptions::default(),
+            &gauss_newton,
+        )
+        .unwrap();
+        let lm = calibrate_rig(&model, &geometry, &ids(), &[NOISE; 2], &data).unwrap();
+        let e = recovery_errors(&gn, &truth);
+        println!("seed {seed}, Gauss-Newton: {e:?}");
+        assert!(gn.converged && gn.warnings.is_empty(), "{}", gn.table());
+        assert!(e.acceptable(), "seed {seed}: {e:?}\n{}", gn.table());
+        let gap = gap_in_sigma(&lm, &gn);
+        assert!(gap < 1e-3, "seed {seed}: {gap} sigma from LM\n{}\n{}", lm.table(), gn.table());
+        assert!((gn.cost - lm.cost).abs() <= 1e-6 * lm.cost, "{} vs {}", gn.cost, lm.cost);
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
