@@ -64,8 +64,8 @@ fn position_and_angle_errors_reach_the_bound_of_their_layout() {
     let truth = Vector3::new(0.03, -0.02, 0.17);
     let axis = Vector3::new(40f64.to_radians().sin(), 0.0, 40f64.to_radians().cos());
     for (estimate, layout) in [
-        ("\"position\", \"direction\"", Layout { direction: true, strength: false }),
-        ("\"position\", \"direction\", \"strength\"", Layout { direction: true, strength: true }),
+        ("\"position\", \"direction\"", Layout { direction: true, ..Layout::default() }),
+        ("\"position\", \"direction\", \"strength\"", Layout { direction: true, strength: true, ..Layout::default() }),
     ] {
         let rig = cube(estimate);
         let mut tracker = Tracker::new(&rig);
@@ -157,4 +157,75 @@ fn random_poses_with_random_axes_are_found_or_refused() {
     eprintln!("{frames} random poses and axes: {right} right, {wrong_but_converged} wrong but converged; acquisition {acquisitions}, recovered {recovered}");
     assert!(right as f64 >= 0.99 * frames as f64, "{right} right");
     assert!(wrong_but_converged as f64 <= 0.005 * frames as f64, "{wrong_but_converged} wrong");
+}
+
+/// A rig that turns in the Earth's field sees a uniform background of 0.5 G turn in its own
+/// frame: estimated with the pose in every frame, it costs the position only what the bound of
+/// the larger layout says, and the tracker reaches that bound.
+#[test]
+fn a_turning_uniform_background_is_estimated_with_the_pose() {
+    let rig = cube("\"position\", \"direction\", \"background\"");
+    let mut tracker = Tracker::new(&rig);
+    let layout = tracker.layout();
+    assert!(layout.background && layout.direction);
+    let truth = Vector3::new(0.03, -0.02, 0.17);
+    let magnet = MagnetState {
+        position: truth,
+        moment: Vector3::new(0.3, -0.2, 1.0).normalize() * rig.magnet.strength,
+    };
+    let sensors = tracker.sensors().to_vec();
+    let bound = crlb(rig.magnet.model.as_ref(), layout, &magnet, &sensors).unwrap();
+    let position_bound = bound.fixed_view::<3, 3>(0, 0).into_owned();
+    let without = crlb(
+        rig.magnet.model.as_ref(),
+        Layout { direction: true, ..Layout::default() },
+        &magnet,
+        &sensors,
+    )
+    .unwrap();
+    let i = layout.background_index().unwrap();
+    let background_bound = (bound[(i, i)] + bound[(i + 1, i + 1)] + bound[(i + 2, i + 2)]).sqrt()
+        * magtrack_tracker::state::BACKGROUND_UNIT;
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (mut position_sq, mut background_sq) = (0.0, 0.0);
+    for _ in 0..TRIALS {
+        let earth = Vector3::from_fn(|_, _| rng.random::<f64>() - 0.5).normalize() * 0.5e-4;
+        let frame: Vec<_> = rig
+            .sensors
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                let b = measure(
+                    rig.magnet.model.as_ref(),
+                    Some(&magnet),
+                    earth,
+                    &s.position,
+                    &s.rotation,
+                    &SensorErrors::default(),
+                    &s.noise,
+                    &mut rng,
+                );
+                (k, b)
+            })
+            .collect();
+        tracker.set_guess(truth + Vector3::new(2e-3, -1e-3, 1e-3));
+        let pose = tracker.track(0.0, &frame);
+        assert!(pose.status.is_success(), "{pose:?}");
+        position_sq += (pose.position - truth).norm_squared();
+        background_sq += (pose.background - earth).norm_squared();
+    }
+    let n = TRIALS as f64;
+    let rms = (position_sq / n).sqrt();
+    let crlb_position = position_bound.trace().sqrt();
+    let sd = rms_relative_sd(position_bound.symmetric_eigenvalues().as_slice());
+    let cost = crlb_position / (without[(0, 0)] + without[(1, 1)] + without[(2, 2)]).sqrt();
+    let background_rms = (background_sq / n).sqrt();
+    eprintln!(
+        "background estimated: position RMS {rms:e} m, bound {crlb_position:e} m ({:.4}, allowed 1 +- {:.4}); the bound is {cost:.3}x the one with the field subtracted; background RMS {background_rms:e} T, bound {background_bound:e} T",
+        rms / crlb_position,
+        4.0 * sd
+    );
+    assert!((rms / crlb_position - 1.0).abs() < 4.0 * sd);
+    // Three components of a nearly isotropic error: the RMS of N is known to about 1/sqrt(3 N).
+    assert!((background_rms / background_bound - 1.0).abs() < 4.0 / (3.0 * n).sqrt() * 1.5);
 }

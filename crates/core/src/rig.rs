@@ -169,6 +169,8 @@ pub enum EstimatedState {
     Direction,
     /// The moment's magnitude, A m^2.
     Strength,
+    /// A uniform field in the rig frame, the same at every sensor, T.
+    Background,
 }
 
 /// How a pose's sensor-to-magnet distance is measured for the report bins.
@@ -681,6 +683,7 @@ fn check_estimate(estimate: &[EstimatedState], sensors: usize) -> Result<(), Inv
             EstimatedState::Position => 3,
             EstimatedState::Direction => 2,
             EstimatedState::Strength => 1,
+            EstimatedState::Background => 3,
         })
         .sum();
     if unknowns > 3 * sensors {

@@ -27,9 +27,14 @@ pub struct Pose {
     pub direction: Vector3<f64>,
     /// The moment's magnitude, A m^2: estimated, or fixed.
     pub strength: f64,
+    /// The uniform background field, T, rig frame: estimated, or zero when not (a calibration
+    /// stage subtracts it instead).
+    pub background: Vector3<f64>,
     /// 1-sigma angle of the direction, rad, and of the strength, A m^2 (NaN when not estimated).
     pub sigma_direction: f64,
     pub sigma_strength: f64,
+    /// 1-sigma of the background per axis, T (NaN when not estimated).
+    pub sigma_background: Vector3<f64>,
     /// Final chi-square (sum of whitened squared residuals).
     pub cost: f64,
     pub iterations: u32,
@@ -52,7 +57,7 @@ impl Pose {
 
 impl Pose {
     /// The columns of the poses CSV (`magtrack track`, the live CSV sink): a public interface.
-    pub const CSV_COLUMNS: [&'static str; 16] = [
+    pub const CSV_COLUMNS: [&'static str; 22] = [
         "t",
         "x",
         "y",
@@ -69,11 +74,17 @@ impl Pose {
         "moment",
         "sigma_direction",
         "sigma_moment",
+        "bgx",
+        "bgy",
+        "bgz",
+        "sigma_bgx",
+        "sigma_bgy",
+        "sigma_bgz",
     ];
 
     /// This pose as a record in [`Pose::CSV_COLUMNS`] order; a sigma of a state not estimated
     /// is empty.
-    pub fn csv_record(&self) -> [String; 16] {
+    pub fn csv_record(&self) -> [String; 22] {
         let s = self.sigma();
         let sigma = |v: f64| if v.is_nan() { String::new() } else { format!("{v:e}") };
         [
@@ -93,6 +104,12 @@ impl Pose {
             format!("{:e}", self.strength),
             sigma(self.sigma_direction),
             sigma(self.sigma_strength),
+            format!("{:e}", self.background.x),
+            format!("{:e}", self.background.y),
+            format!("{:e}", self.background.z),
+            sigma(self.sigma_background.x),
+            sigma(self.sigma_background.y),
+            sigma(self.sigma_background.z),
         ]
     }
 }

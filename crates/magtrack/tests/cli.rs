@@ -332,7 +332,13 @@ fn track_recovers_poses_from_samples_and_survives_bad_rows() {
             "hz",
             "moment",
             "sigma_direction",
-            "sigma_moment"
+            "sigma_moment",
+            "bgx",
+            "bgy",
+            "bgz",
+            "sigma_bgx",
+            "sigma_bgy",
+            "sigma_bgz"
         ]
     );
     let poses: Vec<csv::StringRecord> = reader.records().map(|r| r.unwrap()).collect();

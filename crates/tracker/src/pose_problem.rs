@@ -1,11 +1,11 @@
-//! The pose problem: find the magnet states in a [`Layout`] (position, and optionally the moment's
-//! direction and strength) minimising sum_k |(R_k^T B(p_k - p, m) - b_k) / sigma_k|^2 over the
-//! sensors k that reported. The moment is m = s u, u = chart(a, b): the model's d_position and
+//! The pose problem: find the states in a [`Layout`] (position, and optionally the moment's
+//! direction and strength, and a uniform background g) minimising
+//! sum_k |(R_k^T (B(p_k - p, m) + g) - b_k) / sigma_k|^2 over the sensors k that reported. The moment is m = s u, u = chart(a, b): the model's d_position and
 //! d_moment Jacobians chain through the direction chart analytically. The Cramér-Rao bound of
 //! any layout comes from this same Jacobian.
 
 use crate::problem::SensorGeometry;
-use crate::state::{DirectionChart, Layout};
+use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT};
 use magtrack_core::{FieldModel, MagnetState, Problem};
 use nalgebra::{DMatrix, Vector3};
 
@@ -19,6 +19,8 @@ pub struct PoseProblem<'a> {
     pub chart: DirectionChart,
     /// The fixed strength, or the scale of the strength parameter (parameter 1 = this), A m^2.
     pub strength: f64,
+    /// The fixed background (rig frame, T), when it is not estimated.
+    pub background: Vector3<f64>,
     pub sensors: &'a [SensorGeometry],
     pub readings: &'a [(usize, Vector3<f64>)],
 }
@@ -46,6 +48,13 @@ impl PoseProblem<'_> {
             .map_or(self.strength, |i| x[i] * self.strength)
     }
 
+    /// The background at `x`, T, rig frame.
+    pub fn background_at(&self, x: &[f64]) -> Vector3<f64> {
+        self.layout.background_index().map_or(self.background, |i| {
+            Vector3::new(x[i], x[i + 1], x[i + 2]) * BACKGROUND_UNIT
+        })
+    }
+
     fn tangent(&self, x: &[f64]) -> (f64, f64) {
         self.layout
             .direction_index()
@@ -53,8 +62,14 @@ impl PoseProblem<'_> {
     }
 
     /// The parameters of a magnet at `position` with moment along the chart's centre and of
-    /// strength `strength` (A m^2): the start of a solve.
-    pub fn parameters(&self, position: &Vector3<f64>, strength: f64, x: &mut [f64]) {
+    /// strength `strength` (A m^2), in `background` (T): the start of a solve.
+    pub fn parameters(
+        &self,
+        position: &Vector3<f64>,
+        strength: f64,
+        background: &Vector3<f64>,
+        x: &mut [f64],
+    ) {
         x[..3].copy_from_slice(position.as_slice());
         if let Some(i) = self.layout.direction_index() {
             x[i] = 0.0;
@@ -62,6 +77,11 @@ impl PoseProblem<'_> {
         }
         if let Some(i) = self.layout.strength_index() {
             x[i] = strength / self.strength;
+        }
+        if let Some(i) = self.layout.background_index() {
+            for c in 0..3 {
+                x[i + c] = background[c] / BACKGROUND_UNIT;
+            }
         }
     }
 }
@@ -82,6 +102,7 @@ impl Problem for PoseProblem<'_> {
         let strength = self.strength_at(x);
         let direction = state.moment / strength;
         let d_direction = self.layout.direction.then(|| self.chart.jacobian(a, b));
+        let background = self.background_at(x);
         let mut jac = jac;
         for (k, (sensor, reading)) in self.readings.iter().enumerate() {
             let s = &self.sensors[*sensor];
@@ -105,12 +126,17 @@ impl Problem for PoseProblem<'_> {
                         if let Some(at) = self.layout.strength_index() {
                             row[at] = (moment * direction)[i] * self.strength;
                         }
+                        if let Some(at) = self.layout.background_index() {
+                            for c in 0..3 {
+                                row[at + c] = to_sensor[(i, c)] * BACKGROUND_UNIT;
+                            }
+                        }
                     }
                     field
                 }
                 None => self.model.field(&state, &s.position),
             };
-            let residual = (s.rig_to_sensor * predicted - reading) * s.weight;
+            let residual = (s.rig_to_sensor * (predicted + background) - reading) * s.weight;
             if !residual.iter().all(|v| v.is_finite()) {
                 return false;
             }
@@ -123,7 +149,8 @@ impl Problem for PoseProblem<'_> {
 /// The Cramér-Rao bound of a layout's parameters for a magnet at `state` seen by `sensors`
 /// (every sensor reporting): the inverse of J^T J, J the whitened Jacobian of this problem at the
 /// truth, in parameter units (position m, tangent coordinates rad at the chart's centre,
-/// strength in units of `state`'s strength). None when singular: some state is not determined.
+/// strength in units of `state`'s strength, background in units of [`BACKGROUND_UNIT`]). None
+/// when singular: some state is not determined. (The background's value does not enter.)
 pub fn crlb(
     model: &dyn FieldModel,
     layout: Layout,
@@ -145,12 +172,13 @@ pub fn crlb(
         layout,
         chart: DirectionChart::at(&state.moment),
         strength,
+        background: Vector3::zeros(),
         sensors,
         readings: &readings,
     };
     let n = layout.dim();
     let mut x = vec![0.0; n];
-    problem.parameters(&state.position, strength, &mut x);
+    problem.parameters(&state.position, strength, &Vector3::zeros(), &mut x);
     let mut r = vec![0.0; 3 * sensors.len()];
     let mut jac = vec![0.0; 3 * sensors.len() * n];
     if !problem.evaluate(&x, &mut r, Some(&mut jac)) {
@@ -203,13 +231,16 @@ mod tests {
             .collect()
     }
 
-    fn layouts() -> [Layout; 4] {
-        [
-            Layout::POSITION,
-            Layout { direction: true, strength: false },
-            Layout { direction: false, strength: true },
-            Layout { direction: true, strength: true },
-        ]
+    fn layouts() -> Vec<Layout> {
+        let mut all = Vec::new();
+        for bits in 0..8 {
+            all.push(Layout {
+                direction: bits & 1 != 0,
+                strength: bits & 2 != 0,
+                background: bits & 4 != 0,
+            });
+        }
+        all
     }
 
     #[test]
@@ -222,12 +253,18 @@ mod tests {
                 layout,
                 chart: DirectionChart::at(&Vector3::new(0.2, -0.3, 1.0)),
                 strength: 1.2,
+                background: Vector3::new(1e-5, 2e-5, -4e-5),
                 sensors: &sensors,
                 readings: &readings,
             };
             let n = layout.dim();
             let mut x = vec![0.0; n];
-            problem.parameters(&Vector3::new(0.02, -0.01, 0.15), 1.1, &mut x);
+            problem.parameters(
+                &Vector3::new(0.02, -0.01, 0.15),
+                1.1,
+                &Vector3::new(2e-5, -1e-5, 3e-5),
+                &mut x,
+            );
             if let Some(i) = layout.direction_index() {
                 x[i] = 0.3;
                 x[i + 1] = -0.2;
@@ -268,7 +305,13 @@ mod tests {
         let full3 = Matrix3::from_fn(|i, j| full[(i, j)]);
         assert!((full3 - position).norm() < 1e-9 * position.norm());
         // Estimating more states can only widen the position's bound.
-        let more = crlb(&TestDipole, Layout { direction: true, strength: true }, &state, &sensors).unwrap();
+        let more = crlb(
+            &TestDipole,
+            Layout { direction: true, strength: true, background: true },
+            &state,
+            &sensors,
+        )
+        .unwrap();
         for i in 0..3 {
             assert!(more[(i, i)] >= full[(i, i)] * (1.0 - 1e-12));
         }

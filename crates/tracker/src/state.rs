@@ -1,6 +1,7 @@
-//! The magnet's estimated states and how a solver sees them. Position is always estimated; the
-//! direction of the moment (2 degrees of freedom, for an axially symmetric magnet) and its
-//! strength (A m^2) may be. A direction is a unit vector: the solver steps in a chart, tangent
+//! The estimated states and how a solver sees them. The magnet's position is always estimated;
+//! the direction of its moment (2 degrees of freedom, for an axially symmetric magnet), its
+//! strength (A m^2) and a uniform background field in the rig frame (the Earth's, when the rig
+//! moves or it is not re-captured; 3 degrees of freedom) may be. A direction is a unit vector: the solver steps in a chart, tangent
 //! coordinates (a, b) about a reference direction u0, u = (u0 + a e1 + b e2) / |...|, which has
 //! no singularity within 90 degrees of u0; the tracker re-centres the chart on each estimate.
 
@@ -19,18 +20,24 @@ pub fn axis_rotation(direction: &Vector3<f64>) -> UnitQuaternion<f64> {
 }
 
 /// Which states a solve estimates, and where they sit in its parameter vector: position at
-/// 0..3, then the direction's tangent coordinates, then strength (relative to a scale).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// 0..3, then the direction's tangent coordinates, then strength (relative to a scale), then the
+/// background (in units of [`BACKGROUND_UNIT`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Layout {
     pub direction: bool,
     pub strength: bool,
+    pub background: bool,
 }
+
+/// The background parameters' unit, T (0.1 G): keeps them of order one, like the others.
+pub const BACKGROUND_UNIT: f64 = 1e-5;
 
 impl Layout {
     /// Position only: the seed study's tracker.
     pub const POSITION: Layout = Layout {
         direction: false,
         strength: false,
+        background: false,
     };
 
     /// The layout of a rig's `[tracking] estimate` list.
@@ -46,12 +53,19 @@ impl Layout {
         Ok(Layout {
             direction: has(EstimatedState::Direction),
             strength: has(EstimatedState::Strength),
+            background: has(EstimatedState::Background),
         })
     }
 
     /// Parameters of one solve.
     pub fn dim(&self) -> usize {
-        3 + 2 * self.direction as usize + self.strength as usize
+        3 + 2 * self.direction as usize + self.strength as usize + 3 * self.background as usize
+    }
+
+    /// Index of the first background component, if the background is estimated.
+    pub fn background_index(&self) -> Option<usize> {
+        self.background
+            .then_some(3 + 2 * self.direction as usize + self.strength as usize)
     }
 
     /// Index of the first tangent coordinate, if the direction is estimated.
@@ -188,9 +202,14 @@ mod tests {
         use EstimatedState::*;
         assert_eq!(Layout::of(&[Position]).unwrap(), Layout::POSITION);
         let full = Layout::of(&[Position, Direction, Strength]).unwrap();
+        assert!(!full.background);
         assert_eq!((full.dim(), full.direction_index(), full.strength_index()), (6, Some(3), Some(5)));
         let strength = Layout::of(&[Strength, Position]).unwrap();
         assert_eq!((strength.dim(), strength.strength_index()), (4, Some(3)));
         assert!(Layout::of(&[Direction]).unwrap_err().message.contains("position"));
+        let all = Layout::of(&[Position, Direction, Strength, Background]).unwrap();
+        assert_eq!((all.dim(), all.background_index()), (9, Some(6)));
+        let bg = Layout::of(&[Position, Background]).unwrap();
+        assert_eq!((bg.dim(), bg.background_index(), bg.strength_index()), (6, Some(3), None));
     }
 }

@@ -25,8 +25,11 @@ pub struct Tracker<'r> {
     /// The moment's direction and strength now: fixed, or the last estimate.
     direction: Vector3<f64>,
     strength: f64,
-    /// Parameters of one solve (reused; at most 6).
-    x: [f64; 6],
+    /// The background now (rig frame, T): the last estimate, or zero when not estimated (a
+    /// background stage subtracts it instead).
+    background: Vector3<f64>,
+    /// Parameters of one solve (reused; at most 9).
+    x: [f64; 9],
     /// Magnet centre minus the tracked point, m.
     magnet_offset: Vector3<f64>,
     corrected: Vec<(usize, Vector3<f64>)>,
@@ -85,7 +88,8 @@ impl<'r> Tracker<'r> {
             layout,
             direction: geometry.moment.normalize(),
             strength: geometry.moment.norm(),
-            x: [0.0; 6],
+            background: Vector3::zeros(),
+            x: [0.0; 9],
             magnet_offset: geometry.magnet_offset,
             initial_guess,
             guess: initial_guess,
@@ -172,8 +176,10 @@ impl<'r> Tracker<'r> {
                 covariance: Matrix3::from_element(f64::NAN),
                 direction: self.direction,
                 strength: self.strength,
+                background: self.background,
                 sigma_direction: f64::NAN,
                 sigma_strength: f64::NAN,
+                sigma_background: Vector3::from_element(f64::NAN),
                 cost: f64::NAN,
                 iterations: 0,
                 status: Termination::NoReadings,
@@ -227,10 +233,12 @@ impl<'r> Tracker<'r> {
             self.guess = chosen.magnet;
             self.direction = chosen.direction;
             self.strength = chosen.strength;
+            self.background = chosen.background;
         } else {
             self.guess = self.initial_guess;
             self.direction = self.nominal_direction();
             self.strength = self.moment.norm();
+            self.background = Vector3::zeros();
         }
         Pose {
             t,
@@ -238,8 +246,10 @@ impl<'r> Tracker<'r> {
             covariance: chosen.covariance,
             direction: chosen.direction,
             strength: chosen.strength,
+            background: chosen.background,
             sigma_direction: chosen.sigma_direction,
             sigma_strength: chosen.sigma_strength,
+            sigma_background: chosen.sigma_background,
             cost: chosen.cost,
             iterations: chosen.iterations,
             status,
@@ -265,15 +275,17 @@ impl<'r> Tracker<'r> {
             layout,
             chart: DirectionChart::at(&direction),
             strength: self.moment.norm(),
+            background: Vector3::zeros(),
             sensors: &self.sensors,
             readings: &self.corrected,
         };
         let n = layout.dim();
         let x = &mut self.x[..n];
-        problem.parameters(&start, self.strength, x);
+        problem.parameters(&start, self.strength, &self.background, x);
         let report = self.rig.solver.solve(&mut problem, x, &mut self.workspace);
         let magnet = Vector3::new(x[0], x[1], x[2]);
         let (direction, strength) = (problem.direction(x), problem.strength_at(x));
+        let background = problem.background_at(x);
         let finite = x.iter().all(|v| v.is_finite());
         let c = self.workspace.covariance();
         let covariance = if report.has_covariance {
@@ -299,6 +311,11 @@ impl<'r> Tracker<'r> {
             sigma_strength: layout
                 .strength_index()
                 .map_or(f64::NAN, |i| block(i, 1) * self.moment.norm()),
+            background,
+            sigma_background: layout.background_index().map_or(
+                Vector3::from_element(f64::NAN),
+                |i| Vector3::from_fn(|c, _| block(i + c, 1) * crate::state::BACKGROUND_UNIT),
+            ),
             cost: report.cost,
             iterations: report.iterations,
             termination: if finite {
@@ -345,6 +362,9 @@ struct Candidate {
     /// 1-sigma of the direction (rad) and strength (A m^2); NaN when not estimated.
     sigma_direction: f64,
     sigma_strength: f64,
+    /// The background, T, and its 1-sigma per axis (NaN when not estimated).
+    background: Vector3<f64>,
+    sigma_background: Vector3<f64>,
     cost: f64,
     iterations: u32,
     termination: Termination,
