@@ -163,6 +163,11 @@ pub enum CalibrateCommand {
         /// the background's error common to all rows of the sensor.
         #[arg(long)]
         background_averaged: Option<usize>,
+        /// The registered solver for every stage and the joint solve, with its default settings
+        /// (the limit of 200 iterations per solve where it has `max_iterations`); default: the
+        /// seed study's Levenberg-Marquardt (lambda0 = 0.01).
+        #[arg(long, value_name = "NAME")]
+        solver: Option<String>,
         /// Calibration file to write; the Figure-3 plot goes beside it (same name, .svg and .png).
         #[arg(long)]
         out: PathBuf,

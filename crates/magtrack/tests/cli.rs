@@ -631,6 +631,61 @@ fn calibration_flow_recovers_the_injected_errors() {
     for (got, want) in offset.iter().zip([-0.47e-3, -0.08e-3, 0.56e-3]) {
         assert!((got - want).abs() < 0.1e-3, "left offset {offset:?}");
     }
+    // --solver: Levenberg-Marquardt by name is the default; Gauss-Newton reaches the same
+    // minimum; an unknown name lists the registered solvers.
+    let rig_with = |solver: &str, out: &str| {
+        ok(&[
+            "calibrate",
+            "rig",
+            "--config",
+            "with-sensor.toml",
+            "--measurements",
+            "data/pegboard.csv",
+            "--solver",
+            solver,
+            "--out",
+            out,
+        ])
+    };
+    let file = |name: &str| std::fs::read_to_string(d.join(name)).unwrap();
+    rig_with("levenberg-marquardt", "rig-lm.toml");
+    assert_eq!(file("rig-lm.toml"), file("rig.toml"));
+    rig_with("gauss-newton", "rig-gn.toml");
+    let gn: toml::Value = toml::from_str(&file("rig-gn.toml")).unwrap();
+    for (key, tolerance) in [("position_offset", 1e-9), ("scale", 1e-7)] {
+        for (a, b) in calibration["sensors"][0][key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(gn["sensors"][0][key].as_array().unwrap())
+        {
+            let (a, b) = (a.as_float().unwrap(), b.as_float().unwrap());
+            assert!((a - b).abs() < tolerance, "{key}: LM {a}, Gauss-Newton {b}");
+        }
+    }
+    let out = magtrack(
+        &[
+            "calibrate",
+            "rig",
+            "--config",
+            "with-sensor.toml",
+            "--measurements",
+            "data/pegboard.csv",
+            "--solver",
+            "gauss-newtn",
+            "--out",
+            "x.toml",
+        ],
+        d,
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let message = text(&out.stderr);
+    assert!(
+        message.contains("levenberg-marquardt, gauss-newton")
+            || message.contains("gauss-newton, levenberg-marquardt"),
+        "{message}"
+    );
+    assert!(message.contains("did you mean `gauss-newton`"), "{message}");
 
     std::fs::write(
         d.join("calibrated.toml"),

@@ -794,7 +794,10 @@ fn gap_in_sigma(a: &RigCalibration, b: &RigCalibration) -> f64 {
     for (s, t) in a.sensors.iter().zip(&b.sensors) {
         for k in 0..3 {
             gap = gap
-                .max((s.position_offset[k] - t.position_offset[k]).abs() / s.position_offset_sigma[k])
+                .max(
+                    (s.position_offset[k] - t.position_offset[k]).abs()
+                        / s.position_offset_sigma[k],
+                )
                 .max((s.scale[k] - t.scale[k]).abs() / s.scale_sigma[k]);
         }
     }
@@ -810,10 +813,9 @@ fn the_default_solver_is_the_seed_studys_levenberg_marquardt() {
     let options = CalibrationOptions::default();
     let solver = seed_solver(options.max_iterations);
     assert_eq!(solver.lambda0, 0.01);
-    let chosen = calibrate_rig_with_solver(
-        &model, &geometry, &ids(), &noise, &data, &options, &solver,
-    )
-    .unwrap();
+    let chosen =
+        calibrate_rig_with_solver(&model, &geometry, &ids(), &noise, &data, &options, &solver)
+            .unwrap();
     assert_eq!(default.to_toml().unwrap(), chosen.to_toml().unwrap());
     // The solver given is the one used: one iteration per solve cannot reach the minimum.
     let short = calibrate_rig_with_solver(
@@ -827,9 +829,16 @@ fn the_default_solver_is_the_seed_studys_levenberg_marquardt() {
     )
     .unwrap();
     assert!(!short.converged, "{}", short.table());
-    assert!(short.stages.iter().skip(1).all(|s| s.iterations <= 1), "{}", short.table());
     assert!(
-        short.warnings.iter().any(|w| w.contains("the joint solve ended with")),
+        short.stages.iter().skip(1).all(|s| s.iterations <= 1),
+        "{}",
+        short.table()
+    );
+    assert!(
+        short
+            .warnings
+            .iter()
+            .any(|w| w.contains("the joint solve ended with")),
         "{:?}",
         short.warnings
     );
@@ -855,7 +864,11 @@ fn gauss_newton_calibrates_from_the_staged_starts_too() {
     )
     .unwrap();
     let e = recovery_errors(&c, &truth);
-    println!("noise-free, Gauss-Newton: {e:?}, cost {:e}\n{}", c.cost, c.table());
+    println!(
+        "noise-free, Gauss-Newton: {e:?}, cost {:e}\n{}",
+        c.cost,
+        c.table()
+    );
     assert!(c.converged && c.warnings.is_empty(), "{}", c.table());
     assert!(e.within(1e-6, 1e-6, 1e-9, 1e-9), "{e:?}\n{}", c.table());
     assert!(c.cost < 1e-12, "{}", c.table());
@@ -878,8 +891,18 @@ fn gauss_newton_calibrates_from_the_staged_starts_too() {
         assert!(gn.converged && gn.warnings.is_empty(), "{}", gn.table());
         assert!(e.acceptable(), "seed {seed}: {e:?}\n{}", gn.table());
         let gap = gap_in_sigma(&lm, &gn);
-        assert!(gap < 1e-3, "seed {seed}: {gap} sigma from LM\n{}\n{}", lm.table(), gn.table());
-        assert!((gn.cost - lm.cost).abs() <= 1e-6 * lm.cost, "{} vs {}", gn.cost, lm.cost);
+        assert!(
+            gap < 1e-3,
+            "seed {seed}: {gap} sigma from LM\n{}\n{}",
+            lm.table(),
+            gn.table()
+        );
+        assert!(
+            (gn.cost - lm.cost).abs() <= 1e-6 * lm.cost,
+            "{} vs {}",
+            gn.cost,
+            lm.cost
+        );
     }
 }
 

@@ -7,9 +7,10 @@ use crate::error::{CliError, InputError, Result};
 use magtrack_background::{BackgroundFile, StoredBackground};
 use magtrack_core::average::WindowMean;
 use magtrack_core::units::{parse_quantity, Dimension};
-use magtrack_core::{Calibrator, Geometry, Invalid, MagnetState, Rig};
+use magtrack_core::{catalog, Calibrator, Geometry, Invalid, MagnetState, PluginKind, Rig, Solver};
 use magtrack_rig_calibration::{
-    calibrate_rig_with_noise, CalibrationOptions, PegMeasurement, ReadingNoise, RigCalibrationStage,
+    calibrate_rig_with_solver, seed_solver, CalibrationOptions, PegMeasurement, ReadingNoise,
+    RigCalibrationStage,
 };
 use magtrack_sim::calibration_data::{pegboard, rotation_samples, RawSample};
 use magtrack_sim::ErrorModel;
@@ -37,12 +38,14 @@ pub fn run(what: CalibrateCommand) -> Result<()> {
             measurements,
             averaged,
             background_averaged,
+            solver,
             out,
         } => rig(
             config.as_deref(),
             &measurements,
             averaged,
             background_averaged.unwrap_or(averaged * 5 / 2),
+            solver.as_deref(),
             &out,
         ),
         CalibrateCommand::Background {
@@ -200,6 +203,36 @@ fn sensor(
     Ok(())
 }
 
+/// The registered solver `name` with its default settings, and `max_iterations` where it has
+/// that key; an unknown name lists the registered solvers.
+fn named_solver(name: &str, max_iterations: u32) -> Result<Box<dyn Solver>> {
+    let invalid = |message: String| -> CliError {
+        InputError::Value {
+            file: "--solver".into(),
+            invalid: Invalid::new("solver", name, message),
+        }
+        .into()
+    };
+    let Some(info) = catalog::plugins()
+        .into_iter()
+        .find(|p| p.kind == PluginKind::Solver && p.name == name)
+    else {
+        let mut message = format!(
+            "not a registered solver; registered: {}",
+            catalog::names(PluginKind::Solver).join(", ")
+        );
+        if let Some(nearest) = catalog::nearest(PluginKind::Solver, name) {
+            message.push_str(&format!("; did you mean `{nearest}`?"));
+        }
+        return Err(invalid(message));
+    };
+    let mut settings = serde_json::json!({ "type": name });
+    if info.keys.iter().any(|k| k.name == "max_iterations") {
+        settings["max_iterations"] = max_iterations.into();
+    }
+    serde_json::from_value(settings).map_err(|e| invalid(e.to_string()))
+}
+
 /// Reads a peg-board CSV: x,y,z then <id>_bx,<id>_by,<id>_bz for every sensor of the rig.
 fn read_pegboard(rig: &Rig, path: &Path) -> Result<Vec<PegMeasurement>> {
     let mut columns = vec!["x".to_string(), "y".into(), "z".into()];
@@ -233,9 +266,15 @@ fn rig(
     measurements: &Path,
     averaged: usize,
     background_averaged: usize,
+    solver: Option<&str>,
     out: &Path,
 ) -> Result<()> {
     let rig = crate::load_rig(config)?;
+    let options = CalibrationOptions::default();
+    let solver = match solver {
+        Some(name) => named_solver(name, options.max_iterations)?,
+        None => Box::new(seed_solver(options.max_iterations)),
+    };
     for (flag, count) in [
         ("averaged", averaged),
         ("background-averaged", background_averaged),
@@ -294,13 +333,14 @@ fn rig(
         })
         .collect();
     let nominal = Geometry::of_rig(&rig);
-    let mut calibration = calibrate_rig_with_noise(
+    let mut calibration = calibrate_rig_with_solver(
         rig.magnet.model.as_ref(),
         &nominal,
         &ids,
         &noise,
         &pegs,
-        &CalibrationOptions::default(),
+        &options,
+        solver.as_ref(),
     )
     .map_err(|e| {
         CliError::from(InputError::Data {
