@@ -229,3 +229,29 @@ fn a_turning_uniform_background_is_estimated_with_the_pose() {
     // Three components of a nearly isotropic error: the RMS of N is known to about 1/sqrt(3 N).
     assert!((background_rms / background_bound - 1.0).abs() < 4.0 / (3.0 * n).sqrt() * 1.5);
 }
+
+/// `simulate` on the cube whose magnet turns (configs/cube-eight-sensors-turning.toml, the axis
+/// swinging 60 degrees along the path, 30000 poses): position and angle RMS errors within 3 %
+/// of their bounds (the RMS of 30000 errors is known to about 0.5 %).
+#[test]
+fn a_turning_magnet_is_tracked_at_the_bound_along_the_path() {
+    magtrack::plugins::link();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors-turning.toml");
+    let rig = Rig::load(&path).unwrap();
+    assert!(rig.simulation.trajectory.swing.si > 1.0, "a large swing");
+    let errors = magtrack_sim::ErrorModel::from_rig(&rig);
+    let points = magtrack_sim::simulate(&rig, &errors, &|| {});
+    let rms = |f: &dyn Fn(&magtrack_sim::PointResult) -> f64| {
+        (points.iter().map(|p| f(p).powi(2)).sum::<f64>() / points.len() as f64).sqrt()
+    };
+    let (position, position_bound) = (rms(&|p| p.error), rms(&|p| p.crlb));
+    let (angle, angle_bound) = (rms(&|p| p.angle_error), rms(&|p| p.angle_crlb.unwrap()));
+    eprintln!(
+        "turning: position {position:e} m, bound {position_bound:e} m; angle {:.3} deg, bound {:.3} deg",
+        angle.to_degrees(),
+        angle_bound.to_degrees()
+    );
+    assert!((position / position_bound - 1.0).abs() < 0.03);
+    assert!((angle / angle_bound - 1.0).abs() < 0.03);
+    assert!(points.iter().all(|p| p.status.is_success()));
+}

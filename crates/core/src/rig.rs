@@ -342,6 +342,10 @@ pub struct TrajectoryConfig {
     pub cycles: [f64; 3],
     #[serde(default = "default_phase")]
     pub phase: [Angle; 3],
+    /// How far the magnet's axis swings from its nominal direction along the path: tilted by
+    /// swing sin(2 pi 2 t), the tilt's azimuth turning 3 times (0: the axis stays nominal).
+    #[serde(default)]
+    pub swing: Angle,
 }
 
 fn default_points() -> usize {
@@ -364,6 +368,7 @@ impl Default for TrajectoryConfig {
             points: default_points(),
             cycles: default_cycles(),
             phase: default_phase(),
+            swing: Angle::new(0.0),
         }
     }
 }

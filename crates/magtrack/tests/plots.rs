@@ -147,6 +147,8 @@ fn points() -> Vec<PointResult> {
                 distance,
                 crlb: error / (2.0 * spread),
                 uncalibrated_error: None,
+                angle_error: 0.0,
+                angle_crlb: None,
                 sigma: Vector3::repeat(error),
                 cost: 1.0,
                 iterations: 4,

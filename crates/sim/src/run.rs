@@ -32,6 +32,10 @@ pub struct PointResult {
     /// When the rig has calibration stages: the error of a tracker without them, on the same
     /// readings, m.
     pub uncalibrated_error: Option<f64>,
+    /// The angle between the estimated (or fixed) axis and the true one, rad.
+    pub angle_error: f64,
+    /// The bound of that angle, rad, when the axis is estimated.
+    pub angle_crlb: Option<f64>,
     /// 1-sigma per axis from the solver's covariance, m.
     pub sigma: Vector3<f64>,
     pub cost: f64,
@@ -66,6 +70,14 @@ pub fn trial_path(sim: &SimulationConfig, trial: u32) -> Vec<Vector3<f64>> {
     lissajous_at(sim, trial_offset(sim, trial))
 }
 
+/// The magnet's axis along trial `trial`'s path (the nominal one unless the path swings it).
+pub fn trial_axes(sim: &SimulationConfig, nominal: &Vector3<f64>, trial: u32) -> Vec<Vector3<f64>> {
+    let offset = trial_offset(sim, trial);
+    (0..sim.trajectory.points)
+        .map(|k| crate::trajectory::axis_at(sim, nominal, k, offset))
+        .collect()
+}
+
 /// Simulates `rig` with `errors`: every trial runs the full trajectory on its own poses
 /// ([`trial_path`]) with its own noise draw (seed = rig seed + trial). `on_trial_done` is called
 /// once per finished trial.
@@ -82,14 +94,22 @@ pub fn simulate(
     let nominal_moment = rig.magnet.direction * rig.magnet.strength;
     // The position block of the bound for every state the rig estimates.
     let layout = Layout::of(&rig.tracking.estimate).unwrap_or(Layout::POSITION);
-    let bound = |p: &Vector3<f64>| {
+    // (position, angle) bounds: no angle's when the axis is not estimated.
+    let bound = |p: &Vector3<f64>, axis: &Vector3<f64>| {
         let state = MagnetState {
             position: *p,
-            moment: nominal_moment,
+            moment: axis * rig.magnet.strength,
         };
-        crlb(rig.magnet.model.as_ref(), layout, &state, &geometry).map_or(f64::INFINITY, |c| {
-            (c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt()
-        })
+        let angle_undetermined = layout.direction.then_some(f64::INFINITY);
+        crlb(rig.magnet.model.as_ref(), layout, &state, &geometry).map_or(
+            (f64::INFINITY, angle_undetermined),
+            |c| {
+                let angle = layout
+                    .direction_index()
+                    .map(|i| (c[(i, i)] + c[(i + 1, i + 1)]).sqrt());
+                ((c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt(), angle)
+            },
+        )
     };
 
     let calibrated = !rig.calibration.is_empty();
@@ -97,6 +117,7 @@ pub fn simulate(
         .into_par_iter()
         .map(|trial| {
             let path = trial_path(&rig.simulation, trial);
+            let axes = trial_axes(&rig.simulation, &rig.magnet.direction, trial);
             let mut rng = trial_rng(&rig.simulation, trial, 0);
             let mut tracker = Tracker::new(rig).with_noise(&errors.noise);
             let mut before =
@@ -136,15 +157,17 @@ pub fn simulate(
                 .iter()
                 .enumerate()
                 .map(|(index, truth)| {
+                    let axis = axes[index];
                     let true_magnet = MagnetState {
                         position: truth + errors.magnet_position,
-                        moment: errors.magnet_rotation * nominal_moment,
+                        moment: errors.magnet_rotation * axis * nominal_moment.norm(),
                     };
                     for (k, reading) in readings.iter_mut().enumerate() {
                         *reading = (k, sample(Some(&true_magnet), k, &mut rng));
                     }
                     let frame_t = t + index as f64 * dt;
                     let pose = tracker.track(frame_t, &readings);
+                    let (position_bound, angle_bound) = bound(truth, &axis);
                     let uncalibrated_error = before
                         .as_mut()
                         .map(|b| (b.track(frame_t, &readings).position - truth).norm());
@@ -155,7 +178,9 @@ pub fn simulate(
                         estimate: pose.position,
                         error: (pose.position - truth).norm(),
                         distance: rig.distance(truth),
-                        crlb: bound(truth),
+                        crlb: position_bound,
+                        angle_error: pose.direction.angle(&axis),
+                        angle_crlb: angle_bound,
                         uncalibrated_error,
                         sigma: pose.sigma(),
                         cost: pose.cost,

@@ -29,3 +29,18 @@ pub fn lissajous_at(sim: &SimulationConfig, offset: f64) -> Vec<Vector3<f64>> {
         })
         .collect()
 }
+
+/// The magnet's axis at the path's sample k of n (with the trial's `offset`): the nominal
+/// direction tilted by swing sin(2 pi 2 t) towards an azimuth 2 pi 3 t about it.
+pub fn axis_at(sim: &SimulationConfig, nominal: &Vector3<f64>, k: usize, offset: f64) -> Vector3<f64> {
+    let swing = sim.trajectory.swing.si;
+    if swing == 0.0 {
+        return nominal.normalize();
+    }
+    let t = (k as f64 + offset) / sim.trajectory.points as f64;
+    let tilt = swing * (std::f64::consts::TAU * 2.0 * t).sin();
+    let azimuth = std::f64::consts::TAU * 3.0 * t;
+    let chart = magtrack_tracker::state::DirectionChart::at(nominal);
+    chart.centre * tilt.cos() + (chart.e1 * azimuth.cos() + chart.e2 * azimuth.sin()) * tilt.sin()
+}
+

@@ -90,6 +90,26 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
     write_points(&points_csv, &points)?;
     let svg = dir.join("error_vs_distance.svg");
     plot::error_vs_distance(&svg, &rig.name, &points, &report)?;
+    let estimates_axis = rig
+        .tracking
+        .estimate
+        .contains(&magtrack_core::rig::EstimatedState::Direction);
+    let axis = (estimates_axis || rig.simulation.trajectory.swing.si != 0.0).then(|| {
+        let rms = |f: &dyn Fn(&magtrack_sim::PointResult) -> f64| {
+            (points.iter().map(|p| f(p).powi(2)).sum::<f64>() / points.len() as f64).sqrt()
+        };
+        let (error, bound) = (
+            rms(&|p| p.angle_error),
+            rms(&|p| p.angle_crlb.unwrap_or(f64::NAN)),
+        );
+        println!(
+            "axis: RMS angle error {:.3} deg, bound {:.3} deg{}",
+            error.to_degrees(),
+            bound.to_degrees(),
+            if estimates_axis { "" } else { " (not estimated: held at the nominal axis)" }
+        );
+        serde_json::json!({ "rms_angle_error_rad": error, "angle_bound_rad": bound })
+    });
     let acquired = points.iter().filter(|p| p.acquired);
     let recovered = acquired.clone().filter(|p| p.status.is_success()).count();
     let acquisition = serde_json::json!({ "frames": acquired.count(), "recovered": recovered });
@@ -108,6 +128,7 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
         "bins": report.bins,
         "total": report.total,
         "acquisition": acquisition,
+        "axis": axis,
         "files": {
             "points": "points.csv",
             "plot": "error_vs_distance.svg",
