@@ -4,6 +4,7 @@
 
 pub mod frames;
 pub mod recording;
+pub mod say;
 pub mod sensor_service;
 pub mod sinks;
 pub mod tracker_service;

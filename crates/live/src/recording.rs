@@ -81,7 +81,7 @@ impl Recording {
             .read_to_end(&mut rest)
             .map_err(|e| fail(&e.to_string()))?;
         if rest.len() % RECORD != 0 {
-            eprintln!(
+            crate::say!(
                 "magtrack: {}: the last record is cut short ({} bytes); ignored",
                 path.display(),
                 rest.len() % RECORD

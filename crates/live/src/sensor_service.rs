@@ -43,7 +43,7 @@ pub fn run(rig: &Rig, index: usize, stop: &AtomicBool) -> Result<SensorSummary, 
                 *count += 1;
                 // Report the first of each reason, then every thousandth: visible, not a flood.
                 if *count == 1 || *count % 1000 == 0 {
-                    eprintln!(
+                    crate::say!(
                         "magtrack sensor {}: dropped input ({count}x so far): {reason}",
                         spec.id
                     );
@@ -51,13 +51,13 @@ pub fn run(rig: &Rig, index: usize, stop: &AtomicBool) -> Result<SensorSummary, 
             }
             Some(DriverEvent::Disconnected { reason }) => {
                 summary.disconnects += 1;
-                eprintln!(
+                crate::say!(
                     "magtrack sensor {}: disconnected: {reason}; reconnecting",
                     spec.id
                 );
             }
             Some(DriverEvent::Connected { description }) => {
-                eprintln!("magtrack sensor {}: connected: {description}", spec.id);
+                crate::say!("magtrack sensor {}: connected: {description}", spec.id);
             }
         }
     }

@@ -29,7 +29,7 @@ impl Sink {
                     .map_err(|e| format!("OpenIGTLink address {addr:?}: {e}"))?;
                 let server = TransformServer::bind(addr, device)
                     .map_err(|e| format!("OpenIGTLink on {host}:{port}: {e}"))?;
-                eprintln!(
+                crate::say!(
                     "magtrack tracker: OpenIGTLink server on {} streaming TRANSFORM {device:?}",
                     server.local_addr()
                 );

@@ -125,7 +125,7 @@ impl<'r> Pipeline<'r> {
         let n = self.rig.sensors.len();
         let k = s.sensor as usize;
         if k >= n {
-            eprintln!("magtrack tracker: sample from unknown sensor index {k}, dropped");
+            crate::say!("magtrack tracker: sample from unknown sensor index {k}, dropped");
             return;
         }
         let id = &self.rig.sensors[k].id;
@@ -140,13 +140,13 @@ impl<'r> Pipeline<'r> {
                 // The first gap of a sensor and every hundredth after it: visible, not a flood
                 // when the tracker is behind.
                 if self.gap_reports[k] % 100 == 1 {
-                    eprintln!(
+                    crate::say!(
                         "magtrack tracker: sensor {id}: {missing} samples missing (sequence {} after {last}); {} gaps, {} samples so far",
                         s.sequence, self.gap_reports[k], self.summary.gaps[k]
                     );
                 }
             }
-            Some(_) => eprintln!(
+            Some(_) => crate::say!(
                 "magtrack tracker: sensor {id}: driver restarted (sequence {})",
                 s.sequence
             ),
@@ -154,7 +154,7 @@ impl<'r> Pipeline<'r> {
         }
         h.last_sequence = Some(s.sequence);
         if !h.live {
-            eprintln!(
+            crate::say!(
                 "magtrack tracker: sensor {id} {}",
                 if h.last_seen.is_some() {
                     "rejoined"
@@ -189,7 +189,7 @@ impl<'r> Pipeline<'r> {
                 self.live[k] = false;
                 self.summary.lost[k] += 1;
                 let others = self.live.iter().filter(|l| **l).count();
-                eprintln!(
+                crate::say!(
                     "magtrack tracker: sensor {} lost (no samples for {:.2} s); {}",
                     self.rig.sensors[k].id,
                     self.rig.live.sensor_timeout.si,
@@ -250,12 +250,12 @@ pub fn run(
         .map(Sink::open)
         .collect::<Result<Vec<_>, _>>()?;
     for stage in &rig.calibration {
-        eprintln!("magtrack tracker: calibration: {}", stage.describe());
+        crate::say!("magtrack tracker: calibration: {}", stage.describe());
     }
     let mut pipeline = Pipeline::new(rig);
     // Said once subscribed and publishing, so that whoever starts the sensors or a replay next
     // (a user, a script, a test) can wait for this line instead of guessing a delay.
-    eprintln!(
+    crate::say!(
         "magtrack tracker: listening on {}, poses on {}",
         service_name(&rig.name, Topic::Samples),
         service_name(&rig.name, Topic::Poses)
@@ -264,12 +264,12 @@ pub fn run(
     let mut sequence = 0u64;
     let mut out = |pose: &Pose, frame: &Frame| {
         if let Err(e) = poses.send(to_payload(pose, frame, sequence)) {
-            eprintln!("magtrack tracker: pose channel: {e}");
+            crate::say!("magtrack tracker: pose channel: {e}");
         }
         sequence += 1;
         for sink in sinks.iter_mut() {
             if let Err(e) = sink.send(pose, frame.t_ns) {
-                eprintln!("magtrack tracker: sink: {e}");
+                crate::say!("magtrack tracker: sink: {e}");
             }
         }
         on_pose(pose, frame.t_ns);

@@ -40,7 +40,7 @@ pub fn sensor(config: Option<&Path>, id: &str) -> Result<()> {
     let stop = stop_flag()?;
     let summary = magtrack_live::sensor_service::run(&rig, index, &stop)
         .map_err(|e| CliError::runtime(format!("sensor {id}: {e}")))?;
-    eprintln!(
+    magtrack_live::say!(
         "magtrack sensor {id}: published {} samples, {} disconnects, dropped {:?}",
         summary.published, summary.disconnects, summary.dropped
     );
@@ -53,7 +53,7 @@ pub fn tracker(config: Option<&Path>) -> Result<()> {
     let stop = stop_flag()?;
     let summary =
         magtrack_live::tracker_service::run(&rig, &stop, |_, _| {}).map_err(CliError::runtime)?;
-    eprintln!("magtrack tracker: {}", summary.describe(&rig));
+    magtrack_live::say!("magtrack tracker: {}", summary.describe(&rig));
     Ok(())
 }
 
@@ -157,7 +157,7 @@ pub fn record(config: Option<&Path>, out: &Path, seconds: Option<f64>) -> Result
     let receiver = node
         .subscriber::<SamplePayload>(&service_name(&rig.name, Topic::Samples))
         .map_err(CliError::runtime)?;
-    eprintln!(
+    magtrack_live::say!(
         "magtrack record: recording {} into {}",
         service_name(&rig.name, Topic::Samples),
         out.display()
@@ -176,7 +176,7 @@ pub fn record(config: Option<&Path>, out: &Path, seconds: Option<f64>) -> Result
         return Err(InputError::io(out, e).into());
     }
     let samples = writer.finish().map_err(|e| InputError::io(out, e))?;
-    eprintln!("magtrack record: {samples} samples into {}", out.display());
+    magtrack_live::say!("magtrack record: {samples} samples into {}", out.display());
     Ok(())
 }
 
@@ -209,7 +209,7 @@ pub fn replay(path: &Path, fast: bool) -> Result<()> {
         sender.send(*s).map_err(CliError::runtime)?;
         sent += 1;
     }
-    eprintln!(
+    magtrack_live::say!(
         "magtrack replay: {sent} samples of rig {} in {:.2} s",
         rig.name,
         start.elapsed().as_secs_f64()
@@ -251,11 +251,11 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
         }
         match child.wait() {
             Ok(status) if status.success() => {}
-            Ok(status) => eprintln!("magtrack run: driver of {id} ended with {status}"),
-            Err(e) => eprintln!("magtrack run: driver of {id}: {e}"),
+            Ok(status) => magtrack_live::say!("magtrack run: driver of {id} ended with {status}"),
+            Err(e) => magtrack_live::say!("magtrack run: driver of {id}: {e}"),
         }
     }
     let summary = result.map_err(CliError::runtime)?;
-    eprintln!("magtrack run: {}", summary.describe(&rig));
+    magtrack_live::say!("magtrack run: {}", summary.describe(&rig));
     Ok(())
 }
