@@ -207,3 +207,31 @@ fn an_estimate_the_readings_cannot_determine_is_refused() {
         }
     }
 }
+
+/// With more than the position estimated, the states the readings cannot tell apart are named:
+/// two sensors on the x axis cannot separate the magnet's y from a tilt of its axis over the
+/// plane between them; the eight-sensor cube determines all nine states everywhere.
+#[test]
+fn states_the_readings_cannot_tell_apart_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let with = |config: &str, estimate: &str, name: &str| {
+        let text = std::fs::read_to_string(configs().join(config)).unwrap();
+        let edited = text.replacen("[tracking]\n", &format!("[tracking]\nestimate = [{estimate}]\n"), 1);
+        assert_ne!(text, edited, "{config} changed shape");
+        std::fs::write(d.join(name), edited).unwrap();
+        warnings(d, &["rig"], name)
+    };
+    let said = with("seed-two-sensors.toml", "\"position\", \"direction\"", "two.toml");
+    assert_eq!(said.len(), 1, "{said:?}");
+    assert!(
+        said[0].contains("the estimated states are not all determined") && said[0].contains("y and direction cannot be told apart"),
+        "{said:?}"
+    );
+    let said = with(
+        "cube-eight-sensors.toml",
+        "\"position\", \"direction\", \"strength\", \"background\"",
+        "eight.toml",
+    );
+    assert_eq!(said, Vec::<String>::new());
+}

@@ -5,7 +5,9 @@ use crate::problem::{SensorGeometry, SIGMA_FLOOR};
 use magtrack_core::rig::Rig;
 use magtrack_core::units::vector3;
 use magtrack_core::MagnetState;
-use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use crate::pose_problem::fisher;
+use crate::state::Layout;
+use nalgebra::{DMatrix, Matrix3, SymmetricEigen, Vector3};
 
 /// Sensors closer than this are at the same place: the second adds no geometry.
 const SAME_PLACE: f64 = 1e-3;
@@ -52,21 +54,90 @@ pub fn rig_warnings(rig: &Rig) -> Vec<String> {
     if let Some(warning) = undetermined_position(rig, &min, &max) {
         warnings.push(warning);
     }
+    if let Some(warning) = undetermined_states(rig, &min, &max) {
+        warnings.push(warning);
+    }
     warnings
 }
 
-/// Whether somewhere on a grid over the workspace the readings leave a direction of the magnet's
-/// position undetermined (the Fisher information is singular there), and where it is worst.
-fn undetermined_position(rig: &Rig, min: &Vector3<f64>, max: &Vector3<f64>) -> Option<String> {
-    let sensors: Vec<SensorGeometry> = rig
-        .sensors
+/// The sensors as the problems see them, weighted by the rig's noise.
+fn sensor_geometry(rig: &Rig) -> Vec<SensorGeometry> {
+    rig.sensors
         .iter()
         .map(|s| SensorGeometry {
             position: s.position,
             rig_to_sensor: s.rotation.transpose(),
             weight: 1.0 / s.noise.sigma().max(SIGMA_FLOOR),
         })
-        .collect();
+        .collect()
+}
+
+/// With more than the position estimated: whether somewhere on the grid the readings cannot
+/// tell the estimated states apart, naming them. The states' units differ (m, rad, A m^2, T),
+/// so the test is on the Fisher matrix scaled to unit diagonal: its smallest eigenvalue is the
+/// share of a state's information that no combination of the others lacks.
+fn undetermined_states(rig: &Rig, min: &Vector3<f64>, max: &Vector3<f64>) -> Option<String> {
+    let layout = Layout::of(&rig.tracking.estimate).ok()?;
+    if layout == Layout::POSITION {
+        return None;
+    }
+    let mut names = vec!["x", "y", "z"];
+    if layout.direction {
+        names.extend(["direction", "direction"]);
+    }
+    if layout.strength {
+        names.push("strength");
+    }
+    if layout.background {
+        names.extend(["background x", "background y", "background z"]);
+    }
+    let sensors = sensor_geometry(rig);
+    let moment = rig.magnet.direction * rig.magnet.strength;
+    let (mut weak, mut worst): (usize, Option<(f64, Vector3<f64>, Vec<f64>)>) = (0, None);
+    let step = |i: usize| i as f64 / (GRID - 1) as f64;
+    for ix in 0..GRID {
+        for iy in 0..GRID {
+            for iz in 0..GRID {
+                let p = min + (max - min).component_mul(&Vector3::new(step(ix), step(iy), step(iz)));
+                let state = MagnetState { position: p, moment };
+                let Some(f) = fisher(rig.magnet.model.as_ref(), layout, &state, &sensors) else {
+                    continue;
+                };
+                let d = f.diagonal().map(|v| 1.0 / v.max(f64::MIN_POSITIVE).sqrt());
+                let scaled = DMatrix::from_fn(f.nrows(), f.ncols(), |i, j| f[(i, j)] * d[i] * d[j]);
+                let eigen = SymmetricEigen::new(scaled);
+                let (k, smallest) = eigen.eigenvalues.argmin();
+                if smallest.is_nan() || smallest < WEAK {
+                    weak += 1;
+                    if worst.as_ref().is_none_or(|(s, _, _)| smallest < *s) {
+                        let v = eigen.eigenvectors.column(k).iter().copied().collect();
+                        worst = Some((smallest, p, v));
+                    }
+                }
+            }
+        }
+    }
+    let (smallest, p, v) = worst?;
+    let mut involved: Vec<&str> = Vec::new();
+    for (name, c) in names.iter().zip(&v) {
+        if c.abs() > 0.3 && !involved.contains(name) {
+            involved.push(name);
+        }
+    }
+    Some(format!(
+        "the estimated states are not all determined at {weak} of {} workspace grid points: worst at ({:.1}, {:.1}, {:.1}) mm, where {} cannot be told apart (information ratio {smallest:.1e}); estimate fewer states or add sensors",
+        GRID * GRID * GRID,
+        p.x * 1e3,
+        p.y * 1e3,
+        p.z * 1e3,
+        involved.join(" and ")
+    ))
+}
+
+/// Whether somewhere on a grid over the workspace the readings leave a direction of the magnet's
+/// position undetermined (the Fisher information is singular there), and where it is worst.
+fn undetermined_position(rig: &Rig, min: &Vector3<f64>, max: &Vector3<f64>) -> Option<String> {
+    let sensors = sensor_geometry(rig);
     let moment = rig.magnet.direction * rig.magnet.strength;
     let model = rig.magnet.model.as_ref();
     // Points found weak, and the weakest: (information ratio, point, undetermined direction).

@@ -163,6 +163,19 @@ pub fn crlb(
         return crate::crlb::position_crlb(model, state, sensors)
             .map(|c| DMatrix::from_fn(3, 3, |i, j| c[(i, j)]));
     }
+    fisher(model, layout, state, sensors)?
+        .try_inverse()
+        .filter(|c| c.iter().all(|v| v.is_finite()))
+}
+
+/// The Fisher information J^T J of a layout's parameters at `state`, every sensor reporting
+/// (units as in [`crlb`]). None if the model cannot be evaluated there.
+pub fn fisher(
+    model: &dyn FieldModel,
+    layout: Layout,
+    state: &MagnetState,
+    sensors: &[SensorGeometry],
+) -> Option<DMatrix<f64>> {
     let strength = state.moment.norm();
     let readings: Vec<(usize, Vector3<f64>)> = (0..sensors.len())
         .map(|k| (k, Vector3::zeros()))
@@ -185,7 +198,7 @@ pub fn crlb(
         return None;
     }
     let j = DMatrix::from_row_slice(3 * sensors.len(), n, &jac);
-    (j.transpose() * j).try_inverse().filter(|c| c.iter().all(|v| v.is_finite()))
+    Some(j.transpose() * j)
 }
 
 #[cfg(test)]
