@@ -52,7 +52,7 @@ fn tracking(c: &mut Criterion) {
             })
         });
         // A start below the sensors: the solve lands outside the workspace, the gate refuses
-        // it and the tracker searches.
+        // it and the tracker searches, along the last axis (here the true one) first.
         group.bench_function(BenchmarkId::new("acquisition", layout), |b| {
             b.iter(|| {
                 tracker.set_guess(Vector3::new(0.0, 0.0, -0.3));
@@ -61,6 +61,33 @@ fn tracking(c: &mut Criterion) {
                 black_box(pose)
             })
         });
+        if estimate.contains("direction") {
+            // The worst case: a first frame with the axis 120 degrees from the one the tracker
+            // starts from, so that the search along it fails and runs along the six axes.
+            let flipped = MagnetState {
+                position: truth,
+                moment: Vector3::new(120f64.to_radians().sin(), 0.0, 120f64.to_radians().cos())
+                    * rig.magnet.strength,
+            };
+            let readings: Vec<(usize, Vector3<f64>)> = rig
+                .sensors
+                .iter()
+                .enumerate()
+                .map(|(k, s)| (k, s.rotation.transpose() * rig.magnet.model.field(&flipped, &s.position)))
+                .collect();
+            group.bench_function(BenchmarkId::new("acquisition_axis_unknown", layout), |b| {
+                b.iter_batched(
+                    || Tracker::new(&rig),
+                    |mut fresh| {
+                        fresh.set_guess(Vector3::new(0.0, 0.0, -0.3));
+                        let pose = fresh.track(0.0, black_box(&readings));
+                        assert!(pose.acquired && pose.status.is_success());
+                        black_box(pose)
+                    },
+                    criterion::BatchSize::SmallInput,
+                )
+            });
+        }
     }
     group.finish();
 }

@@ -196,25 +196,28 @@ impl<'r> Tracker<'r> {
             // workspace, and keep the supported solution that fits best.
             self.acquisitions += 1;
             let mut best: Option<Candidate> = None;
-            // With the direction estimated, each start is tried along the six axis directions
-            // too: a solve turns the axis by less than 90 degrees from where it starts.
+            // Every start along the last axis first. With the axis estimated and none of those
+            // supported, every start again along each of the six axis directions: a solve turns
+            // the axis by less than 90 degrees from where it starts.
             let turns = if self.layout.direction { 7 } else { 1 };
-            for k in 0..self.gate.starts().len() {
-                for turn in 0..turns {
-                    let direction = match turn {
-                        0 => self.nominal_direction(),
-                        t => {
-                            let axis = (t - 1) / 2;
-                            let sign = if t % 2 == 0 { -1.0 } else { 1.0 };
-                            Vector3::ith(axis, sign)
-                        }
-                    };
+            for turn in 0..turns {
+                let direction = match turn {
+                    0 => self.direction,
+                    t => {
+                        let sign = if t % 2 == 0 { -1.0 } else { 1.0 };
+                        Vector3::ith((t - 1) / 2, sign)
+                    }
+                };
+                for k in 0..self.gate.starts().len() {
                     let candidate = self.solve_from(self.gate.starts()[k], direction);
                     if self.verdict(&candidate, readings) == Verdict::Supported
                         && best.is_none_or(|b| candidate.cost < b.cost)
                     {
                         best = Some(candidate);
                     }
+                }
+                if best.is_some() {
+                    break;
                 }
             }
             self.recovered += best.is_some() as u64;
