@@ -34,9 +34,9 @@
 //! while a tracker runs; the bench reports how many lines it wrote.
 
 use magtrack_core::Rig;
-use magtrack_ipc::{service_name, Node, PosePayload, SamplePayload, Topic};
 use magtrack_fixtures::alloc::{allocations_on_this_thread, CountingAllocator};
 use magtrack_fixtures::cube;
+use magtrack_ipc::{service_name, Node, PosePayload, SamplePayload, Topic};
 use magtrack_live::{monotonic_ns, tracker_service};
 use nalgebra::Vector3;
 use std::io::{BufRead, Write};

@@ -14,9 +14,11 @@ use std::path::Path;
 fn cube(estimate: &str) -> Rig {
     magtrack::plugins::link();
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors.toml");
-    let text = std::fs::read_to_string(&path)
-        .unwrap()
-        .replacen("[tracking]\n", &format!("[tracking]\nestimate = [{estimate}]\n"), 1);
+    let text = std::fs::read_to_string(&path).unwrap().replacen(
+        "[tracking]\n",
+        &format!("[tracking]\nestimate = [{estimate}]\n"),
+        1,
+    );
     Rig::parse(&text, &path).unwrap()
 }
 
@@ -27,10 +29,17 @@ fn tracking(c: &mut Criterion) {
         ("3-DOF", "\"position\""),
         ("5-DOF", "\"position\", \"direction\""),
         ("6-DOF", "\"position\", \"direction\", \"strength\""),
-        ("9-DOF", "\"position\", \"direction\", \"strength\", \"background\""),
+        (
+            "9-DOF",
+            "\"position\", \"direction\", \"strength\", \"background\"",
+        ),
     ] {
         let rig = cube(estimate);
-        let tilt = if estimate.contains("direction") { 40f64.to_radians() } else { 0.0 };
+        let tilt = if estimate.contains("direction") {
+            40f64.to_radians()
+        } else {
+            0.0
+        };
         let magnet = MagnetState {
             position: truth,
             moment: Vector3::new(tilt.sin(), 0.0, tilt.cos()) * rig.magnet.strength,
@@ -39,7 +48,12 @@ fn tracking(c: &mut Criterion) {
             .sensors
             .iter()
             .enumerate()
-            .map(|(k, s)| (k, s.rotation.transpose() * rig.magnet.model.field(&magnet, &s.position)))
+            .map(|(k, s)| {
+                (
+                    k,
+                    s.rotation.transpose() * rig.magnet.model.field(&magnet, &s.position),
+                )
+            })
             .collect();
         let mut tracker = Tracker::new(&rig);
         // Settle on the pose once, so the warm case starts next to it.
@@ -73,7 +87,12 @@ fn tracking(c: &mut Criterion) {
                 .sensors
                 .iter()
                 .enumerate()
-                .map(|(k, s)| (k, s.rotation.transpose() * rig.magnet.model.field(&flipped, &s.position)))
+                .map(|(k, s)| {
+                    (
+                        k,
+                        s.rotation.transpose() * rig.magnet.model.field(&flipped, &s.position),
+                    )
+                })
                 .collect();
             group.bench_function(BenchmarkId::new("acquisition_axis_unknown", layout), |b| {
                 b.iter_batched(

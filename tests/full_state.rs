@@ -24,7 +24,11 @@ fn cube(estimate: &str) -> Rig {
             "noise = { white = \"1 mG\", resolution = \"3 mG\" }",
             "noise = { white = \"1 mG\", resolution = \"0 mG\" }",
         )
-        .replacen("[tracking]\n", &format!("[tracking]\nestimate = [{estimate}]\n"), 1);
+        .replacen(
+            "[tracking]\n",
+            &format!("[tracking]\nestimate = [{estimate}]\n"),
+            1,
+        );
     assert!(text.contains("estimate = [") && !text.contains("3 mG\" }"));
     Rig::parse(&text, &path).unwrap()
 }
@@ -64,8 +68,21 @@ fn position_and_angle_errors_reach_the_bound_of_their_layout() {
     let truth = Vector3::new(0.03, -0.02, 0.17);
     let axis = Vector3::new(40f64.to_radians().sin(), 0.0, 40f64.to_radians().cos());
     for (estimate, layout) in [
-        ("\"position\", \"direction\"", Layout { direction: true, ..Layout::default() }),
-        ("\"position\", \"direction\", \"strength\"", Layout { direction: true, strength: true, ..Layout::default() }),
+        (
+            "\"position\", \"direction\"",
+            Layout {
+                direction: true,
+                ..Layout::default()
+            },
+        ),
+        (
+            "\"position\", \"direction\", \"strength\"",
+            Layout {
+                direction: true,
+                strength: true,
+                ..Layout::default()
+            },
+        ),
     ] {
         let rig = cube(estimate);
         let mut tracker = Tracker::new(&rig);
@@ -106,7 +123,10 @@ fn position_and_angle_errors_reach_the_bound_of_their_layout() {
         ] {
             let ratio = rms / crlb;
             eprintln!("{estimate}: {what} RMS {rms:e}, bound {crlb:e}, ratio {ratio:.4}, allowed 1 +- {:.4}", 4.0 * sd);
-            assert!((ratio - 1.0).abs() < 4.0 * sd, "{estimate}: {what} RMS {rms:e} vs bound {crlb:e}");
+            assert!(
+                (ratio - 1.0).abs() < 4.0 * sd,
+                "{estimate}: {what} RMS {rms:e} vs bound {crlb:e}"
+            );
             // The check would refuse an estimator 5 % off.
             assert!(0.05 > 4.0 * sd);
         }
@@ -115,7 +135,10 @@ fn position_and_angle_errors_reach_the_bound_of_their_layout() {
             let crlb = bound[(i, i)].sqrt();
             let sd = 1.0 / (2.0 * n).sqrt();
             eprintln!("{estimate}: relative strength RMS {rms:e}, bound {crlb:e}");
-            assert!((rms / crlb - 1.0).abs() < 4.0 * sd, "strength RMS {rms:e} vs bound {crlb:e}");
+            assert!(
+                (rms / crlb - 1.0).abs() < 4.0 * sd,
+                "strength RMS {rms:e} vs bound {crlb:e}"
+            );
         }
     }
 }
@@ -135,14 +158,21 @@ fn random_poses_with_random_axes_are_found_or_refused() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let (frames, mut right, mut wrong_but_converged) = (1000, 0, 0);
     for frame in 0..frames {
-        let position = min + (max - min).component_mul(&Vector3::from_fn(|_, _| rng.random::<f64>()));
+        let position =
+            min + (max - min).component_mul(&Vector3::from_fn(|_, _| rng.random::<f64>()));
         let axis = Vector3::from_fn(|_, _| rng.random::<f64>() - 0.5).normalize();
         let magnet = MagnetState {
             position,
             moment: axis * rig.magnet.strength,
         };
         let pose = tracker.track(frame as f64, &readings(&rig, &magnet, &mut rng));
-        let bound = crlb(rig.magnet.model.as_ref(), tracker.layout(), &magnet, &sensors).unwrap();
+        let bound = crlb(
+            rig.magnet.model.as_ref(),
+            tracker.layout(),
+            &magnet,
+            &sensors,
+        )
+        .unwrap();
         let sigma_position = (bound[(0, 0)] + bound[(1, 1)] + bound[(2, 2)]).sqrt();
         let sigma_angle = (bound[(3, 3)] + bound[(4, 4)]).sqrt();
         let found = (pose.position - position).norm() <= (5.0 * sigma_position).max(1e-3)
@@ -156,7 +186,10 @@ fn random_poses_with_random_axes_are_found_or_refused() {
     let (acquisitions, recovered) = tracker.acquisitions();
     eprintln!("{frames} random poses and axes: {right} right, {wrong_but_converged} wrong but converged; acquisition {acquisitions}, recovered {recovered}");
     assert!(right as f64 >= 0.99 * frames as f64, "{right} right");
-    assert!(wrong_but_converged as f64 <= 0.005 * frames as f64, "{wrong_but_converged} wrong");
+    assert!(
+        wrong_but_converged as f64 <= 0.005 * frames as f64,
+        "{wrong_but_converged} wrong"
+    );
 }
 
 /// A rig that turns in the Earth's field sees a uniform background of 0.5 G turn in its own
@@ -178,7 +211,10 @@ fn a_turning_uniform_background_is_estimated_with_the_pose() {
     let position_bound = bound.fixed_view::<3, 3>(0, 0).into_owned();
     let without = crlb(
         rig.magnet.model.as_ref(),
-        Layout { direction: true, ..Layout::default() },
+        Layout {
+            direction: true,
+            ..Layout::default()
+        },
         &magnet,
         &sensors,
     )
@@ -236,7 +272,8 @@ fn a_turning_uniform_background_is_estimated_with_the_pose() {
 #[test]
 fn a_turning_magnet_is_tracked_at_the_bound_along_the_path() {
     magtrack::plugins::link();
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors-turning.toml");
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors-turning.toml");
     let rig = Rig::load(&path).unwrap();
     assert!(rig.simulation.trajectory.swing.si > 1.0, "a large swing");
     let errors = magtrack_sim::ErrorModel::from_rig(&rig);

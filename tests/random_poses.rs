@@ -15,14 +15,14 @@ use std::path::Path;
 /// The rig in `configs/` with 1 mG white noise.
 fn rig(name: &str) -> Rig {
     magtrack::plugins::link();
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(name);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs")
+        .join(name);
     let text = std::fs::read_to_string(&path)
         .unwrap()
         .replace("white = \"0 mG\"", "white = \"1 mG\"");
     Rig::parse(&text, &path).unwrap()
 }
-
-
 
 /// A magnet at a uniformly random position in the workspace, and every sensor's reading of it.
 fn random_frame(
@@ -60,7 +60,12 @@ fn random_frame(
 }
 
 /// Right: within 5 sigma of the position bound at the truth, or 1 mm.
-fn is_right(rig: &Rig, sensors: &[SensorGeometry], magnet: &MagnetState, estimate: &Vector3<f64>) -> bool {
+fn is_right(
+    rig: &Rig,
+    sensors: &[SensorGeometry],
+    magnet: &MagnetState,
+    estimate: &Vector3<f64>,
+) -> bool {
     let sigma = position_crlb(rig.magnet.model.as_ref(), magnet, sensors)
         .map_or(f64::INFINITY, |c| c.trace().sqrt());
     (estimate - magnet.position).norm() <= (5.0 * sigma).max(1e-3)
@@ -123,7 +128,11 @@ fn two_and_eight_sensor_rigs_find_random_poses_and_never_report_a_wrong_one() {
     for name in ["seed-two-sensors.toml", "cube-eight-sensors.toml"] {
         let o = track_random_poses(&rig(name), 2000, 7);
         report(name, &o);
-        assert!(o.right as f64 >= 0.99 * o.frames as f64, "{name}: {} right", o.right);
+        assert!(
+            o.right as f64 >= 0.99 * o.frames as f64,
+            "{name}: {} right",
+            o.right
+        );
         assert!(
             o.wrong_but_converged as f64 <= 0.005 * o.frames as f64,
             "{name}: {} wrong but converged",
@@ -139,7 +148,10 @@ fn two_and_eight_sensor_rigs_find_random_poses_and_never_report_a_wrong_one() {
 #[test]
 fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
     // The README quotes these rates, as printed.
-    for (name, quoted) in [("seed-two-sensors.toml", "56.6"), ("cube-eight-sensors.toml", "7.3")] {
+    for (name, quoted) in [
+        ("seed-two-sensors.toml", "56.6"),
+        ("cube-eight-sensors.toml", "7.3"),
+    ] {
         let rig = rig(name);
         let errors = ErrorModel::from_rig(&rig);
         let tracker = Tracker::new(&rig).with_noise(&errors.noise);

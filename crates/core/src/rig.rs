@@ -706,7 +706,11 @@ fn check_estimate(estimate: &[EstimatedState], sensors: usize) -> Result<(), Inv
 
 fn check_gate(gate: &GateConfig) -> Result<(), Invalid> {
     if !(gate.p > 0.0 && gate.p < 1.0) {
-        return Err(Invalid::new("tracking.gate.p", gate.p, "must be between 0 and 1"));
+        return Err(Invalid::new(
+            "tracking.gate.p",
+            gate.p,
+            "must be between 0 and 1",
+        ));
     }
     for (key, value) in [
         ("workspace_margin", gate.workspace_margin.si),
@@ -781,7 +785,11 @@ fn check_stage_order(stages: &[Box<dyn Calibrator>]) -> Result<(), Invalid> {
             continue;
         };
         let here: Vec<&str> = stages[..i].iter().map(|s| s.typetag_name()).collect();
-        if learned_after.iter().map(String::as_str).ne(here.iter().copied()) {
+        if learned_after
+            .iter()
+            .map(String::as_str)
+            .ne(here.iter().copied())
+        {
             return Err(Invalid::new(
                 format!("calibration[{i}]"),
                 format!("type = \"{}\"", stage.typetag_name()),

@@ -86,7 +86,13 @@ impl Pose {
     /// is empty.
     pub fn csv_record(&self) -> [String; 22] {
         let s = self.sigma();
-        let sigma = |v: f64| if v.is_nan() { String::new() } else { format!("{v:e}") };
+        let sigma = |v: f64| {
+            if v.is_nan() {
+                String::new()
+            } else {
+                format!("{v:e}")
+            }
+        };
         [
             format!("{}", self.t),
             format!("{:e}", self.position.x),

@@ -158,7 +158,10 @@ fn pyigtl_receives_the_poses_sent() {
             stderr_of(&mut child)
         );
         if let Some(status) = child.0.try_wait().unwrap() {
-            panic!("pyigtl client exited early: {status}\n{}", stderr_of(&mut child));
+            panic!(
+                "pyigtl client exited early: {status}\n{}",
+                stderr_of(&mut child)
+            );
         }
         std::thread::sleep(Duration::from_millis(1));
     }
@@ -181,7 +184,10 @@ fn pyigtl_receives_the_poses_sent() {
         "pyigtl client failed: {status}\n{}",
         stderr_of(&mut child)
     );
-    assert!(lines_rx.try_recv().is_err(), "pyigtl printed more lines than messages sent");
+    assert!(
+        lines_rx.try_recv().is_err(),
+        "pyigtl printed more lines than messages sent"
+    );
 
     let mut seen = [false; 4];
     for (i, line) in lines.iter().enumerate() {
@@ -222,5 +228,8 @@ fn pyigtl_receives_the_poses_sent() {
         assert_eq!(m[3], [0.0, 0.0, 0.0, 1.0]);
     }
     assert_eq!(seen, [true; 4]);
-    eprintln!("pyigtl decoded all {count} messages sent; {:?}", server.stats());
+    eprintln!(
+        "pyigtl decoded all {count} messages sent; {:?}",
+        server.stats()
+    );
 }

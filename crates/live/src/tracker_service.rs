@@ -330,6 +330,9 @@ mod tests {
             assert_eq!(STATUS_NAMES[code], t.as_str());
             assert_eq!(t.is_success(), code <= 3, "0-3 are the successes");
         }
-        assert_eq!(STATUS_NAMES[status_code("no such status") as usize], "numerical_failure");
+        assert_eq!(
+            STATUS_NAMES[status_code("no such status") as usize],
+            "numerical_failure"
+        );
     }
 }

@@ -127,7 +127,9 @@ fn ellipsoid_background_and_rig_stages_reach_the_error_free_bound() {
         after["rms_error"].as_f64().unwrap(),
         after["rms_error_uncalibrated"].as_f64().unwrap(),
     );
-    eprintln!("error-free bound {bound:e} m, calibrated {rms:e} m, uncalibrated {uncalibrated:e} m");
+    eprintln!(
+        "error-free bound {bound:e} m, calibrated {rms:e} m, uncalibrated {uncalibrated:e} m"
+    );
     assert!(
         rms < 1.2 * bound,
         "calibrated RMS {rms} m vs the error-free rig's bound {bound} m"
@@ -222,12 +224,17 @@ fn a_stored_background_is_learned_and_used_after_the_same_stages() {
     std::fs::write(d.join("right.toml"), format!("{base}{ellipsoid}{stored}")).unwrap();
     ok(&["rig", "--config", "right.toml"], d);
     // The ellipsoid, fitted to raw readings, comes first or not at all.
-    std::fs::write(d.join("late.toml"), format!("{base}\n[[calibration]]\ntype = \"background\"\nwindow = \"1 s\"\n{ellipsoid}")).unwrap();
+    std::fs::write(
+        d.join("late.toml"),
+        format!("{base}\n[[calibration]]\ntype = \"background\"\nwindow = \"1 s\"\n{ellipsoid}"),
+    )
+    .unwrap();
     let out = magtrack(&["rig", "--config", "late.toml"], d);
     let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
-        stderr.contains("calibration[1]") && stderr.contains("learned after the stages [] but here follows [background]"),
+        stderr.contains("calibration[1]")
+            && stderr.contains("learned after the stages [] but here follows [background]"),
         "{stderr}"
     );
     // Before the ellipsoid, or without it: refused, naming the stage and both orders.
@@ -239,7 +246,11 @@ fn a_stored_background_is_learned_and_used_after_the_same_stages() {
         let out = magtrack(&["rig", "--config", name], d);
         let stderr = text(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
-        for needle in [name, "calibration[0]", "learned after the stages [ellipsoid]"] {
+        for needle in [
+            name,
+            "calibration[0]",
+            "learned after the stages [ellipsoid]",
+        ] {
             assert!(stderr.contains(needle), "{needle:?} not in: {stderr}");
         }
     }

@@ -696,18 +696,39 @@ fn calibration_flow_recovers_the_injected_errors() {
     // The README quotes this run: its table, and each figure in the sentence before it
     // (README wording, then what the commands print), to the digit printed.
     let readme = std::fs::read_to_string(configs().join("../README.md")).unwrap();
-    let start = readme.find("the bound:\n\n```text\n").expect("the flow's table in the README") + 19;
+    let start = readme
+        .find("the bound:\n\n```text\n")
+        .expect("the flow's table in the README")
+        + 19;
     let table = &readme[start..start + readme[start..].find("```").unwrap()];
-    assert!(tracked.contains(table), "README table:\n{table}\nsimulate printed:\n{tracked}");
+    assert!(
+        tracked.contains(table),
+        "README table:\n{table}\nsimulate printed:\n{tracked}"
+    );
     for (quoted, printed) in [
-        ("bias as 19.94/-10.04/5.00 mG", "bias (19.94, -10.04, 5.00) mG"),
-        ("from 14.6 mG to 1.3 mG", "sphericity RMS 14.584 mG before, 1.331 mG after"),
-        ("offset as -0.472/-0.079/0.560 mm", "-0.472 ± 0.001, -0.079 ± 0.001, 0.560 ± 0.001"),
-        ("rotation as -0.083/0.343/-0.069 deg", "-0.083 ± 0.001, 0.343 ± 0.001, -0.069 ± 0.001"),
+        (
+            "bias as 19.94/-10.04/5.00 mG",
+            "bias (19.94, -10.04, 5.00) mG",
+        ),
+        (
+            "from 14.6 mG to 1.3 mG",
+            "sphericity RMS 14.584 mG before, 1.331 mG after",
+        ),
+        (
+            "offset as -0.472/-0.079/0.560 mm",
+            "-0.472 ± 0.001, -0.079 ± 0.001, 0.560 ± 0.001",
+        ),
+        (
+            "rotation as -0.083/0.343/-0.069 deg",
+            "-0.083 ± 0.001, 0.343 ± 0.001, -0.069 ± 0.001",
+        ),
         ("chi-square 1.63", "(reduced 1.630)"),
     ] {
         let readme_flat = readme.split_whitespace().collect::<Vec<_>>().join(" ");
-        assert!(readme_flat.contains(quoted), "the README no longer says {quoted:?}");
+        assert!(
+            readme_flat.contains(quoted),
+            "the README no longer says {quoted:?}"
+        );
         assert!(
             sensor.contains(printed) || table_text.contains(printed),
             "{quoted:?}: {printed:?} not printed:\n{sensor}\n{table_text}"

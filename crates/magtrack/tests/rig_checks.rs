@@ -47,7 +47,14 @@ fn the_rigs_in_the_tree_load_without_warnings() {
 fn coincident_sensors_and_a_sensor_in_the_workspace_are_warned_about() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let same = edited(d, "same.toml", &[("\"2 cm\", \"0 cm\", \"0 cm\"", "\"-2 cm\", \"0 cm\", \"0.2 mm\"")]);
+    let same = edited(
+        d,
+        "same.toml",
+        &[(
+            "\"2 cm\", \"0 cm\", \"0 cm\"",
+            "\"-2 cm\", \"0 cm\", \"0.2 mm\"",
+        )],
+    );
     for verb in [&["rig"][..], &["simulate", "--out", "s"][..]] {
         let said = warnings(d, verb, &same);
         assert_eq!(said.len(), 1, "{verb:?}: {said:?}");
@@ -57,7 +64,14 @@ fn coincident_sensors_and_a_sensor_in_the_workspace_are_warned_about() {
             "{said:?}"
         );
     }
-    let inside = edited(d, "inside.toml", &[("\"2 cm\", \"0 cm\", \"0 cm\"", "\"2 cm\", \"0 cm\", \"10 cm\"")]);
+    let inside = edited(
+        d,
+        "inside.toml",
+        &[(
+            "\"2 cm\", \"0 cm\", \"0 cm\"",
+            "\"2 cm\", \"0 cm\", \"10 cm\"",
+        )],
+    );
     let said = warnings(d, &["rig"], &inside);
     assert_eq!(said.len(), 1, "{said:?}");
     assert!(
@@ -83,7 +97,11 @@ fn a_position_one_sensor_cannot_fix_is_warned_about() {
     assert!(said[0].contains("position is undetermined at"), "{said:?}");
     // The same magnet standing up, as the seed study mounts it: determined everywhere.
     assert_eq!(
-        warnings(d, &["rig"], configs().join("seed-one-sensor.toml").to_str().unwrap()),
+        warnings(
+            d,
+            &["rig"],
+            configs().join("seed-one-sensor.toml").to_str().unwrap()
+        ),
         Vec::<String>::new()
     );
 }
@@ -97,10 +115,7 @@ fn readings_beyond_a_sensors_range_are_dropped_and_counted() {
     let ranged = edited(
         d,
         "ranged.toml",
-        &[(
-            "id = \"left\"\n",
-            "id = \"left\"\nrange = \"5.5 G\"\n",
-        )],
+        &[("id = \"left\"\n", "id = \"left\"\nrange = \"5.5 G\"\n")],
     );
     // Frame 1: both sensors, left reads 1 kT. Frame 2: left alone, 1 kT. Frame 3: left alone,
     // just below full scale on one axis. Fields in tesla.
@@ -110,13 +125,23 @@ fn readings_beyond_a_sensors_range_are_dropped_and_counted() {
         0.016,left,1e-5,-5.49e-4,6e-5\n";
     std::fs::write(d.join("samples.csv"), samples).unwrap();
     let out = magtrack(
-        &["track", "--config", &ranged, "--samples", "samples.csv", "--out", "poses.csv"],
+        &[
+            "track",
+            "--config",
+            &ranged,
+            "--samples",
+            "samples.csv",
+            "--out",
+            "poses.csv",
+        ],
         d,
     );
     let stderr = text(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(
-        stderr.contains("sensor left: 2 readings dropped as not finite or at or beyond its range (5.5000 G)"),
+        stderr.contains(
+            "sensor left: 2 readings dropped as not finite or at or beyond its range (5.5000 G)"
+        ),
         "{stderr}"
     );
     let poses = std::fs::read_to_string(d.join("poses.csv")).unwrap();
@@ -127,10 +152,17 @@ fn readings_beyond_a_sensors_range_are_dropped_and_counted() {
         .collect();
     assert_eq!(status.len(), 3, "{poses}");
     assert_eq!(status[1], "no_readings", "{poses}");
-    assert_ne!(status[2], "no_readings", "a reading inside the range is tracked: {poses}");
+    assert_ne!(
+        status[2], "no_readings",
+        "a reading inside the range is tracked: {poses}"
+    );
 
     // The range itself is checked.
-    let bad = edited(d, "bad.toml", &[("id = \"left\"\n", "id = \"left\"\nrange = \"-1 G\"\n")]);
+    let bad = edited(
+        d,
+        "bad.toml",
+        &[("id = \"left\"\n", "id = \"left\"\nrange = \"-1 G\"\n")],
+    );
     let out = magtrack(&["rig", "--config", &bad], d);
     let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
@@ -155,8 +187,10 @@ fn the_simulator_saturates_at_the_range_and_the_tracker_drops_those_frames() {
     let bins = |config: &str, out: &str| -> Vec<serde_json::Value> {
         let run = magtrack(&["simulate", "--config", config, "--out", out], d);
         assert!(run.status.success(), "{}", text(&run.stderr));
-        let summary: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(d.join(out).join("summary.json")).unwrap()).unwrap();
+        let summary: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(d.join(out).join("summary.json")).unwrap(),
+        )
+        .unwrap();
         summary["bins"].as_array().unwrap().clone()
     };
     let (plain, ranged) = (bins("plain.toml", "plain"), bins("ranged.toml", "ranged"));
@@ -165,7 +199,10 @@ fn the_simulator_saturates_at_the_range_and_the_tracker_drops_those_frames() {
     assert!(failed(&ranged[0]) > 0, "5-10 cm: {}", ranged[0]);
     for (p, r) in plain.iter().zip(&ranged).skip(2) {
         assert_eq!(failed(r), 0, "{r}");
-        assert_eq!(p["rms_error"], r["rms_error"], "far from the sensor nothing saturates");
+        assert_eq!(
+            p["rms_error"], r["rms_error"],
+            "far from the sensor nothing saturates"
+        );
     }
 }
 
@@ -173,7 +210,9 @@ fn the_simulator_saturates_at_the_range_and_the_tracker_drops_those_frames() {
 #[test]
 fn the_readme_rig_example_loads() {
     let readme = std::fs::read_to_string(configs().join("../README.md")).unwrap();
-    let start = readme.find("A complete example").expect("the example in the README");
+    let start = readme
+        .find("A complete example")
+        .expect("the example in the README");
     let block = &readme[start..];
     let body = &block[block.find("```toml\n").unwrap() + 8..];
     let example = &body[..body.find("```").unwrap()];
@@ -192,11 +231,23 @@ fn an_estimate_the_readings_cannot_determine_is_refused() {
     let d = dir.path();
     let one = std::fs::read_to_string(configs().join("seed-one-sensor.toml")).unwrap();
     for (name, estimate, needle) in [
-        ("six.toml", "[\"position\", \"direction\", \"strength\"]", "6 unknowns but 1 sensor(s) give 3 readings per frame"),
-        ("no-position.toml", "[\"direction\"]", "must contain \"position\""),
+        (
+            "six.toml",
+            "[\"position\", \"direction\", \"strength\"]",
+            "6 unknowns but 1 sensor(s) give 3 readings per frame",
+        ),
+        (
+            "no-position.toml",
+            "[\"direction\"]",
+            "must contain \"position\"",
+        ),
         ("twice.toml", "[\"position\", \"position\"]", "listed twice"),
     ] {
-        let config = one.replacen("estimate = [\"position\"]", &format!("estimate = {estimate}"), 1);
+        let config = one.replacen(
+            "estimate = [\"position\"]",
+            &format!("estimate = {estimate}"),
+            1,
+        );
         assert_ne!(config, one, "the seed config changed shape");
         std::fs::write(d.join(name), config).unwrap();
         let out = magtrack(&["rig", "--config", name], d);
@@ -217,15 +268,24 @@ fn states_the_readings_cannot_tell_apart_are_named() {
     let d = dir.path();
     let with = |config: &str, estimate: &str, name: &str| {
         let text = std::fs::read_to_string(configs().join(config)).unwrap();
-        let edited = text.replacen("[tracking]\n", &format!("[tracking]\nestimate = [{estimate}]\n"), 1);
+        let edited = text.replacen(
+            "[tracking]\n",
+            &format!("[tracking]\nestimate = [{estimate}]\n"),
+            1,
+        );
         assert_ne!(text, edited, "{config} changed shape");
         std::fs::write(d.join(name), edited).unwrap();
         warnings(d, &["rig"], name)
     };
-    let said = with("seed-two-sensors.toml", "\"position\", \"direction\"", "two.toml");
+    let said = with(
+        "seed-two-sensors.toml",
+        "\"position\", \"direction\"",
+        "two.toml",
+    );
     assert_eq!(said.len(), 1, "{said:?}");
     assert!(
-        said[0].contains("the estimated states are not all determined") && said[0].contains("y and direction cannot be told apart"),
+        said[0].contains("the estimated states are not all determined")
+            && said[0].contains("y and direction cannot be told apart"),
         "{said:?}"
     );
     let said = with(

@@ -62,8 +62,5 @@ pub const STATUS_NAMES: [&str; 9] = [
 /// The number of a termination name, as in [`STATUS_NAMES`]; a name it does not know is
 /// numbered as `numerical_failure`, a failure, never as a success.
 pub fn status_code(name: &str) -> u32 {
-    STATUS_NAMES
-        .iter()
-        .position(|n| *n == name)
-        .unwrap_or(6) as u32
+    STATUS_NAMES.iter().position(|n| *n == name).unwrap_or(6) as u32
 }

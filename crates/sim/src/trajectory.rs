@@ -32,7 +32,12 @@ pub fn lissajous_at(sim: &SimulationConfig, offset: f64) -> Vec<Vector3<f64>> {
 
 /// The magnet's axis at the path's sample k of n (with the trial's `offset`): the nominal
 /// direction tilted by swing sin(2 pi 2 t) towards an azimuth 2 pi 3 t about it.
-pub fn axis_at(sim: &SimulationConfig, nominal: &Vector3<f64>, k: usize, offset: f64) -> Vector3<f64> {
+pub fn axis_at(
+    sim: &SimulationConfig,
+    nominal: &Vector3<f64>,
+    k: usize,
+    offset: f64,
+) -> Vector3<f64> {
     let swing = sim.trajectory.swing.si;
     if swing == 0.0 {
         return nominal.normalize();
@@ -43,4 +48,3 @@ pub fn axis_at(sim: &SimulationConfig, nominal: &Vector3<f64>, k: usize, offset:
     let chart = magtrack_tracker::state::DirectionChart::at(nominal);
     chart.centre * tilt.cos() + (chart.e1 * azimuth.cos() + chart.e2 * azimuth.sin()) * tilt.sin()
 }
-

@@ -1,12 +1,12 @@
 //! Checks of a rig's geometry when it is loaded: layouts that raise no error but make poses
 //! meaningless or weak. They warn; the rig still loads, since a user may mean it.
 
+use crate::pose_problem::fisher;
 use crate::problem::{SensorGeometry, SIGMA_FLOOR};
+use crate::state::Layout;
 use magtrack_core::rig::Rig;
 use magtrack_core::units::vector3;
 use magtrack_core::MagnetState;
-use crate::pose_problem::fisher;
-use crate::state::Layout;
 use nalgebra::{DMatrix, Matrix3, SymmetricEigen, Vector3};
 
 /// Sensors closer than this are at the same place: the second adds no geometry.
@@ -20,7 +20,8 @@ const WEAK: f64 = 1e-10;
 /// One line per problem found, in words a user can act on; empty for a sound rig.
 pub fn rig_warnings(rig: &Rig) -> Vec<String> {
     let mut warnings = Vec::new();
-    let mm = |v: &Vector3<f64>| format!("({:.1}, {:.1}, {:.1}) mm", v.x * 1e3, v.y * 1e3, v.z * 1e3);
+    let mm =
+        |v: &Vector3<f64>| format!("({:.1}, {:.1}, {:.1}) mm", v.x * 1e3, v.y * 1e3, v.z * 1e3);
     for (i, a) in rig.sensors.iter().enumerate() {
         for b in &rig.sensors[i + 1..] {
             let apart = (a.position - b.position).norm();
@@ -98,8 +99,12 @@ fn undetermined_states(rig: &Rig, min: &Vector3<f64>, max: &Vector3<f64>) -> Opt
     for ix in 0..GRID {
         for iy in 0..GRID {
             for iz in 0..GRID {
-                let p = min + (max - min).component_mul(&Vector3::new(step(ix), step(iy), step(iz)));
-                let state = MagnetState { position: p, moment };
+                let p =
+                    min + (max - min).component_mul(&Vector3::new(step(ix), step(iy), step(iz)));
+                let state = MagnetState {
+                    position: p,
+                    moment,
+                };
                 let Some(f) = fisher(rig.magnet.model.as_ref(), layout, &state, &sensors) else {
                     continue;
                 };
@@ -162,7 +167,11 @@ fn undetermined_position(rig: &Rig, min: &Vector3<f64>, max: &Vector3<f64>) -> O
                 let eigen = SymmetricEigen::new(fisher);
                 let (k, smallest) = eigen.eigenvalues.argmin();
                 let largest = eigen.eigenvalues.max();
-                let ratio = if largest > 0.0 { smallest / largest } else { 0.0 };
+                let ratio = if largest > 0.0 {
+                    smallest / largest
+                } else {
+                    0.0
+                };
                 if ratio.is_nan() || ratio < WEAK {
                     weak += 1;
                     if worst.is_none_or(|(r, _, _)| ratio < r) {
@@ -200,4 +209,3 @@ pub fn rig_notes(rig: &Rig) -> Vec<String> {
     }
     notes
 }
-

@@ -98,7 +98,10 @@ impl Gate {
             return Verdict::OutsideWorkspace;
         }
         let keep_out = self.keep_out;
-        if sensors.into_iter().any(|s| (s - position).norm() < keep_out) {
+        if sensors
+            .into_iter()
+            .any(|s| (s - position).norm() < keep_out)
+        {
             return Verdict::AtASensor;
         }
         Verdict::Supported

@@ -177,9 +177,8 @@ pub fn fisher(
     sensors: &[SensorGeometry],
 ) -> Option<DMatrix<f64>> {
     let strength = state.moment.norm();
-    let readings: Vec<(usize, Vector3<f64>)> = (0..sensors.len())
-        .map(|k| (k, Vector3::zeros()))
-        .collect();
+    let readings: Vec<(usize, Vector3<f64>)> =
+        (0..sensors.len()).map(|k| (k, Vector3::zeros())).collect();
     let mut problem = PoseProblem {
         model,
         layout,
@@ -232,16 +231,25 @@ mod tests {
     }
 
     fn sensors() -> Vec<SensorGeometry> {
-        [(-0.1, 0.0, 0.0), (0.1, 0.02, 0.0), (0.0, 0.12, 0.01), (0.03, -0.1, -0.02)]
-            .iter()
-            .enumerate()
-            .map(|(k, &(x, y, z))| SensorGeometry {
-                position: Vector3::new(x, y, z),
-                rig_to_sensor: nalgebra::Rotation3::from_euler_angles(0.1 * k as f64, -0.2, 0.3 * k as f64)
-                    .into_inner(),
-                weight: 1e7,
-            })
-            .collect()
+        [
+            (-0.1, 0.0, 0.0),
+            (0.1, 0.02, 0.0),
+            (0.0, 0.12, 0.01),
+            (0.03, -0.1, -0.02),
+        ]
+        .iter()
+        .enumerate()
+        .map(|(k, &(x, y, z))| SensorGeometry {
+            position: Vector3::new(x, y, z),
+            rig_to_sensor: nalgebra::Rotation3::from_euler_angles(
+                0.1 * k as f64,
+                -0.2,
+                0.3 * k as f64,
+            )
+            .into_inner(),
+            weight: 1e7,
+        })
+        .collect()
     }
 
     fn layouts() -> Vec<Layout> {
@@ -259,7 +267,9 @@ mod tests {
     #[test]
     fn the_jacobian_of_every_layout_matches_central_differences() {
         let sensors = sensors();
-        let readings: Vec<_> = (0..sensors.len()).map(|k| (k, Vector3::new(1e-6, -2e-6, 3e-6))).collect();
+        let readings: Vec<_> = (0..sensors.len())
+            .map(|k| (k, Vector3::new(1e-6, -2e-6, 3e-6)))
+            .collect();
         for layout in layouts() {
             let mut problem = PoseProblem {
                 model: &TestDipole,
@@ -320,7 +330,11 @@ mod tests {
         // Estimating more states can only widen the position's bound.
         let more = crlb(
             &TestDipole,
-            Layout { direction: true, strength: true, background: true },
+            Layout {
+                direction: true,
+                strength: true,
+                background: true,
+            },
             &state,
             &sensors,
         )

@@ -166,7 +166,10 @@ mod tests {
             let c = DirectionChart::at(&d);
             for (a, b) in [(0.0, 0.0), (0.3, -0.2), (-1.5, 0.7), (1e-8, 2e-8)] {
                 let (ra, rb) = c.coordinates(&c.direction(a, b));
-                assert!((ra - a).abs() < 1e-12 && (rb - b).abs() < 1e-12, "{d}: ({a}, {b}) -> ({ra}, {rb})");
+                assert!(
+                    (ra - a).abs() < 1e-12 && (rb - b).abs() < 1e-12,
+                    "{d}: ({a}, {b}) -> ({ra}, {rb})"
+                );
             }
         }
     }
@@ -203,13 +206,22 @@ mod tests {
         assert_eq!(Layout::of(&[Position]).unwrap(), Layout::POSITION);
         let full = Layout::of(&[Position, Direction, Strength]).unwrap();
         assert!(!full.background);
-        assert_eq!((full.dim(), full.direction_index(), full.strength_index()), (6, Some(3), Some(5)));
+        assert_eq!(
+            (full.dim(), full.direction_index(), full.strength_index()),
+            (6, Some(3), Some(5))
+        );
         let strength = Layout::of(&[Strength, Position]).unwrap();
         assert_eq!((strength.dim(), strength.strength_index()), (4, Some(3)));
-        assert!(Layout::of(&[Direction]).unwrap_err().message.contains("position"));
+        assert!(Layout::of(&[Direction])
+            .unwrap_err()
+            .message
+            .contains("position"));
         let all = Layout::of(&[Position, Direction, Strength, Background]).unwrap();
         assert_eq!((all.dim(), all.background_index()), (9, Some(6)));
         let bg = Layout::of(&[Position, Background]).unwrap();
-        assert_eq!((bg.dim(), bg.background_index(), bg.strength_index()), (6, Some(3), None));
+        assert_eq!(
+            (bg.dim(), bg.background_index(), bg.strength_index()),
+            (6, Some(3), None)
+        );
     }
 }

@@ -315,10 +315,11 @@ impl<'r> Tracker<'r> {
                 .strength_index()
                 .map_or(f64::NAN, |i| block(i, 1) * self.moment.norm()),
             background,
-            sigma_background: layout.background_index().map_or(
-                Vector3::from_element(f64::NAN),
-                |i| Vector3::from_fn(|c, _| block(i + c, 1) * crate::state::BACKGROUND_UNIT),
-            ),
+            sigma_background: layout
+                .background_index()
+                .map_or(Vector3::from_element(f64::NAN), |i| {
+                    Vector3::from_fn(|c, _| block(i + c, 1) * crate::state::BACKGROUND_UNIT)
+                }),
             cost: report.cost,
             iterations: report.iterations,
             termination: if finite {

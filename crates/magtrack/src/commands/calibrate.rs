@@ -463,11 +463,16 @@ fn background(config: Option<&Path>, samples: &Path, window: &str, out: &Path) -
         });
     }
     BackgroundFile {
-        learned_after: Some(stages.iter().map(|s| s.typetag_name().to_string()).collect()),
+        learned_after: Some(
+            stages
+                .iter()
+                .map(|s| s.typetag_name().to_string())
+                .collect(),
+        ),
         sensors: stored,
     }
     .write(out)
-        .map_err(CliError::runtime)?;
+    .map_err(CliError::runtime)?;
     println!(
         "wrote {}; use it with [[calibration]] type = \"background\", file = \"{}\"",
         out.display(),

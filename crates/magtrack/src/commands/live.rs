@@ -42,7 +42,9 @@ pub fn sensor(config: Option<&Path>, id: &str) -> Result<()> {
         .map_err(|e| CliError::runtime(format!("sensor {id}: {e}")))?;
     magtrack_live::say!(
         "magtrack sensor {id}: published {} samples, {} disconnects, dropped {:?}",
-        summary.published, summary.disconnects, summary.dropped
+        summary.published,
+        summary.disconnects,
+        summary.dropped
     );
     Ok(())
 }

@@ -106,7 +106,11 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
             "axis: RMS angle error {:.3} deg, bound {:.3} deg{}",
             error.to_degrees(),
             bound.to_degrees(),
-            if estimates_axis { "" } else { " (not estimated: held at the nominal axis)" }
+            if estimates_axis {
+                ""
+            } else {
+                " (not estimated: held at the nominal axis)"
+            }
         );
         serde_json::json!({ "rms_angle_error_rad": error, "angle_bound_rad": bound })
     });
