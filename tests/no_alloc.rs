@@ -1,6 +1,7 @@
 //! The hot path allocates nothing: after one warm-up call, the dipole field and Jacobian, the
-//! position problem's residuals and Jacobian, and a full Levenberg-Marquardt or Gauss-Newton solve
-//! through `Solver::solve` with a reused `Workspace` make zero heap allocations.
+//! position problem's residuals and Jacobian, a full Levenberg-Marquardt or Gauss-Newton solve
+//! through `Solver::solve` with a reused `Workspace`, and a whole tracker frame (warm, or by
+//! acquisition, for every layout of estimated states) make zero heap allocations.
 //!
 //! The counting global allocator of `magtrack_fixtures::alloc` wraps `System` and counts per
 //! thread, so the test harness's other threads (other tests, output capture) cannot disturb a
@@ -158,4 +159,59 @@ fn levenberg_marquardt_solve_does_not_allocate() {
 #[test]
 fn gauss_newton_solve_does_not_allocate() {
     assert_solve_does_not_allocate("gauss-newton", &GaussNewton::default());
+}
+
+/// A frame through the tracker, as live tracking and `simulate` run it: readings corrected,
+/// the warm-started pose problem solved, the gate, and, when the warm start is refused, the
+/// search of the workspace; for every layout of estimated states on the eight-sensor cube.
+#[test]
+fn a_tracker_frame_does_not_allocate_warm_or_by_acquisition() {
+    magtrack::plugins::link();
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    for estimate in [
+        "\"position\"",
+        "\"position\", \"direction\"",
+        "\"position\", \"direction\", \"strength\", \"background\"",
+    ] {
+        let rig = magtrack_core::Rig::parse(
+            &text.replacen(
+                "[tracking]\n",
+                &format!("[tracking]\nestimate = [{estimate}]\n"),
+                1,
+            ),
+            &path,
+        )
+        .unwrap();
+        let truth = Vector3::new(0.03, -0.02, 0.17);
+        let magnet = MagnetState {
+            position: truth,
+            moment: rig.magnet.direction * rig.magnet.strength,
+        };
+        let frame: Vec<(usize, Vector3<f64>)> = rig
+            .sensors
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                (
+                    k,
+                    s.rotation.transpose() * rig.magnet.model.field(&magnet, &s.position),
+                )
+            })
+            .collect();
+        let mut tracker = magtrack_tracker::Tracker::new(&rig);
+        tracker.set_guess(truth);
+        assert!(tracker.track(0.0, &frame).status.is_success());
+        let pose = assert_no_allocation(&format!("warm frame, {estimate}"), || {
+            tracker.set_guess(truth + Vector3::new(1e-3, -1e-3, 1e-3));
+            tracker.track(0.0, black_box(&frame))
+        });
+        assert!(pose.status.is_success() && !pose.acquired, "{pose:?}");
+        let pose = assert_no_allocation(&format!("acquisition, {estimate}"), || {
+            tracker.set_guess(Vector3::new(0.0, 0.0, -0.3));
+            tracker.track(0.0, black_box(&frame))
+        });
+        assert!(pose.status.is_success() && pose.acquired, "{pose:?}");
+    }
 }
