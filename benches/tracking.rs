@@ -6,6 +6,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use magtrack_core::{MagnetState, Rig};
+use magtrack_fixtures::cube::exact_frame;
 use magtrack_tracker::Tracker;
 use nalgebra::Vector3;
 use std::hint::black_box;
@@ -44,17 +45,7 @@ fn tracking(c: &mut Criterion) {
             position: truth,
             moment: Vector3::new(tilt.sin(), 0.0, tilt.cos()) * rig.magnet.strength,
         };
-        let readings: Vec<(usize, Vector3<f64>)> = rig
-            .sensors
-            .iter()
-            .enumerate()
-            .map(|(k, s)| {
-                (
-                    k,
-                    s.rotation.transpose() * rig.magnet.model.field(&magnet, &s.position),
-                )
-            })
-            .collect();
+        let readings = exact_frame(&rig, &magnet);
         let mut tracker = Tracker::new(&rig);
         // Settle on the pose once, so the warm case starts next to it.
         tracker.set_guess(truth);
@@ -83,17 +74,7 @@ fn tracking(c: &mut Criterion) {
                 moment: Vector3::new(120f64.to_radians().sin(), 0.0, 120f64.to_radians().cos())
                     * rig.magnet.strength,
             };
-            let readings: Vec<(usize, Vector3<f64>)> = rig
-                .sensors
-                .iter()
-                .enumerate()
-                .map(|(k, s)| {
-                    (
-                        k,
-                        s.rotation.transpose() * rig.magnet.model.field(&flipped, &s.position),
-                    )
-                })
-                .collect();
+            let readings = exact_frame(&rig, &flipped);
             group.bench_function(BenchmarkId::new("acquisition_axis_unknown", layout), |b| {
                 b.iter_batched(
                     || Tracker::new(&rig),

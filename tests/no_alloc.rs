@@ -14,7 +14,7 @@ use magtrack_fixtures::alloc::{
     allocations, allocations_on_all_threads, allocations_on_this_thread, assert_no_allocation,
     CountingAllocator,
 };
-use magtrack_fixtures::cube::{moment, readings, sensors, warm_start, MOMENT, TRUTH};
+use magtrack_fixtures::cube::{exact_frame, moment, readings, sensors, warm_start, MOMENT, TRUTH};
 use magtrack_gauss_newton::GaussNewton;
 use magtrack_lm::LevenbergMarquardt;
 use magtrack_tracker::problem::PositionProblem;
@@ -189,17 +189,7 @@ fn a_tracker_frame_does_not_allocate_warm_or_by_acquisition() {
             position: truth,
             moment: rig.magnet.direction * rig.magnet.strength,
         };
-        let frame: Vec<(usize, Vector3<f64>)> = rig
-            .sensors
-            .iter()
-            .enumerate()
-            .map(|(k, s)| {
-                (
-                    k,
-                    s.rotation.transpose() * rig.magnet.model.field(&magnet, &s.position),
-                )
-            })
-            .collect();
+        let frame = exact_frame(&rig, &magnet);
         let mut tracker = magtrack_tracker::Tracker::new(&rig);
         tracker.set_guess(truth);
         assert!(tracker.track(0.0, &frame).status.is_success());
