@@ -113,8 +113,8 @@ impl Solver for GaussNewton {
                 break;
             }
             let small_step = step_converged(&ws.step, x, self.xtol);
-            for i in 0..n {
-                x[i] += ws.step[i];
+            for (xi, step) in x[..n].iter_mut().zip(&ws.step[..n]) {
+                *xi += step;
             }
             report.evaluations += 1;
             if !problem.evaluate(x, &mut ws.r, Some(&mut ws.jac)) {

@@ -186,8 +186,11 @@ impl LevenbergMarquardt {
                     normal_current = true;
                     break 'outer;
                 }
-                for i in 0..n {
-                    ws.x_trial[i] = x[i] + ws.step[i];
+                // Slices of length n keep the compile-time N of the specialised bodies.
+                for ((trial, xi), step) in
+                    ws.x_trial[..n].iter_mut().zip(&x[..n]).zip(&ws.step[..n])
+                {
+                    *trial = xi + step;
                 }
                 report.evaluations += 1;
                 let ok = problem.evaluate(&ws.x_trial, &mut ws.r_trial, Some(&mut ws.jac_trial));
