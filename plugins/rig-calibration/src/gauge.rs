@@ -133,8 +133,8 @@ pub fn to_gauge(x: &mut [f64], gauge: ScaleGauge, nominal_strength: f64) {
     }
     x[STRENGTH] *= factor;
     for i in 0..sensors {
-        for j in sensor_scale(i)..sensor_scale(i) + 3 {
-            x[j] *= factor;
+        for scale in &mut x[sensor_scale(i)..sensor_scale(i) + 3] {
+            *scale *= factor;
         }
     }
     if gauge == ScaleGauge::NominalStrength {

@@ -166,7 +166,7 @@ impl DirectionFrame {
     /// Chart coordinates of a direction in the open hemisphere around H0, None outside it.
     pub fn coordinates(&self, direction: &Vector3<f64>) -> Option<[f64; 2]> {
         let along = direction.dot(&self.nominal);
-        if !(along > 0.0) {
+        if along.is_nan() || along <= 0.0 {
             return None;
         }
         let w = direction / along;
@@ -234,6 +234,8 @@ impl RigParams {
     }
 
     /// From a full parameter vector; its length fixes the number of sensors.
+    // `usize::is_multiple_of` needs Rust 1.87; the workspace's rust-version is 1.85.
+    #[allow(clippy::manual_is_multiple_of)]
     pub fn from_slice(x: &[f64]) -> Self {
         assert!(
             x.len() >= GLOBALS && (x.len() - GLOBALS) % PER_SENSOR == 0,

@@ -230,13 +230,13 @@ pub fn calibrate_rig_with_solver(
             x[STRENGTH]
         ));
     }
-    for i in 0..n {
+    for (i, id) in sensor_ids.iter().enumerate() {
         let scale = vec3(&x, sensor_scale(i));
         if let Some(axis) = (0..3).find(|&a| scale[a] < 0.0) {
             warnings.push(format!(
                 "sensor {} scale {} is negative ({:.4}): that axis reads inverted (a wiring error \
                  or a left-handed sensor frame); no rotation can absorb it",
-                sensor_ids[i],
+                id,
                 ["x", "y", "z"][axis],
                 scale[axis]
             ));
@@ -574,7 +574,7 @@ fn spread_warnings(measurements: &[PegMeasurement]) -> Vec<String> {
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| eigen.eigenvalues[b].total_cmp(&eigen.eigenvalues[a]));
     let (first, second) = (eigen.eigenvalues[order[0]], eigen.eigenvalues[order[1]]);
-    if !(first > 0.0) {
+    if first.is_nan() || first <= 0.0 {
         return vec![format!(
             "all {} magnet positions are the same point: the data cannot separate position, \
              rotation and scale errors",
@@ -807,6 +807,8 @@ fn full_covariance(
 }
 
 /// Names and 1-sigma of the parameters above the thresholds.
+// `!(s <= limit)`: a 1-sigma or a limit that is NaN counts as poorly determined too.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
 fn poorly_determined(
     x: &[f64],
     names: &[String],
