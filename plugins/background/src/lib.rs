@@ -112,7 +112,7 @@ impl Calibrator for Background {
                 return Err(Invalid::new("window", "", "give either window or file"));
             }
             (Some(window), None) => {
-                if !(window.si > 0.0) {
+                if window.si.is_nan() || window.si <= 0.0 {
                     return Err(Invalid::new(
                         "window",
                         format!("{} s", window.si),
