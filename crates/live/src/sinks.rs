@@ -7,7 +7,8 @@ use nalgebra::Matrix3;
 use std::io::Write;
 
 pub enum Sink {
-    Csv(csv::Writer<Box<dyn Write + Send>>),
+    /// Boxed: the writer with its buffer is several hundred bytes.
+    Csv(Box<csv::Writer<Box<dyn Write + Send>>>),
     OpenIgtLink(TransformServer),
 }
 
@@ -42,7 +43,7 @@ impl Sink {
         let mut w = csv::Writer::from_writer(out);
         w.write_record(Pose::CSV_COLUMNS)
             .map_err(|e| e.to_string())?;
-        Ok(Sink::Csv(w))
+        Ok(Sink::Csv(Box::new(w)))
     }
 
     /// Hands a pose on; `t_ns` is the frame time in ns.
