@@ -44,9 +44,13 @@
 //! axis equals negating its other two scales, and the calibration reports the branch with
 //! positive scales (a single negative scale, an inverted axis, is kept and warned about).
 
+mod assemble;
+mod checks;
 mod error;
 pub mod gauge;
+mod identifiability;
 pub mod noise;
+mod options;
 pub mod params;
 mod plugin;
 mod problem;
@@ -56,13 +60,14 @@ mod solve;
 pub use error::RigCalibrationError;
 pub use gauge::ScaleGauge;
 pub use noise::ReadingNoise;
+pub use options::{CalibrationOptions, Schedule, Thresholds, SEED_SATURATION};
 pub use params::{DirectionFrame, ParamGroup, RigParams, SensorParams, PAPER_ORDER};
 pub use plugin::RigCalibrationStage;
 pub use problem::{exp_rotation, right_jacobian, RigProblem};
 pub use report::{RigCalibration, SensorCalibration, StageCost};
 pub use solve::{
     calibrate_rig, calibrate_rig_with, calibrate_rig_with_noise, calibrate_rig_with_solver,
-    seed_solver, CalibrationOptions, Schedule, Thresholds, SEED_SATURATION,
+    seed_solver,
 };
 
 use nalgebra::Vector3;

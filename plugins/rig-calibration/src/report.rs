@@ -3,7 +3,7 @@
 
 use crate::error::RigCalibrationError;
 use crate::gauge::ScaleGauge;
-use crate::solve::Schedule;
+use crate::options::Schedule;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
