@@ -35,14 +35,14 @@ use crate::PegMeasurement;
 use magtrack_core::{FieldModel, Geometry, MagnetState, Problem, SensorPose};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-/// Skew-symmetric matrix [v]_x: [v]_x u = v x u.
+/// Skew-symmetric matrix `[v]_x`: `[v]_x u = v x u`.
 #[inline]
 pub(crate) fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
 /// Right Jacobian of SO(3) at rotation vector w:
-/// J_r = I - (1 - cos t) / t^2 [w]_x + (t - sin t) / t^3 [w]_x^2, t = |w| (series near 0).
+/// `J_r = I - (1 - cos t) / t^2 [w]_x + (t - sin t) / t^3 [w]_x^2`, t = |w| (series near 0).
 pub fn right_jacobian(w: &Vector3<f64>) -> Matrix3<f64> {
     let t2 = w.norm_squared();
     let t = t2.sqrt();
