@@ -44,7 +44,7 @@ fn rig_calibration(c: &mut Criterion) {
     group.bench_function("grid_10x10_two_sensors", |b| {
         b.iter(|| {
             calibrate_rig(
-                rig.magnet.model.as_ref(),
+                rig.magnets[0].model.as_ref(),
                 black_box(&nominal),
                 &ids,
                 &sigma,

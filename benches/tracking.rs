@@ -43,7 +43,7 @@ fn tracking(c: &mut Criterion) {
         };
         let magnet = MagnetState {
             position: truth,
-            moment: Vector3::new(tilt.sin(), 0.0, tilt.cos()) * rig.magnet.strength,
+            moment: Vector3::new(tilt.sin(), 0.0, tilt.cos()) * rig.magnets[0].strength,
         };
         let readings = exact_frame(&rig, &magnet);
         let mut tracker = Tracker::new(&rig);
@@ -72,7 +72,7 @@ fn tracking(c: &mut Criterion) {
             let flipped = MagnetState {
                 position: truth,
                 moment: Vector3::new(120f64.to_radians().sin(), 0.0, 120f64.to_radians().cos())
-                    * rig.magnet.strength,
+                    * rig.magnets[0].strength,
             };
             let readings = exact_frame(&rig, &flipped);
             group.bench_function(BenchmarkId::new("acquisition_axis_unknown", layout), |b| {

@@ -6,7 +6,7 @@
 use magtrack_core::{MagnetState, Rig, SensorErrors};
 use magtrack_sim::run::measure;
 use magtrack_tracker::pose_problem::crlb;
-use magtrack_tracker::state::Layout;
+use magtrack_tracker::state::{Layout, MagnetStates};
 use magtrack_tracker::Tracker;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
@@ -39,8 +39,7 @@ fn readings(rig: &Rig, magnet: &MagnetState, rng: &mut ChaCha8Rng) -> Vec<(usize
         .enumerate()
         .map(|(k, s)| {
             let b = measure(
-                rig.magnet.model.as_ref(),
-                Some(magnet),
+                &[(rig.magnets[0].model.as_ref(), *magnet)],
                 Vector3::zeros(),
                 &s.position,
                 &s.rotation,
@@ -70,18 +69,23 @@ fn position_and_angle_errors_reach_the_bound_of_their_layout() {
     for (estimate, layout) in [
         (
             "\"position\", \"direction\"",
-            Layout {
-                direction: true,
-                ..Layout::default()
-            },
+            Layout::single(
+                MagnetStates {
+                    direction: true,
+                    strength: false,
+                },
+                false,
+            ),
         ),
         (
             "\"position\", \"direction\", \"strength\"",
-            Layout {
-                direction: true,
-                strength: true,
-                ..Layout::default()
-            },
+            Layout::single(
+                MagnetStates {
+                    direction: true,
+                    strength: true,
+                },
+                false,
+            ),
         ),
     ] {
         let rig = cube(estimate);
@@ -89,10 +93,10 @@ fn position_and_angle_errors_reach_the_bound_of_their_layout() {
         assert_eq!(tracker.layout(), layout);
         let magnet = MagnetState {
             position: truth,
-            moment: axis * rig.magnet.strength,
+            moment: axis * rig.magnets[0].strength,
         };
         let sensors = tracker.sensors().to_vec();
-        let bound = crlb(rig.magnet.model.as_ref(), layout, &magnet, &sensors).unwrap();
+        let bound = crlb(rig.magnets[0].model.as_ref(), layout, &magnet, &sensors).unwrap();
         let position_bound = bound.fixed_view::<3, 3>(0, 0).into_owned();
         let direction_bound = bound.fixed_view::<2, 2>(3, 3).into_owned();
         let mut rng = ChaCha8Rng::seed_from_u64(11);
@@ -104,7 +108,7 @@ fn position_and_angle_errors_reach_the_bound_of_their_layout() {
             assert!(pose.status.is_success() && !pose.acquired, "{pose:?}");
             position_sq += (pose.position - truth).norm_squared();
             angle_sq += pose.direction.angle(&axis).powi(2);
-            strength_sq += (pose.strength / rig.magnet.strength - 1.0).powi(2);
+            strength_sq += (pose.strength / rig.magnets[0].strength - 1.0).powi(2);
         }
         let n = TRIALS as f64;
         for (what, rms, crlb, sd) in [
@@ -130,7 +134,7 @@ fn position_and_angle_errors_reach_the_bound_of_their_layout() {
             // The check would refuse an estimator 5 % off.
             assert!(0.05 > 4.0 * sd);
         }
-        if let Some(i) = layout.strength_index() {
+        if let Some(i) = layout.strength_index(0) {
             let rms = (strength_sq / n).sqrt();
             let crlb = bound[(i, i)].sqrt();
             let sd = 1.0 / (2.0 * n).sqrt();
@@ -163,11 +167,11 @@ fn random_poses_with_random_axes_are_found_or_refused() {
         let axis = Vector3::from_fn(|_, _| rng.random::<f64>() - 0.5).normalize();
         let magnet = MagnetState {
             position,
-            moment: axis * rig.magnet.strength,
+            moment: axis * rig.magnets[0].strength,
         };
         let pose = tracker.track(frame as f64, &readings(&rig, &magnet, &mut rng));
         let bound = crlb(
-            rig.magnet.model.as_ref(),
+            rig.magnets[0].model.as_ref(),
             tracker.layout(),
             &magnet,
             &sensors,
@@ -200,21 +204,24 @@ fn a_turning_uniform_background_is_estimated_with_the_pose() {
     let rig = cube("\"position\", \"direction\", \"background\"");
     let mut tracker = Tracker::new(&rig);
     let layout = tracker.layout();
-    assert!(layout.background && layout.direction);
+    assert!(layout.background && layout.magnet(0).direction);
     let truth = Vector3::new(0.03, -0.02, 0.17);
     let magnet = MagnetState {
         position: truth,
-        moment: Vector3::new(0.3, -0.2, 1.0).normalize() * rig.magnet.strength,
+        moment: Vector3::new(0.3, -0.2, 1.0).normalize() * rig.magnets[0].strength,
     };
     let sensors = tracker.sensors().to_vec();
-    let bound = crlb(rig.magnet.model.as_ref(), layout, &magnet, &sensors).unwrap();
+    let bound = crlb(rig.magnets[0].model.as_ref(), layout, &magnet, &sensors).unwrap();
     let position_bound = bound.fixed_view::<3, 3>(0, 0).into_owned();
     let without = crlb(
-        rig.magnet.model.as_ref(),
-        Layout {
-            direction: true,
-            ..Layout::default()
-        },
+        rig.magnets[0].model.as_ref(),
+        Layout::single(
+            MagnetStates {
+                direction: true,
+                strength: false,
+            },
+            false,
+        ),
         &magnet,
         &sensors,
     )
@@ -232,8 +239,7 @@ fn a_turning_uniform_background_is_estimated_with_the_pose() {
             .enumerate()
             .map(|(k, s)| {
                 let b = measure(
-                    rig.magnet.model.as_ref(),
-                    Some(&magnet),
+                    &[(rig.magnets[0].model.as_ref(), magnet)],
                     earth,
                     &s.position,
                     &s.rotation,

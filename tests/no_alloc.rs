@@ -187,7 +187,7 @@ fn a_tracker_frame_does_not_allocate_warm_or_by_acquisition() {
         let truth = Vector3::new(0.03, -0.02, 0.17);
         let magnet = MagnetState {
             position: truth,
-            moment: rig.magnet.direction * rig.magnet.strength,
+            moment: rig.magnets[0].direction * rig.magnets[0].strength,
         };
         let frame = exact_frame(&rig, &magnet);
         let mut tracker = magtrack_tracker::Tracker::new(&rig);

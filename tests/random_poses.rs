@@ -38,14 +38,13 @@ fn random_frame(
     let u = Vector3::from_fn(|_, _| rng.random::<f64>());
     let magnet = MagnetState {
         position: min + (max - min).component_mul(&u),
-        moment: rig.magnet.direction * rig.magnet.strength,
+        moment: rig.magnets[0].direction * rig.magnets[0].strength,
     };
     let readings = (0..rig.sensors.len())
         .map(|k| {
             let s = &rig.sensors[k];
             let b = measure(
-                rig.magnet.model.as_ref(),
-                Some(&magnet),
+                &[(rig.magnets[0].model.as_ref(), magnet)],
                 errors.background,
                 &s.position,
                 &s.rotation,
@@ -66,7 +65,7 @@ fn is_right(
     magnet: &MagnetState,
     estimate: &Vector3<f64>,
 ) -> bool {
-    let sigma = position_crlb(rig.magnet.model.as_ref(), magnet, sensors)
+    let sigma = position_crlb(rig.magnets[0].model.as_ref(), magnet, sensors)
         .map_or(f64::INFINITY, |c| c.trace().sqrt());
     (estimate - magnet.position).norm() <= (5.0 * sigma).max(1e-3)
 }
@@ -163,7 +162,7 @@ fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
         for _ in 0..frames {
             let (magnet, readings) = random_frame(&rig, &errors, &mut rng);
             let mut problem = magtrack_tracker::PositionProblem {
-                model: rig.magnet.model.as_ref(),
+                model: rig.magnets[0].model.as_ref(),
                 moment: magnet.moment,
                 sensors: &sensors,
                 readings: &readings,

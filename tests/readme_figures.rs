@@ -352,8 +352,8 @@ fn one_sensor_crosses_five_millimetres_past_25_cm_and_its_bound_grows_as_r_to_th
     let sensor = rig.sensors[0].position;
     let bound = |p: Vector3<f64>| {
         position_crlb(
-            rig.magnet.model.as_ref(),
-            &rig.magnet.state_at(p),
+            rig.magnets[0].model.as_ref(),
+            &rig.magnets[0].state_at(p),
             &geometry,
         )
         .unwrap()
@@ -392,7 +392,7 @@ fn the_gauss_newton_sentence_holds() {
     let rig = load("seed-two-sensors.toml");
     let truth = Vector3::new(0.0, 0.0, 0.15);
     let start = Vector3::new(0.12, 0.1, 0.02);
-    let state = rig.magnet.state_at(truth);
+    let state = rig.magnets[0].state_at(truth);
     let readings: Vec<(usize, Vector3<f64>)> = rig
         .sensors
         .iter()
@@ -400,15 +400,15 @@ fn the_gauss_newton_sentence_holds() {
         .map(|(k, s)| {
             (
                 k,
-                s.rotation.transpose() * rig.magnet.model.field(&state, &s.position),
+                s.rotation.transpose() * rig.magnets[0].model.field(&state, &s.position),
             )
         })
         .collect();
     let geometry = Tracker::uncalibrated(&rig).sensors().to_vec();
     let solve = |solver: &dyn Solver| {
         let mut problem = PositionProblem {
-            model: rig.magnet.model.as_ref(),
-            moment: rig.magnet.direction * rig.magnet.strength,
+            model: rig.magnets[0].model.as_ref(),
+            moment: rig.magnets[0].direction * rig.magnets[0].strength,
             sensors: &geometry,
             readings: &readings,
         };

@@ -72,9 +72,9 @@ fn noisy_rms_error_matches_the_cramer_rao_bound_within_its_statistical_band() {
         }
         let rig = common::rig(&text);
         let truth = Vector3::new(0.03, -0.02, 0.12);
-        let state = rig.magnet.state_at(truth);
+        let state = rig.magnets[0].state_at(truth);
         let geometry = Tracker::uncalibrated(&rig).sensors().to_vec();
-        let bound = position_crlb(rig.magnet.model.as_ref(), &state, &geometry).unwrap();
+        let bound = position_crlb(rig.magnets[0].model.as_ref(), &state, &geometry).unwrap();
         let mut tracker = Tracker::new(&rig);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
         let noise = rig.sensors[0].noise;
@@ -83,8 +83,7 @@ fn noisy_rms_error_matches_the_cramer_rao_bound_within_its_statistical_band() {
         for _ in 0..TRIALS {
             for (k, sensor) in rig.sensors.iter().enumerate() {
                 let b = measure(
-                    rig.magnet.model.as_ref(),
-                    Some(&state),
+                    &[(rig.magnets[0].model.as_ref(), state)],
                     Vector3::zeros(),
                     &sensor.position,
                     &sensor.rotation,
@@ -138,14 +137,14 @@ fn pose_covariance_is_the_inverse_fisher_matrix_the_bound_computes() {
         "type = \"levenberg-marquardt\"",
     ));
     let truth = Vector3::new(0.05, 0.02, 0.15);
-    let state = rig.magnet.state_at(truth);
+    let state = rig.magnets[0].state_at(truth);
     let geometry = Tracker::uncalibrated(&rig).sensors().to_vec();
-    let reading = rig.magnet.model.field(&state, &rig.sensors[0].position);
+    let reading = rig.magnets[0].model.field(&state, &rig.sensors[0].position);
     let mut tracker = Tracker::new(&rig);
     tracker.set_guess(truth + Vector3::repeat(1e-3));
     let pose = tracker.track(0.0, &[(0, reading)]);
-    let bound = position_crlb(rig.magnet.model.as_ref(), &state, &geometry).unwrap();
-    assert!((pose.covariance - bound).norm() < 1e-6 * bound.norm());
+    let bound = position_crlb(rig.magnets[0].model.as_ref(), &state, &geometry).unwrap();
+    assert!((pose.position_covariance() - bound).norm() < 1e-6 * bound.norm());
 }
 
 fn solve_with(
@@ -156,8 +155,8 @@ fn solve_with(
 ) -> (Vector3<f64>, magtrack_core::SolveReport) {
     let geometry = Tracker::uncalibrated(rig).sensors().to_vec();
     let mut problem = PositionProblem {
-        model: rig.magnet.model.as_ref(),
-        moment: rig.magnet.direction * rig.magnet.strength,
+        model: rig.magnets[0].model.as_ref(),
+        moment: rig.magnets[0].direction * rig.magnets[0].strength,
         sensors: &geometry,
         readings,
     };
@@ -172,14 +171,14 @@ fn two_sensor_rig() -> magtrack_core::Rig {
 }
 
 fn exact_readings(rig: &magtrack_core::Rig, truth: Vector3<f64>) -> Vec<(usize, Vector3<f64>)> {
-    let state = rig.magnet.state_at(truth);
+    let state = rig.magnets[0].state_at(truth);
     rig.sensors
         .iter()
         .enumerate()
         .map(|(k, s)| {
             (
                 k,
-                s.rotation.transpose() * rig.magnet.model.field(&state, &s.position),
+                s.rotation.transpose() * rig.magnets[0].model.field(&state, &s.position),
             )
         })
         .collect()

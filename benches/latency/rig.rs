@@ -80,11 +80,11 @@ pub(crate) fn rig(tag: &str, count: usize) -> Rig {
 pub(crate) fn readings(rig: &Rig, path: &[Vector3<f64>]) -> Vec<Vec<[f64; 3]>> {
     path.iter()
         .map(|p| {
-            let state = rig.magnet.state_at(*p);
+            let state = rig.magnets[0].state_at(*p);
             rig.sensors
                 .iter()
                 .map(|s| {
-                    let b = rig.magnet.model.field(&state, &s.position);
+                    let b = rig.magnets[0].model.field(&state, &s.position);
                     (s.rotation.transpose() * b).into()
                 })
                 .collect()

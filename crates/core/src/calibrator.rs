@@ -17,7 +17,8 @@ pub struct SensorPose {
     pub rotation: Matrix3<f64>,
 }
 
-/// The rig geometry the tracker assumes, which rig calibration refines.
+/// The rig geometry the tracker assumes, which rig calibration refines (its magnet is the rig's
+/// first: the one on the peg board).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Geometry {
     /// Rig order.
@@ -40,7 +41,7 @@ impl Geometry {
                     rotation: s.rotation,
                 })
                 .collect(),
-            moment: rig.magnet.direction * rig.magnet.strength,
+            moment: rig.magnets[0].direction * rig.magnets[0].strength,
             magnet_offset: Vector3::zeros(),
         }
     }

@@ -18,7 +18,7 @@ pub use catalog::{KeyInfo, PluginInfo, PluginKind};
 pub use error::{InputError, Invalid};
 pub use field::{FieldJacobian, FieldModel, MagnetState, MU0};
 pub use rig::Rig;
-pub use sample::{Pose, Sample};
+pub use sample::{Pose, StateCovariance};
 pub use sensor::{
     DriverError, DriverEvent, DropCounts, NoiseModel, Reading, SampleSource, Sensor, SensorErrors,
 };

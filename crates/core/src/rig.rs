@@ -117,6 +117,13 @@ fn default_igtl_device() -> String {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MagnetConfig {
+    /// Names the magnet in poses and messages: default `magnet`, then `magnet2`, `magnet3`...
+    #[serde(default)]
+    pub id: Option<String>,
+    /// The states estimated for this magnet; default: `tracking.estimate` without the background
+    /// (shared by every magnet, so listed there only).
+    #[serde(default)]
+    pub estimate: Option<Vec<EstimatedState>>,
     /// Nominal position (rig frame); the simulator's trajectory moves it, the tracker estimates it.
     #[serde(default)]
     pub position: [Length; 3],
@@ -376,6 +383,9 @@ impl Default for TrajectoryConfig {
 /// The resolved magnet.
 #[derive(Debug)]
 pub struct Magnet {
+    pub id: String,
+    /// What is estimated of this magnet (position among them; background never: it is shared).
+    pub estimate: Vec<EstimatedState>,
     /// Shared so that live drivers (the simulated sensor) can hold it on their own threads.
     pub model: std::sync::Arc<dyn FieldModel>,
     /// Nominal position, m.
@@ -416,7 +426,9 @@ pub struct Rig {
     pub name: String,
     /// The file it came from (or a name for an embedded rig), used in messages.
     pub source: PathBuf,
-    pub magnet: Magnet,
+    /// One or more (up to four), tracked jointly; the first is the one the simulator moves and
+    /// rig calibration calibrates.
+    pub magnets: Vec<Magnet>,
     pub sensors: Vec<SensorSpec>,
     pub solver: Box<dyn Solver>,
     pub tracking: TrackingConfig,
@@ -446,43 +458,7 @@ impl Rig {
         if config.name.trim().is_empty() {
             return Err(Invalid::new("name", "\"\"", "the rig needs a name"));
         }
-        let magnet = match <[MagnetConfig; 1]>::try_from(config.magnets) {
-            Ok([magnet]) => magnet,
-            Err(magnets) => {
-                return Err(Invalid::new(
-                    "magnets",
-                    format!("{} magnets", magnets.len()),
-                    "exactly one magnet is supported",
-                ))
-            }
-        };
-        magnet
-            .model
-            .validate()
-            .map_err(|e| e.within("magnets[0].model"))?;
-        let direction = Vector3::from(magnet.direction);
-        let norm = direction.norm();
-        if !(norm.is_finite() && norm > 0.0) {
-            return Err(Invalid::new(
-                "magnets[0].direction",
-                format!("{:?}", magnet.direction),
-                "the direction must be a non-zero finite vector",
-            ));
-        }
-        let strength = magnet.model.moment();
-        if !(strength.is_finite() && strength > 0.0) {
-            return Err(Invalid::new(
-                "magnets[0].model",
-                strength,
-                "the model's moment must be positive and finite",
-            ));
-        }
-        let magnet = Magnet {
-            model: std::sync::Arc::from(magnet.model),
-            position: vector3(&magnet.position),
-            direction: direction / norm,
-            strength,
-        };
+        let magnets = resolve_magnets(config.magnets, &config.tracking.estimate)?;
 
         if config.sensors.is_empty() {
             return Err(Invalid::new(
@@ -553,7 +529,7 @@ impl Rig {
         solver.validate().map_err(|e| e.within("solver"))?;
         check_simulation(&config.simulation)?;
         check_gate(&config.tracking.gate)?;
-        check_estimate(&config.tracking.estimate, sensors.len())?;
+        check_estimate(&config.tracking.estimate, &magnets, sensors.len())?;
         let ids: Vec<String> = sensors.iter().map(|s| s.id.clone()).collect();
         let base_dir = source.parent().unwrap_or(Path::new("."));
         let mut calibration = config.calibration;
@@ -567,7 +543,7 @@ impl Rig {
         Ok(Rig {
             name: config.name,
             source: source.to_path_buf(),
-            magnet,
+            magnets,
             sensors,
             solver,
             tracking: config.tracking,
@@ -582,7 +558,17 @@ impl Rig {
         self.sensors.iter().position(|s| s.id == id)
     }
 
-    /// Where the first solve starts: the configured guess, else the workspace centre.
+    /// Where magnet `m`'s first solve starts: for the first magnet the configured guess, else
+    /// the workspace centre; for the others their nominal position.
+    pub fn start(&self, m: usize) -> Vector3<f64> {
+        match m {
+            0 => self.initial_guess(),
+            m => self.magnets[m].position,
+        }
+    }
+
+    /// Where the first magnet's first solve starts: the configured guess, else the workspace
+    /// centre.
     pub fn initial_guess(&self) -> Vector3<f64> {
         match &self.tracking.initial_guess {
             Some(guess) => vector3(guess),
@@ -604,22 +590,22 @@ impl Rig {
 
     /// The resolved rig as JSON, SI units: what `magtrack rig` prints.
     pub fn to_json(&self) -> serde_json::Value {
-        let m = self.magnet.direction * self.magnet.strength;
         let row_major = |r: &Matrix3<f64>| -> Vec<f64> {
             (0..3)
                 .flat_map(|i| (0..3).map(move |j| r[(i, j)]))
                 .collect()
         };
-        let model_name = self.magnet.model.typetag_name();
         serde_json::json!({
             "name": self.name,
             "source": self.source.display().to_string(),
-            "magnets": [{
-                "model": model_name,
-                "position": self.magnet.position.as_slice(),
-                "moment": m.as_slice(),
-                "geometry": self.magnet.model.geometry(),
-            }],
+            "magnets": self.magnets.iter().map(|m| serde_json::json!({
+                "id": m.id,
+                "model": m.model.typetag_name(),
+                "position": m.position.as_slice(),
+                "moment": (m.direction * m.strength).as_slice(),
+                "geometry": m.model.geometry(),
+                "estimate": m.estimate,
+            })).collect::<Vec<_>>(),
             "sensors": self.sensors.iter().map(|s| serde_json::json!({
                 "id": s.id,
                 "driver": s.driver.typetag_name(),
@@ -663,27 +649,22 @@ impl Rig {
     }
 }
 
-/// The estimated states: position among them, each once, and no more unknowns than readings.
-fn check_estimate(estimate: &[EstimatedState], sensors: usize) -> Result<(), Invalid> {
-    let names = format!("{estimate:?}");
-    if !estimate.contains(&EstimatedState::Position) {
-        return Err(Invalid::new(
-            "tracking.estimate",
-            names,
-            "must contain \"position\"",
-        ));
-    }
-    for (i, state) in estimate.iter().enumerate() {
-        if estimate[..i].contains(state) {
-            return Err(Invalid::new(
-                "tracking.estimate",
-                names,
-                format!("{state:?} is listed twice"),
-            ));
-        }
-    }
-    let unknowns: usize = estimate
+/// The estimated states: each list with position, each state once, and no more unknowns than
+/// readings.
+fn check_estimate(
+    estimate: &[EstimatedState],
+    magnets: &[Magnet],
+    sensors: usize,
+) -> Result<(), Invalid> {
+    check_state_list("tracking.estimate", estimate)?;
+    let unknowns: usize = magnets
         .iter()
+        .flat_map(|m| &m.estimate)
+        .chain(
+            estimate
+                .iter()
+                .filter(|s| **s == EstimatedState::Background),
+        )
         .map(|s| match s {
             EstimatedState::Position => 3,
             EstimatedState::Direction => 2,
@@ -692,9 +673,18 @@ fn check_estimate(estimate: &[EstimatedState], sensors: usize) -> Result<(), Inv
         })
         .sum();
     if unknowns > 3 * sensors {
+        let what = if magnets.len() == 1 {
+            format!("{estimate:?}")
+        } else {
+            let lists: Vec<String> = magnets
+                .iter()
+                .map(|m| format!("{}: {:?}", m.id, m.estimate))
+                .collect();
+            lists.join(", ")
+        };
         return Err(Invalid::new(
             "tracking.estimate",
-            names,
+            what,
             format!(
                 "{unknowns} unknowns but {sensors} sensor(s) give {} readings per frame: add sensors or estimate fewer states",
                 3 * sensors
@@ -702,6 +692,113 @@ fn check_estimate(estimate: &[EstimatedState], sensors: usize) -> Result<(), Inv
         ));
     }
     Ok(())
+}
+
+/// One list of estimated states: position among them, each once.
+fn check_state_list(key: &str, estimate: &[EstimatedState]) -> Result<(), Invalid> {
+    let names = format!("{estimate:?}");
+    if !estimate.contains(&EstimatedState::Position) {
+        return Err(Invalid::new(key, names, "must contain \"position\""));
+    }
+    for (i, state) in estimate.iter().enumerate() {
+        if estimate[..i].contains(state) {
+            return Err(Invalid::new(
+                key,
+                names,
+                format!("{state:?} is listed twice"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The most magnets a rig tracks jointly.
+pub const MAX_MAGNETS: usize = 4;
+
+/// Each magnet checked and resolved: ids unique, moment finite and positive, its own estimate
+/// list (or the tracking one without the background).
+fn resolve_magnets(
+    configs: Vec<MagnetConfig>,
+    tracking_estimate: &[EstimatedState],
+) -> Result<Vec<Magnet>, Invalid> {
+    if configs.is_empty() || configs.len() > MAX_MAGNETS {
+        return Err(Invalid::new(
+            "magnets",
+            format!("{} magnets", configs.len()),
+            format!("a rig tracks 1 to {MAX_MAGNETS} magnets"),
+        ));
+    }
+    let mut magnets: Vec<Magnet> = Vec::with_capacity(configs.len());
+    for (i, magnet) in configs.into_iter().enumerate() {
+        let key = |k: &str| format!("magnets[{i}].{k}");
+        let id = match magnet.id {
+            Some(id) if id.trim().is_empty() => {
+                return Err(Invalid::new(
+                    key("id"),
+                    "\"\"",
+                    "a magnet's id must not be empty",
+                ))
+            }
+            Some(id) => id,
+            None if i == 0 => "magnet".to_string(),
+            None => format!("magnet{}", i + 1),
+        };
+        if magnets.iter().any(|m| m.id == id) {
+            return Err(Invalid::new(
+                key("id"),
+                format!("{id:?}"),
+                "duplicate magnet id",
+            ));
+        }
+        magnet
+            .model
+            .validate()
+            .map_err(|e| e.within(&key("model")))?;
+        let direction = Vector3::from(magnet.direction);
+        let norm = direction.norm();
+        if !(norm.is_finite() && norm > 0.0) {
+            return Err(Invalid::new(
+                key("direction"),
+                format!("{:?}", magnet.direction),
+                "the direction must be a non-zero finite vector",
+            ));
+        }
+        let strength = magnet.model.moment();
+        if !(strength.is_finite() && strength > 0.0) {
+            return Err(Invalid::new(
+                key("model"),
+                strength,
+                "the model's moment must be positive and finite",
+            ));
+        }
+        let estimate = match magnet.estimate {
+            Some(list) => {
+                check_state_list(&key("estimate"), &list)?;
+                if list.contains(&EstimatedState::Background) {
+                    return Err(Invalid::new(
+                        key("estimate"),
+                        format!("{list:?}"),
+                        "the background is shared by every magnet: list it in tracking.estimate",
+                    ));
+                }
+                list
+            }
+            None => tracking_estimate
+                .iter()
+                .copied()
+                .filter(|s| *s != EstimatedState::Background)
+                .collect(),
+        };
+        magnets.push(Magnet {
+            id,
+            estimate,
+            model: std::sync::Arc::from(magnet.model),
+            position: vector3(&magnet.position),
+            direction: direction / norm,
+            strength,
+        });
+    }
+    Ok(magnets)
 }
 
 fn check_gate(gate: &GateConfig) -> Result<(), Invalid> {

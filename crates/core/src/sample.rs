@@ -1,28 +1,23 @@
-//! Samples in, poses out.
+//! Poses out: what the tracker reports of each magnet each frame.
 
 use crate::solver::Termination;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, SMatrix, Vector3};
 
-/// One magnetometer reading.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sample {
-    /// Seconds.
-    pub t: f64,
-    /// Sensor index in rig order.
-    pub sensor: usize,
-    /// Flux density, T, in the sensor's own frame.
-    pub field: Vector3<f64>,
-}
+/// The covariance of one magnet's estimated state and the shared background, in
+/// [`Pose::STATES`] order: position (m), the direction's two small angles about the estimate
+/// (rad), strength (A m^2), background (T). Rows and columns of states not estimated are NaN.
+pub type StateCovariance = SMatrix<f64, 9, 9>;
 
-/// One tracked pose.
+/// One magnet's tracked pose in one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose {
     /// Seconds: the frame's time.
     pub t: f64,
-    /// Magnet position, m, rig frame.
+    /// The magnet's index in the rig (`rig.magnets`).
+    pub magnet: usize,
+    /// Magnet position, m, rig frame: of its tracked point (the mount point, when rig
+    /// calibration found an offset).
     pub position: Vector3<f64>,
-    /// Position covariance from the solver, m^2 (NaN when singular).
-    pub covariance: Matrix3<f64>,
     /// The moment's unit direction, rig frame: estimated, or the one the tracker holds fixed.
     pub direction: Vector3<f64>,
     /// The moment's magnitude, A m^2: estimated, or fixed.
@@ -30,13 +25,12 @@ pub struct Pose {
     /// The uniform background field, T, rig frame: estimated, or zero when not (a calibration
     /// stage subtracts it instead).
     pub background: Vector3<f64>,
-    /// 1-sigma angle of the direction, rad, and of the strength, A m^2 (NaN when not estimated).
-    pub sigma_direction: f64,
-    pub sigma_strength: f64,
-    /// 1-sigma of the background per axis, T (NaN when not estimated).
-    pub sigma_background: Vector3<f64>,
-    /// Final chi-square (sum of whitened squared residuals).
+    /// From the solver's (J^T J)^-1 (NaN when singular, and for states not estimated).
+    pub covariance: StateCovariance,
+    /// Final chi-square of the frame's joint solve (sum of whitened squared residuals).
     pub cost: f64,
+    /// Its degrees of freedom: readings minus unknowns (0: the chi-square test is impossible).
+    pub dof: u32,
     pub iterations: u32,
     pub status: Termination,
     /// Whether the pose came from acquisition (a search of the workspace) rather than the solve
@@ -45,47 +39,88 @@ pub struct Pose {
 }
 
 impl Pose {
+    /// The estimated states in [`StateCovariance`] order.
+    pub const STATES: [&'static str; 9] = ["x", "y", "z", "a", "b", "moment", "bgx", "bgy", "bgz"];
+
+    /// A frame with no pose to report (nothing to solve): NaN where there is no estimate.
+    pub fn unsolved(t: f64, magnet: usize, status: Termination) -> Pose {
+        Pose {
+            t,
+            magnet,
+            position: Vector3::from_element(f64::NAN),
+            direction: Vector3::from_element(f64::NAN),
+            strength: f64::NAN,
+            background: Vector3::from_element(f64::NAN),
+            covariance: StateCovariance::from_element(f64::NAN),
+            cost: f64::NAN,
+            dof: 0,
+            iterations: 0,
+            status,
+            acquired: false,
+        }
+    }
+
+    /// The position block of the covariance, m^2.
+    pub fn position_covariance(&self) -> Matrix3<f64> {
+        self.covariance.fixed_view::<3, 3>(0, 0).into_owned()
+    }
+
     /// 1-sigma per axis, m.
     pub fn sigma(&self) -> Vector3<f64> {
-        Vector3::new(
-            self.covariance[(0, 0)].sqrt(),
-            self.covariance[(1, 1)].sqrt(),
-            self.covariance[(2, 2)].sqrt(),
-        )
+        Vector3::from_fn(|i, _| self.covariance[(i, i)].sqrt())
+    }
+
+    /// 1-sigma angle of the direction, rad (NaN when not estimated): the root of the trace of
+    /// its block (the two small angles are along orthogonal tangent vectors).
+    pub fn sigma_direction(&self) -> f64 {
+        (self.covariance[(3, 3)] + self.covariance[(4, 4)]).sqrt()
+    }
+
+    /// 1-sigma of the strength, A m^2 (NaN when not estimated).
+    pub fn sigma_strength(&self) -> f64 {
+        self.covariance[(5, 5)].sqrt()
+    }
+
+    /// 1-sigma of the background per axis, T (NaN when not estimated).
+    pub fn sigma_background(&self) -> Vector3<f64> {
+        Vector3::from_fn(|i, _| self.covariance[(6 + i, 6 + i)].sqrt())
     }
 }
 
 impl Pose {
     /// The columns of the poses CSV (`magtrack track`, the live CSV sink): a public interface.
-    pub const CSV_COLUMNS: [&'static str; 22] = [
+    /// One row per magnet per frame.
+    pub const CSV_COLUMNS: [&'static str; 24] = [
         "t",
+        "magnet",
         "x",
         "y",
         "z",
+        "hx",
+        "hy",
+        "hz",
+        "moment",
+        "bgx",
+        "bgy",
+        "bgz",
         "cost",
+        "dof",
         "iterations",
         "status",
         "sigma_x",
         "sigma_y",
         "sigma_z",
-        "hx",
-        "hy",
-        "hz",
-        "moment",
         "sigma_direction",
         "sigma_moment",
-        "bgx",
-        "bgy",
-        "bgz",
         "sigma_bgx",
         "sigma_bgy",
         "sigma_bgz",
     ];
 
-    /// This pose as a record in [`Pose::CSV_COLUMNS`] order; a sigma of a state not estimated
-    /// is empty.
-    pub fn csv_record(&self) -> [String; 22] {
-        let s = self.sigma();
+    /// This pose as a record in [`Pose::CSV_COLUMNS`] order, the magnet named `magnet`; a sigma
+    /// of a state not estimated is empty.
+    pub fn csv_record(&self, magnet: &str) -> [String; 24] {
+        let value = |v: f64| format!("{v:e}");
         let sigma = |v: f64| {
             if v.is_nan() {
                 String::new()
@@ -93,29 +128,32 @@ impl Pose {
                 format!("{v:e}")
             }
         };
+        let (s, bg) = (self.sigma(), self.sigma_background());
         [
             format!("{}", self.t),
-            format!("{:e}", self.position.x),
-            format!("{:e}", self.position.y),
-            format!("{:e}", self.position.z),
-            format!("{:e}", self.cost),
+            magnet.to_string(),
+            value(self.position.x),
+            value(self.position.y),
+            value(self.position.z),
+            value(self.direction.x),
+            value(self.direction.y),
+            value(self.direction.z),
+            value(self.strength),
+            value(self.background.x),
+            value(self.background.y),
+            value(self.background.z),
+            value(self.cost),
+            self.dof.to_string(),
             self.iterations.to_string(),
             self.status.as_str().to_string(),
-            format!("{:e}", s.x),
-            format!("{:e}", s.y),
-            format!("{:e}", s.z),
-            format!("{:e}", self.direction.x),
-            format!("{:e}", self.direction.y),
-            format!("{:e}", self.direction.z),
-            format!("{:e}", self.strength),
-            sigma(self.sigma_direction),
-            sigma(self.sigma_strength),
-            format!("{:e}", self.background.x),
-            format!("{:e}", self.background.y),
-            format!("{:e}", self.background.z),
-            sigma(self.sigma_background.x),
-            sigma(self.sigma_background.y),
-            sigma(self.sigma_background.z),
+            value(s.x),
+            value(s.y),
+            value(s.z),
+            sigma(self.sigma_direction()),
+            sigma(self.sigma_strength()),
+            sigma(bg.x),
+            sigma(bg.y),
+            sigma(bg.z),
         ]
     }
 }

@@ -190,6 +190,25 @@ impl TransformServer {
         self.send_message(&message);
     }
 
+    /// [`send_pose`](Self::send_pose) under another device name than the server's (one
+    /// transform per tracked magnet).
+    pub fn send_pose_as(
+        &self,
+        device_name: &DeviceName,
+        position_m: &Vector3<f64>,
+        rotation: &Matrix3<f64>,
+        timestamp_ns: u64,
+    ) {
+        let r = |i: usize| [rotation[(i, 0)], rotation[(i, 1)], rotation[(i, 2)]];
+        let message = encode_transform(
+            device_name,
+            [position_m.x, position_m.y, position_m.z],
+            [r(0), r(1), r(2)],
+            timestamp_ns,
+        );
+        self.send_message(&message);
+    }
+
     /// [`send`](Self::send) with nalgebra types.
     pub fn send_pose(&self, position_m: &Vector3<f64>, rotation: &Matrix3<f64>, timestamp_ns: u64) {
         let r = |i: usize| [rotation[(i, 0)], rotation[(i, 1)], rotation[(i, 2)]];

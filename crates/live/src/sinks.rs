@@ -1,66 +1,95 @@
 //! Where the tracker's poses go besides the pose channel: CSV, stdout, OpenIGTLink.
 
 use magtrack_core::rig::SinkConfig;
-use magtrack_core::Pose;
-use magtrack_igtl::TransformServer;
+use magtrack_core::{Pose, Rig};
+use magtrack_igtl::{DeviceName, TransformServer};
 use nalgebra::Matrix3;
 use std::io::Write;
 
 pub enum Sink {
-    /// Boxed: the writer with its buffer is several hundred bytes.
-    Csv(Box<csv::Writer<Box<dyn Write + Send>>>),
-    OpenIgtLink(TransformServer),
+    /// Boxed: the writer with its buffer is several hundred bytes. With the magnets' ids.
+    Csv(Box<csv::Writer<Box<dyn Write + Send>>>, Vec<String>),
+    /// With one device name per magnet.
+    OpenIgtLink(TransformServer, Vec<DeviceName>),
+}
+
+/// The OpenIGTLink device name of each magnet: the configured one for the first; for another
+/// magnet of id `probe`, `ProbeTo<To>` when the configured name is `<From>To<To>` (PLUS's
+/// convention), else `<configured>-probe`.
+pub fn device_names(configured: &str, rig: &Rig) -> Result<Vec<DeviceName>, String> {
+    rig.magnets
+        .iter()
+        .enumerate()
+        .map(|(m, magnet)| {
+            let name = match (m, configured.rfind("To")) {
+                (0, _) => configured.to_string(),
+                (_, Some(at)) if at > 0 => {
+                    let mut id = magnet.id.chars();
+                    let capital: String = id
+                        .next()
+                        .map(|c| c.to_uppercase().chain(id).collect())
+                        .unwrap_or_default();
+                    format!("{capital}{}", &configured[at..])
+                }
+                _ => format!("{configured}-{}", magnet.id),
+            };
+            DeviceName::new(&name).map_err(|e| format!("magnet {}: {e}", magnet.id))
+        })
+        .collect()
 }
 
 impl Sink {
     /// Opens a configured sink; a relative CSV path is relative to the working directory, like
     /// every output file.
-    pub fn open(config: &SinkConfig) -> Result<Sink, String> {
+    pub fn open(config: &SinkConfig, rig: &Rig) -> Result<Sink, String> {
+        let ids: Vec<String> = rig.magnets.iter().map(|m| m.id.clone()).collect();
         match config {
             SinkConfig::Csv { path } => {
                 let file =
                     std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
-                Sink::csv(Box::new(std::io::BufWriter::new(file)))
+                Sink::csv(Box::new(std::io::BufWriter::new(file)), ids)
             }
-            SinkConfig::Stdout => Sink::csv(Box::new(std::io::stdout())),
+            SinkConfig::Stdout => Sink::csv(Box::new(std::io::stdout()), ids),
             SinkConfig::Openigtlink { host, port, device } => {
                 let addr = format!("{host}:{port}");
                 let addr = addr
                     .parse()
                     .map_err(|e| format!("OpenIGTLink address {addr:?}: {e}"))?;
+                let devices = device_names(device, rig)?;
                 let server = TransformServer::bind(addr, device)
                     .map_err(|e| format!("OpenIGTLink on {host}:{port}: {e}"))?;
+                let names: Vec<&str> = devices.iter().map(DeviceName::as_str).collect();
                 crate::say!(
-                    "magtrack tracker: OpenIGTLink server on {} streaming TRANSFORM {device:?}",
+                    "magtrack tracker: OpenIGTLink server on {} streaming TRANSFORM {names:?}",
                     server.local_addr()
                 );
-                Ok(Sink::OpenIgtLink(server))
+                Ok(Sink::OpenIgtLink(server, devices))
             }
         }
     }
 
-    fn csv(out: Box<dyn Write + Send>) -> Result<Sink, String> {
+    fn csv(out: Box<dyn Write + Send>, ids: Vec<String>) -> Result<Sink, String> {
         let mut w = csv::Writer::from_writer(out);
         w.write_record(Pose::CSV_COLUMNS)
             .map_err(|e| e.to_string())?;
-        Ok(Sink::Csv(Box::new(w)))
+        Ok(Sink::Csv(Box::new(w), ids))
     }
 
     /// Hands a pose on; `t_ns` is the frame time in ns.
     pub fn send(&mut self, pose: &Pose, t_ns: u64) -> Result<(), String> {
         match self {
-            Sink::Csv(w) => {
-                w.write_record(pose.csv_record())
+            Sink::Csv(w, ids) => {
+                w.write_record(pose.csv_record(&ids[pose.magnet]))
                     .map_err(|e| e.to_string())?;
                 w.flush().map_err(|e| e.to_string())
             }
-            Sink::OpenIgtLink(server) => {
+            Sink::OpenIgtLink(server, devices) => {
                 if pose.status.is_success() {
                     // The axis as a rotation of the magnet's z (identity while the direction is
                     // held at +z; see `axis_rotation` for the roll convention).
                     let rotation: Matrix3<f64> =
                         magtrack_tracker::state::axis_rotation(&pose.direction).into();
-                    server.send_pose(&pose.position, &rotation, t_ns);
+                    server.send_pose_as(&devices[pose.magnet], &pose.position, &rotation, t_ns);
                 }
                 Ok(())
             }

@@ -8,6 +8,7 @@ use crate::sinks::Sink;
 use magtrack_core::{Pose, Rig};
 use magtrack_ipc::{service_name, Node, PosePayload, SamplePayload, Topic};
 use magtrack_payload::status_code;
+use magtrack_tracker::Estimator;
 use magtrack_tracker::Tracker;
 use nalgebra::Vector3;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -218,14 +219,17 @@ impl<'r> Pipeline<'r> {
     }
 
     fn solve(&mut self, frame: Frame, out: &mut impl FnMut(&Pose, &Frame)) {
-        let pose = self
+        let poses = self
             .tracker
-            .track(frame.t_ns as f64 * 1e-9, &frame.readings);
+            .update(frame.t_ns as f64 * 1e-9, &frame.readings);
+        // One joint solve: every magnet's pose carries the frame's status.
         self.summary.frames += 1;
-        self.summary.failed += (!pose.status.is_success()) as u64;
+        self.summary.failed += (!poses[0].status.is_success()) as u64;
+        for pose in poses {
+            out(pose, &frame);
+        }
         self.summary.dropped.copy_from_slice(self.tracker.dropped());
         (self.summary.acquisitions, self.summary.recovered) = self.tracker.acquisitions();
-        out(&pose, &frame);
         self.frames.recycle(frame);
     }
 }
@@ -247,7 +251,7 @@ pub fn run(
         .live
         .sinks
         .iter()
-        .map(Sink::open)
+        .map(|config| Sink::open(config, rig))
         .collect::<Result<Vec<_>, _>>()?;
     for stage in &rig.calibration {
         crate::say!("magtrack tracker: calibration: {}", stage.describe());
@@ -292,16 +296,19 @@ pub fn run(
 }
 
 fn to_payload(pose: &Pose, frame: &Frame, sequence: u64) -> PosePayload {
-    let mut covariance = [0.0; 9];
-    for i in 0..3 {
-        for j in 0..3 {
-            covariance[i * 3 + j] = pose.covariance[(i, j)];
+    let mut covariance = [0.0; 81];
+    for i in 0..9 {
+        for j in 0..9 {
+            covariance[i * 9 + j] = pose.covariance[(i, j)];
         }
     }
     PosePayload {
         t_ns: frame.t_ns,
         sequence,
+        magnet: pose.magnet as u32,
+        dof: pose.dof,
         position: pose.position.into(),
+        background: pose.background.into(),
         orientation: {
             let q = magtrack_tracker::state::axis_rotation(&pose.direction);
             [q.w, q.i, q.j, q.k]

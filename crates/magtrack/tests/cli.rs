@@ -314,45 +314,46 @@ fn track_recovers_poses_from_samples_and_survives_bad_rows() {
     assert!(stderr.contains("4 bad rows"), "{stderr}");
 
     let mut reader = csv::Reader::from_path(d.join("poses.csv")).unwrap();
+    let headers = reader.headers().unwrap().clone();
+    // The published layout: one row per magnet per frame.
     assert_eq!(
-        reader.headers().unwrap(),
-        vec![
-            "t",
-            "x",
-            "y",
-            "z",
-            "cost",
-            "iterations",
-            "status",
-            "sigma_x",
-            "sigma_y",
-            "sigma_z",
-            "hx",
-            "hy",
-            "hz",
-            "moment",
-            "sigma_direction",
-            "sigma_moment",
-            "bgx",
-            "bgy",
-            "bgz",
-            "sigma_bgx",
-            "sigma_bgy",
-            "sigma_bgz"
-        ]
+        headers.iter().collect::<Vec<_>>(),
+        "t,magnet,x,y,z,hx,hy,hz,moment,bgx,bgy,bgz,cost,dof,iterations,status,sigma_x,sigma_y,sigma_z,sigma_direction,sigma_moment,sigma_bgx,sigma_bgy,sigma_bgz"
+            .split(',')
+            .collect::<Vec<_>>()
     );
+    let column = |name: &str| headers.iter().position(|h| h == name).unwrap();
     let poses: Vec<csv::StringRecord> = reader.records().map(|r| r.unwrap()).collect();
     assert_eq!(poses.len(), 3, "every good frame is tracked");
     for (pose, (x, y, z)) in poses.iter().zip(truth) {
-        let get = |i: usize| pose[i].parse::<f64>().unwrap();
-        let error = ((get(1) - x).powi(2) + (get(2) - y).powi(2) + (get(3) - z).powi(2)).sqrt();
+        let get = |name: &str| pose[column(name)].parse::<f64>().unwrap();
+        let error =
+            ((get("x") - x).powi(2) + (get("y") - y).powi(2) + (get("z") - z).powi(2)).sqrt();
         assert!(error < 1e-6, "pose {pose:?} vs truth {:?}", (x, y, z));
-        assert!(pose[6].starts_with("converged"), "{pose:?}");
-        assert!(get(7) > 0.0 && get(7).is_finite());
+        assert!(pose[column("status")].starts_with("converged"), "{pose:?}");
+        assert_eq!(
+            &pose[column("magnet")],
+            "magnet",
+            "the default id: {pose:?}"
+        );
+        // Two sensors, 3 unknowns: 3 degrees of freedom.
+        assert_eq!(get("dof"), 3.0, "{pose:?}");
+        assert!(get("sigma_x") > 0.0 && get("sigma_x").is_finite());
         // Position only: the direction and strength are the rig's, with no sigma.
-        assert_eq!((get(10), get(11), get(12)), (0.0, 0.0, 1.0), "{pose:?}");
-        assert!((get(13) - 1.044).abs() < 1e-3, "{pose:?}");
-        assert_eq!((&pose[14], &pose[15]), ("", ""), "{pose:?}");
+        assert_eq!(
+            (get("hx"), get("hy"), get("hz")),
+            (0.0, 0.0, 1.0),
+            "{pose:?}"
+        );
+        assert!((get("moment") - 1.044).abs() < 1e-3, "{pose:?}");
+        assert_eq!(
+            (
+                &pose[column("sigma_direction")],
+                &pose[column("sigma_moment")]
+            ),
+            ("", ""),
+            "{pose:?}"
+        );
     }
 
     std::fs::write(d.join("short.csv"), "t,sensor,bx,by\n0,left,0,0\n").unwrap();

@@ -150,6 +150,9 @@ impl Drop for Process {
 }
 
 /// The poses in a CSV sink so far (header excluded; a partly written last line ignored).
+/// The `status` column of the poses CSV.
+const STATUS: usize = 15;
+
 fn poses_in(path: &Path) -> Vec<csv::StringRecord> {
     let Ok(text) = std::fs::read_to_string(path) else {
         return Vec::new();
@@ -301,7 +304,7 @@ fn a_killed_sensor_is_reported_the_others_carry_on_and_it_rejoins() {
     assert!(longest_gap < 0.5, "poses stopped for {longest_gap} s");
     let converged = poses
         .iter()
-        .filter(|p| p[6].starts_with("converged"))
+        .filter(|p| p[STATUS].starts_with("converged"))
         .count();
     assert!(
         converged as f64 > 0.98 * poses.len() as f64,
@@ -343,7 +346,7 @@ fn a_restarted_tracker_picks_up_the_running_sensors() {
     second.terminate();
     left.terminate();
     right.terminate();
-    let converged = poses.iter().filter(|p| p[6].starts_with("converged"));
+    let converged = poses.iter().filter(|p| p[STATUS].starts_with("converged"));
     assert!(converged.count() as f64 > 0.98 * poses.len() as f64);
 }
 

@@ -19,7 +19,7 @@ pub struct SamplePayload {
     pub field: [f64; 3],
 }
 
-/// One tracked pose.
+/// One magnet's tracked pose in one frame (a frame of several magnets sends one each).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("magtrack::Pose")]
 #[repr(C)]
@@ -28,6 +28,10 @@ pub struct PosePayload {
     pub t_ns: u64,
     /// Pose sequence number from the tracker's start.
     pub sequence: u64,
+    /// The magnet's index in the rig.
+    pub magnet: u32,
+    /// Degrees of freedom of the frame's chi-square: readings minus unknowns.
+    pub dof: u32,
     /// Tracked point, m, rig frame.
     pub position: [f64; 3],
     /// The magnet's axis as a unit quaternion (w, x, y, z): the rotation taking its z to the axis by
@@ -35,8 +39,12 @@ pub struct PosePayload {
     pub orientation: [f64; 4],
     /// Moment magnitude, A m^2 (the configured one while strength is not estimated).
     pub strength: f64,
-    /// Position covariance, m^2, row-major (NaN when singular).
-    pub covariance: [f64; 9],
+    /// The uniform background, T, rig frame (zero when not estimated).
+    pub background: [f64; 3],
+    /// Covariance of the magnet's state and the background, row-major 9 x 9 in the order x, y,
+    /// z (m), the axis's two small angles (rad), strength (A m^2), background x, y, z (T); NaN
+    /// for states not estimated, or when singular.
+    pub covariance: [f64; 81],
     /// Chi-square of the fit.
     pub cost: f64,
     pub iterations: u32,

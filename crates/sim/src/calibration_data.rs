@@ -7,7 +7,7 @@ use crate::run::measure;
 use magtrack_core::average::WindowMean;
 use magtrack_core::rig::Rig;
 use magtrack_core::units::vector3;
-use magtrack_core::MagnetState;
+use magtrack_core::{FieldModel, MagnetState};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -50,8 +50,7 @@ pub fn rotation_samples(
             ));
             let rotation = q.to_rotation_matrix().into_inner();
             let field = measure(
-                rig.magnet.model.as_ref(),
-                None,
+                &[],
                 background,
                 &sensor.position,
                 &rotation,
@@ -101,11 +100,16 @@ pub fn pegboard(
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let rate = rig.simulation.rate.si;
     let sensors = rig.sensors.len();
+    // The first magnet goes on the pegs.
+    let model = rig.magnets[0].model.as_ref();
     let reading = |magnet: Option<&MagnetState>, k: usize, rng: &mut ChaCha8Rng| {
         let s = &rig.sensors[k];
+        let magnets: &[(&dyn FieldModel, MagnetState)] = match magnet {
+            Some(m) => &[(model, *m)],
+            None => &[],
+        };
         measure(
-            rig.magnet.model.as_ref(),
-            magnet,
+            magnets,
             errors.background,
             &s.position,
             &s.rotation,
@@ -131,7 +135,7 @@ pub fn pegboard(
     let background = average(None, background_samples, &mut rng);
     let lo = vector3(&rig.simulation.workspace.min);
     let hi = vector3(&rig.simulation.workspace.max);
-    let moment = errors.magnet_rotation * rig.magnet.direction * rig.magnet.strength;
+    let moment = errors.magnet_rotation * rig.magnets[0].direction * rig.magnets[0].strength;
     let mut out = Vec::with_capacity(n * n * layers);
     for layer in 0..layers {
         for iy in 0..n {

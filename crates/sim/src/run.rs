@@ -4,7 +4,7 @@ use crate::errors::ErrorModel;
 use crate::trajectory::lissajous_at;
 use magtrack_core::rig::{Rig, SimulationConfig};
 use magtrack_core::{FieldModel, MagnetState, NoiseModel, SensorErrors, Termination};
-use magtrack_tracker::pose_problem::crlb;
+use magtrack_tracker::pose_problem::{crlb, joint_crlb};
 use magtrack_tracker::state::Layout;
 use magtrack_tracker::Tracker;
 use nalgebra::{Matrix3, Vector3};
@@ -91,25 +91,34 @@ pub fn simulate(
         .with_noise(&errors.noise)
         .sensors()
         .to_vec();
-    let nominal_moment = rig.magnet.direction * rig.magnet.strength;
-    // The position block of the bound for every state the rig estimates.
-    let layout = Layout::of(&rig.tracking.estimate).unwrap_or(Layout::POSITION);
+    // The trajectory moves the first magnet; any others stay at their nominal poses.
+    let moving = &rig.magnets[0];
+    let nominal_moment = moving.direction * moving.strength;
+    let scene: Vec<(&dyn FieldModel, MagnetState)> = rig
+        .magnets
+        .iter()
+        .map(|m| (m.model.as_ref(), m.state_at(m.position)))
+        .collect();
+    // The first magnet's block of the bound for every state the rig estimates.
+    let layout = Layout::of_rig(rig).unwrap_or(Layout::POSITION);
     // (position, angle) bounds: no angle's when the axis is not estimated.
     let bound = |p: &Vector3<f64>, axis: &Vector3<f64>| {
-        let state = MagnetState {
+        let mut truth = scene.clone();
+        truth[0].1 = MagnetState {
             position: *p,
-            moment: axis * rig.magnet.strength,
+            moment: axis * moving.strength,
         };
-        let angle_undetermined = layout.direction.then_some(f64::INFINITY);
-        crlb(rig.magnet.model.as_ref(), layout, &state, &geometry).map_or(
-            (f64::INFINITY, angle_undetermined),
-            |c| {
-                let angle = layout
-                    .direction_index()
-                    .map(|i| (c[(i, i)] + c[(i + 1, i + 1)]).sqrt());
-                ((c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt(), angle)
-            },
-        )
+        let angle_undetermined = layout.magnet(0).direction.then_some(f64::INFINITY);
+        let c = match truth.len() {
+            1 => crlb(truth[0].0, layout, &truth[0].1, &geometry),
+            _ => joint_crlb(&truth, layout, &geometry),
+        };
+        c.map_or((f64::INFINITY, angle_undetermined), |c| {
+            let angle = layout
+                .direction_index(0)
+                .map(|i| (c[(i, i)] + c[(i + 1, i + 1)]).sqrt());
+            ((c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt(), angle)
+        })
     };
 
     let calibrated = !rig.calibration.is_empty();
@@ -117,26 +126,27 @@ pub fn simulate(
         .into_par_iter()
         .map(|trial| {
             let path = trial_path(&rig.simulation, trial);
-            let axes = trial_axes(&rig.simulation, &rig.magnet.direction, trial);
+            let axes = trial_axes(&rig.simulation, &moving.direction, trial);
             let mut rng = trial_rng(&rig.simulation, trial, 0);
             let mut tracker = Tracker::new(rig).with_noise(&errors.noise);
             let mut before =
                 calibrated.then(|| Tracker::uncalibrated(rig).with_noise(&errors.noise));
             let dt = 1.0 / rig.simulation.rate.si;
             let mut readings = vec![(0, Vector3::zeros()); rig.sensors.len()];
-            let sample = |magnet: Option<&MagnetState>, k: usize, rng: &mut ChaCha8Rng| {
-                let sensor = &rig.sensors[k];
-                measure(
-                    rig.magnet.model.as_ref(),
-                    magnet,
-                    errors.background,
-                    &sensor.position,
-                    &sensor.rotation,
-                    &errors.sensors[k],
-                    &errors.noise[k],
-                    rng,
-                )
-            };
+            let mut truth = scene.clone();
+            let sample =
+                |magnets: &[(&dyn FieldModel, MagnetState)], k: usize, rng: &mut ChaCha8Rng| {
+                    let sensor = &rig.sensors[k];
+                    measure(
+                        magnets,
+                        errors.background,
+                        &sensor.position,
+                        &sensor.rotation,
+                        &errors.sensors[k],
+                        &errors.noise[k],
+                        rng,
+                    )
+                };
             // Magnet away: feed the stages that learn from the stream (a background window) until
             // none wants more, at most a minute of samples.
             let mut t = 0.0;
@@ -144,7 +154,7 @@ pub fn simulate(
                 for _ in 0..(60.0 * rig.simulation.rate.si) as usize {
                     let mut wanted = false;
                     for k in 0..rig.sensors.len() {
-                        let field = sample(None, k, &mut rng);
+                        let field = sample(&[], k, &mut rng);
                         wanted |= tracker.observe(k, t, &field);
                     }
                     t += dt;
@@ -156,28 +166,28 @@ pub fn simulate(
             let results = path
                 .iter()
                 .enumerate()
-                .map(|(index, truth)| {
+                .map(|(index, point)| {
                     let axis = axes[index];
-                    let true_magnet = MagnetState {
-                        position: truth + errors.magnet_position,
+                    truth[0].1 = MagnetState {
+                        position: point + errors.magnet_position,
                         moment: errors.magnet_rotation * axis * nominal_moment.norm(),
                     };
                     for (k, reading) in readings.iter_mut().enumerate() {
-                        *reading = (k, sample(Some(&true_magnet), k, &mut rng));
+                        *reading = (k, sample(&truth, k, &mut rng));
                     }
                     let frame_t = t + index as f64 * dt;
                     let pose = tracker.track(frame_t, &readings);
-                    let (position_bound, angle_bound) = bound(truth, &axis);
+                    let (position_bound, angle_bound) = bound(point, &axis);
                     let uncalibrated_error = before
                         .as_mut()
-                        .map(|b| (b.track(frame_t, &readings).position - truth).norm());
+                        .map(|b| (b.track(frame_t, &readings).position - point).norm());
                     PointResult {
                         trial,
                         index: index as u32,
-                        truth: *truth,
+                        truth: *point,
                         estimate: pose.position,
-                        error: (pose.position - truth).norm(),
-                        distance: rig.distance(truth),
+                        error: (pose.position - point).norm(),
+                        distance: rig.distance(point),
                         crlb: position_bound,
                         angle_error: pose.direction.angle(&axis),
                         angle_crlb: angle_bound,
@@ -200,11 +210,9 @@ pub fn simulate(
 /// One reading of a sensor nominally at `position` turned by `rotation` (sensor to rig), through
 /// its mount errors (Eq. 6) and error model (Eq. 4): S B + b + e (S: per-axis scale and cross-axis
 /// gains), then quantised to the resolution.
-/// B is the background plus the magnet's field (no magnet: background only).
-#[allow(clippy::too_many_arguments)]
+/// B is the background plus the fields of `magnets` (each with its model; none: background only).
 pub fn measure(
-    model: &dyn FieldModel,
-    magnet: Option<&MagnetState>,
+    magnets: &[(&dyn FieldModel, MagnetState)],
     background: Vector3<f64>,
     position: &Vector3<f64>,
     rotation: &Matrix3<f64>,
@@ -214,8 +222,9 @@ pub fn measure(
 ) -> Vector3<f64> {
     let true_position = position + errors.position_offset;
     let true_rotation = rotation * errors.rotation_offset;
-    let field_rig =
-        background + magnet.map_or(Vector3::zeros(), |m| model.field(m, &true_position));
+    let field_rig = magnets.iter().fold(background, |b, (model, m)| {
+        b + model.field(m, &true_position)
+    });
     let field_sensor = errors.distortion() * (true_rotation.transpose() * field_rig);
     Vector3::from_fn(|i, _| {
         let e: f64 = StandardNormal.sample(rng);

@@ -3,8 +3,8 @@
 
 use crate::pose_problem::fisher;
 use crate::problem::{SensorGeometry, SIGMA_FLOOR};
-use crate::state::Layout;
-use magtrack_core::rig::Rig;
+use crate::state::{Layout, MagnetStates};
+use magtrack_core::rig::{EstimatedState, Rig};
 use magtrack_core::units::vector3;
 use magtrack_core::MagnetState;
 use nalgebra::{DMatrix, Matrix3, SymmetricEigen, Vector3};
@@ -52,11 +52,18 @@ pub fn rig_warnings(rig: &Rig) -> Vec<String> {
             ));
         }
     }
-    if let Some(warning) = undetermined_position(rig, &min, &max) {
-        warnings.push(warning);
-    }
-    if let Some(warning) = undetermined_states(rig, &min, &max) {
-        warnings.push(warning);
+    // Each magnet on its own over the grid (the others elsewhere add only their own unknowns).
+    for m in 0..rig.magnets.len() {
+        let named = |warning: String| match rig.magnets.len() {
+            1 => warning,
+            _ => format!("magnet {}: {warning}", rig.magnets[m].id),
+        };
+        if let Some(warning) = undetermined_position(rig, m, &min, &max) {
+            warnings.push(named(warning));
+        }
+        if let Some(warning) = undetermined_states(rig, m, &min, &max) {
+            warnings.push(named(warning));
+        }
     }
     warnings
 }
@@ -77,23 +84,33 @@ fn sensor_geometry(rig: &Rig) -> Vec<SensorGeometry> {
 /// tell the estimated states apart, naming them. The states' units differ (m, rad, A m^2, T),
 /// so the test is on the Fisher matrix scaled to unit diagonal: its smallest eigenvalue is the
 /// share of a state's information that no combination of the others lacks.
-fn undetermined_states(rig: &Rig, min: &Vector3<f64>, max: &Vector3<f64>) -> Option<String> {
-    let layout = Layout::of(&rig.tracking.estimate).ok()?;
+fn undetermined_states(
+    rig: &Rig,
+    m: usize,
+    min: &Vector3<f64>,
+    max: &Vector3<f64>,
+) -> Option<String> {
+    let magnet = &rig.magnets[m];
+    let states = MagnetStates::of(&magnet.estimate);
+    let layout = Layout::single(
+        states,
+        rig.tracking.estimate.contains(&EstimatedState::Background),
+    );
     if layout == Layout::POSITION {
         return None;
     }
     let mut names = vec!["x", "y", "z"];
-    if layout.direction {
+    if states.direction {
         names.extend(["direction", "direction"]);
     }
-    if layout.strength {
+    if states.strength {
         names.push("strength");
     }
     if layout.background {
         names.extend(["background x", "background y", "background z"]);
     }
     let sensors = sensor_geometry(rig);
-    let moment = rig.magnet.direction * rig.magnet.strength;
+    let moment = magnet.direction * magnet.strength;
     let (mut weak, mut worst): (usize, Option<(f64, Vector3<f64>, Vec<f64>)>) = (0, None);
     let step = |i: usize| i as f64 / (GRID - 1) as f64;
     for ix in 0..GRID {
@@ -105,7 +122,7 @@ fn undetermined_states(rig: &Rig, min: &Vector3<f64>, max: &Vector3<f64>) -> Opt
                     position: p,
                     moment,
                 };
-                let Some(f) = fisher(rig.magnet.model.as_ref(), layout, &state, &sensors) else {
+                let Some(f) = fisher(&[(magnet.model.as_ref(), state)], layout, &sensors) else {
                     continue;
                 };
                 let d = f.diagonal().map(|v| 1.0 / v.max(f64::MIN_POSITIVE).sqrt());
@@ -141,10 +158,15 @@ fn undetermined_states(rig: &Rig, min: &Vector3<f64>, max: &Vector3<f64>) -> Opt
 
 /// Whether somewhere on a grid over the workspace the readings leave a direction of the magnet's
 /// position undetermined (the Fisher information is singular there), and where it is worst.
-fn undetermined_position(rig: &Rig, min: &Vector3<f64>, max: &Vector3<f64>) -> Option<String> {
+fn undetermined_position(
+    rig: &Rig,
+    m: usize,
+    min: &Vector3<f64>,
+    max: &Vector3<f64>,
+) -> Option<String> {
     let sensors = sensor_geometry(rig);
-    let moment = rig.magnet.direction * rig.magnet.strength;
-    let model = rig.magnet.model.as_ref();
+    let moment = rig.magnets[m].direction * rig.magnets[m].strength;
+    let model = rig.magnets[m].model.as_ref();
     // Points found weak, and the weakest: (information ratio, point, undetermined direction).
     let mut weak = 0;
     let mut worst: Option<(f64, Vector3<f64>, Vector3<f64>)> = None;
@@ -198,9 +220,7 @@ fn undetermined_position(rig: &Rig, min: &Vector3<f64>, max: &Vector3<f64>) -> O
 pub fn rig_notes(rig: &Rig) -> Vec<String> {
     let mut notes = Vec::new();
     let readings = 3 * rig.sensors.len();
-    let unknowns = crate::state::Layout::of(&rig.tracking.estimate)
-        .unwrap_or(crate::state::Layout::POSITION)
-        .dim();
+    let unknowns = Layout::of_rig(rig).unwrap_or(Layout::POSITION).dim();
     if readings <= unknowns {
         notes.push(format!(
             "{readings} readings per frame for {unknowns} unknowns leave no degrees of freedom: the chi-square test of a pose is impossible, and a wrong pose (the mirror image through the sensor) is refused only by the workspace (with its {} m margin) and the keep-out radius",

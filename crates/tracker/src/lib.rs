@@ -1,8 +1,10 @@
-//! Tracking: the joint least-squares problem over N sensors (seed study Eq. 3), a tracker that
-//! warm-starts each solve from the previous pose, and the Cramér-Rao bound of the same problem.
+//! Tracking: the estimated states of one or more magnets, the joint least-squares problem over N
+//! sensors (seed study Eq. 3), the estimator seam and the gated tracker that warm-starts each
+//! solve from the previous pose, and the Cramér-Rao bound of the same problem.
 
 pub mod checks;
 pub mod crlb;
+pub mod estimator;
 pub mod gate;
 pub mod pose_problem;
 pub mod problem;
@@ -11,5 +13,6 @@ pub mod tracker;
 
 pub use checks::{rig_notes, rig_warnings};
 pub use crlb::position_crlb;
+pub use estimator::Estimator;
 pub use problem::{PositionProblem, SensorGeometry};
 pub use tracker::Tracker;

@@ -1,24 +1,30 @@
-//! The pose problem: find the states in a [`Layout`] (position, and optionally the moment's
-//! direction and strength, and a uniform background g) minimising
-//! sum_k |(R_k^T (B(p_k - p, m) + g) - b_k) / sigma_k|^2 over the sensors k that reported. The moment is m = s u, u = chart(a, b): the model's d_position and
-//! d_moment Jacobians chain through the direction chart analytically. The Cramér-Rao bound of
-//! any layout comes from this same Jacobian.
+//! The pose problem: find the states in a [`Layout`] (each magnet's position, and optionally the
+//! direction and strength of its moment, and a uniform background g) minimising
+//! sum_k |(R_k^T (sum_j B_j(p_k - p_j, m_j) + g) - b_k) / sigma_k|^2 over the sensors k that
+//! reported. Each moment is m = s u, u = chart(a, b): the models' d_position and d_moment
+//! Jacobians chain through the direction chart analytically. The Cramér-Rao bound of any layout
+//! comes from this same Jacobian.
 
 use crate::problem::SensorGeometry;
-use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT};
+use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS};
 use magtrack_core::{FieldModel, MagnetState, Problem};
-use nalgebra::{DMatrix, Vector3};
+use nalgebra::{DMatrix, Matrix3x2, Vector3};
 
-/// One frame's problem for the states in `layout`. States not estimated are held at `chart`'s
-/// centre (direction) and `strength`.
-pub struct PoseProblem<'a> {
+/// One magnet of a pose problem: its field model, and what its states not estimated are held at.
+#[derive(Clone, Copy)]
+pub struct MagnetTerm<'a> {
     pub model: &'a dyn FieldModel,
-    pub layout: Layout,
     /// The direction's chart: its centre is the fixed direction, or the reference the tangent
     /// coordinates are measured from.
     pub chart: DirectionChart,
     /// The fixed strength, or the scale of the strength parameter (parameter 1 = this), A m^2.
     pub strength: f64,
+}
+
+/// One frame's problem for the states in `layout`, one [`MagnetTerm`] per magnet.
+pub struct PoseProblem<'a> {
+    pub layout: Layout,
+    pub magnets: &'a [MagnetTerm<'a>],
     /// The fixed background (rig frame, T), when it is not estimated.
     pub background: Vector3<f64>,
     pub sensors: &'a [SensorGeometry],
@@ -26,26 +32,27 @@ pub struct PoseProblem<'a> {
 }
 
 impl PoseProblem<'_> {
-    /// The magnet at parameters `x`.
-    pub fn state(&self, x: &[f64]) -> MagnetState {
-        let (a, b) = self.tangent(x);
+    /// Magnet `m` at parameters `x`.
+    pub fn state(&self, x: &[f64], m: usize) -> MagnetState {
+        let at = self.layout.position_index(m);
         MagnetState {
-            position: Vector3::new(x[0], x[1], x[2]),
-            moment: self.chart.direction(a, b) * self.strength_at(x),
+            position: Vector3::new(x[at], x[at + 1], x[at + 2]),
+            moment: self.direction(x, m) * self.strength_at(x, m),
         }
     }
 
-    /// The moment's unit direction at `x`.
-    pub fn direction(&self, x: &[f64]) -> Vector3<f64> {
-        let (a, b) = self.tangent(x);
-        self.chart.direction(a, b)
+    /// Magnet `m`'s unit direction at `x`.
+    pub fn direction(&self, x: &[f64], m: usize) -> Vector3<f64> {
+        let (a, b) = self.tangent(x, m);
+        self.magnets[m].chart.direction(a, b)
     }
 
-    /// The moment's magnitude at `x`, A m^2.
-    pub fn strength_at(&self, x: &[f64]) -> f64 {
+    /// Magnet `m`'s moment magnitude at `x`, A m^2.
+    pub fn strength_at(&self, x: &[f64], m: usize) -> f64 {
+        let scale = self.magnets[m].strength;
         self.layout
-            .strength_index()
-            .map_or(self.strength, |i| x[i] * self.strength)
+            .strength_index(m)
+            .map_or(scale, |i| x[i] * scale)
     }
 
     /// The background at `x`, T, rig frame.
@@ -55,35 +62,43 @@ impl PoseProblem<'_> {
         })
     }
 
-    fn tangent(&self, x: &[f64]) -> (f64, f64) {
+    fn tangent(&self, x: &[f64], m: usize) -> (f64, f64) {
         self.layout
-            .direction_index()
+            .direction_index(m)
             .map_or((0.0, 0.0), |i| (x[i], x[i + 1]))
     }
 
-    /// The parameters of a magnet at `position` with moment along the chart's centre and of
-    /// strength `strength` (A m^2), in `background` (T): the start of a solve.
-    pub fn parameters(
-        &self,
-        position: &Vector3<f64>,
-        strength: f64,
-        background: &Vector3<f64>,
-        x: &mut [f64],
-    ) {
-        x[..3].copy_from_slice(position.as_slice());
-        if let Some(i) = self.layout.direction_index() {
+    /// Sets magnet `m`'s parameters in `x` to a magnet at `position` with its moment along its
+    /// chart's centre and of strength `strength` (A m^2): the start of a solve.
+    pub fn set_magnet(&self, m: usize, position: &Vector3<f64>, strength: f64, x: &mut [f64]) {
+        let at = self.layout.position_index(m);
+        x[at..at + 3].copy_from_slice(position.as_slice());
+        if let Some(i) = self.layout.direction_index(m) {
             x[i] = 0.0;
             x[i + 1] = 0.0;
         }
-        if let Some(i) = self.layout.strength_index() {
-            x[i] = strength / self.strength;
+        if let Some(i) = self.layout.strength_index(m) {
+            x[i] = strength / self.magnets[m].strength;
         }
+    }
+
+    /// Sets the background parameters in `x` (if estimated) to `background`, T.
+    pub fn set_background(&self, background: &Vector3<f64>, x: &mut [f64]) {
         if let Some(i) = self.layout.background_index() {
             for c in 0..3 {
                 x[i + c] = background[c] / BACKGROUND_UNIT;
             }
         }
     }
+}
+
+/// What the Jacobian needs of one magnet at the current parameters.
+#[derive(Clone, Copy)]
+struct MagnetAt {
+    state: MagnetState,
+    direction: Vector3<f64>,
+    strength: f64,
+    d_direction: Matrix3x2<f64>,
 }
 
 impl Problem for PoseProblem<'_> {
@@ -97,46 +112,74 @@ impl Problem for PoseProblem<'_> {
 
     fn evaluate(&mut self, x: &[f64], r: &mut [f64], jac: Option<&mut [f64]>) -> bool {
         let n = self.layout.dim();
-        let state = self.state(x);
-        let (a, b) = self.tangent(x);
-        let strength = self.strength_at(x);
-        let direction = state.moment / strength;
-        let d_direction = self.layout.direction.then(|| self.chart.jacobian(a, b));
+        let count = self.layout.count();
+        let mut at = [MagnetAt {
+            state: MagnetState {
+                position: Vector3::zeros(),
+                moment: Vector3::zeros(),
+            },
+            direction: Vector3::zeros(),
+            strength: 0.0,
+            d_direction: Matrix3x2::zeros(),
+        }; MAX_MAGNETS];
+        for (m, slot) in at.iter_mut().enumerate().take(count) {
+            let (a, b) = self.tangent(x, m);
+            let state = self.state(x, m);
+            *slot = MagnetAt {
+                state,
+                direction: self.direction(x, m),
+                strength: self.strength_at(x, m),
+                d_direction: if self.layout.magnet(m).direction {
+                    self.magnets[m].chart.jacobian(a, b)
+                } else {
+                    Matrix3x2::zeros()
+                },
+            };
+        }
         let background = self.background_at(x);
         let mut jac = jac;
         for (k, (sensor, reading)) in self.readings.iter().enumerate() {
             let s = &self.sensors[*sensor];
-            let predicted = match jac.as_deref_mut() {
-                Some(jac) => {
-                    let (field, j) = self.model.field_and_jacobian(&state, &s.position);
-                    let rows = &mut jac[3 * n * k..3 * n * (k + 1)];
-                    let to_sensor = s.rig_to_sensor * s.weight;
-                    let position = to_sensor * j.d_position;
-                    let moment = to_sensor * j.d_moment;
-                    for i in 0..3 {
-                        let row = &mut rows[i * n..(i + 1) * n];
-                        for c in 0..3 {
-                            row[c] = position[(i, c)];
-                        }
-                        if let (Some(d), Some(at)) = (&d_direction, self.layout.direction_index()) {
-                            let du = moment * d * strength;
-                            row[at] = du[(i, 0)];
-                            row[at + 1] = du[(i, 1)];
-                        }
-                        if let Some(at) = self.layout.strength_index() {
-                            row[at] = (moment * direction)[i] * self.strength;
-                        }
-                        if let Some(at) = self.layout.background_index() {
+            let to_sensor = s.rig_to_sensor * s.weight;
+            let mut predicted = background;
+            for (m, magnet) in at.iter().enumerate().take(count) {
+                let model = self.magnets[m].model;
+                predicted += match jac.as_deref_mut() {
+                    Some(jac) => {
+                        let (field, j) = model.field_and_jacobian(&magnet.state, &s.position);
+                        let rows = &mut jac[3 * n * k..3 * n * (k + 1)];
+                        let position = to_sensor * j.d_position;
+                        let moment = to_sensor * j.d_moment;
+                        let p = self.layout.position_index(m);
+                        let du = (moment * magnet.d_direction) * magnet.strength;
+                        let ds = (moment * magnet.direction) * self.magnets[m].strength;
+                        for i in 0..3 {
+                            let row = &mut rows[i * n..(i + 1) * n];
                             for c in 0..3 {
-                                row[at + c] = to_sensor[(i, c)] * BACKGROUND_UNIT;
+                                row[p + c] = position[(i, c)];
+                            }
+                            if let Some(d) = self.layout.direction_index(m) {
+                                row[d] = du[(i, 0)];
+                                row[d + 1] = du[(i, 1)];
+                            }
+                            if let Some(d) = self.layout.strength_index(m) {
+                                row[d] = ds[i];
                             }
                         }
+                        field
                     }
-                    field
+                    None => model.field(&magnet.state, &s.position),
+                };
+            }
+            if let (Some(jac), Some(b)) = (jac.as_deref_mut(), self.layout.background_index()) {
+                let rows = &mut jac[3 * n * k..3 * n * (k + 1)];
+                for i in 0..3 {
+                    for c in 0..3 {
+                        rows[i * n + b + c] = to_sensor[(i, c)] * BACKGROUND_UNIT;
+                    }
                 }
-                None => self.model.field(&state, &s.position),
-            };
-            let residual = (s.rig_to_sensor * (predicted + background) - reading) * s.weight;
+            }
+            let residual = (s.rig_to_sensor * predicted - reading) * s.weight;
             if !residual.iter().all(|v| v.is_finite()) {
                 return false;
             }
@@ -146,7 +189,7 @@ impl Problem for PoseProblem<'_> {
     }
 }
 
-/// The Cramér-Rao bound of a layout's parameters for a magnet at `state` seen by `sensors`
+/// The Cramér-Rao bound of a layout's parameters for one magnet at `state` seen by `sensors`
 /// (every sensor reporting): the inverse of J^T J, J the whitened Jacobian of this problem at the
 /// truth, in parameter units (position m, tangent coordinates rad at the chart's centre,
 /// strength in units of `state`'s strength, background in units of [`BACKGROUND_UNIT`]). None
@@ -163,34 +206,51 @@ pub fn crlb(
         return crate::crlb::position_crlb(model, state, sensors)
             .map(|c| DMatrix::from_fn(3, 3, |i, j| c[(i, j)]));
     }
-    fisher(model, layout, state, sensors)?
+    joint_crlb(&[(model, *state)], layout, sensors)
+}
+
+/// The Cramér-Rao bound of several magnets estimated jointly (`magnets`: each one's model and
+/// true state, in layout order), as [`crlb`].
+pub fn joint_crlb(
+    magnets: &[(&dyn FieldModel, MagnetState)],
+    layout: Layout,
+    sensors: &[SensorGeometry],
+) -> Option<DMatrix<f64>> {
+    fisher(magnets, layout, sensors)?
         .try_inverse()
         .filter(|c| c.iter().all(|v| v.is_finite()))
 }
 
-/// The Fisher information J^T J of a layout's parameters at `state`, every sensor reporting
-/// (units as in [`crlb`]). None if the model cannot be evaluated there.
+/// The Fisher information J^T J of a layout's parameters with `magnets` (model and true state,
+/// in layout order), every sensor reporting (units as in [`crlb`]). None if a model cannot be
+/// evaluated there.
 pub fn fisher(
-    model: &dyn FieldModel,
+    magnets: &[(&dyn FieldModel, MagnetState)],
     layout: Layout,
-    state: &MagnetState,
     sensors: &[SensorGeometry],
 ) -> Option<DMatrix<f64>> {
-    let strength = state.moment.norm();
     let readings: Vec<(usize, Vector3<f64>)> =
         (0..sensors.len()).map(|k| (k, Vector3::zeros())).collect();
+    let terms: Vec<MagnetTerm> = magnets
+        .iter()
+        .map(|(model, state)| MagnetTerm {
+            model: *model,
+            chart: DirectionChart::at(&state.moment),
+            strength: state.moment.norm(),
+        })
+        .collect();
     let mut problem = PoseProblem {
-        model,
         layout,
-        chart: DirectionChart::at(&state.moment),
-        strength,
+        magnets: &terms,
         background: Vector3::zeros(),
         sensors,
         readings: &readings,
     };
     let n = layout.dim();
     let mut x = vec![0.0; n];
-    problem.parameters(&state.position, strength, &Vector3::zeros(), &mut x);
+    for (m, (_, state)) in magnets.iter().enumerate() {
+        problem.set_magnet(m, &state.position, state.moment.norm(), &mut x);
+    }
     let mut r = vec![0.0; 3 * sensors.len()];
     let mut jac = vec![0.0; 3 * sensors.len() * n];
     if !problem.evaluate(&x, &mut r, Some(&mut jac)) {
@@ -203,6 +263,7 @@ pub fn fisher(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::state::MagnetStates;
     use magtrack_core::field::central_difference_jacobian;
     use nalgebra::Matrix3;
 
@@ -255,12 +316,28 @@ mod tests {
     fn layouts() -> Vec<Layout> {
         let mut all = Vec::new();
         for bits in 0..8 {
-            all.push(Layout {
+            let states = MagnetStates {
                 direction: bits & 1 != 0,
                 strength: bits & 2 != 0,
-                background: bits & 4 != 0,
-            });
+            };
+            all.push(Layout::single(states, bits & 4 != 0));
         }
+        // Two magnets, one turning and one of unknown strength, in a background; and two
+        // estimating everything.
+        let axis = MagnetStates {
+            direction: true,
+            strength: false,
+        };
+        let strength = MagnetStates {
+            direction: false,
+            strength: true,
+        };
+        all.push(Layout::new(&[axis, strength], true).unwrap());
+        let both = MagnetStates {
+            direction: true,
+            strength: true,
+        };
+        all.push(Layout::new(&[both, both], false).unwrap());
         all
     }
 
@@ -270,30 +347,41 @@ mod tests {
         let readings: Vec<_> = (0..sensors.len())
             .map(|k| (k, Vector3::new(1e-6, -2e-6, 3e-6)))
             .collect();
+        let magnets = [
+            (
+                Vector3::new(0.02, -0.01, 0.15),
+                Vector3::new(0.2, -0.3, 1.0),
+            ),
+            (Vector3::new(-0.04, 0.03, 0.11), Vector3::new(1.0, 0.1, 0.2)),
+        ];
         for layout in layouts() {
+            let terms: Vec<MagnetTerm> = magnets[..layout.count()]
+                .iter()
+                .map(|(_, axis)| MagnetTerm {
+                    model: &TestDipole,
+                    chart: DirectionChart::at(axis),
+                    strength: 1.2,
+                })
+                .collect();
             let mut problem = PoseProblem {
-                model: &TestDipole,
                 layout,
-                chart: DirectionChart::at(&Vector3::new(0.2, -0.3, 1.0)),
-                strength: 1.2,
+                magnets: &terms,
                 background: Vector3::new(1e-5, 2e-5, -4e-5),
                 sensors: &sensors,
                 readings: &readings,
             };
             let n = layout.dim();
             let mut x = vec![0.0; n];
-            problem.parameters(
-                &Vector3::new(0.02, -0.01, 0.15),
-                1.1,
-                &Vector3::new(2e-5, -1e-5, 3e-5),
-                &mut x,
-            );
-            if let Some(i) = layout.direction_index() {
-                x[i] = 0.3;
-                x[i + 1] = -0.2;
+            for (m, (position, _)) in magnets[..layout.count()].iter().enumerate() {
+                problem.set_magnet(m, position, 1.1, &mut x);
+                if let Some(i) = layout.direction_index(m) {
+                    x[i] = 0.3;
+                    x[i + 1] = -0.2;
+                }
             }
+            problem.set_background(&Vector3::new(2e-5, -1e-5, 3e-5), &mut x);
             let m = 3 * sensors.len();
-            let (mut r, mut jac) = (vec![0.0; m], vec![0.0; m * n]);
+            let (mut r, mut jac) = (vec![0.0; m], vec![f64::NAN; m * n]);
             assert!(problem.evaluate(&x, &mut r, Some(&mut jac)));
             for c in 0..n {
                 let h = 1e-7;
@@ -317,6 +405,65 @@ mod tests {
     }
 
     #[test]
+    fn two_magnets_predict_the_sum_of_their_fields() {
+        let sensors = sensors();
+        let (a, b) = (
+            MagnetState {
+                position: Vector3::new(0.02, -0.01, 0.15),
+                moment: Vector3::new(0.0, 0.3, 1.0),
+            },
+            MagnetState {
+                position: Vector3::new(-0.05, 0.04, 0.12),
+                moment: Vector3::new(0.8, 0.0, -0.2),
+            },
+        );
+        let background = Vector3::new(1e-5, -3e-5, 2e-5);
+        let readings: Vec<_> = sensors
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                let field = TestDipole.field(&a, &s.position)
+                    + TestDipole.field(&b, &s.position)
+                    + background;
+                (k, s.rig_to_sensor * field)
+            })
+            .collect();
+        let terms: Vec<MagnetTerm> = [a, b]
+            .iter()
+            .map(|t| MagnetTerm {
+                model: &TestDipole,
+                chart: DirectionChart::at(&t.moment),
+                strength: t.moment.norm(),
+            })
+            .collect();
+        let layout = Layout::new(&[MagnetStates::default(); 2], false).unwrap();
+        let mut problem = PoseProblem {
+            layout,
+            magnets: &terms,
+            background,
+            sensors: &sensors,
+            readings: &readings,
+        };
+        let mut x = vec![0.0; layout.dim()];
+        problem.set_magnet(0, &a.position, a.moment.norm(), &mut x);
+        problem.set_magnet(1, &b.position, b.moment.norm(), &mut x);
+        let mut r = vec![1.0; 3 * sensors.len()];
+        assert!(problem.evaluate(&x, &mut r, None));
+        assert!(r.iter().all(|v| v.abs() < 1e-9), "{r:?}");
+        // Without the second magnet the same readings do not fit.
+        let one = Layout::POSITION;
+        let mut alone = PoseProblem {
+            layout: one,
+            magnets: &terms[..1],
+            background,
+            sensors: &sensors,
+            readings: &readings,
+        };
+        assert!(alone.evaluate(&x[..3], &mut r, None));
+        assert!(r.iter().any(|v| v.abs() > 1.0));
+    }
+
+    #[test]
     fn the_position_block_of_the_bound_is_the_position_bound_when_only_position_is_estimated() {
         let sensors = sensors();
         let state = MagnetState {
@@ -330,11 +477,13 @@ mod tests {
         // Estimating more states can only widen the position's bound.
         let more = crlb(
             &TestDipole,
-            Layout {
-                direction: true,
-                strength: true,
-                background: true,
-            },
+            Layout::single(
+                MagnetStates {
+                    direction: true,
+                    strength: true,
+                },
+                true,
+            ),
             &state,
             &sensors,
         )

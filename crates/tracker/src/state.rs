@@ -19,63 +19,169 @@ pub fn axis_rotation(direction: &Vector3<f64>) -> UnitQuaternion<f64> {
     })
 }
 
-/// Which states a solve estimates, and where they sit in its parameter vector: position at
-/// 0..3, then the direction's tangent coordinates, then strength (relative to a scale), then the
-/// background (in units of [`BACKGROUND_UNIT`]).
+/// The most magnets one rig tracks jointly (the parameter buffers are fixed to it).
+pub const MAX_MAGNETS: usize = 4;
+
+/// What a solve estimates of one magnet besides its position.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Layout {
+pub struct MagnetStates {
     pub direction: bool,
     pub strength: bool,
+}
+
+impl MagnetStates {
+    /// The states of one magnet's `estimate` list (background, shared, is not one of them).
+    pub fn of(estimate: &[EstimatedState]) -> MagnetStates {
+        MagnetStates {
+            direction: estimate.contains(&EstimatedState::Direction),
+            strength: estimate.contains(&EstimatedState::Strength),
+        }
+    }
+
+    /// Parameters of this magnet: position, then the direction's tangent coordinates, then
+    /// strength.
+    pub fn dim(&self) -> usize {
+        3 + 2 * self.direction as usize + self.strength as usize
+    }
+}
+
+/// Which states a solve estimates, and where they sit in its parameter vector: each magnet's
+/// block in turn (position, then the direction's tangent coordinates, then strength relative to
+/// a scale), then the shared background (in units of [`BACKGROUND_UNIT`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    magnets: [MagnetStates; MAX_MAGNETS],
+    count: usize,
     pub background: bool,
 }
 
 /// The background parameters' unit, T (0.1 G): keeps them of order one, like the others.
 pub const BACKGROUND_UNIT: f64 = 1e-5;
 
-impl Layout {
-    /// Position only: the seed study's tracker.
-    pub const POSITION: Layout = Layout {
-        direction: false,
-        strength: false,
-        background: false,
-    };
+/// The most parameters of one solve.
+pub const MAX_PARAMETERS: usize = 6 * MAX_MAGNETS + 3;
 
-    /// The layout of a rig's `[tracking] estimate` list.
+impl Default for Layout {
+    fn default() -> Self {
+        Layout::POSITION
+    }
+}
+
+impl Layout {
+    /// One magnet, position only: the seed study's tracker.
+    pub const POSITION: Layout = Layout::single(
+        MagnetStates {
+            direction: false,
+            strength: false,
+        },
+        false,
+    );
+
+    /// One magnet estimating `states`, and the background if `background`.
+    pub const fn single(states: MagnetStates, background: bool) -> Layout {
+        let mut magnets = [MagnetStates {
+            direction: false,
+            strength: false,
+        }; MAX_MAGNETS];
+        magnets[0] = states;
+        Layout {
+            magnets,
+            count: 1,
+            background,
+        }
+    }
+
+    /// Several magnets (1 to [`MAX_MAGNETS`]), each estimating its states.
+    pub fn new(states: &[MagnetStates], background: bool) -> Result<Layout, Invalid> {
+        if states.is_empty() || states.len() > MAX_MAGNETS {
+            return Err(Invalid::new(
+                "magnets",
+                format!("{} magnets", states.len()),
+                format!("a rig tracks 1 to {MAX_MAGNETS} magnets"),
+            ));
+        }
+        let mut magnets = [MagnetStates::default(); MAX_MAGNETS];
+        magnets[..states.len()].copy_from_slice(states);
+        Ok(Layout {
+            magnets,
+            count: states.len(),
+            background,
+        })
+    }
+
+    /// The layout of a single magnet's `estimate` list (background included).
     pub fn of(estimate: &[EstimatedState]) -> Result<Layout, Invalid> {
-        let has = |s: EstimatedState| estimate.contains(&s);
-        if !has(EstimatedState::Position) {
+        if !estimate.contains(&EstimatedState::Position) {
             return Err(Invalid::new(
                 "tracking.estimate",
                 format!("{estimate:?}"),
                 "must contain \"position\"",
             ));
         }
-        Ok(Layout {
-            direction: has(EstimatedState::Direction),
-            strength: has(EstimatedState::Strength),
-            background: has(EstimatedState::Background),
-        })
+        Ok(Layout::single(
+            MagnetStates::of(estimate),
+            estimate.contains(&EstimatedState::Background),
+        ))
+    }
+
+    /// The layout a rig asks for: each magnet's states, and the background if
+    /// `tracking.estimate` lists it.
+    pub fn of_rig(rig: &magtrack_core::Rig) -> Result<Layout, Invalid> {
+        let states: Vec<MagnetStates> = rig
+            .magnets
+            .iter()
+            .map(|m| MagnetStates::of(&m.estimate))
+            .collect();
+        Layout::new(
+            &states,
+            rig.tracking.estimate.contains(&EstimatedState::Background),
+        )
+    }
+
+    /// How many magnets.
+    pub fn count(&self) -> usize {
+        self.count
+    }
+
+    /// What magnet `m` estimates besides position.
+    pub fn magnet(&self, m: usize) -> MagnetStates {
+        self.magnets[m]
     }
 
     /// Parameters of one solve.
     pub fn dim(&self) -> usize {
-        3 + 2 * self.direction as usize + self.strength as usize + 3 * self.background as usize
+        self.position_index(self.count) + 3 * self.background as usize
+    }
+
+    /// Index of magnet `m`'s first position parameter (`m` = count: where the background
+    /// starts).
+    pub fn position_index(&self, m: usize) -> usize {
+        self.magnets[..m].iter().map(MagnetStates::dim).sum()
+    }
+
+    /// Index of magnet `m`'s first tangent coordinate, if its direction is estimated.
+    pub fn direction_index(&self, m: usize) -> Option<usize> {
+        self.magnets[m]
+            .direction
+            .then(|| self.position_index(m) + 3)
+    }
+
+    /// Index of magnet `m`'s strength parameter, if estimated.
+    pub fn strength_index(&self, m: usize) -> Option<usize> {
+        let states = self.magnets[m];
+        states
+            .strength
+            .then(|| self.position_index(m) + 3 + 2 * states.direction as usize)
     }
 
     /// Index of the first background component, if the background is estimated.
     pub fn background_index(&self) -> Option<usize> {
-        self.background
-            .then_some(3 + 2 * self.direction as usize + self.strength as usize)
+        self.background.then(|| self.position_index(self.count))
     }
 
-    /// Index of the first tangent coordinate, if the direction is estimated.
-    pub fn direction_index(&self) -> Option<usize> {
-        self.direction.then_some(3)
-    }
-
-    /// Index of the strength parameter, if estimated.
-    pub fn strength_index(&self) -> Option<usize> {
-        self.strength.then_some(3 + 2 * self.direction as usize)
+    /// Whether any magnet's direction is estimated.
+    pub fn any_direction(&self) -> bool {
+        self.magnets[..self.count].iter().any(|m| m.direction)
     }
 }
 
@@ -207,11 +313,11 @@ mod tests {
         let full = Layout::of(&[Position, Direction, Strength]).unwrap();
         assert!(!full.background);
         assert_eq!(
-            (full.dim(), full.direction_index(), full.strength_index()),
+            (full.dim(), full.direction_index(0), full.strength_index(0)),
             (6, Some(3), Some(5))
         );
         let strength = Layout::of(&[Strength, Position]).unwrap();
-        assert_eq!((strength.dim(), strength.strength_index()), (4, Some(3)));
+        assert_eq!((strength.dim(), strength.strength_index(0)), (4, Some(3)));
         assert!(Layout::of(&[Direction])
             .unwrap_err()
             .message
@@ -220,8 +326,50 @@ mod tests {
         assert_eq!((all.dim(), all.background_index()), (9, Some(6)));
         let bg = Layout::of(&[Position, Background]).unwrap();
         assert_eq!(
-            (bg.dim(), bg.background_index(), bg.strength_index()),
+            (bg.dim(), bg.background_index(), bg.strength_index(0)),
             (6, Some(3), None)
         );
+    }
+
+    #[test]
+    fn magnets_take_their_blocks_in_turn_and_the_background_comes_last() {
+        let axis = MagnetStates {
+            direction: true,
+            strength: false,
+        };
+        let strength = MagnetStates {
+            direction: false,
+            strength: true,
+        };
+        let two = Layout::new(&[axis, strength], true).unwrap();
+        assert_eq!(two.count(), 2);
+        assert_eq!(
+            (
+                two.position_index(0),
+                two.direction_index(0),
+                two.strength_index(0)
+            ),
+            (0, Some(3), None)
+        );
+        assert_eq!(
+            (
+                two.position_index(1),
+                two.direction_index(1),
+                two.strength_index(1)
+            ),
+            (5, None, Some(8))
+        );
+        assert_eq!((two.background_index(), two.dim()), (Some(9), 12));
+        assert!(Layout::new(&[], false).is_err());
+        assert!(Layout::new(&[axis; MAX_MAGNETS + 1], false).is_err());
+        let most = Layout::new(
+            &[MagnetStates {
+                direction: true,
+                strength: true,
+            }; MAX_MAGNETS],
+            true,
+        )
+        .unwrap();
+        assert_eq!(most.dim(), MAX_PARAMETERS);
     }
 }

@@ -1,36 +1,84 @@
-//! The tracker: one solve per frame, warm-started from the last good pose as in the seed study.
-//! A pose is reported converged only when the gate says the data support it (chi-square,
-//! workspace, keep-out); otherwise the tracker acquires afresh from a grid over the workspace,
-//! and if nothing there passes either, the pose is reported `rejected`. A solve that failed
-//! outright does not carry its estimate forward: the next one starts from the initial guess. The rig's calibration
-//! stages correct each reading and refine the geometry the tracker assumes.
+//! The tracker: one joint solve of every magnet per frame, warm-started from the last good pose
+//! as in the seed study. A pose is reported converged only when the gate says the data support
+//! it (chi-square, workspace, keep-out); otherwise the tracker acquires afresh from a grid over
+//! the workspace, one magnet at a time, and if nothing there passes either, the poses are
+//! reported `rejected`. A solve that failed outright does not carry its estimate forward: the
+//! next one starts from the initial guesses. The rig's calibration stages correct each reading
+//! and refine the geometry the tracker assumes.
 
+use crate::estimator::Estimator;
 use crate::gate::{Gate, Verdict};
-use crate::pose_problem::PoseProblem;
+use crate::pose_problem::{MagnetTerm, PoseProblem};
 use crate::problem::{SensorGeometry, SIGMA_FLOOR};
-use crate::state::{DirectionChart, Layout};
+use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS, MAX_PARAMETERS};
 use magtrack_core::rig::Rig;
-use magtrack_core::{Calibrator, Geometry, NoiseModel, Pose, Termination, Workspace};
-use nalgebra::{Matrix3, Vector3};
+use magtrack_core::{
+    Calibrator, Geometry, NoiseModel, Pose, StateCovariance, Termination, Workspace,
+};
+use nalgebra::Vector3;
+
+/// One magnet as the tracker holds it between frames (the last estimate, or fixed values).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct MagnetNow {
+    /// Magnet centre, m, rig frame.
+    position: Vector3<f64>,
+    direction: Vector3<f64>,
+    strength: f64,
+}
+
+const NO_MAGNET: MagnetNow = MagnetNow {
+    position: Vector3::new(0.0, 0.0, 0.0),
+    direction: Vector3::new(0.0, 0.0, 1.0),
+    strength: 0.0,
+};
+
+/// Chi-square difference below which two supported solutions fit the data equally well (a
+/// likelihood ratio under e^0.5).
+const COST_TIE: f64 = 1.0;
+
+/// How far a magnet may move between frames before its warm-started solve counts as a jump
+/// (with several magnets: then the frame is searched for other configurations), m. At 125 Hz,
+/// 2.5 m/s.
+const JUMP: f64 = 0.02;
+
+/// How much worse, in chi-square, another supported configuration may fit and still make a
+/// frame ambiguous: a likelihood ratio of 1000.
+const AMBIGUITY_COST: f64 = 13.8;
+
+/// One solve's outcome, kept while acquisition compares them.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    magnets: [MagnetNow; MAX_MAGNETS],
+    background: Vector3<f64>,
+    cost: f64,
+    iterations: u32,
+    termination: Termination,
+    has_covariance: bool,
+}
 
 pub struct Tracker<'r> {
     rig: &'r Rig,
     stages: Vec<Box<dyn Calibrator>>,
     sensors: Vec<SensorGeometry>,
-    /// Moment vector the tracker assumes (after calibration), A m^2: the fixed direction and
-    /// strength, and the scale of the strength parameter.
-    moment: Vector3<f64>,
-    /// The states estimated besides position.
     layout: Layout,
-    /// The moment's direction and strength now: fixed, or the last estimate.
-    direction: Vector3<f64>,
-    strength: f64,
+    /// Per magnet: its model, the chart of the solve in progress, the scale of its strength.
+    terms: Vec<MagnetTerm<'r>>,
+    /// Per magnet: the moment the tracker assumes (after calibration), A m^2.
+    moments: Vec<Vector3<f64>>,
+    /// Per magnet: where its first solve starts, and where a failed solve restarts.
+    starts: Vec<Vector3<f64>>,
+    /// Per magnet: the last estimate (or fixed values).
+    now: [MagnetNow; MAX_MAGNETS],
     /// The background now (rig frame, T): the last estimate, or zero when not estimated (a
     /// background stage subtracts it instead).
     background: Vector3<f64>,
-    /// Parameters of one solve (reused; at most 9).
-    x: [f64; 9],
-    /// Magnet centre minus the tracked point, m.
+    /// Parameters of one solve (reused).
+    x: [f64; MAX_PARAMETERS],
+    /// The supported solutions of the frame in progress (capacity fixed when built).
+    supported: Vec<Candidate>,
+    /// Covariance of the best candidate so far (n x n, row-major).
+    best_covariance: Vec<f64>,
+    /// The first magnet's centre minus its tracked point (from rig calibration), m.
     magnet_offset: Vector3<f64>,
     corrected: Vec<(usize, Vector3<f64>)>,
     /// Per sensor (rig order): full scale, T, if the rig gives one.
@@ -38,9 +86,9 @@ pub struct Tracker<'r> {
     /// Per sensor: readings dropped before the solve (not finite, or at or beyond full scale).
     dropped: Vec<u64>,
     workspace: Workspace,
-    initial_guess: Vector3<f64>,
-    guess: Vector3<f64>,
     gate: Gate,
+    /// The last frame's poses, one per magnet.
+    poses: Vec<Pose>,
     /// Frames acquisition ran on, and those it recovered.
     acquisitions: u64,
     recovered: u64,
@@ -73,30 +121,71 @@ impl<'r> Tracker<'r> {
                 weight: 1.0 / spec.noise.sigma().max(SIGMA_FLOOR),
             })
             .collect::<Vec<_>>();
-        let initial_guess = rig.initial_guess();
-        // The rig checked the list when it loaded; position alone if it could not say more.
-        let layout = Layout::of(&rig.tracking.estimate).unwrap_or(Layout::POSITION);
-        Tracker {
+        // The rig checked its lists when it loaded; position alone if it could not say more.
+        let layout = Layout::of_rig(rig).unwrap_or(Layout::POSITION);
+        let count = layout.count();
+        // Rig calibration refines the first magnet (the one on the peg board).
+        let moments: Vec<Vector3<f64>> = rig.magnets[..count]
+            .iter()
+            .enumerate()
+            .map(|(m, magnet)| match m {
+                0 => geometry.moment,
+                _ => magnet.direction * magnet.strength,
+            })
+            .collect();
+        let terms = rig.magnets[..count]
+            .iter()
+            .zip(&moments)
+            .map(|(magnet, moment)| MagnetTerm {
+                model: magnet.model.as_ref(),
+                chart: DirectionChart::at(moment),
+                strength: moment.norm(),
+            })
+            .collect();
+        let starts: Vec<Vector3<f64>> = (0..count).map(|m| rig.start(m)).collect();
+        let n = layout.dim();
+        let mut tracker = Tracker {
             rig,
             stages,
-            workspace: Workspace::new(layout.dim(), 3 * sensors.len()),
+            workspace: Workspace::new(n, 3 * sensors.len()),
             corrected: Vec::with_capacity(sensors.len()),
             ranges: rig.sensors.iter().map(|s| s.range).collect(),
             dropped: vec![0; sensors.len()],
             sensors,
-            moment: geometry.moment,
             layout,
-            direction: geometry.moment.normalize(),
-            strength: geometry.moment.norm(),
+            terms,
+            moments,
+            starts,
+            now: [NO_MAGNET; MAX_MAGNETS],
             background: Vector3::zeros(),
-            x: [0.0; 9],
+            x: [0.0; MAX_PARAMETERS],
+            best_covariance: vec![f64::NAN; n * n],
+            // Every start of a search: per magnet, 7 axes, 2 placements of the others.
+            supported: Vec::with_capacity(
+                1 + count * 14 * rig.tracking.gate.acquisition_grid.pow(3),
+            ),
             magnet_offset: geometry.magnet_offset,
-            initial_guess,
-            guess: initial_guess,
-            gate: Gate::of_rig(rig, layout.dim()),
+            gate: Gate::of_rig(rig, n),
+            poses: (0..count)
+                .map(|m| Pose::unsolved(0.0, m, Termination::NoReadings))
+                .collect(),
             acquisitions: 0,
             recovered: 0,
+        };
+        tracker.restart();
+        tracker
+    }
+
+    /// Every magnet back at its start, with its nominal moment; no background.
+    fn restart(&mut self) {
+        for m in 0..self.layout.count() {
+            self.now[m] = MagnetNow {
+                position: self.starts[m],
+                direction: self.moments[m].normalize(),
+                strength: self.moments[m].norm(),
+            };
         }
+        self.background = Vector3::zeros();
     }
 
     /// Weights the sensors by other noise models (rig order) than the rig's.
@@ -111,9 +200,9 @@ impl<'r> Tracker<'r> {
         &self.sensors
     }
 
-    /// The moment vector the tracker assumes (after calibration), A m^2.
+    /// The first magnet's moment vector the tracker assumes (after calibration), A m^2.
     pub fn moment(&self) -> Vector3<f64> {
-        self.moment
+        self.moments[0]
     }
 
     /// The calibration stages in use, in order.
@@ -127,14 +216,24 @@ impl<'r> Tracker<'r> {
         &self.dropped
     }
 
-    /// Where the next solve starts.
+    /// Where the first magnet's next solve starts.
     pub fn guess(&self) -> Vector3<f64> {
-        self.guess
+        self.now[0].position
     }
 
-    /// Starts the next solve from `guess`.
+    /// Starts the first magnet's next solve from `guess`.
     pub fn set_guess(&mut self, guess: Vector3<f64>) {
-        self.guess = guess;
+        self.now[0].position = guess;
+    }
+
+    /// The states the tracker estimates.
+    pub fn layout(&self) -> Layout {
+        self.layout
+    }
+
+    /// The last frame's poses, one per magnet in rig order.
+    pub fn poses(&self) -> &[Pose] {
+        &self.poses
     }
 
     /// Offers a raw sample to the stages that learn from the stream (a background window), each
@@ -151,11 +250,16 @@ impl<'r> Tracker<'r> {
         false
     }
 
-    /// Solves one frame of raw readings (sensor index, field in that sensor's frame, T): each is
-    /// corrected by the calibration stages first. A reading that is not finite, or has a
+    /// Solves one frame of raw readings (sensor index, field in that sensor's frame, T) and
+    /// returns the first magnet's pose ([`poses`](Self::poses) has every magnet's). Each reading
+    /// is corrected by the calibration stages first. A reading that is not finite, or has a
     /// component at or beyond its sensor's range (saturated), is dropped and counted; a frame
     /// left with none is not solved and says so (`no_readings`).
     pub fn track(&mut self, t: f64, readings: &[(usize, Vector3<f64>)]) -> Pose {
+        self.update(t, readings)[0]
+    }
+
+    fn correct(&mut self, readings: &[(usize, Vector3<f64>)]) {
         self.corrected.clear();
         for &(sensor, mut field) in readings {
             let finite = field.iter().all(|v| v.is_finite());
@@ -169,157 +273,239 @@ impl<'r> Tracker<'r> {
             }
             self.corrected.push((sensor, field));
         }
-        if self.corrected.is_empty() {
-            return Pose {
-                t,
-                position: Vector3::from_element(f64::NAN),
-                covariance: Matrix3::from_element(f64::NAN),
-                direction: self.direction,
-                strength: self.strength,
-                background: self.background,
-                sigma_direction: f64::NAN,
-                sigma_strength: f64::NAN,
-                sigma_background: Vector3::from_element(f64::NAN),
-                cost: f64::NAN,
-                iterations: 0,
-                status: Termination::NoReadings,
-                acquired: false,
-            };
+    }
+
+    fn solve_frame(&mut self, t: f64) {
+        let count = self.layout.count();
+        let now = self.now;
+        let warm = self.solve_from(&now);
+        let mut best = (self.verdict(&warm) == Verdict::Supported).then_some(warm);
+        if best.is_some() {
+            self.keep_covariance();
         }
-        let warm = self.solve_from(self.guess, self.direction);
-        let readings = self.corrected.len();
-        let verdict = self.verdict(&warm, readings);
-        let (best, acquired) = if verdict == Verdict::Supported {
-            (Some(warm), false)
-        } else {
-            // The warm start failed or landed where the data do not support it: search the
-            // workspace, and keep the supported solution that fits best.
+        // With several magnets, a warm solve that jumped has lost the continuity that tells
+        // configurations apart (two magnets can fit the readings in more than one way): search
+        // as well, and refuse the frame if the data support configurations that differ.
+        let jumped = count > 1
+            && best.is_some_and(|b| {
+                (0..count).any(|m| (b.magnets[m].position - now[m].position).norm() > JUMP)
+            });
+        let acquired = best.is_none() || jumped;
+        self.supported.clear();
+        if let Some(b) = best {
+            self.supported.push(b);
+        }
+        if acquired {
+            // The warm start failed, landed where the data do not support it, or jumped:
+            // search the workspace for one magnet at a time (the others where they were), and
+            // keep the supported solution that fits best.
             self.acquisitions += 1;
-            let mut best: Option<Candidate> = None;
-            // Every start along the last axis first. With the axis estimated and none of those
-            // supported, every start again along each of the six axis directions: a solve turns
-            // the axis by less than 90 degrees from where it starts.
-            let turns = if self.layout.direction { 7 } else { 1 };
-            for turn in 0..turns {
-                let direction = match turn {
-                    0 => self.direction,
-                    t => {
-                        let sign = if t % 2 == 0 { -1.0 } else { 1.0 };
-                        Vector3::ith((t - 1) / 2, sign)
-                    }
+            'search: for m in 0..count {
+                // Every start along the magnet's last axis first. With its axis estimated and
+                // none of those supported, every start again along each of the six axis
+                // directions: a solve turns the axis by less than 90 degrees from where it
+                // starts.
+                let turns = if self.layout.magnet(m).direction {
+                    7
+                } else {
+                    1
                 };
-                for k in 0..self.gate.starts().len() {
-                    let candidate = self.solve_from(self.gate.starts()[k], direction);
-                    if self.verdict(&candidate, readings) == Verdict::Supported
-                        && best.is_none_or(|b| candidate.cost < b.cost)
-                    {
-                        best = Some(candidate);
+                for turn in 0..turns {
+                    let direction = match turn {
+                        0 => self.now[m].direction,
+                        t => Vector3::ith((t - 1) / 2, if t % 2 == 0 { -1.0 } else { 1.0 }),
+                    };
+                    // The other magnets where they were, and (if they have moved from there)
+                    // where they start: a wrong estimate of one must not hide the other's pose.
+                    let mut others = [now, now];
+                    for (o, start) in self.starts.iter().enumerate() {
+                        others[1][o] = MagnetNow {
+                            position: *start,
+                            direction: self.moments[o].normalize(),
+                            strength: self.moments[o].norm(),
+                        };
                     }
-                }
-                if best.is_some() {
-                    break;
+                    let variants = if count > 1
+                        && (0..count)
+                            .any(|o| o != m && (now[o].position - self.starts[o]).norm() > JUMP)
+                    {
+                        2
+                    } else {
+                        1
+                    };
+                    for base in &others[..variants] {
+                        for k in 0..self.gate.starts().len() {
+                            let mut start = *base;
+                            start[m].position = self.gate.starts()[k];
+                            start[m].direction = direction;
+                            let candidate = self.solve_from(&start);
+                            if self.verdict(&candidate) != Verdict::Supported {
+                                continue;
+                            }
+                            if self.supported.len() < self.supported.capacity() {
+                                self.supported.push(candidate);
+                            }
+                            if best.is_none_or(|b| self.prefers(&candidate, &b)) {
+                                best = Some(candidate);
+                                self.keep_covariance();
+                            }
+                        }
+                    }
+                    // With several magnets the search is complete (every magnet's grid along
+                    // every axis), for the configurations that differ.
+                    if best.is_some() && count == 1 {
+                        break 'search;
+                    }
                 }
             }
+        }
+        if let Some(b) = best.as_mut() {
+            self.relabel(b);
+        }
+        if best.is_some_and(|b| count > 1 && self.ambiguous(&b)) {
+            best = None;
+        }
+        if acquired {
             self.recovered += best.is_some() as u64;
-            (best, true)
-        };
+        }
         let (chosen, status) = match best {
             Some(c) => (c, c.termination),
             // Nothing the data support: say so, with the warm solve's numbers for inspection.
-            None if warm.termination.is_success() => (warm, Termination::Rejected),
-            None => (warm, warm.termination),
+            None => {
+                self.best_covariance.fill(f64::NAN);
+                let status = if warm.termination.is_success() {
+                    Termination::Rejected
+                } else {
+                    warm.termination
+                };
+                (warm, status)
+            }
         };
         // A converged solve is where the next frame starts, even one the gate refused (a
         // misfit, or at the workspace's edge): the gate checks the next frame's result again.
         // A solve that failed outright starts the next frame afresh.
         if chosen.termination.is_success() {
-            self.guess = chosen.magnet;
-            self.direction = chosen.direction;
-            self.strength = chosen.strength;
+            self.now = chosen.magnets;
             self.background = chosen.background;
         } else {
-            self.guess = self.initial_guess;
-            self.direction = self.nominal_direction();
-            self.strength = self.moment.norm();
-            self.background = Vector3::zeros();
+            self.restart();
         }
-        Pose {
-            t,
-            position: chosen.magnet - self.magnet_offset,
-            covariance: chosen.covariance,
-            direction: chosen.direction,
-            strength: chosen.strength,
-            background: chosen.background,
-            sigma_direction: chosen.sigma_direction,
-            sigma_strength: chosen.sigma_strength,
-            sigma_background: chosen.sigma_background,
-            cost: chosen.cost,
-            iterations: chosen.iterations,
-            status,
-            acquired,
+        let dof = (3 * self.corrected.len()).saturating_sub(self.layout.dim()) as u32;
+        for m in 0..count {
+            let magnet = chosen.magnets[m];
+            let offset = if m == 0 {
+                self.magnet_offset
+            } else {
+                Vector3::zeros()
+            };
+            self.poses[m] = Pose {
+                t,
+                magnet: m,
+                position: magnet.position - offset,
+                direction: magnet.direction,
+                strength: magnet.strength,
+                background: chosen.background,
+                covariance: self.state_covariance(m, chosen.has_covariance),
+                cost: chosen.cost,
+                dof,
+                iterations: chosen.iterations,
+                status,
+                acquired,
+            };
         }
     }
 
-    fn nominal_direction(&self) -> Vector3<f64> {
-        self.moment.normalize()
+    /// Identical magnets can trade places and fit the data exactly as well: the data then cannot
+    /// say which is which, and only continuity can. For each pair of magnets, if the pose with
+    /// the two exchanged moves the magnets less from their last poses, it is solved for, and
+    /// taken when it fits as well (for magnets that differ, it does not).
+    fn relabel(&mut self, best: &mut Candidate) {
+        let count = self.layout.count();
+        for m in 0..count {
+            for n in m + 1..count {
+                let mut swapped = *best;
+                swapped.magnets.swap(m, n);
+                if !self.prefers_moving_less(&swapped, best) {
+                    continue;
+                }
+                let candidate = self.solve_from(&swapped.magnets);
+                if self.verdict(&candidate) == Verdict::Supported
+                    && (candidate.cost - best.cost).abs() <= COST_TIE
+                {
+                    *best = candidate;
+                    self.keep_covariance();
+                }
+            }
+        }
     }
 
-    /// The states the tracker estimates besides position.
-    pub fn layout(&self) -> Layout {
-        self.layout
+    /// Whether another supported solution of this frame fits almost as well (within
+    /// [`AMBIGUITY_COST`]) with the magnets elsewhere: some magnet of `best` has none of the
+    /// other solution's magnets within 5 sigma (or 1 mm) of it. Magnets that trade places are
+    /// the same configuration.
+    fn ambiguous(&self, best: &Candidate) -> bool {
+        let count = self.layout.count();
+        let n = self.layout.dim();
+        let tolerance = |m: usize| {
+            let p = self.layout.position_index(m);
+            let variance: f64 = (0..3)
+                .map(|i| self.best_covariance[(p + i) * n + p + i])
+                .sum();
+            (5.0 * variance.sqrt()).max(1e-3)
+        };
+        self.supported.iter().any(|c| {
+            c.cost <= best.cost + AMBIGUITY_COST
+                && (0..count).any(|m| {
+                    let limit = tolerance(m);
+                    // NaN (no covariance) compares false: not matched, so ambiguous.
+                    !(0..count)
+                        .any(|o| (c.magnets[o].position - best.magnets[m].position).norm() <= limit)
+                })
+        })
     }
 
-    /// One solve of the current frame from a magnet at `start` with its moment along
-    /// `direction` and of the current strength.
-    fn solve_from(&mut self, start: Vector3<f64>, direction: Vector3<f64>) -> Candidate {
-        let layout = self.layout;
+    /// Whether `a` moves the magnets less than `b` from their last poses.
+    fn prefers_moving_less(&self, a: &Candidate, b: &Candidate) -> bool {
+        let moved = |c: &Candidate| -> f64 {
+            (0..self.layout.count())
+                .map(|m| (c.magnets[m].position - self.now[m].position).norm())
+                .sum()
+        };
+        moved(a) < moved(b)
+    }
+
+    /// One joint solve of the current frame from the magnets at `start`.
+    fn solve_from(&mut self, start: &[MagnetNow; MAX_MAGNETS]) -> Candidate {
+        let count = self.layout.count();
+        for (term, magnet) in self.terms.iter_mut().zip(start) {
+            term.chart = DirectionChart::at(&magnet.direction);
+        }
         let mut problem = PoseProblem {
-            model: self.rig.magnet.model.as_ref(),
-            layout,
-            chart: DirectionChart::at(&direction),
-            strength: self.moment.norm(),
+            layout: self.layout,
+            magnets: &self.terms,
             background: Vector3::zeros(),
             sensors: &self.sensors,
             readings: &self.corrected,
         };
-        let n = layout.dim();
-        let x = &mut self.x[..n];
-        problem.parameters(&start, self.strength, &self.background, x);
+        let x = &mut self.x[..self.layout.dim()];
+        for (m, magnet) in start.iter().enumerate().take(count) {
+            problem.set_magnet(m, &magnet.position, magnet.strength, x);
+        }
+        problem.set_background(&self.background, x);
         let report = self.rig.solver.solve(&mut problem, x, &mut self.workspace);
-        let magnet = Vector3::new(x[0], x[1], x[2]);
-        let (direction, strength) = (problem.direction(x), problem.strength_at(x));
-        let background = problem.background_at(x);
         let finite = x.iter().all(|v| v.is_finite());
-        let c = self.workspace.covariance();
-        let covariance = if report.has_covariance {
-            Matrix3::from_fn(|i, j| c[i * n + j])
-        } else {
-            Matrix3::from_element(f64::NAN)
-        };
-        // At the estimate the chart's coordinates are small angles along e1, e2 (exactly so
-        // at its centre), so the direction's 1-sigma angle is the root of the block's trace.
-        let block = |i: usize, k: usize| {
-            if report.has_covariance {
-                (0..k).map(|d| c[(i + d) * n + i + d]).sum::<f64>().sqrt()
-            } else {
-                f64::NAN
-            }
-        };
+        let mut magnets = [NO_MAGNET; MAX_MAGNETS];
+        for (m, magnet) in magnets.iter_mut().enumerate().take(count) {
+            let state = problem.state(x, m);
+            *magnet = MagnetNow {
+                position: state.position,
+                direction: problem.direction(x, m),
+                strength: problem.strength_at(x, m),
+            };
+        }
         Candidate {
-            magnet,
-            covariance,
-            direction,
-            strength,
-            sigma_direction: layout.direction_index().map_or(f64::NAN, |i| block(i, 2)),
-            sigma_strength: layout
-                .strength_index()
-                .map_or(f64::NAN, |i| block(i, 1) * self.moment.norm()),
-            background,
-            sigma_background: layout
-                .background_index()
-                .map_or(Vector3::from_element(f64::NAN), |i| {
-                    Vector3::from_fn(|c, _| block(i + c, 1) * crate::state::BACKGROUND_UNIT)
-                }),
+            magnets,
+            background: problem.background_at(x),
             cost: report.cost,
             iterations: report.iterations,
             termination: if finite {
@@ -327,20 +513,91 @@ impl<'r> Tracker<'r> {
             } else {
                 Termination::NumericalFailure
             },
+            has_covariance: report.has_covariance,
         }
     }
 
-    /// Whether a solve converged to a pose the data support.
-    fn verdict(&self, c: &Candidate, readings: usize) -> Verdict {
+    /// Whether candidate `a` is a better pose than `b`: the lower cost, unless the data cannot
+    /// tell them apart (costs within [`COST_TIE`]), as for identical magnets that trade places;
+    /// then the one that moves the magnets least from their last poses.
+    fn prefers(&self, a: &Candidate, b: &Candidate) -> bool {
+        if (a.cost - b.cost).abs() > COST_TIE {
+            return a.cost < b.cost;
+        }
+        self.prefers_moving_less(a, b)
+    }
+
+    /// Keeps the last solve's covariance as the best candidate's.
+    fn keep_covariance(&mut self) {
+        let n = self.layout.dim();
+        self.best_covariance
+            .copy_from_slice(&self.workspace.covariance()[..n * n]);
+    }
+
+    /// Magnet `m`'s block of the kept covariance, in [`Pose::STATES`] order and units. At the
+    /// estimate the chart's coordinates are small angles along its tangent vectors (exactly so
+    /// at its centre).
+    fn state_covariance(&self, m: usize, has_covariance: bool) -> StateCovariance {
+        let mut covariance = StateCovariance::from_element(f64::NAN);
+        if !has_covariance {
+            return covariance;
+        }
+        // (row of the pose's covariance, parameter index, scale to SI)
+        let mut map = [(0usize, 0usize, 0.0f64); 9];
+        let mut len = 0;
+        let mut add = |row: usize, at: usize, scale: f64| {
+            map[len] = (row, at, scale);
+            len += 1;
+        };
+        let p = self.layout.position_index(m);
+        for c in 0..3 {
+            add(c, p + c, 1.0);
+        }
+        if let Some(d) = self.layout.direction_index(m) {
+            add(3, d, 1.0);
+            add(4, d + 1, 1.0);
+        }
+        if let Some(s) = self.layout.strength_index(m) {
+            add(5, s, self.terms[m].strength);
+        }
+        if let Some(b) = self.layout.background_index() {
+            for c in 0..3 {
+                add(6 + c, b + c, BACKGROUND_UNIT);
+            }
+        }
+        let n = self.layout.dim();
+        for &(i, a, sa) in &map[..len] {
+            for &(j, b, sb) in &map[..len] {
+                covariance[(i, j)] = self.best_covariance[a * n + b] * sa * sb;
+            }
+        }
+        covariance
+    }
+
+    /// Whether a solve converged to poses the data support: the joint cost passes the
+    /// chi-square test, and every magnet is in the workspace, away from the sensors and from
+    /// the other magnets.
+    fn verdict(&self, c: &Candidate) -> Verdict {
         if !c.termination.is_success() {
             return Verdict::Misfit;
         }
-        self.gate.check(
-            &c.magnet,
-            c.cost,
-            readings,
-            self.sensors.iter().map(|s| s.position),
-        )
+        let count = self.layout.count();
+        let readings = self.corrected.len();
+        for m in 0..count {
+            let others = (0..count)
+                .filter(move |&o| o != m)
+                .map(|o| c.magnets[o].position);
+            let verdict = self.gate.check(
+                &c.magnets[m].position,
+                c.cost,
+                readings,
+                self.sensors.iter().map(|s| s.position).chain(others),
+            );
+            if verdict != Verdict::Supported {
+                return verdict;
+            }
+        }
+        Verdict::Supported
     }
 
     /// Frames whose first solve the gate refused, so that acquisition ran, and of those the
@@ -355,21 +612,30 @@ impl<'r> Tracker<'r> {
     }
 }
 
-/// One solve's outcome, kept while acquisition compares them.
-#[derive(Debug, Clone, Copy)]
-struct Candidate {
-    magnet: Vector3<f64>,
-    /// Position block of the solve's covariance, m^2.
-    covariance: Matrix3<f64>,
-    direction: Vector3<f64>,
-    strength: f64,
-    /// 1-sigma of the direction (rad) and strength (A m^2); NaN when not estimated.
-    sigma_direction: f64,
-    sigma_strength: f64,
-    /// The background, T, and its 1-sigma per axis (NaN when not estimated).
-    background: Vector3<f64>,
-    sigma_background: Vector3<f64>,
-    cost: f64,
-    iterations: u32,
-    termination: Termination,
+impl Estimator for Tracker<'_> {
+    fn update(&mut self, t: f64, readings: &[(usize, Vector3<f64>)]) -> &[Pose] {
+        self.correct(readings);
+        if self.corrected.is_empty() {
+            for (m, pose) in self.poses.iter_mut().enumerate() {
+                *pose = Pose::unsolved(t, m, Termination::NoReadings);
+                // The states held between frames, though none was solved.
+                pose.direction = self.now[m].direction;
+                pose.strength = self.now[m].strength;
+                pose.background = self.background;
+            }
+        } else {
+            self.solve_frame(t);
+        }
+        &self.poses
+    }
+
+    fn predict(&self, t: f64) -> &[Pose] {
+        // No motion model: the last poses are the best guess at any later time.
+        let _ = t;
+        &self.poses
+    }
+
+    fn reset(&mut self) {
+        self.restart();
+    }
 }

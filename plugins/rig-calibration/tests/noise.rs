@@ -210,8 +210,8 @@ fn standardised_errors(c: &RigCalibration, rig: &Rig, errors: &ErrorModel) -> Ve
             z.push((s.scale[a] - correction[a] / mean_scale) / s.scale_sigma[a]);
         }
     }
-    z.push((c.strength - rig.magnet.strength / mean_scale) / c.strength_sigma);
-    let direction = errors.magnet_rotation * rig.magnet.direction;
+    z.push((c.strength - rig.magnets[0].strength / mean_scale) / c.strength_sigma);
+    let direction = errors.magnet_rotation * rig.magnets[0].direction;
     for a in 0..2 {
         z.push((c.direction[a] - direction[a]) / c.direction_sigma[a]);
     }
@@ -300,7 +300,7 @@ fn assess(
             .map(|s| noise_of(&s.noise, n_position, n_background))
             .collect();
         let c = calibrate_rig_with_noise(
-            rig.magnet.model.as_ref(),
+            rig.magnets[0].model.as_ref(),
             &nominal,
             &ids,
             &noise,

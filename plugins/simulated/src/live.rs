@@ -19,6 +19,8 @@ pub struct LiveSimulation {
     model: Arc<dyn FieldModel>,
     path: Vec<Vector3<f64>>,
     errors: ErrorModel,
+    /// The background and the still magnets' field at this sensor, T, rig frame.
+    background: Vector3<f64>,
     sensor: usize,
     position: Vector3<f64>,
     rotation: Matrix3<f64>,
@@ -43,15 +45,24 @@ impl LiveSimulation {
             .get(sensor)
             .ok_or_else(|| DriverError::new(format!("no sensor at index {sensor}")))?;
         let period_ns = (1e9 / rig.simulation.rate.si).round() as u64;
-        let model = Arc::clone(&rig.magnet.model);
+        // The path moves the first magnet; the others stay at their nominal poses, so their
+        // field at this sensor (where it truly is) joins the background.
+        let model = Arc::clone(&rig.magnets[0].model);
+        let errors = ErrorModel::from_rig(rig);
+        let at = spec.position + errors.sensors[sensor].position_offset;
+        let still = rig.magnets[1..]
+            .iter()
+            .map(|m| m.model.field(&m.state_at(m.position), &at))
+            .sum::<Vector3<f64>>();
         Ok(LiveSimulation {
             model,
             path: lissajous(&rig.simulation),
-            errors: ErrorModel::from_rig(rig),
+            background: errors.background + still,
+            errors,
             sensor,
             position: spec.position,
             rotation: spec.rotation,
-            moment: rig.magnet.direction * rig.magnet.strength,
+            moment: rig.magnets[0].direction * rig.magnets[0].strength,
             period_ns: period_ns.max(1),
             next_slot: unix_ns() / period_ns.max(1) + 1,
             rng: ChaCha8Rng::seed_from_u64(rig.simulation.seed.wrapping_add(1000 + sensor as u64)),
@@ -94,9 +105,8 @@ impl SampleSource for LiveSimulation {
             moment: self.errors.magnet_rotation * self.moment,
         };
         let field = measure(
-            self.model.as_ref(),
-            Some(&magnet),
-            self.errors.background,
+            &[(self.model.as_ref(), magnet)],
+            self.background,
             &self.position,
             &self.rotation,
             &self.errors.sensors[self.sensor],

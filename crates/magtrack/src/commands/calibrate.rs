@@ -334,7 +334,7 @@ fn rig(
         .collect();
     let nominal = Geometry::of_rig(&rig);
     let mut calibration = calibrate_rig_with_solver(
-        rig.magnet.model.as_ref(),
+        rig.magnets[0].model.as_ref(),
         &nominal,
         &ids,
         &noise,
@@ -406,7 +406,7 @@ fn model_fit(
         };
         for (k, (pose, reading)) in geometry.sensors.iter().zip(&peg.readings).enumerate() {
             let measured = pose.rotation * correct(k, *reading);
-            let modelled = rig.magnet.model.field(&magnet, &pose.position);
+            let modelled = rig.magnets[0].model.field(&magnet, &pose.position);
             out.push([0, 1, 2].map(|i| (measured[i], modelled[i])));
         }
     }

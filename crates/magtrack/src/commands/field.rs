@@ -1,4 +1,4 @@
-//! `magtrack field`: the rig's magnet field at given points.
+//! `magtrack field`: the field of the rig's magnets (at their nominal poses) at given points.
 
 use crate::csv_io::{finite, Table};
 use crate::error::{CliError, Result};
@@ -13,7 +13,11 @@ pub fn run(config: Option<&Path>, points: &Path, out: Option<&Path>) -> Result<(
     writer
         .write_record(["x", "y", "z", "bx", "by", "bz"])
         .map_err(CliError::runtime)?;
-    let magnet = rig.magnet.state_at(rig.magnet.position);
+    let magnets: Vec<_> = rig
+        .magnets
+        .iter()
+        .map(|m| (m.model.as_ref(), m.state_at(m.position)))
+        .collect();
     let mut write_error = None;
     let bad = table.for_each(|_, fields| {
         let p: Vec<f64> = ["x", "y", "z"]
@@ -22,7 +26,10 @@ pub fn run(config: Option<&Path>, points: &Path, out: Option<&Path>) -> Result<(
             .map(|(name, text)| finite(name, text))
             .collect::<std::result::Result<_, _>>()?;
         let point = Vector3::new(p[0], p[1], p[2]);
-        let b = rig.magnet.model.field(&magnet, &point);
+        let b: Vector3<f64> = magnets
+            .iter()
+            .map(|(model, state)| model.field(state, &point))
+            .sum();
         if !b.iter().all(|v| v.is_finite()) {
             return Err("field is not finite at this point (on the magnet?)".into());
         }

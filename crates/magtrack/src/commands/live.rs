@@ -120,7 +120,7 @@ pub fn monitor(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
                     p.position[0] * 1e3,
                     p.position[1] * 1e3,
                     p.position[2] * 1e3,
-                    (p.covariance[0] + p.covariance[4] + p.covariance[8]).sqrt() * 1e3,
+                    (p.covariance[0] + p.covariance[10] + p.covariance[20]).sqrt() * 1e3,
                     magtrack_payload::STATUS_NAMES
                         .get(p.status as usize)
                         .unwrap_or(&"?"),

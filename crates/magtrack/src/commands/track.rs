@@ -6,12 +6,14 @@ use crate::csv_io::{finite, BadRows, Table};
 use crate::error::{CliError, InputError, Result};
 use crate::output::csv_writer;
 use magtrack_core::{Pose, Rig};
-use magtrack_tracker::Tracker;
+use magtrack_tracker::{Estimator, Tracker};
 use nalgebra::Vector3;
 use std::path::Path;
 
 struct Frames<'r, W: std::io::Write> {
     tracker: Tracker<'r>,
+    /// The magnets' ids, rig order: the CSV's `magnet` column.
+    tracker_magnets: Vec<String>,
     writer: csv::Writer<W>,
     t: Option<f64>,
     readings: Vec<(usize, Vector3<f64>)>,
@@ -24,11 +26,14 @@ impl<W: std::io::Write> Frames<'_, W> {
     fn flush_frame(&mut self) {
         if let Some(t) = self.t.take() {
             if !self.readings.is_empty() {
-                let pose = self.tracker.track(t, &self.readings);
+                let poses = self.tracker.update(t, &self.readings);
                 self.poses += 1;
-                self.failed += (!pose.status.is_success()) as usize;
-                if let Err(e) = self.writer.write_record(pose.csv_record()) {
-                    self.error.get_or_insert(e);
+                self.failed += (!poses[0].status.is_success()) as usize;
+                for pose in poses {
+                    let id = &self.tracker_magnets[pose.magnet];
+                    if let Err(e) = self.writer.write_record(pose.csv_record(id)) {
+                        self.error.get_or_insert(e);
+                    }
                 }
             }
             self.readings.clear();
@@ -49,6 +54,7 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
         .map_err(CliError::runtime)?;
     let mut frames = Frames {
         tracker: Tracker::new(&rig),
+        tracker_magnets: rig.magnets.iter().map(|m| m.id.clone()).collect(),
         writer,
         t: None,
         readings: Vec::with_capacity(rig.sensors.len()),
@@ -162,8 +168,9 @@ fn track_recording(config: Option<&Path>, path: &Path, out: Option<&Path>) -> Re
         .map_err(CliError::runtime)?;
     let mut pipeline = magtrack_live::tracker_service::Pipeline::new(&rig);
     let mut error = None;
+    let ids: Vec<String> = rig.magnets.iter().map(|m| m.id.clone()).collect();
     let mut write = |pose: &Pose, _: &magtrack_live::frames::Frame| {
-        if let Err(e) = writer.write_record(pose.csv_record()) {
+        if let Err(e) = writer.write_record(pose.csv_record(&ids[pose.magnet])) {
             error.get_or_insert(e);
         }
     };
