@@ -205,3 +205,50 @@ fn a_tracker_frame_does_not_allocate_warm_or_by_acquisition() {
         assert!(pose.status.is_success() && pose.acquired, "{pose:?}");
     }
 }
+
+/// The same for two magnets tracked jointly: the joint solve, and the full search with the
+/// ambiguity check when the probe jumps.
+#[test]
+fn a_two_magnet_frame_does_not_allocate_warm_or_by_acquisition() {
+    magtrack::plugins::link();
+    let rig = magtrack_core::Rig::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("configs/cube-eight-sensors-two-magnets.toml"),
+    )
+    .unwrap();
+    let probe = Vector3::new(-0.03, -0.02, 0.2);
+    let truth: Vec<MagnetState> = vec![
+        MagnetState {
+            position: probe,
+            moment: rig.magnets[0].direction * rig.magnets[0].strength,
+        },
+        rig.magnets[1].state_at(rig.magnets[1].position),
+    ];
+    let frame: Vec<(usize, Vector3<f64>)> = rig
+        .sensors
+        .iter()
+        .enumerate()
+        .map(|(k, s)| {
+            let field: Vector3<f64> = rig
+                .magnets
+                .iter()
+                .zip(&truth)
+                .map(|(m, t)| m.model.field(t, &s.position))
+                .sum();
+            (k, s.rotation.transpose() * field)
+        })
+        .collect();
+    let mut tracker = magtrack_tracker::Tracker::new(&rig);
+    tracker.set_guess(probe);
+    assert!(tracker.track(0.0, &frame).status.is_success());
+    let pose = assert_no_allocation("two magnets, warm frame", || {
+        tracker.set_guess(probe + Vector3::new(1e-3, -1e-3, 1e-3));
+        tracker.track(0.0, black_box(&frame))
+    });
+    assert!(pose.status.is_success() && !pose.acquired, "{pose:?}");
+    let pose = assert_no_allocation("two magnets, acquisition", || {
+        tracker.set_guess(Vector3::new(0.1, -0.1, 0.3));
+        tracker.track(0.0, black_box(&frame))
+    });
+    assert!(pose.status.is_success() && pose.acquired, "{pose:?}");
+}
