@@ -296,5 +296,5 @@ fn a_turning_magnet_is_tracked_at_the_bound_along_the_path() {
     );
     assert!((position / position_bound - 1.0).abs() < 0.03);
     assert!((angle / angle_bound - 1.0).abs() < 0.03);
-    assert!(points.iter().all(|p| p.status.is_success()));
+    assert!(points.iter().all(|p| p.status().is_success()));
 }

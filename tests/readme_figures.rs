@@ -159,7 +159,11 @@ fn every_trial_tracks_its_own_poses_and_the_seed_reproduces_them() {
         .collect();
     assert_eq!(truths.len(), points.len(), "trials repeat poses");
     let (again, _) = simulate_rig(&rig);
-    assert_eq!(points, again, "one seed, one result");
+    // Compared as printed: a pose's covariance holds NaN for states not estimated.
+    assert!(
+        format!("{points:?}") == format!("{again:?}"),
+        "one seed, one result"
+    );
     let mut other = magtrack::load_rig(None).unwrap();
     other.simulation.seed += 1000;
     let (moved, _) = simulate_rig(&other);

@@ -25,7 +25,7 @@ fn noise_free_data_is_tracked_to_better_than_a_micrometre() {
         let points = simulate(&rig, &errors, &|| {});
         let worst = points.iter().map(|p| p.error).fold(0.0, f64::max);
         assert!(worst < 1e-6, "{config}: worst error {worst} m");
-        assert!(points.iter().all(|p| p.status.is_success()), "{config}");
+        assert!(points.iter().all(|p| p.status().is_success()), "{config}");
     }
 }
 

@@ -386,7 +386,13 @@ fn simulate_writes_its_outputs_and_is_reproducible() {
             &std::fs::read_to_string(d.join(out).join("summary.json")).unwrap(),
         )
         .unwrap();
-        assert!(d.join(out).join("points.csv").exists());
+        let mut points = csv::Reader::from_path(d.join(out).join("points.csv")).unwrap();
+        let headers: Vec<String> = points.headers().unwrap().iter().map(String::from).collect();
+        // The truth and errors, then the pose in the poses CSV's columns.
+        assert_eq!(headers[..3], ["trial", "index", "true_x"]);
+        assert_eq!(headers[17..], magtrack_core::Pose::CSV_COLUMNS);
+        let first = points.records().next().unwrap().unwrap();
+        assert_eq!((&first[13], &first[18]), ("", "magnet"), "{first:?}");
         let svg = std::fs::read_to_string(d.join(out).join("error_vs_distance.svg")).unwrap();
         // Resolution only: the legend names the bound for what it is, not a Cramér-Rao bound.
         assert!(svg.starts_with("<svg") && svg.contains("resolution as noise"));

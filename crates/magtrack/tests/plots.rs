@@ -3,7 +3,7 @@
 //! font loses exactly that text).
 
 use magtrack::plot;
-use magtrack_core::Termination;
+use magtrack_core::{Pose, Termination};
 use magtrack_sim::{PointResult, Report};
 use nalgebra::Vector3;
 use resvg::usvg::fontdb;
@@ -138,22 +138,25 @@ fn points() -> Vec<PointResult> {
             let spread = 0.5 + f64::from(i * 7 % 13) / 13.0;
             let error = 2e-5 * (distance / 0.05).powi(4) * spread;
             let truth = Vector3::new(distance, 0.0, 0.0);
+            let mut pose = Pose::unsolved(0.0, 0, Termination::ConvergedStep);
+            pose.position = truth + Vector3::new(error, 0.0, 0.0);
+            pose.covariance = magtrack_core::StateCovariance::from_diagonal_element(error * error);
+            pose.cost = 1.0;
+            pose.iterations = 4;
             PointResult {
                 trial: i % 3,
                 index: i,
                 truth,
-                estimate: truth + Vector3::new(error, 0.0, 0.0),
+                true_axis: Vector3::z(),
+                true_strength: 1.0,
+                pose,
                 error,
                 distance,
                 crlb: error / (2.0 * spread),
                 uncalibrated_error: None,
                 angle_error: 0.0,
                 angle_crlb: None,
-                sigma: Vector3::repeat(error),
-                cost: 1.0,
-                iterations: 4,
-                status: Termination::ConvergedStep,
-                acquired: false,
+                strength_crlb: None,
             }
         })
         .collect()

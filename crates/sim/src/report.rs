@@ -177,7 +177,7 @@ fn summarise<'a>(
         }
         bound_squared += p.crlb * p.crlb;
         under += (p.error < GOAL) as usize;
-        failed += (!p.status.is_success()) as usize;
+        failed += (!p.status().is_success()) as usize;
     }
     let mean = |v: f64| if n > 0 { v / n as f64 } else { f64::NAN };
     BinSummary {

@@ -3,7 +3,7 @@
 use crate::errors::ErrorModel;
 use crate::trajectory::lissajous_at;
 use magtrack_core::rig::{Rig, SimulationConfig};
-use magtrack_core::{FieldModel, MagnetState, NoiseModel, SensorErrors, Termination};
+use magtrack_core::{FieldModel, MagnetState, NoiseModel, Pose, SensorErrors, Termination};
 use magtrack_tracker::pose_problem::{crlb, joint_crlb};
 use magtrack_tracker::state::Layout;
 use magtrack_tracker::Tracker;
@@ -20,7 +20,12 @@ pub struct PointResult {
     pub index: u32,
     /// The mount point the magnet is meant to be at (the trajectory), m.
     pub truth: Vector3<f64>,
-    pub estimate: Vector3<f64>,
+    /// The magnet's true axis (unit) and moment magnitude (A m^2).
+    pub true_axis: Vector3<f64>,
+    pub true_strength: f64,
+    /// The first magnet's pose as tracked (position, axis, strength, background, covariance,
+    /// cost, status...).
+    pub pose: Pose,
     /// |estimate - truth|, m.
     pub error: f64,
     /// Sensor-to-magnet distance by the rig's metric, m.
@@ -36,14 +41,14 @@ pub struct PointResult {
     pub angle_error: f64,
     /// The bound of that angle, rad, when the axis is estimated.
     pub angle_crlb: Option<f64>,
-    /// 1-sigma per axis from the solver's covariance, m.
-    pub sigma: Vector3<f64>,
-    pub cost: f64,
-    pub iterations: u32,
-    pub status: Termination,
-    /// Whether the gate refused the warm-started solve, so that the tracker searched the
-    /// workspace for this pose.
-    pub acquired: bool,
+    /// The bound of the strength, A m^2, when it is estimated.
+    pub strength_crlb: Option<f64>,
+}
+
+impl PointResult {
+    pub fn status(&self) -> Termination {
+        self.pose.status
+    }
 }
 
 /// The random stream a trial draws its path from (its noise comes from stream 0).
@@ -108,16 +113,24 @@ pub fn simulate(
             position: *p,
             moment: axis * moving.strength,
         };
-        let angle_undetermined = layout.magnet(0).direction.then_some(f64::INFINITY);
+        let undetermined = (
+            f64::INFINITY,
+            layout.magnet(0).direction.then_some(f64::INFINITY),
+            layout.magnet(0).strength.then_some(f64::INFINITY),
+        );
         let c = match truth.len() {
             1 => crlb(truth[0].0, layout, &truth[0].1, &geometry),
             _ => joint_crlb(&truth, layout, &geometry),
         };
-        c.map_or((f64::INFINITY, angle_undetermined), |c| {
+        c.map_or(undetermined, |c| {
             let angle = layout
                 .direction_index(0)
                 .map(|i| (c[(i, i)] + c[(i + 1, i + 1)]).sqrt());
-            ((c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt(), angle)
+            // The strength parameter is in units of the strength it is evaluated at.
+            let strength = layout
+                .strength_index(0)
+                .map(|i| c[(i, i)].sqrt() * moving.strength);
+            ((c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt(), angle, strength)
         })
     };
 
@@ -177,7 +190,7 @@ pub fn simulate(
                     }
                     let frame_t = t + index as f64 * dt;
                     let pose = tracker.track(frame_t, &readings);
-                    let (position_bound, angle_bound) = bound(point, &axis);
+                    let (position_bound, angle_bound, strength_bound) = bound(point, &axis);
                     let uncalibrated_error = before
                         .as_mut()
                         .map(|b| (b.track(frame_t, &readings).position - point).norm());
@@ -185,18 +198,16 @@ pub fn simulate(
                         trial,
                         index: index as u32,
                         truth: *point,
-                        estimate: pose.position,
+                        true_axis: axis,
+                        true_strength: nominal_moment.norm(),
+                        pose,
                         error: (pose.position - point).norm(),
                         distance: rig.distance(point),
                         crlb: position_bound,
                         angle_error: pose.direction.angle(&axis),
                         angle_crlb: angle_bound,
+                        strength_crlb: strength_bound,
                         uncalibrated_error,
-                        sigma: pose.sigma(),
-                        cost: pose.cost,
-                        iterations: pose.iterations,
-                        status: pose.status,
-                        acquired: pose.acquired,
                     }
                 })
                 .collect();

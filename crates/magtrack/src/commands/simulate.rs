@@ -4,7 +4,7 @@ use crate::error::{CliError, InputError, Result};
 use crate::output::output_dir;
 use crate::plot;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use magtrack_core::{Invalid, Rig};
+use magtrack_core::{Invalid, Pose, Rig};
 use magtrack_sim::{default_sweep, simulate, ErrorModel, PointResult, Report};
 use std::io::{IsTerminal, Write};
 use std::path::Path;
@@ -87,7 +87,8 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
     print_table(&mut std::io::stdout(), &report).map_err(CliError::runtime)?;
 
     let points_csv = dir.join("points.csv");
-    write_points(&points_csv, &points)?;
+    let ids: Vec<String> = rig.magnets.iter().map(|m| m.id.clone()).collect();
+    write_points(&points_csv, &points, &ids)?;
     let svg = dir.join("error_vs_distance.svg");
     plot::error_vs_distance(&svg, &rig.name, &points, &report)?;
     let estimates_axis = rig
@@ -114,8 +115,27 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
         );
         serde_json::json!({ "rms_angle_error_rad": error, "angle_bound_rad": bound })
     });
-    let acquired = points.iter().filter(|p| p.acquired);
-    let recovered = acquired.clone().filter(|p| p.status.is_success()).count();
+    let strength = rig.magnets[0]
+        .estimate
+        .contains(&magtrack_core::rig::EstimatedState::Strength)
+        .then(|| {
+            let rms = |f: &dyn Fn(&magtrack_sim::PointResult) -> f64| {
+                (points.iter().map(|p| f(p).powi(2)).sum::<f64>() / points.len() as f64).sqrt()
+            };
+            let (error, bound) = (
+                rms(&|p| p.pose.strength - p.true_strength),
+                rms(&|p| p.strength_crlb.unwrap_or(f64::NAN)),
+            );
+            println!(
+                "strength: RMS error {:.4} A m^2 ({:.2} %), bound {:.4} A m^2",
+                error,
+                100.0 * error / rig.magnets[0].strength,
+                bound
+            );
+            serde_json::json!({ "rms_strength_error": error, "strength_bound": bound })
+        });
+    let acquired = points.iter().filter(|p| p.pose.acquired);
+    let recovered = acquired.clone().filter(|p| p.status().is_success()).count();
     let acquisition = serde_json::json!({ "frames": acquired.count(), "recovered": recovered });
     println!(
         "acquisition (the warm-started solve refused by the gate, the workspace searched): {} frames, {} recovered",
@@ -133,6 +153,7 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
         "total": report.total,
         "acquisition": acquisition,
         "axis": axis,
+        "strength": strength,
         "files": {
             "points": "points.csv",
             "plot": "error_vs_distance.svg",
@@ -255,54 +276,56 @@ pub fn print_table(out: &mut dyn Write, report: &Report) -> std::io::Result<()> 
     Ok(())
 }
 
-/// Every simulated pose, SI units.
-pub fn write_points(path: &Path, points: &[PointResult]) -> Result<()> {
+/// Every simulated pose, SI units: the truth and the errors against it, then the tracked pose
+/// in the poses CSV's columns.
+pub fn write_points(path: &Path, points: &[PointResult], magnets: &[String]) -> Result<()> {
     let mut w = csv::Writer::from_path(path)
         .map_err(|e| CliError::runtime(format!("{}: {e}", path.display())))?;
-    w.write_record([
+    let truth = [
         "trial",
         "index",
         "true_x",
         "true_y",
         "true_z",
-        "x",
-        "y",
-        "z",
+        "true_hx",
+        "true_hy",
+        "true_hz",
+        "true_moment",
         "error",
         "distance",
         "crlb",
-        "sigma_x",
-        "sigma_y",
-        "sigma_z",
-        "cost",
-        "iterations",
-        "status",
+        "angle_error",
+        "angle_crlb",
+        "moment_crlb",
         "uncalibrated_error",
-    ])
-    .map_err(CliError::runtime)?;
+        "acquired",
+    ];
+    w.write_record(truth.iter().chain(&Pose::CSV_COLUMNS))
+        .map_err(CliError::runtime)?;
     for p in points {
         let e = |v: f64| format!("{v:e}");
-        w.write_record([
+        let maybe = |v: Option<f64>| v.map(e).unwrap_or_default();
+        let truth = [
             p.trial.to_string(),
             p.index.to_string(),
             e(p.truth.x),
             e(p.truth.y),
             e(p.truth.z),
-            e(p.estimate.x),
-            e(p.estimate.y),
-            e(p.estimate.z),
+            e(p.true_axis.x),
+            e(p.true_axis.y),
+            e(p.true_axis.z),
+            e(p.true_strength),
             e(p.error),
             e(p.distance),
             e(p.crlb),
-            e(p.sigma.x),
-            e(p.sigma.y),
-            e(p.sigma.z),
-            e(p.cost),
-            p.iterations.to_string(),
-            p.status.as_str().to_string(),
-            p.uncalibrated_error.map(e).unwrap_or_default(),
-        ])
-        .map_err(CliError::runtime)?;
+            e(p.angle_error),
+            maybe(p.angle_crlb),
+            maybe(p.strength_crlb),
+            maybe(p.uncalibrated_error),
+            p.pose.acquired.to_string(),
+        ];
+        w.write_record(truth.iter().chain(&p.pose.csv_record(&magnets[p.pose.magnet])))
+            .map_err(CliError::runtime)?;
     }
     w.flush().map_err(CliError::runtime)
 }
