@@ -124,11 +124,16 @@ impl Problem for PoseProblem<'_> {
         }; MAX_MAGNETS];
         for (m, slot) in at.iter_mut().enumerate().take(count) {
             let (a, b) = self.tangent(x, m);
-            let state = self.state(x, m);
+            let p = self.layout.position_index(m);
+            let direction = self.magnets[m].chart.direction(a, b);
+            let strength = self.strength_at(x, m);
             *slot = MagnetAt {
-                state,
-                direction: self.direction(x, m),
-                strength: self.strength_at(x, m),
+                state: MagnetState {
+                    position: Vector3::new(x[p], x[p + 1], x[p + 2]),
+                    moment: direction * strength,
+                },
+                direction,
+                strength,
                 d_direction: if self.layout.magnet(m).direction {
                     self.magnets[m].chart.jacobian(a, b)
                 } else {
@@ -151,19 +156,23 @@ impl Problem for PoseProblem<'_> {
                         let position = to_sensor * j.d_position;
                         let moment = to_sensor * j.d_moment;
                         let p = self.layout.position_index(m);
-                        let du = (moment * magnet.d_direction) * magnet.strength;
-                        let ds = (moment * magnet.direction) * self.magnets[m].strength;
                         for i in 0..3 {
                             let row = &mut rows[i * n..(i + 1) * n];
                             for c in 0..3 {
                                 row[p + c] = position[(i, c)];
                             }
-                            if let Some(d) = self.layout.direction_index(m) {
-                                row[d] = du[(i, 0)];
-                                row[d + 1] = du[(i, 1)];
+                        }
+                        if let Some(d) = self.layout.direction_index(m) {
+                            let du = (moment * magnet.d_direction) * magnet.strength;
+                            for i in 0..3 {
+                                rows[i * n + d] = du[(i, 0)];
+                                rows[i * n + d + 1] = du[(i, 1)];
                             }
-                            if let Some(d) = self.layout.strength_index(m) {
-                                row[d] = ds[i];
+                        }
+                        if let Some(d) = self.layout.strength_index(m) {
+                            let ds = (moment * magnet.direction) * self.magnets[m].strength;
+                            for i in 0..3 {
+                                rows[i * n + d] = ds[i];
                             }
                         }
                         field

@@ -15,7 +15,7 @@ use magtrack_core::rig::Rig;
 use magtrack_core::{
     Calibrator, Geometry, NoiseModel, Pose, StateCovariance, Termination, Workspace,
 };
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 
 /// One magnet as the tracker holds it between frames (the last estimate, or fixed values).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -160,9 +160,9 @@ impl<'r> Tracker<'r> {
             background: Vector3::zeros(),
             x: [0.0; MAX_PARAMETERS],
             best_covariance: vec![f64::NAN; n * n],
-            // Every start of a search: per magnet, 7 axes, 2 placements of the others.
+            // Every start of a search: per magnet, 8 axes, 2 placements of the others.
             supported: Vec::with_capacity(
-                1 + count * 14 * rig.tracking.gate.acquisition_grid.pow(3),
+                1 + count * 16 * rig.tracking.gate.acquisition_grid.pow(3),
             ),
             magnet_offset: geometry.magnet_offset,
             gate: Gate::of_rig(rig, n),
@@ -301,19 +301,25 @@ impl<'r> Tracker<'r> {
             // keep the supported solution that fits best.
             self.acquisitions += 1;
             'search: for m in 0..count {
-                // Every start along the magnet's last axis first. With its axis estimated and
-                // none of those supported, every start again along each of the six axis
-                // directions: a solve turns the axis by less than 90 degrees from where it
-                // starts.
+                // With the axis estimated: at each start first the axis that fits the readings
+                // best there (the field is linear in the moment), then, if none of those is
+                // supported, every start along the magnet's last axis and along each of the six
+                // axis directions (a solve turns the axis by less than 90 degrees from where it
+                // starts). With the axis fixed, along it.
                 let turns = if self.layout.magnet(m).direction {
-                    7
+                    8
                 } else {
                     1
                 };
+                let found_before = self.supported.len();
                 for turn in 0..turns {
-                    let direction = match turn {
-                        0 => self.now[m].direction,
-                        t => Vector3::ith((t - 1) / 2, if t % 2 == 0 { -1.0 } else { 1.0 }),
+                    let direction = match (self.layout.magnet(m).direction, turn) {
+                        (true, 0) => None,
+                        (false, _) | (true, 1) => Some(self.now[m].direction),
+                        (true, t) => Some(Vector3::ith(
+                            (t - 2) / 2,
+                            if t % 2 == 0 { 1.0 } else { -1.0 },
+                        )),
                     };
                     // The other magnets where they were, and (if they have moved from there)
                     // where they start: a wrong estimate of one must not hide the other's pose.
@@ -337,7 +343,12 @@ impl<'r> Tracker<'r> {
                         for k in 0..self.gate.starts().len() {
                             let mut start = *base;
                             start[m].position = self.gate.starts()[k];
-                            start[m].direction = direction;
+                            start[m].direction = match direction {
+                                Some(d) => d,
+                                None => {
+                                    self.fitted_axis(m, &start).unwrap_or(self.now[m].direction)
+                                }
+                            };
                             let candidate = self.solve_from(&start);
                             if self.verdict(&candidate) != Verdict::Supported {
                                 continue;
@@ -351,10 +362,14 @@ impl<'r> Tracker<'r> {
                             }
                         }
                     }
-                    // With several magnets the search is complete (every magnet's grid along
-                    // every axis), for the configurations that differ.
+                    // With several magnets the search goes on to every magnet's grid, for the
+                    // configurations that differ; each magnet's stops at the first axis that
+                    // gives a supported solution.
                     if best.is_some() && count == 1 {
                         break 'search;
+                    }
+                    if self.supported.len() > found_before {
+                        break;
                     }
                 }
             }
@@ -525,6 +540,40 @@ impl<'r> Tracker<'r> {
             return a.cost < b.cost;
         }
         self.prefers_moving_less(a, b)
+    }
+
+    /// The axis that best fits the frame's readings for magnet `m` at `magnets[m].position`, the
+    /// other magnets and the background as they are: the field is linear in the moment (exactly
+    /// for a dipole, to first order for any model), B_k = G_k m, so the moment is one 3 x 3
+    /// weighted least-squares solve. None when it is not determined there.
+    fn fitted_axis(&self, m: usize, magnets: &[MagnetNow; MAX_MAGNETS]) -> Option<Vector3<f64>> {
+        let model = self.terms[m].model;
+        let at = magtrack_core::MagnetState {
+            position: magnets[m].position,
+            moment: magnets[m].direction * magnets[m].strength,
+        };
+        let (mut normal, mut rhs) = (Matrix3::zeros(), Vector3::zeros());
+        for (sensor, reading) in &self.corrected {
+            let s = &self.sensors[*sensor];
+            let mut rest = self.background;
+            for (o, other) in magnets.iter().enumerate().take(self.layout.count()) {
+                if o != m {
+                    let state = magtrack_core::MagnetState {
+                        position: other.position,
+                        moment: other.direction * other.strength,
+                    };
+                    rest += self.terms[o].model.field(&state, &s.position);
+                }
+            }
+            let (_, j) = model.field_and_jacobian(&at, &s.position);
+            let g = s.rig_to_sensor * j.d_moment * s.weight;
+            let r = (reading - s.rig_to_sensor * rest) * s.weight;
+            normal += g.transpose() * g;
+            rhs += g.transpose() * r;
+        }
+        let moment = normal.cholesky()?.solve(&rhs);
+        let norm = moment.norm();
+        (norm.is_finite() && norm > 0.0).then(|| moment / norm)
     }
 
     /// Keeps the last solve's covariance as the best candidate's.

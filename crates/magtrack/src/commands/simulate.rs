@@ -324,8 +324,12 @@ pub fn write_points(path: &Path, points: &[PointResult], magnets: &[String]) -> 
             maybe(p.uncalibrated_error),
             p.pose.acquired.to_string(),
         ];
-        w.write_record(truth.iter().chain(&p.pose.csv_record(&magnets[p.pose.magnet])))
-            .map_err(CliError::runtime)?;
+        w.write_record(
+            truth
+                .iter()
+                .chain(&p.pose.csv_record(&magnets[p.pose.magnet])),
+        )
+        .map_err(CliError::runtime)?;
     }
     w.flush().map_err(CliError::runtime)
 }
