@@ -6,7 +6,7 @@ use crate::identifiability::standard_deviation;
 use crate::noise::ReadingNoise;
 use crate::options::Schedule;
 use crate::params::{
-    sensor_offset, sensor_rotation, sensor_scale, vec3, DirectionFrame, DIRECTION, MAGNET_OFFSET,
+    sensor_offset, sensor_rotation, sensor_scale, vec3, DirectionChart, DIRECTION, MAGNET_OFFSET,
     STRENGTH,
 };
 use crate::problem::exp_rotation;
@@ -47,8 +47,8 @@ fn euler_deg(rotation: &Matrix3<f64>) -> Vector3<f64> {
 }
 
 /// The smallest rotation taking the nominal direction to `direction`.
-fn direction_rotation(frame: &DirectionFrame, direction: &Vector3<f64>) -> Matrix3<f64> {
-    Rotation3::rotation_between(&frame.nominal, direction)
+fn direction_rotation(frame: &DirectionChart, direction: &Vector3<f64>) -> Matrix3<f64> {
+    Rotation3::rotation_between(&frame.centre, direction)
         .unwrap_or_else(Rotation3::identity)
         .into_inner()
 }
@@ -57,7 +57,7 @@ pub(crate) struct Assembly<'a> {
     pub(crate) x: &'a [f64],
     pub(crate) noise: &'a [ReadingNoise],
     pub(crate) covariance: &'a DMatrix<f64>,
-    pub(crate) frame: &'a DirectionFrame,
+    pub(crate) frame: &'a DirectionChart,
     pub(crate) sensor_ids: &'a [String],
     pub(crate) schedule: Schedule,
     pub(crate) gauge: Option<ScaleGauge>,
@@ -80,12 +80,13 @@ pub(crate) fn assemble(a: Assembly) -> RigCalibration {
     let cov = a.covariance;
     let sigma3 = |first: usize| [0, 1, 2].map(|c| standard_deviation(cov[(first + c, first + c)]));
     let ab = [x[DIRECTION], x[DIRECTION + 1]];
-    let (direction, dh_a, dh_b) = a.frame.direction_and_derivatives(ab);
-    let d_direction = DMatrix::from_fn(3, 2, |r, c| if c == 0 { dh_a[r] } else { dh_b[r] });
+    let direction = a.frame.direction(ab[0], ab[1]);
+    let dh = a.frame.jacobian(ab[0], ab[1]);
+    let d_direction = DMatrix::from_fn(3, 2, |r, c| dh[(r, c)]);
     let direction_indices = [DIRECTION, DIRECTION + 1];
     let frame = *a.frame;
     let magnet_euler =
-        |p: &[f64]| euler_deg(&direction_rotation(&frame, &frame.direction([p[0], p[1]])));
+        |p: &[f64]| euler_deg(&direction_rotation(&frame, &frame.direction(p[0], p[1])));
     let d_magnet_euler = numeric_derivative(&magnet_euler, &ab);
     let sensors = a
         .sensor_ids
@@ -119,7 +120,7 @@ pub(crate) fn assemble(a: Assembly) -> RigCalibration {
         translation_gauge: TRANSLATION_GAUGE.to_string(),
         scale_gauge: a.gauge.unwrap_or_default(),
         nominal_strength: a.nominal_strength,
-        nominal_direction: arr(&frame.nominal),
+        nominal_direction: arr(&frame.centre),
         strength: x[STRENGTH],
         strength_sigma: standard_deviation(cov[(STRENGTH, STRENGTH)]),
         direction: arr(&direction),

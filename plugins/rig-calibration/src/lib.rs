@@ -61,7 +61,7 @@ pub use error::RigCalibrationError;
 pub use gauge::ScaleGauge;
 pub use noise::ReadingNoise;
 pub use options::{CalibrationOptions, Schedule, Thresholds, SEED_SATURATION};
-pub use params::{DirectionFrame, ParamGroup, RigParams, SensorParams, PAPER_ORDER};
+pub use params::{DirectionChart, ParamGroup, RigParams, SensorParams, PAPER_ORDER};
 pub use plugin::RigCalibrationStage;
 pub use problem::{exp_rotation, right_jacobian, RigProblem};
 pub use report::{RigCalibration, SensorCalibration, StageCost};

@@ -121,58 +121,10 @@ pub fn param_names(sensor_ids: &[String]) -> Vec<String> {
     names
 }
 
-/// The chart of the magnet direction around its nominal value H0: H = normalise(H0 + a u + b v)
-/// with (H0, u, v) orthonormal. (a, b) = (0, 0) is the nominal direction; the chart covers the
-/// whole hemisphere around H0 and has no pole (unlike spherical angles), so small direction
-/// errors are always well parameterised.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DirectionFrame {
-    /// H0, unit.
-    pub nominal: Vector3<f64>,
-    pub u: Vector3<f64>,
-    pub v: Vector3<f64>,
-}
-
-impl DirectionFrame {
-    /// The frame around `nominal` (normalised here; must be non-zero). u is perpendicular to H0
-    /// and to the coordinate axis least aligned with it; v = H0 x u.
-    pub fn new(nominal: &Vector3<f64>) -> Self {
-        let h0 = nominal.normalize();
-        let least = (0..3)
-            .min_by(|&i, &j| h0[i].abs().total_cmp(&h0[j].abs()))
-            .unwrap_or(0);
-        let u = h0.cross(&Vector3::ith(least, 1.0)).normalize();
-        let v = h0.cross(&u);
-        DirectionFrame { nominal: h0, u, v }
-    }
-
-    /// The unit direction at chart coordinates (a, b).
-    pub fn direction(&self, ab: [f64; 2]) -> Vector3<f64> {
-        (self.nominal + self.u * ab[0] + self.v * ab[1]).normalize()
-    }
-
-    /// H and its derivatives dH/da, dH/db: with w = H0 + a u + b v, dH/dw = (I - H H^T) / |w|.
-    pub fn direction_and_derivatives(
-        &self,
-        ab: [f64; 2],
-    ) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
-        let w = self.nominal + self.u * ab[0] + self.v * ab[1];
-        let length = w.norm();
-        let h = w / length;
-        let project = |t: &Vector3<f64>| (t - h * h.dot(t)) / length;
-        (h, project(&self.u), project(&self.v))
-    }
-
-    /// Chart coordinates of a direction in the open hemisphere around H0, None outside it.
-    pub fn coordinates(&self, direction: &Vector3<f64>) -> Option<[f64; 2]> {
-        let along = direction.dot(&self.nominal);
-        if along.is_nan() || along <= 0.0 {
-            return None;
-        }
-        let w = direction / along;
-        Some([w.dot(&self.u), w.dot(&self.v)])
-    }
-}
+/// The chart of the magnet direction around its nominal value: the tracker's, one implementation
+/// for both (no pole within 90 degrees of the nominal direction, so small direction errors are
+/// always well parameterised).
+pub use magtrack_tracker::state::DirectionChart;
 
 /// One sensor's calibration parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -192,7 +144,7 @@ pub struct SensorParams {
 pub struct RigParams {
     /// m, A m^2.
     pub strength: f64,
-    /// (a, b) in the [`DirectionFrame`] of the nominal direction.
+    /// (a, b) in the [`DirectionChart`] of the nominal direction.
     pub direction: [f64; 2],
     /// e_mag, magnet centre minus its mount point, m, rig frame.
     pub magnet_offset: Vector3<f64>,

@@ -28,7 +28,7 @@
 use crate::gauge::{free_columns, Column, ScaleGauge};
 use crate::noise::ReadingNoise;
 use crate::params::{
-    num_params, sensor_offset, vec3, DirectionFrame, ParamGroup, RigParams, DIRECTION, GLOBALS,
+    num_params, sensor_offset, vec3, DirectionChart, ParamGroup, RigParams, DIRECTION, GLOBALS,
     MAGNET_OFFSET, PER_SENSOR, STRENGTH,
 };
 use crate::PegMeasurement;
@@ -69,7 +69,7 @@ pub struct RigProblem<'a> {
     /// Per sensor: (1 / sigma of the independent part, gamma of the common part).
     whitening: Vec<(f64, f64)>,
     measurements: &'a [PegMeasurement],
-    frame: DirectionFrame,
+    frame: DirectionChart,
     base: Vec<f64>,
     columns: Vec<Column>,
     full: Vec<f64>,
@@ -116,7 +116,7 @@ impl<'a> RigProblem<'a> {
                 .map(|s| s.whitening(measurements.len()))
                 .collect(),
             measurements,
-            frame: DirectionFrame::new(&nominal.moment),
+            frame: DirectionChart::at(&nominal.moment),
             full: base.clone(),
             base,
             columns,
@@ -126,7 +126,7 @@ impl<'a> RigProblem<'a> {
     }
 
     /// The chart of the magnet direction (around the nominal direction).
-    pub fn direction_frame(&self) -> &DirectionFrame {
+    pub fn direction_frame(&self) -> &DirectionChart {
         &self.frame
     }
 
@@ -204,9 +204,9 @@ impl Problem for RigProblem<'_> {
             return false;
         }
         let strength = x[STRENGTH];
-        let (h, dh_a, dh_b) = self
-            .frame
-            .direction_and_derivatives([x[DIRECTION], x[DIRECTION + 1]]);
+        let (a, b) = (x[DIRECTION], x[DIRECTION + 1]);
+        let (h, dh) = (self.frame.direction(a, b), self.frame.jacobian(a, b));
+        let (dh_a, dh_b) = (dh.column(0).into_owned(), dh.column(1).into_owned());
         let moment = h * strength;
         let e_mag = vec3(x, MAGNET_OFFSET);
         for (i, sensor) in self.sensors.iter().enumerate() {
