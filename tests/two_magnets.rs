@@ -145,7 +145,7 @@ fn both_magnets_reach_the_bound_of_the_joint_problem() {
     let expected = bound.view((p, p), (3, 3)).into_owned();
     let reported = pose.position_covariance();
     assert!(
-        (&reported - &expected).norm() < 0.05 * expected.norm(),
+        (reported - &expected).norm() < 0.05 * expected.norm(),
         "{reported} vs {expected}"
     );
     assert!(pose.sigma_strength().is_nan() && pose.sigma_direction() > 0.0);

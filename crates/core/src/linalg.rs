@@ -77,7 +77,8 @@ fn cholesky_in_place_n<const N: usize>(a: &mut [f64], n: usize) -> bool {
         for k in 0..j {
             d -= a[j * n + k] * a[j * n + k];
         }
-        if !(d > 0.0) || !d.is_finite() {
+        // NaN and infinity fail with the non-positive.
+        if !(d.is_finite() && d > 0.0) {
             return false;
         }
         let recip = 1.0 / d.sqrt();

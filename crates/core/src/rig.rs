@@ -844,7 +844,8 @@ fn check_simulation(sim: &SimulationConfig) -> Result<(), Invalid> {
     }
     for axis in 0..3 {
         let (lo, hi) = (sim.workspace.min[axis].si, sim.workspace.max[axis].si);
-        if !(lo < hi) {
+        // A NaN bound fails too.
+        if lo.is_nan() || hi.is_nan() || lo >= hi {
             return Err(Invalid::new(
                 format!("simulation.workspace.max[{axis}]"),
                 hi,
@@ -852,7 +853,7 @@ fn check_simulation(sim: &SimulationConfig) -> Result<(), Invalid> {
             ));
         }
     }
-    if !(sim.rate.si > 0.0) {
+    if !(sim.rate.si.is_finite() && sim.rate.si > 0.0) {
         return Err(Invalid::new(
             "simulation.rate",
             format!("{} Hz", sim.rate.si),

@@ -111,7 +111,9 @@ fn undetermined_states(
     }
     let sensors = sensor_geometry(rig);
     let moment = magnet.direction * magnet.strength;
-    let (mut weak, mut worst): (usize, Option<(f64, Vector3<f64>, Vec<f64>)>) = (0, None);
+    // Points found weak, and the weakest: (information ratio, point, its eigenvector).
+    type Weakest = Option<(f64, Vector3<f64>, Vec<f64>)>;
+    let (mut weak, mut worst): (usize, Weakest) = (0, None);
     let step = |i: usize| i as f64 / (GRID - 1) as f64;
     for ix in 0..GRID {
         for iy in 0..GRID {
