@@ -26,13 +26,17 @@ fn rig(white_only: bool) -> Rig {
     Rig::parse(&text, &path).unwrap()
 }
 
-fn frame(rig: &Rig, truth: &[MagnetState; 2], rng: &mut ChaCha8Rng) -> Vec<(usize, Vector3<f64>)> {
-    let scene: Vec<(&dyn FieldModel, MagnetState)> = rig
-        .magnets
+/// Each magnet's model with its true state.
+fn scene<'r>(rig: &'r Rig, truth: &[MagnetState; 2]) -> Vec<(&'r dyn FieldModel, MagnetState)> {
+    rig.magnets
         .iter()
         .zip(truth)
         .map(|(m, t)| (m.model.as_ref(), *t))
-        .collect();
+        .collect()
+}
+
+fn frame(rig: &Rig, truth: &[MagnetState; 2], rng: &mut ChaCha8Rng) -> Vec<(usize, Vector3<f64>)> {
+    let scene = scene(rig, truth);
     rig.sensors
         .iter()
         .enumerate()
@@ -52,13 +56,7 @@ fn frame(rig: &Rig, truth: &[MagnetState; 2], rng: &mut ChaCha8Rng) -> Vec<(usiz
 }
 
 fn bound(rig: &Rig, tracker: &Tracker, truth: &[MagnetState; 2]) -> DMatrix<f64> {
-    let scene: Vec<(&dyn FieldModel, MagnetState)> = rig
-        .magnets
-        .iter()
-        .zip(truth)
-        .map(|(m, t)| (m.model.as_ref(), *t))
-        .collect();
-    joint_crlb(&scene, tracker.layout(), tracker.sensors()).unwrap()
+    joint_crlb(&scene(rig, truth), tracker.layout(), tracker.sensors()).unwrap()
 }
 
 /// The probe somewhere in the workspace with its axis tilted, the reference where it rests.
