@@ -1,4 +1,5 @@
-//! Cost of one field evaluation: the point dipole's field and field + analytic Jacobian, called
+//! Cost of one field evaluation: the point dipole's and the exact cylinder's field and field +
+//! analytic Jacobian, called
 //! directly and through the `&dyn FieldModel` the tracker uses, against the central-difference
 //! Jacobian every model without an analytic one falls back to.
 //!
@@ -9,6 +10,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use magtrack_core::field::central_difference_jacobian;
 use magtrack_core::{FieldModel, MagnetState};
+use magtrack_cylinder::Cylinder;
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
 use magtrack_fixtures::cube::{moment, truth, MOMENT};
 use nalgebra::Vector3;
@@ -46,5 +48,39 @@ fn dipole(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, dipole);
+/// The seed magnet (19.05 mm x 3.175 mm) as an exact cylinder, same pose and point as the dipole.
+fn cylinder(c: &mut Criterion) {
+    let state = MagnetState {
+        position: truth(),
+        moment: moment(),
+    };
+    let point = Vector3::zeros();
+    let model = Cylinder::with_moment(MOMENT, 0.01905, 0.003175);
+    let dyn_model: &dyn FieldModel = &model;
+
+    let mut group = c.benchmark_group("cylinder");
+    group.bench_function("field", |b| {
+        b.iter(|| model.cylinder_field(black_box(&state), black_box(&point)))
+    });
+    group.bench_function("field_and_jacobian", |b| {
+        b.iter(|| model.cylinder_field_and_jacobian(black_box(&state), black_box(&point)))
+    });
+    group.bench_function("dyn_field", |b| {
+        b.iter(|| black_box(dyn_model).field(black_box(&state), black_box(&point)))
+    });
+    group.bench_function("dyn_field_and_jacobian", |b| {
+        b.iter(|| black_box(dyn_model).field_and_jacobian(black_box(&state), black_box(&point)))
+    });
+    // Near the magnet (2 cm, off the axis), where the elliptic integrals take more steps.
+    let near = state.position + Vector3::new(0.012, 0.0, 0.015);
+    group.bench_function("near_field", |b| {
+        b.iter(|| model.cylinder_field(black_box(&state), black_box(&near)))
+    });
+    group.bench_function("near_field_and_jacobian", |b| {
+        b.iter(|| model.cylinder_field_and_jacobian(black_box(&state), black_box(&near)))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, dipole, cylinder);
 criterion_main!(benches);
