@@ -136,14 +136,14 @@ mod tests {
         // K(k = sin 45 deg) = Gamma(1/4)^2 / (4 sqrt(pi)).
         close(
             k(0.5),
-            3.625_609_908_221_908_4f64.powi(2) / (4.0 * PI.sqrt()),
+            3.625_609_908_221_908f64.powi(2) / (4.0 * PI.sqrt()),
             1e-15,
         );
         // Pi(n, 0) = pi / (2 sqrt(1 - n)), n < 1; for n > 1 the principal value is 0.
         for n in [-3.0, -0.5, 0.3, 0.9] {
             close(
                 cel(1.0, 1.0 - n, 1.0, 1.0),
-                FRAC_PI_2 / (1.0 - n as f64).sqrt(),
+                FRAC_PI_2 / (1.0 - n).sqrt(),
                 1e-15,
             );
         }
