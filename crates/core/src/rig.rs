@@ -292,6 +292,17 @@ pub struct SimulationConfig {
     /// Sample rate of the simulated sensors (frames are 1/rate apart).
     #[serde(default = "default_rate")]
     pub rate: Frequency,
+    /// The field model the simulated readings of the first magnet come from, when it is not the
+    /// one the tracker fits (the exact cylinder behind a dipole fit, say): `simulate` then
+    /// shows the model's error beside the noise. Default: the magnet's own model.
+    #[serde(default, deserialize_with = "shared_model")]
+    pub truth_model: Option<std::sync::Arc<dyn FieldModel>>,
+}
+
+fn shared_model<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<Option<std::sync::Arc<dyn FieldModel>>, D::Error> {
+    Ok(Option::<Box<dyn FieldModel>>::deserialize(d)?.map(std::sync::Arc::from))
 }
 
 fn default_rate() -> Frequency {
@@ -316,6 +327,7 @@ impl Default for SimulationConfig {
             magnet_rotation_error: Default::default(),
             background_field: Default::default(),
             rate: default_rate(),
+            truth_model: None,
         }
     }
 }
@@ -567,6 +579,15 @@ impl Rig {
         }
     }
 
+    /// The field model the first magnet's simulated readings come from: the simulation's truth
+    /// model, else the magnet's own.
+    pub fn truth_model(&self) -> &std::sync::Arc<dyn FieldModel> {
+        self.simulation
+            .truth_model
+            .as_ref()
+            .unwrap_or(&self.magnets[0].model)
+    }
+
     /// Where the first magnet's first solve starts: the configured guess, else the workspace
     /// centre.
     pub fn initial_guess(&self) -> Vector3<f64> {
@@ -644,6 +665,11 @@ impl Rig {
                 "magnet_rotation_error": self.simulation.magnet_rotation_error.map(|a| a.si),
                 "background_field": vector3(&self.simulation.background_field).as_slice(),
                 "rate": self.simulation.rate.si,
+                "truth_model": self.simulation.truth_model.as_ref().map(|m| serde_json::json!({
+                    "model": m.typetag_name(),
+                    "moment": m.moment(),
+                    "geometry": m.geometry(),
+                })),
             },
         })
     }
@@ -832,6 +858,19 @@ fn check_gate(gate: &GateConfig) -> Result<(), Invalid> {
 }
 
 fn check_simulation(sim: &SimulationConfig) -> Result<(), Invalid> {
+    if let Some(model) = &sim.truth_model {
+        model
+            .validate()
+            .map_err(|e| e.within("simulation.truth_model"))?;
+        let moment = model.moment();
+        if !(moment.is_finite() && moment > 0.0) {
+            return Err(Invalid::new(
+                "simulation.truth_model",
+                moment,
+                "the model's moment must be positive and finite",
+            ));
+        }
+    }
     if sim.trials == 0 {
         return Err(Invalid::new("simulation.trials", 0, "must be at least 1"));
     }

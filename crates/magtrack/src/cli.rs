@@ -38,6 +38,11 @@ pub enum Command {
         /// truth into this folder, so the calibration flow runs without hardware.
         #[arg(long, value_name = "DIR")]
         emit_calibration_data: Option<PathBuf>,
+        /// The field model the readings come from, as a TOML inline table, when it is not the
+        /// one the rig tracks with (overrides `[simulation] truth_model`), e.g.
+        /// '{ type = "cylinder", remanence = "1.45 T", diameter = "0.75 in", height = "0.125 in" }'.
+        #[arg(long, value_name = "TOML")]
+        truth_model: Option<String>,
     },
     /// Calibrate: a sensor's hard and soft iron, the background field, or the whole rig.
     Calibrate {

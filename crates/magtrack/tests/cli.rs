@@ -45,7 +45,7 @@ fn malformed_configs_name_file_key_and_value() {
                 "plugin.toml",
                 "magnets[0].model",
                 "dipol",
-                "registered field-model plugins: dipole",
+                "registered field-model plugins: cylinder, dipole",
                 "did you mean `dipole`",
             ],
         ),
@@ -856,4 +856,38 @@ fn calibration_input_errors_are_clear() {
         d,
         &["pegs.csv"],
     );
+}
+
+#[test]
+fn a_bad_truth_model_is_an_input_error_naming_the_option() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    expect_input_error(
+        &[
+            "simulate",
+            "--trials",
+            "1",
+            "--truth-model",
+            "{ type = \"cylindr\" }",
+        ],
+        d,
+        &[
+            "--truth-model",
+            "cylindr",
+            "expected `cylinder` or `dipole`",
+        ],
+    );
+    expect_input_error(
+        &[
+            "simulate",
+            "--trials",
+            "1",
+            "--truth-model",
+            "{ type = \"cylinder\", moment = \"1 A m^2\", diameter = \"-1 in\", height = \"1 mm\" }",
+        ],
+        d,
+        &["--truth-model", "diameter", "must be positive"],
+    );
+    // Nothing was written: the option is checked before any output.
+    assert_eq!(std::fs::read_dir(d).unwrap().count(), 0);
 }

@@ -101,7 +101,7 @@ pub fn pegboard(
     let rate = rig.simulation.rate.si;
     let sensors = rig.sensors.len();
     // The first magnet goes on the pegs.
-    let model = rig.magnets[0].model.as_ref();
+    let model = rig.truth_model().as_ref();
     let reading = |magnet: Option<&MagnetState>, k: usize, rng: &mut ChaCha8Rng| {
         let s = &rig.sensors[k];
         let magnets: &[(&dyn FieldModel, MagnetState)] = match magnet {

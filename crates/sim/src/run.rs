@@ -99,16 +99,19 @@ pub fn simulate(
     // The trajectory moves the first magnet; any others stay at their nominal poses.
     let moving = &rig.magnets[0];
     let nominal_moment = moving.direction * moving.strength;
-    let scene: Vec<(&dyn FieldModel, MagnetState)> = rig
+    let mut scene: Vec<(&dyn FieldModel, MagnetState)> = rig
         .magnets
         .iter()
         .map(|m| (m.model.as_ref(), m.state_at(m.position)))
         .collect();
+    // The bound is the tracker's model's; the readings come from the truth model.
+    let tracked_scene = scene.clone();
+    scene[0].0 = rig.truth_model().as_ref();
     // The first magnet's block of the bound for every state the rig estimates.
     let layout = Layout::of_rig(rig).unwrap_or(Layout::POSITION);
     // (position, angle) bounds: no angle's when the axis is not estimated.
     let bound = |p: &Vector3<f64>, axis: &Vector3<f64>| {
-        let mut truth = scene.clone();
+        let mut truth = tracked_scene.clone();
         truth[0].1 = MagnetState {
             position: *p,
             moment: axis * moving.strength,

@@ -47,7 +47,7 @@ impl LiveSimulation {
         let period_ns = (1e9 / rig.simulation.rate.si).round() as u64;
         // The path moves the first magnet; the others stay at their nominal poses, so their
         // field at this sensor (where it truly is) joins the background.
-        let model = Arc::clone(&rig.magnets[0].model);
+        let model = Arc::clone(rig.truth_model());
         let errors = ErrorModel::from_rig(rig);
         let at = spec.position + errors.sensors[sensor].position_offset;
         let still = rig.magnets[1..]

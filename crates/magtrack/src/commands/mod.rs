@@ -23,6 +23,7 @@ pub fn run(cli: Cli) -> Result<()> {
             seed,
             sweep,
             emit_calibration_data,
+            truth_model,
         } => simulate::run(
             config.as_deref(),
             out.as_deref(),
@@ -30,6 +31,7 @@ pub fn run(cli: Cli) -> Result<()> {
             seed,
             sweep,
             emit_calibration_data.as_deref(),
+            truth_model.as_deref(),
         ),
         Command::Calibrate { what } => calibrate::run(what),
         Command::Field {

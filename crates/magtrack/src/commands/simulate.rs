@@ -17,9 +17,20 @@ pub fn run(
     seed: Option<u64>,
     sweep: bool,
     emit_calibration_data: Option<&Path>,
+    truth_model: Option<&str>,
 ) -> Result<()> {
     let mut rig = crate::load_rig(config)?;
     crate::warn_about(&rig);
+    if let Some(text) = truth_model {
+        rig.simulation.truth_model = Some(parse_truth_model(text)?);
+    }
+    if let Some(model) = &rig.simulation.truth_model {
+        println!(
+            "readings from the {} model, tracked with the {} model",
+            model.typetag_name(),
+            rig.magnets[0].model.typetag_name()
+        );
+    }
     if let Some(trials) = trials {
         if trials == 0 {
             return Err(InputError::Value {
@@ -274,6 +285,32 @@ pub fn print_table(out: &mut dyn Write, report: &Report) -> std::io::Result<()> 
         )?;
     }
     Ok(())
+}
+
+/// A field model given on the command line as a TOML inline table, checked as the rig's are.
+fn parse_truth_model(text: &str) -> Result<std::sync::Arc<dyn magtrack_core::FieldModel>> {
+    #[derive(serde::Deserialize)]
+    struct Wrapper {
+        truth_model: Box<dyn magtrack_core::FieldModel>,
+    }
+    let bad = |message: String| -> crate::error::CliError {
+        InputError::Value {
+            file: "--truth-model".into(),
+            invalid: Invalid::new("truth_model", text, message),
+        }
+        .into()
+    };
+    let wrapper: Wrapper = toml::from_str(&format!("truth_model = {text}"))
+        .map_err(|e| bad(e.message().to_string()))?;
+    wrapper
+        .truth_model
+        .validate()
+        .map_err(|e| bad(format!("{}: {}", e.key, e.message)))?;
+    let moment = wrapper.truth_model.moment();
+    if !(moment.is_finite() && moment > 0.0) {
+        return Err(bad("the model's moment must be positive and finite".into()));
+    }
+    Ok(std::sync::Arc::from(wrapper.truth_model))
 }
 
 /// Every simulated pose, SI units: the truth and the errors against it, then the tracked pose
