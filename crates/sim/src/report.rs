@@ -84,6 +84,12 @@ pub struct BinSummary {
     pub failed: usize,
     /// When the rig has calibration: the RMS error of a tracker without it on the same readings.
     pub rms_error_uncalibrated: Option<f64>,
+    /// When the axis is estimated: the RMS angle error and its bound (RMS over the poses), rad.
+    pub rms_angle_error: Option<f64>,
+    pub angle_crlb: Option<f64>,
+    /// When the strength is estimated: the RMS strength error and its bound, A m^2.
+    pub rms_strength_error: Option<f64>,
+    pub strength_crlb: Option<f64>,
 }
 
 impl Serialize for BinSummary {
@@ -98,6 +104,14 @@ impl Serialize for BinSummary {
         map.serialize_entry("under_goal", &self.under_goal)?;
         map.serialize_entry("failed", &self.failed)?;
         map.serialize_entry("rms_error_uncalibrated", &self.rms_error_uncalibrated)?;
+        if self.angle_crlb.is_some() {
+            map.serialize_entry("rms_angle_error", &self.rms_angle_error)?;
+            map.serialize_entry("angle_crlb", &self.angle_crlb)?;
+        }
+        if self.strength_crlb.is_some() {
+            map.serialize_entry("rms_strength_error", &self.rms_strength_error)?;
+            map.serialize_entry("strength_crlb", &self.strength_crlb)?;
+        }
         map.end()
     }
 }
@@ -108,6 +122,8 @@ pub struct Report {
     pub bound: Bound,
     pub bins: Vec<BinSummary>,
     pub total: BinSummary,
+    /// The magnet's true moment magnitude, A m^2 (the strength errors' scale).
+    pub strength: f64,
 }
 
 impl Report {
@@ -149,7 +165,13 @@ impl Report {
             bins.remove(0);
         }
         let total = summarise("all".into(), 0.0, None, bound, points.iter());
-        Report { bound, bins, total }
+        let strength = points.first().map_or(f64::NAN, |p| p.true_strength);
+        Report {
+            bound,
+            bins,
+            total,
+            strength,
+        }
     }
 }
 
@@ -166,8 +188,24 @@ fn summarise<'a>(
     // not under the goal, and stays out of the RMS rather than making it NaN.
     let mut located = 0usize;
     let mut uncalibrated: Option<f64> = None;
+    // (sum of squared errors over the located poses, sum of squared bounds), when estimated.
+    let (mut angle, mut strength): (Option<(f64, f64)>, Option<(f64, f64)>) = (None, None);
     for p in points {
         n += 1;
+        if let Some(b) = p.angle_crlb {
+            let a = angle.get_or_insert((0.0, 0.0));
+            if p.error.is_finite() {
+                a.0 += p.angle_error * p.angle_error;
+            }
+            a.1 += b * b;
+        }
+        if let Some(b) = p.strength_crlb {
+            let s = strength.get_or_insert((0.0, 0.0));
+            if p.error.is_finite() {
+                s.0 += (p.pose.strength - p.true_strength).powi(2);
+            }
+            s.1 += b * b;
+        }
         if let Some(e) = p.uncalibrated_error {
             *uncalibrated.get_or_insert(0.0) += e * e;
         }
@@ -195,6 +233,10 @@ fn summarise<'a>(
         under_goal: mean(under as f64),
         failed,
         rms_error_uncalibrated: uncalibrated.map(|se| mean(se).sqrt()),
+        rms_angle_error: angle.map(|(e, _)| (e / located as f64).sqrt()),
+        angle_crlb: angle.map(|(_, b)| mean(b).sqrt()),
+        rms_strength_error: strength.map(|(e, _)| (e / located as f64).sqrt()),
+        strength_crlb: strength.map(|(_, b)| mean(b).sqrt()),
     }
 }
 

@@ -250,6 +250,11 @@ fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
 /// is: "CRLB" with random noise, "res-equiv" (the resolution as noise) without.
 pub fn print_table(out: &mut dyn Write, report: &Report) -> std::io::Result<()> {
     let before = report.total.rms_error_uncalibrated.is_some();
+    // With the axis or the strength estimated, their errors and bounds follow, per bin.
+    let (axis, strength) = (
+        report.total.angle_crlb.is_some(),
+        report.total.strength_crlb.is_some(),
+    );
     write!(
         out,
         "{:<10} {:>7} {:>12}",
@@ -258,13 +263,20 @@ pub fn print_table(out: &mut dyn Write, report: &Report) -> std::io::Result<()> 
     if before {
         write!(out, " {:>12}", "uncal. mm")?;
     }
-    writeln!(
+    write!(
         out,
         " {:>12} {:>8} {:>7}",
         report.bound.column(),
         "<5 mm",
         "failed"
     )?;
+    if axis {
+        write!(out, " {:>10} {:>10}", "angle deg", "bound deg")?;
+    }
+    if strength {
+        write!(out, " {:>10} {:>10}", "moment %", "bound %")?;
+    }
+    writeln!(out)?;
     for bin in report.bins.iter().chain(std::iter::once(&report.total)) {
         write!(
             out,
@@ -276,13 +288,31 @@ pub fn print_table(out: &mut dyn Write, report: &Report) -> std::io::Result<()> 
         if let Some(uncalibrated) = bin.rms_error_uncalibrated {
             write!(out, " {:>12.3}", uncalibrated * 1e3)?;
         }
-        writeln!(
+        write!(
             out,
             " {:>12.3} {:>7.1}% {:>7}",
             bin.crlb * 1e3,
             bin.under_goal * 100.0,
             bin.failed
         )?;
+        let cell = |v: Option<f64>, scale: f64| v.map_or(f64::NAN, |v| v * scale);
+        if axis {
+            write!(
+                out,
+                " {:>10.3} {:>10.3}",
+                cell(bin.rms_angle_error, 180.0 / std::f64::consts::PI),
+                cell(bin.angle_crlb, 180.0 / std::f64::consts::PI)
+            )?;
+        }
+        if strength {
+            write!(
+                out,
+                " {:>10.3} {:>10.3}",
+                cell(bin.rms_strength_error, 100.0 / report.strength),
+                cell(bin.strength_crlb, 100.0 / report.strength)
+            )?;
+        }
+        writeln!(out)?;
     }
     Ok(())
 }
