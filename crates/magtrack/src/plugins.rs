@@ -29,6 +29,7 @@ macro_rules! in_tree_plugins {
 in_tree_plugins! {
     magtrack_dipole: FieldModel "dipole";
     magtrack_cylinder: FieldModel "cylinder";
+    magtrack_ring: FieldModel "ring";
     magtrack_simulated: Sensor "simulated";
     magtrack_serial: Sensor "serial";
     magtrack_phidget: Sensor "phidget";

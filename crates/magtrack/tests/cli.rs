@@ -45,7 +45,7 @@ fn malformed_configs_name_file_key_and_value() {
                 "plugin.toml",
                 "magnets[0].model",
                 "dipol",
-                "registered field-model plugins: cylinder, dipole",
+                "registered field-model plugins: cylinder, dipole, ring",
                 "did you mean `dipole`",
             ],
         ),
@@ -874,7 +874,7 @@ fn a_bad_truth_model_is_an_input_error_naming_the_option() {
         &[
             "--truth-model",
             "cylindr",
-            "expected `cylinder` or `dipole`",
+            "expected one of `cylinder`, `dipole`, `ring`",
         ],
     );
     expect_input_error(
