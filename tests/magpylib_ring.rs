@@ -1,7 +1,8 @@
 //! The ring model against magpylib's `CylinderSegment` over the full annulus (an independent
 //! implementation, PyPI; `tests/setup.sh` installs it; for a full annulus magpylib 6.3 itself
-//! takes the difference of its two `Cylinder`s, so this checks our cylinder and the scaling). Where no interpreter with magpylib is found the test says so
-//! and passes only outside CI (CI=true makes it fail), as tests/magpylib_reference.rs does.
+//! takes the difference of its two `Cylinder`s, so this checks our cylinder and the scaling).
+//! Where no interpreter with magpylib is found the test says so and passes only outside CI
+//! (CI=true makes it fail), as tests/magpylib_reference.rs does.
 
 mod common;
 
