@@ -1,6 +1,5 @@
-//! Cost of one field evaluation: the point dipole's and the exact cylinder's field and field +
-//! analytic Jacobian, called
-//! directly and through the `&dyn FieldModel` the tracker uses, against the central-difference
+//! Cost of one field evaluation: the point dipole's, the exact cylinder's and the ring's field and
+//! field + analytic Jacobian, called directly and through the `&dyn FieldModel` the tracker uses, against the central-difference
 //! Jacobian every model without an analytic one falls back to.
 //!
 //! The magnet sits where the solver benches put it (`magtrack_fixtures::cube`: (0.03, -0.02,
@@ -13,6 +12,7 @@ use magtrack_core::{FieldModel, MagnetState};
 use magtrack_cylinder::Cylinder;
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
 use magtrack_fixtures::cube::{moment, truth, MOMENT};
+use magtrack_ring::Ring;
 use nalgebra::Vector3;
 use std::hint::black_box;
 
@@ -82,5 +82,24 @@ fn cylinder(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, dipole, cylinder);
+/// A ring (10 mm x 5 mm bore x 3 mm) of the same moment, same pose and point: two cylinders.
+fn ring(c: &mut Criterion) {
+    let state = MagnetState {
+        position: truth(),
+        moment: moment(),
+    };
+    let point = Vector3::zeros();
+    let model = Ring::with_moment(MOMENT, 0.01, 0.005, 0.003);
+
+    let mut group = c.benchmark_group("ring");
+    group.bench_function("field", |b| {
+        b.iter(|| model.ring_field(black_box(&state), black_box(&point)))
+    });
+    group.bench_function("field_and_jacobian", |b| {
+        b.iter(|| model.ring_field_and_jacobian(black_box(&state), black_box(&point)))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, dipole, cylinder, ring);
 criterion_main!(benches);
