@@ -1,6 +1,6 @@
 //! Cost of one field evaluation: the point dipole's, the exact cylinder's and the ring's field and
-//! field + analytic Jacobian, called directly and through the `&dyn FieldModel` the tracker uses, against the central-difference
-//! Jacobian every model without an analytic one falls back to.
+//! field + analytic Jacobian, called directly and through the `&dyn FieldModel` the tracker uses,
+//! against the central-difference Jacobian every model without an analytic one falls back to.
 //!
 //! The magnet sits where the solver benches put it (`magtrack_fixtures::cube`: (0.03, -0.02,
 //! 0.15) m with a 1.04 A m^2 moment along z), and the field is taken at a sensor at the origin,
