@@ -17,7 +17,7 @@ use magtrack_fixtures::alloc::{
 use magtrack_fixtures::cube::{exact_frame, moment, readings, sensors, warm_start, MOMENT, TRUTH};
 use magtrack_gauss_newton::GaussNewton;
 use magtrack_lm::LevenbergMarquardt;
-use magtrack_tracker::problem::PositionProblem;
+use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
 use nalgebra::Vector3;
 use std::hint::black_box;
 
@@ -53,12 +53,8 @@ fn positive_control_counts_a_workspace_being_sized() {
     let model = Dipole::with_moment(MOMENT);
     let sensors = sensors(8);
     let readings = readings(&sensors);
-    let mut problem = PositionProblem {
-        model: &model,
-        moment: moment(),
-        sensors: &sensors,
-        readings: &readings,
-    };
+    let magnet = [MagnetTerm::at_moment(&model, &moment())];
+    let mut problem = PoseProblem::position(&magnet, &sensors, &readings);
     let mut x = warm_start();
     let (count, _) = allocations(|| {
         let mut ws = Workspace::default();
@@ -98,12 +94,8 @@ fn position_problem_residuals_and_jacobian_do_not_allocate() {
     for count in [1, 8] {
         let sensors = sensors(count);
         let readings = readings(&sensors);
-        let mut problem = PositionProblem {
-            model: &model,
-            moment: moment(),
-            sensors: &sensors,
-            readings: &readings,
-        };
+        let magnet = [MagnetTerm::at_moment(&model, &moment())];
+        let mut problem = PoseProblem::position(&magnet, &sensors, &readings);
         let m = problem.num_residuals();
         let mut r = vec![0.0; m];
         let mut jac = vec![0.0; 3 * m];
@@ -125,12 +117,8 @@ fn assert_solve_does_not_allocate(name: &str, solver: &dyn Solver) {
     for count in [1, 8] {
         let sensors = sensors(count);
         let readings = readings(&sensors);
-        let mut problem = PositionProblem {
-            model: &model,
-            moment: moment(),
-            sensors: &sensors,
-            readings: &readings,
-        };
+        let magnet = [MagnetTerm::at_moment(&model, &moment())];
+        let mut problem = PoseProblem::position(&magnet, &sensors, &readings);
         let mut ws = Workspace::new(problem.num_params(), problem.num_residuals());
         let mut x = warm_start();
         let report = assert_no_allocation(&format!("{name} solve, {count} sensors"), || {

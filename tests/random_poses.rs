@@ -6,6 +6,7 @@
 use magtrack_core::{MagnetState, Rig};
 use magtrack_sim::run::measure;
 use magtrack_sim::ErrorModel;
+use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
 use magtrack_tracker::{position_crlb, SensorGeometry, Tracker};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
@@ -161,12 +162,11 @@ fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
         let (frames, mut wrong_but_converged) = (2000, 0);
         for _ in 0..frames {
             let (magnet, readings) = random_frame(&rig, &errors, &mut rng);
-            let mut problem = magtrack_tracker::PositionProblem {
-                model: rig.magnets[0].model.as_ref(),
-                moment: magnet.moment,
-                sensors: &sensors,
-                readings: &readings,
-            };
+            let term = [MagnetTerm::at_moment(
+                rig.magnets[0].model.as_ref(),
+                &magnet.moment,
+            )];
+            let mut problem = PoseProblem::position(&term, &sensors, &readings);
             let mut x = [guess.x, guess.y, guess.z];
             let report = rig.solver.solve(&mut problem, &mut x, &mut workspace);
             let estimate = Vector3::from(x);

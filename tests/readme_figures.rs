@@ -21,7 +21,8 @@ use magtrack::commands::print_table;
 use magtrack_core::{Rig, Solver, Workspace};
 use magtrack_sim::report::Bound;
 use magtrack_sim::{default_sweep, simulate, ErrorModel, PointResult, Report};
-use magtrack_tracker::{position_crlb, PositionProblem, Tracker};
+use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
+use magtrack_tracker::{position_crlb, Tracker};
 use nalgebra::Vector3;
 use std::collections::HashSet;
 
@@ -410,12 +411,11 @@ fn the_gauss_newton_sentence_holds() {
         .collect();
     let geometry = Tracker::uncalibrated(&rig).sensors().to_vec();
     let solve = |solver: &dyn Solver| {
-        let mut problem = PositionProblem {
-            model: rig.magnets[0].model.as_ref(),
-            moment: rig.magnets[0].direction * rig.magnets[0].strength,
-            sensors: &geometry,
-            readings: &readings,
-        };
+        let magnet = [MagnetTerm::at_moment(
+            rig.magnets[0].model.as_ref(),
+            &(rig.magnets[0].direction * rig.magnets[0].strength),
+        )];
+        let mut problem = PoseProblem::position(&magnet, &geometry, &readings);
         let mut x = [start.x, start.y, start.z];
         let mut ws = Workspace::new(3, 3 * readings.len());
         let report = solver.solve(&mut problem, &mut x, &mut ws);

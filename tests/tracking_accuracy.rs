@@ -6,7 +6,8 @@ mod common;
 use magtrack_core::{SensorErrors, Solver, Workspace};
 use magtrack_sim::run::measure;
 use magtrack_sim::{simulate, ErrorModel};
-use magtrack_tracker::{position_crlb, PositionProblem, Tracker};
+use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
+use magtrack_tracker::{position_crlb, Tracker};
 use nalgebra::Vector3;
 use rand::SeedableRng;
 
@@ -154,12 +155,11 @@ fn solve_with(
     start: Vector3<f64>,
 ) -> (Vector3<f64>, magtrack_core::SolveReport) {
     let geometry = Tracker::uncalibrated(rig).sensors().to_vec();
-    let mut problem = PositionProblem {
-        model: rig.magnets[0].model.as_ref(),
-        moment: rig.magnets[0].direction * rig.magnets[0].strength,
-        sensors: &geometry,
-        readings,
-    };
+    let magnet = [MagnetTerm::at_moment(
+        rig.magnets[0].model.as_ref(),
+        &(rig.magnets[0].direction * rig.magnets[0].strength),
+    )];
+    let mut problem = PoseProblem::position(&magnet, &geometry, readings);
     let mut x = [start.x, start.y, start.z];
     let mut ws = Workspace::new(3, 3 * readings.len());
     let report = solver.solve(&mut problem, &mut x, &mut ws);

@@ -21,6 +21,18 @@ pub struct MagnetTerm<'a> {
     pub strength: f64,
 }
 
+impl<'a> MagnetTerm<'a> {
+    /// A magnet whose moment (A m^2, rig frame) is held at `moment` unless the layout
+    /// estimates its direction or strength (then the chart and scale start from it).
+    pub fn at_moment(model: &'a dyn FieldModel, moment: &Vector3<f64>) -> MagnetTerm<'a> {
+        MagnetTerm {
+            model,
+            chart: DirectionChart::at(moment),
+            strength: moment.norm(),
+        }
+    }
+}
+
 /// One frame's problem for the states in `layout`, one [`MagnetTerm`] per magnet.
 pub struct PoseProblem<'a> {
     pub layout: Layout,
@@ -31,7 +43,23 @@ pub struct PoseProblem<'a> {
     pub readings: &'a [(usize, Vector3<f64>)],
 }
 
-impl PoseProblem<'_> {
+impl<'a> PoseProblem<'a> {
+    /// The seed study's problem: one magnet of known moment, its position alone estimated (the
+    /// parameters are x, y, z, m), no background.
+    pub fn position(
+        magnet: &'a [MagnetTerm<'a>; 1],
+        sensors: &'a [SensorGeometry],
+        readings: &'a [(usize, Vector3<f64>)],
+    ) -> PoseProblem<'a> {
+        PoseProblem {
+            layout: Layout::POSITION,
+            magnets: magnet,
+            background: Vector3::zeros(),
+            sensors,
+            readings,
+        }
+    }
+
     /// Magnet `m` at parameters `x`.
     pub fn state(&self, x: &[f64], m: usize) -> MagnetState {
         let at = self.layout.position_index(m);
