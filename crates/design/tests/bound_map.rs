@@ -1,0 +1,174 @@
+//! The bound map on the rigs in `configs/`: it is the closed-form position bound where only the
+//! position is estimated, the worst over directions is no better than the nominal direction, the
+//! covered share grows with the target, and one sensor covers less of the 30 cm cube than eight.
+
+use magtrack_core::rig::EstimatedState;
+use magtrack_core::Rig;
+use magtrack_design::{bound_at, fibonacci_sphere, map, mapped_layout, MapOptions};
+use magtrack_tracker::Tracker;
+use nalgebra::Vector3;
+use std::path::Path;
+
+fn rig(name: &str) -> Rig {
+    magtrack_dipole::link();
+    magtrack_simulated::link();
+    magtrack_lm::link();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../configs")
+        .join(name);
+    Rig::load(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn coarse() -> MapOptions {
+    MapOptions {
+        spacing: 0.05,
+        directions: 12,
+    }
+}
+
+#[test]
+fn a_position_only_map_is_the_closed_form_position_bound() {
+    for name in ["seed-one-sensor.toml", "cube-eight-sensors.toml"] {
+        let rig = rig(name);
+        let map = map(&rig, &coarse()).unwrap();
+        assert!(!map.direction_estimated());
+        assert_eq!(map.directions, 1);
+        assert_eq!(map.points.len(), 6 * 6 * 6);
+        let tracker = Tracker::new(&rig);
+        let magnet = &rig.magnets[0];
+        for p in &map.points {
+            let at = Vector3::from(p.position);
+            let bound = magtrack_tracker::position_crlb(
+                magnet.model.as_ref(),
+                &magnet.state_at(at),
+                tracker.sensors(),
+            )
+            .expect("the position is determined in the workspace");
+            let sigma = bound.trace().sqrt();
+            assert!(
+                (p.sigma_position - sigma).abs() <= 1e-9 * sigma,
+                "{name} at {at}: map {} vs closed form {sigma}",
+                p.sigma_position
+            );
+            assert_eq!(p.sigma_direction, None);
+        }
+    }
+}
+
+#[test]
+fn the_worst_over_directions_is_no_better_than_the_nominal_direction() {
+    let rig = rig("cube-eight-sensors-turning.toml");
+    let layout = mapped_layout(&rig).unwrap();
+    assert!(layout.magnet(0).direction);
+    let tracker = Tracker::new(&rig);
+    let magnet = &rig.magnets[0];
+    let model = magnet.model.as_ref();
+    let mut directions = vec![magnet.direction];
+    directions.extend(fibonacci_sphere(26));
+    let map = map(&rig, &coarse()).unwrap();
+    assert!(map.direction_estimated());
+    assert_eq!(map.directions, 13);
+    let mut strictly_worse = 0;
+    for p in &map.points {
+        let at = Vector3::from(p.position);
+        let nominal = bound_at(
+            model,
+            layout,
+            magnet.strength,
+            &[magnet.direction],
+            &at,
+            tracker.sensors(),
+        );
+        let worst = bound_at(
+            model,
+            layout,
+            magnet.strength,
+            &directions,
+            &at,
+            tracker.sensors(),
+        );
+        assert!(nominal.determined(), "{at}");
+        assert!(worst.sigma_position >= nominal.sigma_position, "{at}");
+        assert!(
+            worst.sigma_direction.unwrap() >= nominal.sigma_direction.unwrap(),
+            "{at}"
+        );
+        if worst.sigma_position > 1.01 * nominal.sigma_position {
+            strictly_worse += 1;
+        }
+        // And the map itself (12 directions) is the worst of its own set: at least as bad as
+        // any one of them.
+        let one = bound_at(
+            model,
+            layout,
+            magnet.strength,
+            &fibonacci_sphere(12)[..1],
+            &at,
+            tracker.sensors(),
+        );
+        assert!(p.sigma_position >= one.sigma_position);
+        // Estimating the direction can only widen the position bound.
+        let position_only =
+            magtrack_tracker::position_crlb(model, &magnet.state_at(at), tracker.sensors())
+                .unwrap()
+                .trace()
+                .sqrt();
+        assert!(nominal.sigma_position >= position_only * (1.0 - 1e-9));
+    }
+    // The nominal axis is not the worst everywhere: the worst case is a real maximum.
+    assert!(strictly_worse > map.points.len() / 2, "{strictly_worse}");
+    let summary = map.summary(0.005, 2f64.to_radians(), 5);
+    assert!(summary.angle_covered_fraction.is_some());
+    assert!(summary.sigma_direction.is_some());
+}
+
+#[test]
+fn the_covered_fraction_grows_with_the_target() {
+    let rig = rig("cube-eight-sensors-turning.toml");
+    let map = map(&rig, &coarse()).unwrap();
+    let mut last = 0.0;
+    let mut last_angle = 0.0;
+    for k in 0..60 {
+        let target = 1e-4 * 1.2f64.powi(k);
+        let covered = map.covered_fraction(target);
+        let angle = map.angle_covered_fraction(target).unwrap();
+        assert!(covered >= last && angle >= last_angle, "{target}");
+        (last, last_angle) = (covered, angle);
+    }
+    assert_eq!(map.covered_fraction(1e-6), 0.0);
+    assert_eq!(last, 1.0);
+    let summary = map.summary(0.005, 0.03, 4);
+    assert_eq!(summary.worst.len(), 4);
+    assert!(summary
+        .worst
+        .windows(2)
+        .all(|w| w[0].sigma_position >= w[1].sigma_position));
+    assert_eq!(summary.worst[0].sigma_position, summary.sigma_position.max);
+    let p = summary.sigma_position;
+    assert!(p.p50 <= p.p90 && p.p90 <= p.p99 && p.p99 <= p.max);
+}
+
+#[test]
+fn one_sensor_cannot_reach_5_mm_in_the_cube_and_eight_reach_more() {
+    let options = MapOptions {
+        spacing: 0.03,
+        directions: 1,
+    };
+    let one = map(&rig("seed-one-sensor.toml"), &options).unwrap();
+    let eight = map(&rig("cube-eight-sensors.toml"), &options).unwrap();
+    let (a, b) = (one.covered_fraction(0.005), eight.covered_fraction(0.005));
+    assert!(a < 1.0, "one sensor covers {a}");
+    assert!(b > a, "eight cover {b}, one {a}");
+    // With its direction estimated too, the eight-sensor cube covers no more than with it known.
+    let mut turning = rig("cube-eight-sensors.toml");
+    turning.magnets[0].estimate.push(EstimatedState::Direction);
+    let five = map(
+        &turning,
+        &MapOptions {
+            spacing: 0.03,
+            directions: 12,
+        },
+    )
+    .unwrap();
+    assert!(five.covered_fraction(0.005) <= b);
+}
