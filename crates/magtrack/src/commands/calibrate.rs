@@ -58,7 +58,7 @@ pub fn run(what: CalibrateCommand) -> Result<()> {
 }
 
 /// A quantity given on the command line, e.g. `--window "10 s"`.
-fn argument(flag: &str, text: &str, dimension: Dimension) -> Result<f64> {
+pub(super) fn argument(flag: &str, text: &str, dimension: Dimension) -> Result<f64> {
     parse_quantity(text, dimension).map_err(|e| {
         InputError::Value {
             file: format!("--{flag}").into(),

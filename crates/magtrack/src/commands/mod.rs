@@ -1,6 +1,7 @@
 //! One module per verb.
 
 mod calibrate;
+mod design;
 mod field;
 mod live;
 mod plugins;
@@ -46,6 +47,21 @@ pub fn run(cli: Cli) -> Result<()> {
         } => track::run(config.as_deref(), &samples, out.as_deref()),
         Command::Plugins { json } => plugins::run(json),
         Command::Rig { config } => rig::run(config.as_deref()),
+        Command::Design {
+            config,
+            out,
+            target,
+            angle_target,
+            grid,
+            directions,
+        } => design::run(
+            config.as_deref(),
+            out.as_deref(),
+            &target,
+            &angle_target,
+            &grid,
+            directions,
+        ),
         Command::Sensor { config, id } => live::sensor(config.as_deref(), &id),
         Command::Tracker { config } => live::tracker(config.as_deref()),
         Command::Run { config, seconds } => live::run(config.as_deref(), seconds),

@@ -1,0 +1,107 @@
+//! `magtrack design` as a user meets it: the bound map's files on a coarse grid, and bad options
+//! refused with exit status 2, naming the option and its value.
+
+mod common;
+
+use common::{configs, magtrack, text};
+
+#[test]
+fn design_writes_the_summary_and_the_grid() {
+    let dir = tempfile::tempdir().unwrap();
+    for (config, direction) in [
+        ("seed-one-sensor.toml", false),
+        ("cube-eight-sensors-turning.toml", true),
+    ] {
+        let config = configs().join(config);
+        let out = dir.path().join(config.file_stem().unwrap());
+        let run = magtrack(
+            &[
+                "design",
+                "--config",
+                config.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--grid",
+                "5 cm",
+                "--directions",
+                "6",
+                "--target",
+                "5 mm",
+            ],
+            dir.path(),
+        );
+        let stdout = text(&run.stdout);
+        assert!(run.status.success(), "{stdout}{}", text(&run.stderr));
+        assert!(stdout.contains("6 x 6 x 6 = 216 points"), "{stdout}");
+        assert!(stdout.contains("of the workspace"), "{stdout}");
+        assert_eq!(stdout.contains("direction sigma"), direction, "{stdout}");
+
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        let s = &summary["summary"];
+        assert_eq!(s["points"], 216);
+        assert_eq!(s["target"], 0.005);
+        let covered = s["covered_fraction"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&covered));
+        assert_eq!(s["angle_covered_fraction"].is_f64(), direction);
+        assert_eq!(s["directions"], if direction { 7 } else { 1 });
+        let p = &s["sigma_position"];
+        let (p50, max) = (p["p50"].as_f64().unwrap(), p["max"].as_f64().unwrap());
+        assert!(0.0 < p50 && p50 <= max);
+
+        let mut grid = csv::Reader::from_path(out.join("grid.csv")).unwrap();
+        let header: Vec<String> = grid.headers().unwrap().iter().map(String::from).collect();
+        let mut expected = vec!["x", "y", "z", "sigma_position"];
+        if direction {
+            expected.push("sigma_direction");
+        }
+        assert_eq!(header, expected);
+        let rows: Vec<Vec<f64>> = grid
+            .records()
+            .map(|r| r.unwrap().iter().map(|v| v.parse().unwrap()).collect())
+            .collect();
+        assert_eq!(rows.len(), 216);
+        // The covered fraction in the summary is the grid's share at or under the target.
+        let under = rows.iter().filter(|r| r[3] <= 0.005).count();
+        assert!((covered - under as f64 / 216.0).abs() < 1e-12);
+        // The first cell's centre: 2.5 cm in from the workspace's min corner.
+        assert!((rows[0][0] + 0.125).abs() < 1e-9 && (rows[0][2] - 0.075).abs() < 1e-9);
+        assert_eq!(max, rows.iter().map(|r| r[3]).fold(0.0, f64::max));
+    }
+}
+
+#[test]
+fn design_refuses_bad_options_with_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = configs().join("seed-one-sensor.toml");
+    let config = config.to_str().unwrap();
+    let cases: &[(&[&str], &[&str])] = &[
+        (&["--grid", "1 deg"], &["--grid", "1 deg", "length"]),
+        (&["--grid", "0 cm"], &["--grid", "0 cm", "positive"]),
+        (&["--grid", "0.1 mm"], &["--grid", "coarser grid"]),
+        (&["--target=-5 mm"], &["--target", "-5 mm", "positive"]),
+        (&["--target", "5 furlongs"], &["--target", "furlongs"]),
+        (
+            &["--angle-target", "2 mm"],
+            &["--angle-target", "2 mm", "angle"],
+        ),
+        (&["--directions", "0"], &["--directions", "at least 1"]),
+    ];
+    for (extra, needles) in cases {
+        let out = dir.path().join("out");
+        let mut args = vec!["design", "--config", config, "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let run = magtrack(&args, dir.path());
+        let stderr = text(&run.stderr);
+        assert_eq!(run.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        for needle in *needles {
+            assert!(
+                stderr.contains(needle),
+                "{args:?}: expected {needle:?} in {stderr}"
+            );
+        }
+        assert!(!out.join("summary.json").exists(), "{args:?}");
+    }
+}
