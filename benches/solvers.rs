@@ -7,16 +7,32 @@
 //! (0.03, -0.02, 0.15) m; 1 sensor at the origin, or 8 at the corners of a 40 cm cube; readings =
 //! the exact field plus a fixed ~0.1 uT perturbation; warm start = truth + (1, -1, 0.5) mm, about
 //! one 125 Hz frame of motion), as the no-allocation tests use it.
+//!
+//! `solve_full_state`: the same three solvers on the tracker's full-state problem
+//! ([`PoseProblem`]) on the 8-sensor cube, for three layouts of estimated states: 5-DOF (position
+//! and the axis's direction), 6-DOF (and strength), 9-DOF (and a uniform background). Truth: the
+//! cube's magnet with its axis tilted 30 deg from z (towards x, then 20 deg about z), in a
+//! (20, -10, -35) uT background in the 9-DOF case (none otherwise); readings = the exact field
+//! plus the cube's fixed ~0.1 uT perturbation. Warm start: position truth + (1, -1, 0.5) mm, the
+//! axis 1 deg off (the chart centred on it), strength 1 % high (when estimated; fixed at the truth
+//! for 5-DOF), background truth + (0.5, -0.5, 0.25) uT (9-DOF). The crate sees the `PoseProblem`
+//! itself through [`CrateAdapter`], so the residuals and Jacobian are identical by construction.
+//! As in `solve_3dof` the crate runs at its default tolerances, and magtrack's solves include the
+//! covariance at the estimate (the tracker reports it every frame), which the crate's do not.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt as CrateLm};
-use magtrack_core::{FieldModel, Problem, Solver, Workspace};
+use magtrack_core::{FieldModel, MagnetState, Problem, Solver, Workspace};
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
-use magtrack_fixtures::cube::{moment, readings, sensors, truth, warm_start, MOMENT};
+use magtrack_fixtures::cube::{
+    moment, readings, sensors, truth, warm_start, MOMENT, PERTURBATION, WARM_OFFSET,
+};
 use magtrack_gauss_newton::GaussNewton;
 use magtrack_lm::LevenbergMarquardt;
+use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
+use magtrack_tracker::state::{DirectionChart, Layout, MagnetStates};
 use magtrack_tracker::{PositionProblem, SensorGeometry};
-use nalgebra::{Dyn, OMatrix, OVector, Owned, Vector3, U3};
+use nalgebra::{DMatrix, DVector, Dyn, OMatrix, OVector, Owned, Rotation3, Unit, Vector3, U3};
 use std::hint::black_box;
 
 /// How close the three solvers' estimates must be, m.
@@ -159,5 +175,303 @@ fn solve_3dof(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, solve_3dof);
+/// How close the full-state solvers' axes must be, rad, strengths (relative) and backgrounds, T.
+const AXIS_AGREEMENT: f64 = 1e-8;
+const STRENGTH_AGREEMENT: f64 = 1e-8;
+const BACKGROUND_AGREEMENT: f64 = 1e-12;
+
+/// Any magtrack [`Problem`] as a `levenberg-marquardt` problem: `set_params` calls
+/// [`Problem::evaluate`] once, residuals and Jacobian together (as magtrack's solvers evaluate
+/// every trial point), into owned buffers that `residuals` and `jacobian` hand out (the crate
+/// takes owned, column-major storage). No model code of its own: the problem is the one the
+/// magtrack solvers see.
+struct CrateAdapter<'p, P: Problem + ?Sized> {
+    problem: &'p mut P,
+    x: DVector<f64>,
+    /// Residuals at `x`.
+    r: Vec<f64>,
+    /// The Jacobian at `x`, row-major m x n, as [`Problem::evaluate`] writes it.
+    jac: Vec<f64>,
+    /// Whether the evaluation at `x` succeeded.
+    ok: bool,
+}
+
+impl<'p, P: Problem + ?Sized> CrateAdapter<'p, P> {
+    /// The problem, evaluated at `x`.
+    fn new(problem: &'p mut P, x: &[f64]) -> Self {
+        let (n, m) = (problem.num_params(), problem.num_residuals());
+        let mut adapter = CrateAdapter {
+            problem,
+            x: DVector::zeros(n),
+            r: vec![0.0; m],
+            jac: vec![0.0; m * n],
+            ok: false,
+        };
+        adapter.set_params(&DVector::from_column_slice(x));
+        adapter
+    }
+}
+
+impl<P: Problem + ?Sized> LeastSquaresProblem<f64, Dyn, Dyn> for CrateAdapter<'_, P> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, Dyn>;
+    type ParameterStorage = Owned<f64, Dyn>;
+
+    fn set_params(&mut self, x: &DVector<f64>) {
+        self.x.copy_from(x);
+        self.ok = self
+            .problem
+            .evaluate(self.x.as_slice(), &mut self.r, Some(&mut self.jac));
+    }
+
+    fn params(&self) -> DVector<f64> {
+        self.x.clone()
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        self.ok.then(|| DVector::from_column_slice(&self.r))
+    }
+
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        let (m, n) = (self.r.len(), self.x.len());
+        self.ok.then(|| DMatrix::from_row_slice(m, n, &self.jac))
+    }
+}
+
+/// What a full-state solve is judged on: the magnet and the background (rig frame, T).
+struct Estimate {
+    magnet: MagnetState,
+    background: Vector3<f64>,
+}
+
+/// Which states a case estimates besides position and direction.
+#[derive(Clone, Copy)]
+struct Case {
+    name: &'static str,
+    strength: bool,
+    background: bool,
+}
+
+/// Reads the estimate from a [`PoseProblem`]'s parameters.
+type ReadEstimate = fn(&PoseProblem<'_>, &[f64]) -> Estimate;
+
+/// The bench's one use of the [`PoseProblem`] API (kept here alone, as it may change): calls
+/// `f` with one magnet's problem for `case`, its chart centred on the warm start's axis and its
+/// strength scale the warm start's, the parameters of the warm start, and a reader of the
+/// estimate from a parameter vector.
+fn with_pose_problem<R>(
+    model: &dyn FieldModel,
+    case: Case,
+    warm: &Estimate,
+    sensors: &[SensorGeometry],
+    readings: &[(usize, Vector3<f64>)],
+    f: impl FnOnce(&mut PoseProblem<'_>, &[f64], ReadEstimate) -> R,
+) -> R {
+    let states = MagnetStates {
+        direction: true,
+        strength: case.strength,
+    };
+    let strength = warm.magnet.moment.norm();
+    let magnets = [MagnetTerm {
+        model,
+        chart: DirectionChart::at(&warm.magnet.moment),
+        strength,
+    }];
+    let mut problem = PoseProblem {
+        layout: Layout::single(states, case.background),
+        magnets: &magnets,
+        background: warm.background,
+        sensors,
+        readings,
+    };
+    let mut x = vec![0.0; problem.num_params()];
+    problem.set_magnet(0, &warm.magnet.position, strength, &mut x);
+    problem.set_background(&warm.background, &mut x);
+    let read = |problem: &PoseProblem<'_>, x: &[f64]| Estimate {
+        magnet: problem.state(x, 0),
+        background: problem.background_at(x),
+    };
+    f(&mut problem, &x, read)
+}
+
+/// The angle between two vectors, rad, accurate when small (unlike the arc cosine).
+fn angle(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.cross(b).norm().atan2(a.dot(b))
+}
+
+/// Every sensor's reading of `magnet` in `background` (rig frame): the exact field plus the
+/// cube fixture's fixed perturbation (amplitude [`PERTURBATION`]).
+fn full_state_readings(
+    model: &dyn FieldModel,
+    sensors: &[SensorGeometry],
+    magnet: &MagnetState,
+    background: &Vector3<f64>,
+) -> Vec<(usize, Vector3<f64>)> {
+    sensors
+        .iter()
+        .enumerate()
+        .map(|(k, s)| {
+            let exact = s.rig_to_sensor * (model.field(magnet, &s.position) + background);
+            let perturbation =
+                Vector3::from_fn(|i, _| PERTURBATION * (1.7 * (3 * k + i) as f64 + 0.3).sin());
+            (k, exact + perturbation)
+        })
+        .collect()
+}
+
+fn solve_full_state(c: &mut Criterion) {
+    let model = Dipole::with_moment(MOMENT);
+    let lm: Box<dyn Solver> = Box::new(LevenbergMarquardt::default());
+    let gn: Box<dyn Solver> = Box::new(GaussNewton::default());
+    let crate_lm = CrateLm::new();
+    let sensors = sensors(8);
+
+    // The truth: the axis 30 deg from z, turned 20 deg about z.
+    let (tilt, azimuth) = (30f64.to_radians(), 20f64.to_radians());
+    let axis = Vector3::new(
+        tilt.sin() * azimuth.cos(),
+        tilt.sin() * azimuth.sin(),
+        tilt.cos(),
+    );
+    // The warm start's axis: 1 deg off, turned about a perpendicular to the true one.
+    let across = Unit::new_normalize(
+        axis.cross(&Vector3::z()).normalize() + axis.cross(&Vector3::x()).normalize(),
+    );
+    let warm_axis = Rotation3::from_axis_angle(&across, 1f64.to_radians()) * axis;
+
+    let mut group = c.benchmark_group("solve_full_state");
+    for case in [
+        Case {
+            name: "5dof",
+            strength: false,
+            background: false,
+        },
+        Case {
+            name: "6dof",
+            strength: true,
+            background: false,
+        },
+        Case {
+            name: "9dof",
+            strength: true,
+            background: true,
+        },
+    ] {
+        let name = case.name;
+        let truth = Estimate {
+            magnet: MagnetState {
+                position: truth(),
+                moment: axis * MOMENT,
+            },
+            background: if case.background {
+                Vector3::new(20e-6, -10e-6, -35e-6)
+            } else {
+                Vector3::zeros()
+            },
+        };
+        // A strength not estimated is held at the truth, a background not estimated at zero.
+        let warm = Estimate {
+            magnet: MagnetState {
+                position: truth.magnet.position + Vector3::from(WARM_OFFSET),
+                moment: warm_axis * if case.strength { 1.01 * MOMENT } else { MOMENT },
+            },
+            background: if case.background {
+                truth.background + Vector3::new(0.5e-6, -0.5e-6, 0.25e-6)
+            } else {
+                truth.background
+            },
+        };
+        let readings = full_state_readings(&model, &sensors, &truth.magnet, &truth.background);
+        with_pose_problem(
+            &model,
+            case,
+            &warm,
+            &sensors,
+            &readings,
+            |problem, warm_x, read| {
+                let mut ws = Workspace::new(problem.num_params(), problem.num_residuals());
+
+                // Outside the timed loops: all three must reach the same estimate.
+                let mut estimates = Vec::new();
+                for (solver_name, solver) in [("magtrack-lm", &lm), ("magtrack-gn", &gn)] {
+                    let mut x = warm_x.to_vec();
+                    let report = solver.solve(problem, &mut x, &mut ws);
+                    assert!(
+                        report.termination.is_success(),
+                        "{solver_name}, {name}: {report:?}"
+                    );
+                    eprintln!(
+                    "{solver_name:>16}, {name}: {} iterations, {} evaluations, cost {:.6e}, {:?}",
+                    report.iterations, report.evaluations, report.cost, report.termination
+                );
+                    estimates.push((solver_name, read(problem, &x)));
+                }
+                let (solved, report) = crate_lm.minimize(CrateAdapter::new(problem, warm_x));
+                assert!(
+                    report.termination.was_successful(),
+                    "levenberg-marquardt crate, {name}: {report:?}"
+                );
+                eprintln!(
+                    "{:>16}, {name}: {} evaluations, cost {:.6e}, {:?}",
+                    "crate-lm",
+                    report.number_of_evaluations,
+                    2.0 * report.objective_function,
+                    report.termination
+                );
+                let crate_x = solved.x.clone();
+                estimates.push(("crate-lm", read(problem, crate_x.as_slice())));
+                let (reference, r) = &estimates[0];
+                for (solver_name, e) in &estimates[1..] {
+                    let position = (e.magnet.position - r.magnet.position).norm();
+                    let axis = angle(&e.magnet.moment, &r.magnet.moment);
+                    let strength = (e.magnet.moment.norm() / r.magnet.moment.norm() - 1.0).abs();
+                    let background = (e.background - r.background).norm();
+                    eprintln!(
+                        "{name}: {solver_name} - {reference}: position {position:.1e} m, axis \
+                     {axis:.1e} rad, strength {strength:.1e}, background {background:.1e} T"
+                    );
+                    assert!(
+                        position <= AGREEMENT
+                            && axis <= AXIS_AGREEMENT
+                            && strength <= STRENGTH_AGREEMENT
+                            && background <= BACKGROUND_AGREEMENT,
+                        "{name}: {solver_name} disagrees with {reference}"
+                    );
+                }
+                eprintln!(
+                    "{name}: estimate - truth: position {:?} m, axis {:.2e} rad, strength {:.2e}, \
+                 background {:?} T",
+                    (r.magnet.position - truth.magnet.position).as_slice(),
+                    angle(&r.magnet.moment, &truth.magnet.moment),
+                    r.magnet.moment.norm() / MOMENT - 1.0,
+                    (r.background - truth.background).as_slice()
+                );
+
+                for (solver_name, solver) in [("magtrack-lm", &lm), ("magtrack-gn", &gn)] {
+                    group.bench_function(BenchmarkId::new(solver_name, name), |b| {
+                        let mut x = warm_x.to_vec();
+                        b.iter(|| {
+                            x.copy_from_slice(warm_x);
+                            let report = black_box(solver.as_ref()).solve(
+                                problem,
+                                black_box(&mut x),
+                                &mut ws,
+                            );
+                            black_box(report)
+                        })
+                    });
+                }
+                group.bench_function(BenchmarkId::new("crate-lm", name), |b| {
+                    b.iter(|| {
+                        let adapter = CrateAdapter::new(&mut *problem, black_box(warm_x));
+                        black_box(black_box(crate_lm).minimize(adapter).1)
+                    })
+                });
+            },
+        );
+    }
+    group.finish();
+}
+
+criterion_group!(benches, solve_3dof, solve_full_state);
 criterion_main!(benches);
