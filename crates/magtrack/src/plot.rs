@@ -242,6 +242,72 @@ pub fn sweep(path: &Path, title: &str, cases: &[(String, Report)]) -> Result<()>
     })
 }
 
+/// One slice of the design map: each cell (x, y in m, its centre; `step` its size) coloured by
+/// its position sigma against `target` (m): green at zero through yellow at the target to red
+/// at twice it and beyond; black where the bound is singular.
+pub fn bound_slice(
+    path: &Path,
+    title: &str,
+    cells: &[([f64; 2], f64)],
+    step: [f64; 2],
+    target: f64,
+) -> Result<()> {
+    render(path, (760, 700), |root| {
+        let lo = |c: usize| {
+            cells
+                .iter()
+                .map(|(p, _)| p[c])
+                .fold(f64::INFINITY, f64::min)
+                - step[c] / 2.0
+        };
+        let hi = |c: usize| {
+            cells
+                .iter()
+                .map(|(p, _)| p[c])
+                .fold(f64::NEG_INFINITY, f64::max)
+                + step[c] / 2.0
+        };
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 20))
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(55)
+            .build_cartesian_2d(lo(0) * 1e2..hi(0) * 1e2, lo(1) * 1e2..hi(1) * 1e2)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("x (cm)")
+            .y_desc(format!(
+                "y (cm); green 0, yellow {:.1} mm, red >= {:.1} mm",
+                target * 1e3,
+                2.0 * target * 1e3
+            ))
+            .draw()?;
+        chart.draw_series(cells.iter().map(|([x, y], sigma)| {
+            let colour: RGBColor = if sigma.is_finite() {
+                let t = (sigma / (2.0 * target)).clamp(0.0, 1.0);
+                let (r, g) = if t < 0.5 {
+                    (2.0 * t, 1.0)
+                } else {
+                    (1.0, 2.0 - 2.0 * t)
+                };
+                RGBColor((r * 230.0) as u8, (g * 200.0) as u8, 40)
+            } else {
+                BLACK
+            };
+            let (hx, hy) = (step[0] / 2.0, step[1] / 2.0);
+            Rectangle::new(
+                [
+                    ((x - hx) * 1e2, (y - hy) * 1e2),
+                    ((x + hx) * 1e2, (y + hy) * 1e2),
+                ],
+                colour.filled(),
+            )
+        }))?;
+        Ok(())
+    })
+}
+
 /// The seed study's Figure 3: measured against modelled field per axis, log-log (|B| in mG),
 /// before and after calibration side by side. A perfect fit lies on the diagonal.
 pub fn measured_vs_modelled(

@@ -50,6 +50,14 @@ fn design_writes_the_summary_and_the_grid() {
         let (p50, max) = (p["p50"].as_f64().unwrap(), p["max"].as_f64().unwrap());
         assert!(0.0 < p50 && p50 <= max);
 
+        for plot in ["slice.svg", "slice.png"] {
+            let bytes = std::fs::read(out.join(plot)).unwrap();
+            assert!(bytes.len() > 1000, "{plot}: {} bytes", bytes.len());
+        }
+        let svg = std::fs::read_to_string(out.join("slice.svg")).unwrap();
+        // One cell per grid point of the middle layer (layer 3 of 6: the 6 x 6 cells at z = 22.5 cm).
+        assert!(svg.contains("at z = 22.5 cm"), "{svg}");
+        assert!(svg.matches("<rect").count() >= 36);
         let mut grid = csv::Reader::from_path(out.join("grid.csv")).unwrap();
         let header: Vec<String> = grid.headers().unwrap().iter().map(String::from).collect();
         let mut expected = vec!["x", "y", "z", "sigma_position"];

@@ -50,6 +50,7 @@ pub fn run(
     let summary = bound.summary(target, angle_target, WORST);
     let dir = output_dir(out, "design", &rig.name)?;
     write_grid(&dir.join("grid.csv"), &bound)?;
+    plot_slice(&dir.join("slice.svg"), &rig.name, &bound, target)?;
     let states = states(&bound);
     let json = serde_json::json!({
         "rig": rig.name,
@@ -100,6 +101,24 @@ fn states(bound: &BoundMap) -> Vec<&'static str> {
         states.push("background");
     }
     states
+}
+
+/// The middle z layer of the map as a heat map (SVG, PNG beside it).
+fn plot_slice(path: &Path, rig: &str, bound: &BoundMap, target: f64) -> Result<()> {
+    let [nx, ny, nz] = bound.counts;
+    let layer = &bound.points[(nz / 2) * nx * ny..(nz / 2 + 1) * nx * ny];
+    let cells: Vec<([f64; 2], f64)> = layer
+        .iter()
+        .map(|p| ([p.position[0], p.position[1]], p.sigma_position))
+        .collect();
+    let z = layer[0].position[2];
+    crate::plot::bound_slice(
+        path,
+        &format!("{rig}: position sigma (CRLB) at z = {:.1} cm", z * 1e2),
+        &cells,
+        [bound.steps[0], bound.steps[1]],
+        target,
+    )
 }
 
 fn write_grid(path: &Path, bound: &BoundMap) -> Result<()> {
