@@ -38,9 +38,7 @@ fn bound_map(c: &mut Criterion) {
         let rig = cube(direction);
         let points = map(&rig, &options).unwrap().points.len();
         assert_eq!(points, 27_000);
-        group.bench_function(name, |b| {
-            b.iter(|| map(black_box(&rig), &options).unwrap())
-        });
+        group.bench_function(name, |b| b.iter(|| map(black_box(&rig), &options).unwrap()));
     }
     group.finish();
 }

@@ -9,8 +9,12 @@ macro_rules! specialise {
     ($n:expr, $f:ident($($arg:expr),*)) => {
         match $n {
             3 => $f::<3>($($arg),*),
+            4 => $f::<4>($($arg),*),
             5 => $f::<5>($($arg),*),
             6 => $f::<6>($($arg),*),
+            // Full state (position, axis, strength, background), and two magnets of 5 DOF.
+            9 => $f::<9>($($arg),*),
+            10 => $f::<10>($($arg),*),
             _ => $f::<0>($($arg),*),
         }
     };

@@ -120,13 +120,16 @@ impl<'a> PoseProblem<'a> {
     }
 }
 
-/// What the Jacobian needs of one magnet at the current parameters.
+/// What the Jacobian needs of one magnet at the current parameters, and where its columns are.
 #[derive(Clone, Copy)]
 struct MagnetAt {
     state: MagnetState,
     direction: Vector3<f64>,
     strength: f64,
     d_direction: Matrix3x2<f64>,
+    position_column: usize,
+    direction_column: Option<usize>,
+    strength_column: Option<usize>,
 }
 
 impl Problem for PoseProblem<'_> {
@@ -149,6 +152,9 @@ impl Problem for PoseProblem<'_> {
             direction: Vector3::zeros(),
             strength: 0.0,
             d_direction: Matrix3x2::zeros(),
+            position_column: 0,
+            direction_column: None,
+            strength_column: None,
         }; MAX_MAGNETS];
         for (m, slot) in at.iter_mut().enumerate().take(count) {
             let (a, b) = self.tangent(x, m);
@@ -167,8 +173,12 @@ impl Problem for PoseProblem<'_> {
                 } else {
                     Matrix3x2::zeros()
                 },
+                position_column: p,
+                direction_column: self.layout.direction_index(m),
+                strength_column: self.layout.strength_index(m),
             };
         }
+        let background_column = self.layout.background_index();
         let background = self.background_at(x);
         let mut jac = jac;
         for (k, (sensor, reading)) in self.readings.iter().enumerate() {
@@ -183,21 +193,21 @@ impl Problem for PoseProblem<'_> {
                         let rows = &mut jac[3 * n * k..3 * n * (k + 1)];
                         let position = to_sensor * j.d_position;
                         let moment = to_sensor * j.d_moment;
-                        let p = self.layout.position_index(m);
+                        let p = magnet.position_column;
                         for i in 0..3 {
                             let row = &mut rows[i * n..(i + 1) * n];
                             for c in 0..3 {
                                 row[p + c] = position[(i, c)];
                             }
                         }
-                        if let Some(d) = self.layout.direction_index(m) {
+                        if let Some(d) = magnet.direction_column {
                             let du = (moment * magnet.d_direction) * magnet.strength;
                             for i in 0..3 {
                                 rows[i * n + d] = du[(i, 0)];
                                 rows[i * n + d + 1] = du[(i, 1)];
                             }
                         }
-                        if let Some(d) = self.layout.strength_index(m) {
+                        if let Some(d) = magnet.strength_column {
                             let ds = (moment * magnet.direction) * self.magnets[m].strength;
                             for i in 0..3 {
                                 rows[i * n + d] = ds[i];
@@ -208,7 +218,7 @@ impl Problem for PoseProblem<'_> {
                     None => model.field(&magnet.state, &s.position),
                 };
             }
-            if let (Some(jac), Some(b)) = (jac.as_deref_mut(), self.layout.background_index()) {
+            if let (Some(jac), Some(b)) = (jac.as_deref_mut(), background_column) {
                 let rows = &mut jac[3 * n * k..3 * n * (k + 1)];
                 for i in 0..3 {
                     for c in 0..3 {
