@@ -8,37 +8,9 @@ use magtrack_core::{FieldModel, MagnetState};
 use magtrack_dipole::{dipole_field, Dipole};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
-use std::io::Write;
-use std::process::{Command, Stdio};
-
-fn python_with_magpylib() -> Option<String> {
-    let candidates = std::env::var("MAGTRACK_PYTHON").into_iter().chain([
-        common::root()
-            .join(".venv/bin/python")
-            .to_string_lossy()
-            .into_owned(),
-        "python3".into(),
-    ]);
-    for python in candidates {
-        let ok = Command::new(&python)
-            .args(["-c", "import magpylib"])
-            .output()
-            .is_ok_and(|o| o.status.success());
-        if ok {
-            return Some(python);
-        }
-    }
-    None
-}
 
 #[test]
 fn dipole_field_matches_magpylib() {
-    let Some(python) = python_with_magpylib() else {
-        let message = "no Python with magpylib (set MAGTRACK_PYTHON; .ci/run does)";
-        assert!(std::env::var("CI").is_err(), "{message}");
-        eprintln!("SKIPPED: {message}");
-        return;
-    };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     let mut dipoles = Vec::new();
     for _ in 0..100 {
@@ -69,23 +41,10 @@ fn dipole_field_matches_magpylib() {
             "points": cylinder_points.iter().map(|p| p.as_slice().to_vec()).collect::<Vec<_>>(),
         },
     });
-    let mut child = Command::new(&python)
-        .arg(common::root().join("tests/reference/magpylib_field.py"))
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(request.to_string().as_bytes())
-        .unwrap();
-    let output = child.wait_with_output().unwrap();
-    assert!(output.status.success(), "magpylib script failed");
-    let answer: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let Some(answer) = common::magpylib("magpylib_field.py", &request) else {
+        return;
+    };
     let vector = |v: &serde_json::Value| Vector3::from_fn(|i, _| v[i].as_f64().unwrap());
-    eprintln!("magpylib {}", answer["version"]);
 
     for ((m, p, x), reference) in dipoles.iter().zip(answer["dipole_b"].as_array().unwrap()) {
         let ours = dipole_field(m, &(x - p));

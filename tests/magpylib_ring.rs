@@ -10,24 +10,6 @@ use magtrack_core::{FieldModel, MagnetState, MU0};
 use magtrack_ring::Ring;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
-use std::io::Write;
-use std::process::{Command, Stdio};
-
-fn python_with_magpylib() -> Option<String> {
-    let candidates = std::env::var("MAGTRACK_PYTHON").into_iter().chain([
-        common::root()
-            .join(".venv/bin/python")
-            .to_string_lossy()
-            .into_owned(),
-        "python3".into(),
-    ]);
-    candidates.into_iter().find(|python| {
-        Command::new(python)
-            .args(["-c", "import magpylib, scipy"])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    })
-}
 
 fn random_unit(rng: &mut impl Rng) -> Vector3<f64> {
     loop {
@@ -114,12 +96,6 @@ fn hard_points(magnet: &MagnetState, outer: f64, inner: f64, half: f64) -> Vec<V
 
 #[test]
 fn ring_field_matches_magpylib() {
-    let Some(python) = python_with_magpylib() else {
-        let message = "no Python with magpylib (set MAGTRACK_PYTHON; .ci/run does)";
-        assert!(std::env::var("CI").is_err(), "{message}");
-        eprintln!("SKIPPED: {message}");
-        return;
-    };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
     // A common ring, a thin-walled one, a tube with a narrow bore.
     let shapes = [
@@ -173,22 +149,9 @@ fn ring_field_matches_magpylib() {
             "points": c.points.iter().map(|p| p.as_slice().to_vec()).collect::<Vec<_>>(),
         })).collect::<Vec<_>>(),
     });
-    let mut child = Command::new(&python)
-        .arg(common::root().join("tests/reference/magpylib_ring.py"))
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(request.to_string().as_bytes())
-        .unwrap();
-    let output = child.wait_with_output().unwrap();
-    assert!(output.status.success(), "magpylib script failed");
-    let answer: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
-    eprintln!("magpylib {}", answer["version"]);
+    let Some(answer) = common::magpylib("magpylib_ring.py", &request) else {
+        return;
+    };
     let vector = |v: &serde_json::Value| Vector3::from_fn(|i, _| v[i].as_f64().unwrap());
 
     let mut worst = [("random", 0.0f64), ("hard", 0.0f64)];

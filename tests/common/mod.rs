@@ -33,3 +33,52 @@ driver = {{ type = "simulated" }}
 "#
     )
 }
+
+/// A Python that imports magpylib: `$MAGTRACK_PYTHON`, the project's `.venv` (what
+/// `tests/setup.sh` makes), or `python3`.
+fn python_with_magpylib() -> Option<String> {
+    let candidates = std::env::var("MAGTRACK_PYTHON").into_iter().chain([
+        root()
+            .join(".venv/bin/python")
+            .to_string_lossy()
+            .into_owned(),
+        "python3".into(),
+    ]);
+    candidates.into_iter().find(|python| {
+        std::process::Command::new(python)
+            .args(["-c", "import magpylib"])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    })
+}
+
+/// Runs the reference script `tests/reference/<script>` under magpylib with `request` (JSON) on
+/// its stdin and returns its JSON answer. Without a Python that has magpylib the test is skipped
+/// (said on stderr), except under CI, where that fails: `.ci/run` installs it.
+pub fn magpylib(script: &str, request: &serde_json::Value) -> Option<serde_json::Value> {
+    use std::io::Write;
+    use std::process::{Command, Stdio};
+    let Some(python) = python_with_magpylib() else {
+        let message = "no Python with magpylib (set MAGTRACK_PYTHON; .ci/run does)";
+        assert!(std::env::var("CI").is_err(), "{message}");
+        eprintln!("SKIPPED: {message}");
+        return None;
+    };
+    let mut child = Command::new(&python)
+        .arg(root().join("tests/reference").join(script))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(request.to_string().as_bytes())
+        .unwrap();
+    let output = child.wait_with_output().unwrap();
+    assert!(output.status.success(), "{script} failed");
+    let answer: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    eprintln!("magpylib {}", answer["version"]);
+    Some(answer)
+}
