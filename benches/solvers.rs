@@ -35,8 +35,11 @@ use magtrack_tracker::{PositionProblem, SensorGeometry};
 use nalgebra::{DMatrix, DVector, Dyn, OMatrix, OVector, Owned, Rotation3, Unit, Vector3, U3};
 use std::hint::black_box;
 
-/// How close the three solvers' estimates must be, m.
-const AGREEMENT: f64 = 1e-9;
+/// How close the three solvers' estimates must be, m. Each stops once the quadratic model has
+/// less than ftol = 1e-12 of the cost left to gain (MINPACK's test, or the Newton decrement):
+/// within sqrt(1e-12 x cost), about 3e-6 standard deviations, of the minimum, which on the cube's
+/// weakest axis is a few nanometres.
+const AGREEMENT: f64 = 1e-8;
 
 /// The same problem as [`PositionProblem`] for the `levenberg-marquardt` crate.
 #[derive(Clone)]

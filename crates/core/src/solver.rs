@@ -223,6 +223,17 @@ pub fn gradient_converged(a: &[f64], g: &[f64], cost: f64, n: usize, gtol: f64) 
     (0..n).all(|i| g[i] * g[i] <= gtol * gtol * a[i * n + i] * cost)
 }
 
+/// The Newton-decrement test (Boyd and Vandenberghe, 9.5.1): the Gauss-Newton step `gn_step` =
+/// -(J^T J)^-1 g would lower the cost, by the quadratic model, by g^T (J^T J)^-1 g = -g . dx; when
+/// that is at most `ftol` of the cost, no step can gain more and the solve stops without
+/// evaluating one. (For whitened residuals the decrement is a chi-square: the squared distance,
+/// in standard deviations, from the model's minimum.)
+#[inline]
+pub fn decrement_converged(g: &[f64], gn_step: &[f64], cost: f64, ftol: f64) -> bool {
+    let decrement: f64 = -g.iter().zip(gn_step).map(|(a, b)| a * b).sum::<f64>();
+    decrement <= ftol * cost
+}
+
 /// The step test, |dx| <= xtol sqrt(|x|^2 + xtol^2), in squares.
 #[inline]
 pub fn step_converged(step: &[f64], x: &[f64], xtol: f64) -> bool {

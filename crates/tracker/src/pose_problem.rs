@@ -7,6 +7,7 @@
 
 use crate::problem::SensorGeometry;
 use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS};
+use magtrack_core::linalg::dim;
 use magtrack_core::{FieldModel, MagnetState, Problem};
 use nalgebra::{DMatrix, Matrix3x2, Vector3};
 
@@ -124,9 +125,10 @@ impl<'a> PoseProblem<'a> {
 #[derive(Clone, Copy)]
 struct MagnetAt {
     state: MagnetState,
-    direction: Vector3<f64>,
-    strength: f64,
+    /// d moment / d (a, b), the direction's tangent coordinates, A m^2.
     d_direction: Matrix3x2<f64>,
+    /// d moment / d strength parameter, A m^2.
+    d_strength: Vector3<f64>,
     position_column: usize,
     direction_column: Option<usize>,
     strength_column: Option<usize>,
@@ -142,16 +144,35 @@ impl Problem for PoseProblem<'_> {
     }
 
     fn evaluate(&mut self, x: &[f64], r: &mut [f64], jac: Option<&mut [f64]>) -> bool {
-        let n = self.layout.dim();
+        // One body, specialised by the compiler for the common parameter counts (the Jacobian's
+        // row stride then known, its writes unrolled).
+        match self.layout.dim() {
+            3 => self.evaluate_n::<3>(x, r, jac),
+            5 => self.evaluate_n::<5>(x, r, jac),
+            6 => self.evaluate_n::<6>(x, r, jac),
+            9 => self.evaluate_n::<9>(x, r, jac),
+            _ => self.evaluate_n::<0>(x, r, jac),
+        }
+    }
+}
+
+impl PoseProblem<'_> {
+    #[inline(always)]
+    fn evaluate_n<const N: usize>(
+        &self,
+        x: &[f64],
+        r: &mut [f64],
+        jac: Option<&mut [f64]>,
+    ) -> bool {
+        let n = dim::<N>(self.layout.dim());
         let count = self.layout.count();
         let mut at = [MagnetAt {
             state: MagnetState {
                 position: Vector3::zeros(),
                 moment: Vector3::zeros(),
             },
-            direction: Vector3::zeros(),
-            strength: 0.0,
             d_direction: Matrix3x2::zeros(),
+            d_strength: Vector3::zeros(),
             position_column: 0,
             direction_column: None,
             strength_column: None,
@@ -166,13 +187,12 @@ impl Problem for PoseProblem<'_> {
                     position: Vector3::new(x[p], x[p + 1], x[p + 2]),
                     moment: direction * strength,
                 },
-                direction,
-                strength,
                 d_direction: if self.layout.magnet(m).direction {
-                    self.magnets[m].chart.jacobian(a, b)
+                    self.magnets[m].chart.jacobian(a, b) * strength
                 } else {
                     Matrix3x2::zeros()
                 },
+                d_strength: direction * self.magnets[m].strength,
                 position_column: p,
                 direction_column: self.layout.direction_index(m),
                 strength_column: self.layout.strength_index(m),
@@ -192,7 +212,6 @@ impl Problem for PoseProblem<'_> {
                         let (field, j) = model.field_and_jacobian(&magnet.state, &s.position);
                         let rows = &mut jac[3 * n * k..3 * n * (k + 1)];
                         let position = to_sensor * j.d_position;
-                        let moment = to_sensor * j.d_moment;
                         let p = magnet.position_column;
                         for i in 0..3 {
                             let row = &mut rows[i * n..(i + 1) * n];
@@ -201,14 +220,14 @@ impl Problem for PoseProblem<'_> {
                             }
                         }
                         if let Some(d) = magnet.direction_column {
-                            let du = (moment * magnet.d_direction) * magnet.strength;
+                            let du = to_sensor * (j.d_moment * magnet.d_direction);
                             for i in 0..3 {
                                 rows[i * n + d] = du[(i, 0)];
                                 rows[i * n + d + 1] = du[(i, 1)];
                             }
                         }
                         if let Some(d) = magnet.strength_column {
-                            let ds = (moment * magnet.direction) * self.magnets[m].strength;
+                            let ds = to_sensor * (j.d_moment * magnet.d_strength);
                             for i in 0..3 {
                                 rows[i * n + d] = ds[i];
                             }

@@ -5,7 +5,8 @@
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
 use magtrack_core::linalg::{normal_equations, spd_solve};
 use magtrack_core::solver::{
-    first_evaluation, gradient_converged, step_converged, sum_of_squares, ZERO_COST,
+    decrement_converged, first_evaluation, gradient_converged, step_converged, sum_of_squares,
+    ZERO_COST,
 };
 use magtrack_core::{Invalid, Problem, SolveReport, Solver, Termination, Workspace};
 use serde::{Deserialize, Serialize};
@@ -110,6 +111,10 @@ impl Solver for GaussNewton {
             }
             if !spd_solve(&ws.normal, n, &mut ws.factor, &mut ws.step) {
                 termination = Termination::NumericalFailure;
+                break;
+            }
+            if decrement_converged(&ws.gradient[..n], &ws.step[..n], cost, self.ftol) {
+                termination = Termination::ConvergedCost;
                 break;
             }
             let small_step = step_converged(&ws.step, x, self.xtol);

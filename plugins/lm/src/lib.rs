@@ -7,7 +7,8 @@
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
 use magtrack_core::linalg::{dim, normal_equations, spd_solve};
 use magtrack_core::solver::{
-    first_evaluation, gradient_converged, step_converged, sum_of_squares, ZERO_COST,
+    decrement_converged, first_evaluation, gradient_converged, step_converged, sum_of_squares,
+    ZERO_COST,
 };
 use magtrack_core::{Invalid, Problem, SolveReport, Solver, Termination, Workspace};
 use serde::{Deserialize, Serialize};
@@ -186,6 +187,29 @@ impl LevenbergMarquardt {
                     normal_current = true;
                     break 'outer;
                 }
+                // Reduction predicted by the linear model: -(2 g.dx + dx^T A dx).
+                let mut predicted = 0.0;
+                for i in 0..n {
+                    let mut a_dx = 0.0;
+                    for k in 0..n {
+                        a_dx += ws.normal[i * n + k] * ws.step[k];
+                    }
+                    predicted -= ws.step[i] * (2.0 * ws.gradient[i] + a_dx);
+                }
+                // A damped step predicts less than the undamped one: only when even it predicts
+                // almost nothing is the Gauss-Newton step worth solving for, to stop here.
+                if predicted <= self.ftol * cost {
+                    for i in 0..n {
+                        ws.x_trial[i] = -ws.gradient[i];
+                    }
+                    if spd_solve(&ws.normal, n, &mut ws.covariance, &mut ws.x_trial)
+                        && decrement_converged(&ws.gradient[..n], &ws.x_trial[..n], cost, self.ftol)
+                    {
+                        termination = Termination::ConvergedCost;
+                        normal_current = true;
+                        break 'outer;
+                    }
+                }
                 // Slices of length n keep the compile-time N of the specialised bodies.
                 for ((trial, xi), step) in
                     ws.x_trial[..n].iter_mut().zip(&x[..n]).zip(&ws.step[..n])
@@ -199,15 +223,6 @@ impl LevenbergMarquardt {
                 } else {
                     f64::INFINITY
                 };
-                // Reduction predicted by the linear model: -(2 g.dx + dx^T A dx).
-                let mut predicted = 0.0;
-                for i in 0..n {
-                    let mut a_dx = 0.0;
-                    for k in 0..n {
-                        a_dx += ws.normal[i * n + k] * ws.step[k];
-                    }
-                    predicted -= ws.step[i] * (2.0 * ws.gradient[i] + a_dx);
-                }
                 let actual = cost - trial_cost;
                 if trial_cost.is_finite() && actual > 0.0 {
                     let rho = if predicted > 0.0 {
