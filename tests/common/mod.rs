@@ -1,6 +1,8 @@
 //! Shared set-up for the cross-crate tests.
 #![allow(dead_code)]
 
+pub mod exact_models;
+
 use magtrack_core::Rig;
 use std::path::{Path, PathBuf};
 

@@ -35,6 +35,14 @@ impl Invalid {
     }
 }
 
+/// Checks that a config value, when given, is positive and finite.
+pub fn positive(key: &str, value: Option<f64>) -> Result<(), Invalid> {
+    match value {
+        Some(v) if !(v > 0.0 && v.is_finite()) => Err(Invalid::new(key, v, "must be positive")),
+        _ => Ok(()),
+    }
+}
+
 /// Every error a user can cause. All of them exit with status 2.
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {

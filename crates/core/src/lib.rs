@@ -11,6 +11,7 @@ pub mod rig;
 pub mod sample;
 pub mod sensor;
 pub mod solver;
+pub mod strength;
 pub mod units;
 
 pub use calibrator::{Calibrator, Geometry, SensorPose};

@@ -31,7 +31,7 @@ pub mod cel;
 use cel::{cel_lanes, CelState};
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
 use magtrack_core::units::{FluxDensity, Length, Moment};
-use magtrack_core::{FieldJacobian, FieldModel, Invalid, MagnetState, MU0};
+use magtrack_core::{strength, FieldJacobian, FieldModel, Invalid, MagnetState, MU0};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_1_PI, PI};
@@ -327,47 +327,30 @@ impl Cylinder {
 #[typetag::serde(name = "cylinder")]
 impl FieldModel for Cylinder {
     fn moment(&self) -> f64 {
-        match (self.moment, self.remanence) {
-            (Some(m), _) => m.si,
-            (None, Some(br)) => br.si * self.volume() / MU0,
-            _ => f64::NAN,
-        }
+        strength::moment(self.moment, self.remanence, Some(self.volume()))
     }
 
     fn geometry(&self) -> Option<serde_json::Value> {
-        let mut g = serde_json::Map::new();
-        g.insert("shape".into(), "cylinder".into());
-        g.insert("diameter".into(), self.diameter.si.into());
-        g.insert("height".into(), self.height.si.into());
-        g.insert("volume".into(), self.volume().into());
-        if let Some(br) = self.remanence {
-            g.insert("remanence".into(), br.si.into());
-        }
-        Some(serde_json::Value::Object(g))
+        Some(strength::geometry(
+            "cylinder",
+            &[
+                ("diameter", self.diameter.si),
+                ("height", self.height.si),
+                ("volume", self.volume()),
+            ],
+            self.remanence,
+        ))
     }
 
     fn validate(&self) -> Result<(), Invalid> {
-        let positive = |key: &str, v: Option<f64>| match v {
-            Some(v) if !(v > 0.0 && v.is_finite()) => Err(Invalid::new(key, v, "must be positive")),
-            _ => Ok(()),
-        };
-        positive("moment", self.moment.map(|q| q.si))?;
-        positive("remanence", self.remanence.map(|q| q.si))?;
-        positive("diameter", Some(self.diameter.si))?;
-        positive("height", Some(self.height.si))?;
-        match (self.moment, self.remanence) {
-            (Some(m), Some(_)) => Err(Invalid::new(
-                "moment",
-                m.si,
-                "give either moment or remanence, not both",
-            )),
-            (None, None) => Err(Invalid::new(
-                "moment",
-                "missing",
-                "give moment or remanence",
-            )),
-            _ => Ok(()),
-        }
+        strength::positive("diameter", Some(self.diameter.si))?;
+        strength::positive("height", Some(self.height.si))?;
+        strength::check(
+            self.moment,
+            self.remanence,
+            Some(self.volume()),
+            "diameter and height",
+        )
     }
 
     fn field(&self, magnet: &MagnetState, point: &Vector3<f64>) -> Vector3<f64> {

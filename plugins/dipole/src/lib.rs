@@ -6,7 +6,7 @@
 
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
 use magtrack_core::units::{FluxDensity, Length, Moment, Volume};
-use magtrack_core::{FieldJacobian, FieldModel, Invalid, MagnetState, MU0};
+use magtrack_core::{strength, FieldJacobian, FieldModel, Invalid, MagnetState, MU0};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -112,11 +112,7 @@ pub fn dipole_field_and_jacobian(
 #[typetag::serde(name = "dipole")]
 impl FieldModel for Dipole {
     fn moment(&self) -> f64 {
-        match (self.moment, self.remanence, self.volume()) {
-            (Some(m), _, _) => m.si,
-            (None, Some(br), Some(v)) => br.si * v / MU0,
-            _ => f64::NAN,
-        }
+        strength::moment(self.moment, self.remanence, self.volume())
     }
 
     fn geometry(&self) -> Option<serde_json::Value> {
@@ -136,22 +132,9 @@ impl FieldModel for Dipole {
     }
 
     fn validate(&self) -> Result<(), Invalid> {
-        let positive = |key: &str, v: Option<f64>| match v {
-            Some(v) if !(v > 0.0 && v.is_finite()) => Err(Invalid::new(key, v, "must be positive")),
-            _ => Ok(()),
-        };
-        positive("moment", self.moment.map(|q| q.si))?;
-        positive("remanence", self.remanence.map(|q| q.si))?;
-        positive("volume", self.volume.map(|q| q.si))?;
-        positive("diameter", self.diameter.map(|q| q.si))?;
-        positive("height", self.height.map(|q| q.si))?;
-        if let (Some(moment), Some(_)) = (self.moment, self.remanence) {
-            return Err(Invalid::new(
-                "moment",
-                moment.si,
-                "give either moment or remanence, not both",
-            ));
-        }
+        strength::positive("volume", self.volume.map(|q| q.si))?;
+        strength::positive("diameter", self.diameter.map(|q| q.si))?;
+        strength::positive("height", self.height.map(|q| q.si))?;
         if self.diameter.is_some() != self.height.is_some() {
             return Err(Invalid::new(
                 if self.diameter.is_some() {
@@ -163,14 +146,12 @@ impl FieldModel for Dipole {
                 "a cylinder needs both diameter and height",
             ));
         }
-        if self.moment.is_none() && (self.remanence.is_none() || self.volume().is_none()) {
-            return Err(Invalid::new(
-                "moment",
-                "missing",
-                "give moment, or remanence with volume, or remanence with diameter and height",
-            ));
-        }
-        Ok(())
+        strength::check(
+            self.moment,
+            self.remanence,
+            self.volume(),
+            "volume, or diameter and height",
+        )
     }
 
     fn field(&self, magnet: &MagnetState, point: &Vector3<f64>) -> Vector3<f64> {

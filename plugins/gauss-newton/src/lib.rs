@@ -3,6 +3,7 @@
 //! consecutive steps) rather than carrying on. All work happens in the caller's [`Workspace`].
 
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::error::positive;
 use magtrack_core::linalg::{normal_equations, spd_solve};
 use magtrack_core::solver::{
     decrement_converged, first_evaluation, gradient_converged, step_converged, sum_of_squares,
@@ -167,9 +168,7 @@ impl Solver for GaussNewton {
             ("xtol", self.xtol),
             ("gtol", self.gtol),
         ] {
-            if !(v > 0.0 && v.is_finite()) {
-                return Err(Invalid::new(key, v, "must be positive"));
-            }
+            positive(key, Some(v))?;
         }
         if self.max_iterations == 0 {
             return Err(Invalid::new("max_iterations", 0, "must be at least 1"));

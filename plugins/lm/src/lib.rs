@@ -5,6 +5,7 @@
 //! caller's [`Workspace`]: a solve allocates nothing.
 
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::error::positive;
 use magtrack_core::linalg::{dim, normal_equations, spd_solve};
 use magtrack_core::solver::{
     decrement_converged, first_evaluation, gradient_converged, step_converged, sum_of_squares,
@@ -97,13 +98,7 @@ impl Solver for LevenbergMarquardt {
     }
 
     fn validate(&self) -> Result<(), Invalid> {
-        let positive = |key: &str, v: f64| {
-            if v > 0.0 && v.is_finite() {
-                Ok(())
-            } else {
-                Err(Invalid::new(key, v, "must be positive"))
-            }
-        };
+        let positive = |key: &str, v: f64| positive(key, Some(v));
         positive("lambda0", self.lambda0)?;
         positive("ftol", self.ftol)?;
         positive("xtol", self.xtol)?;

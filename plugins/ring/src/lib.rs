@@ -18,7 +18,7 @@
 
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
 use magtrack_core::units::{FluxDensity, Length, Moment};
-use magtrack_core::{FieldJacobian, FieldModel, Invalid, MagnetState, MU0};
+use magtrack_core::{strength, FieldJacobian, FieldModel, Invalid, MagnetState};
 use magtrack_cylinder::Cylinder;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -146,36 +146,26 @@ impl Ring {
 #[typetag::serde(name = "ring")]
 impl FieldModel for Ring {
     fn moment(&self) -> f64 {
-        match (self.moment, self.remanence) {
-            (Some(m), _) => m.si,
-            (None, Some(br)) => br.si * self.volume() / MU0,
-            _ => f64::NAN,
-        }
+        strength::moment(self.moment, self.remanence, Some(self.volume()))
     }
 
     fn geometry(&self) -> Option<serde_json::Value> {
-        let mut g = serde_json::Map::new();
-        g.insert("shape".into(), "ring".into());
-        g.insert("outer_diameter".into(), self.outer_diameter.si.into());
-        g.insert("inner_diameter".into(), self.inner_diameter.si.into());
-        g.insert("height".into(), self.height.si.into());
-        g.insert("volume".into(), self.volume().into());
-        if let Some(br) = self.remanence {
-            g.insert("remanence".into(), br.si.into());
-        }
-        Some(serde_json::Value::Object(g))
+        Some(strength::geometry(
+            "ring",
+            &[
+                ("outer_diameter", self.outer_diameter.si),
+                ("inner_diameter", self.inner_diameter.si),
+                ("height", self.height.si),
+                ("volume", self.volume()),
+            ],
+            self.remanence,
+        ))
     }
 
     fn validate(&self) -> Result<(), Invalid> {
-        let positive = |key: &str, v: Option<f64>| match v {
-            Some(v) if !(v > 0.0 && v.is_finite()) => Err(Invalid::new(key, v, "must be positive")),
-            _ => Ok(()),
-        };
-        positive("moment", self.moment.map(|q| q.si))?;
-        positive("remanence", self.remanence.map(|q| q.si))?;
-        positive("outer_diameter", Some(self.outer_diameter.si))?;
-        positive("inner_diameter", Some(self.inner_diameter.si))?;
-        positive("height", Some(self.height.si))?;
+        strength::positive("outer_diameter", Some(self.outer_diameter.si))?;
+        strength::positive("inner_diameter", Some(self.inner_diameter.si))?;
+        strength::positive("height", Some(self.height.si))?;
         if self.inner_diameter.si >= self.outer_diameter.si {
             return Err(Invalid::new(
                 "inner_diameter",
@@ -186,19 +176,12 @@ impl FieldModel for Ring {
                 ),
             ));
         }
-        match (self.moment, self.remanence) {
-            (Some(m), Some(_)) => Err(Invalid::new(
-                "moment",
-                m.si,
-                "give either moment or remanence, not both",
-            )),
-            (None, None) => Err(Invalid::new(
-                "moment",
-                "missing",
-                "give moment or remanence",
-            )),
-            _ => Ok(()),
-        }
+        strength::check(
+            self.moment,
+            self.remanence,
+            Some(self.volume()),
+            "outer_diameter, inner_diameter and height",
+        )
     }
 
     fn field(&self, magnet: &MagnetState, point: &Vector3<f64>) -> Vector3<f64> {
