@@ -40,6 +40,22 @@ pub struct PluginInfo {
     pub name: &'static str,
     pub summary: &'static str,
     pub keys: &'static [KeyInfo],
+    /// A typical config: the keys after `type`, as in a TOML inline table (`moment = "1 A m^2"`),
+    /// or empty when none stands alone (a driver needs its device). `magtrack plugins` shows it,
+    /// and the shared field-model and solver tests and benches build every registered plugin of
+    /// those kinds from it.
+    pub example: &'static str,
+}
+
+impl PluginInfo {
+    /// The example as a whole inline table, `{ type = "name", ... }`.
+    pub fn example_table(&self) -> String {
+        if self.example.is_empty() {
+            format!("{{ type = \"{}\" }}", self.name)
+        } else {
+            format!("{{ type = \"{}\", {} }}", self.name, self.example)
+        }
+    }
 }
 
 inventory::collect!(PluginInfo);

@@ -90,6 +90,7 @@ inventory::submit! {
             KeyInfo { name: "window", kind: "time", default: "none", doc: "learn from the first window of each sensor's samples (the seed study: 10 s, magnet away)" },
             KeyInfo { name: "file", kind: "path", default: "none", doc: "stored background from `magtrack calibrate background`" },
         ],
+        example: "",
     }
 }
 

@@ -65,6 +65,7 @@ inventory::submit! {
             KeyInfo { name: "diameter", kind: "length", default: "required", doc: "cylinder diameter" },
             KeyInfo { name: "height", kind: "length", default: "required", doc: "cylinder height (along the moment)" },
         ],
+        example: "remanence = \"1.45 T\", diameter = \"19.05 mm\", height = \"3.175 mm\"",
     }
 }
 

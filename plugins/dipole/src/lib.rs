@@ -44,6 +44,7 @@ inventory::submit! {
             KeyInfo { name: "diameter", kind: "length", default: "none", doc: "cylinder diameter" },
             KeyInfo { name: "height", kind: "length", default: "none", doc: "cylinder height (along the moment)" },
         ],
+        example: "moment = \"1.04 A m^2\"",
     }
 }
 

@@ -97,6 +97,7 @@ inventory::submit! {
         keys: &[
             KeyInfo { name: "file", kind: "path", default: "required", doc: "calibration file ([[sensors]] with id, bias, matrix, ...), relative to the rig file; rig sensors it does not name stay uncorrected" },
         ],
+        example: "",
     }
 }
 

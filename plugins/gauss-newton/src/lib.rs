@@ -75,6 +75,7 @@ inventory::submit! {
             KeyInfo { name: "gtol", kind: "number", default: "1e-10", doc: "gradient (cosine) test" },
             KeyInfo { name: "patience", kind: "integer", default: "3", doc: "consecutive cost increases reported as divergence" },
         ],
+        example: "max_iterations = 50",
     }
 }
 

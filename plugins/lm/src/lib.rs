@@ -80,6 +80,7 @@ inventory::submit! {
             KeyInfo { name: "xtol", kind: "number", default: "1e-10", doc: "relative step test" },
             KeyInfo { name: "gtol", kind: "number", default: "1e-10", doc: "gradient (cosine) test" },
         ],
+        example: "lambda0 = 0.01",
     }
 }
 

@@ -113,6 +113,7 @@ inventory::submit! {
             KeyInfo { name: "library", kind: "path", default: "libphidget22.so.0, libphidget22.so", doc: "the phidget22 library, searched for or a path (relative to the rig file)" },
             KeyInfo { name: "attach_timeout", kind: "time", default: "5 s", doc: "how long opening waits for the device" },
         ],
+        example: "",
     }
 }
 

@@ -35,6 +35,7 @@ inventory::submit! {
         keys: &[
             KeyInfo { name: "file", kind: "path", default: "required", doc: "calibration TOML written by magtrack-rig-calibration, relative to the rig file" },
         ],
+        example: "",
     }
 }
 

@@ -55,6 +55,7 @@ inventory::submit! {
             KeyInfo { name: "inner_diameter", kind: "length", default: "required", doc: "diameter of the hole, less than outer_diameter" },
             KeyInfo { name: "height", kind: "length", default: "required", doc: "ring height (along the moment)" },
         ],
+        example: "remanence = \"1.3 T\", outer_diameter = \"10 mm\", inner_diameter = \"5 mm\", height = \"3 mm\"",
     }
 }
 

@@ -143,6 +143,7 @@ inventory::submit! {
             KeyInfo { name: "reconnect.initial", kind: "time", default: "\"100 ms\"", doc: "first wait before reopening a lost port; doubles after each failure" },
             KeyInfo { name: "reconnect.max", kind: "time", default: "\"5 s\"", doc: "longest wait between reopen attempts" },
         ],
+        example: "",
     }
 }
 

@@ -65,6 +65,7 @@ inventory::submit! {
             KeyInfo { name: "position_error", kind: "3 lengths", default: "0", doc: "true minus nominal sensor position, rig frame" },
             KeyInfo { name: "rotation_error", kind: "3 angles", default: "0", doc: "roll, pitch, yaw of the true sensor frame against the nominal one" },
         ],
+        example: "",
     }
 }
 

@@ -23,6 +23,9 @@ pub fn run(json: bool) -> Result<()> {
                 key.name, key.kind, key.default, key.doc
             );
         }
+        if !plugin.example.is_empty() {
+            println!("      example: {}", plugin.example_table());
+        }
     }
     Ok(())
 }
