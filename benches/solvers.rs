@@ -1,6 +1,7 @@
-//! One warm-started 3-DOF position solve, as the tracker does it every frame: magtrack's
-//! Levenberg-Marquardt and Gauss-Newton through the `Solver` trait with a reused `Workspace`,
-//! against the `levenberg-marquardt` crate on the identical problem (same residuals, whitened by
+//! One warm-started 3-DOF position solve, as the tracker does it every frame: every registered
+//! solver (Levenberg-Marquardt and Gauss-Newton in tree; a new solver plugin is benched by
+//! registering, built from its catalog example) through the `Solver` trait with a reused
+//! `Workspace`, against the `levenberg-marquardt` crate on the identical problem (same residuals, whitened by
 //! the same sigma, same analytic Jacobian).
 //!
 //! Set-up: the cube rig of `magtrack_fixtures::cube` (a 1.04 A m^2 moment along z at
@@ -8,7 +9,7 @@
 //! the exact field plus a fixed ~0.1 uT perturbation; warm start = truth + (1, -1, 0.5) mm, about
 //! one 125 Hz frame of motion), as the no-allocation tests use it.
 //!
-//! `solve_full_state`: the same three solvers on the tracker's full-state problem
+//! `solve_full_state`: the same solvers and the crate on the tracker's full-state problem
 //! ([`PoseProblem`]) on the 8-sensor cube, for three layouts of estimated states: 5-DOF (position
 //! and the axis's direction), 6-DOF (and strength), 9-DOF (and a uniform background). Truth: the
 //! cube's magnet with its axis tilted 30 deg from z (towards x, then 20 deg about z), in a
@@ -24,15 +25,14 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt as CrateLm};
 use magtrack_core::{FieldModel, MagnetState, Problem, Solver, Workspace};
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
+use magtrack_fixtures::baseline::CrateAdapter;
 use magtrack_fixtures::cube::{
     moment, readings, sensors, truth, warm_start, MOMENT, PERTURBATION, WARM_OFFSET,
 };
-use magtrack_gauss_newton::GaussNewton;
-use magtrack_lm::LevenbergMarquardt;
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
 use magtrack_tracker::state::{DirectionChart, Layout, MagnetStates};
 use magtrack_tracker::{PositionProblem, SensorGeometry};
-use nalgebra::{DMatrix, DVector, Dyn, OMatrix, OVector, Owned, Rotation3, Unit, Vector3, U3};
+use nalgebra::{Dyn, OMatrix, OVector, Owned, Rotation3, Unit, Vector3, U3};
 use std::hint::black_box;
 
 /// How close the three solvers' estimates must be, m. Each stops once the quadratic model has
@@ -91,8 +91,7 @@ impl LeastSquaresProblem<f64, Dyn, U3> for CrateProblem<'_> {
 
 fn solve_3dof(c: &mut Criterion) {
     let model = Dipole::with_moment(MOMENT);
-    let lm: Box<dyn Solver> = Box::new(LevenbergMarquardt::default());
-    let gn: Box<dyn Solver> = Box::new(GaussNewton::default());
+    let solvers = registered_solvers();
     let crate_lm = CrateLm::new();
     let warm = warm_start();
 
@@ -116,7 +115,7 @@ fn solve_3dof(c: &mut Criterion) {
 
         // Outside the timed loops: all three must reach the same estimate.
         let mut estimates = Vec::new();
-        for (name, solver) in [("magtrack-lm", &lm), ("magtrack-gn", &gn)] {
+        for &(name, ref solver) in &solvers {
             let mut x = warm;
             let report = solver.solve(&mut problem, &mut x, &mut ws);
             assert!(
@@ -156,7 +155,7 @@ fn solve_3dof(c: &mut Criterion) {
             (estimates[0].1 - truth()).as_slice()
         );
 
-        for (name, solver) in [("magtrack-lm", &lm), ("magtrack-gn", &gn)] {
+        for &(name, ref solver) in &solvers {
             group.bench_function(BenchmarkId::new(name, count), |b| {
                 let mut x = warm;
                 b.iter(|| {
@@ -183,62 +182,14 @@ const AXIS_AGREEMENT: f64 = 1e-8;
 const STRENGTH_AGREEMENT: f64 = 1e-8;
 const BACKGROUND_AGREEMENT: f64 = 1e-12;
 
-/// Any magtrack [`Problem`] as a `levenberg-marquardt` problem: `set_params` calls
-/// [`Problem::evaluate`] once, residuals and Jacobian together (as magtrack's solvers evaluate
-/// every trial point), into owned buffers that `residuals` and `jacobian` hand out (the crate
-/// takes owned, column-major storage). No model code of its own: the problem is the one the
-/// magtrack solvers see.
-struct CrateAdapter<'p, P: Problem + ?Sized> {
-    problem: &'p mut P,
-    x: DVector<f64>,
-    /// Residuals at `x`.
-    r: Vec<f64>,
-    /// The Jacobian at `x`, row-major m x n, as [`Problem::evaluate`] writes it.
-    jac: Vec<f64>,
-    /// Whether the evaluation at `x` succeeded.
-    ok: bool,
-}
-
-impl<'p, P: Problem + ?Sized> CrateAdapter<'p, P> {
-    /// The problem, evaluated at `x`.
-    fn new(problem: &'p mut P, x: &[f64]) -> Self {
-        let (n, m) = (problem.num_params(), problem.num_residuals());
-        let mut adapter = CrateAdapter {
-            problem,
-            x: DVector::zeros(n),
-            r: vec![0.0; m],
-            jac: vec![0.0; m * n],
-            ok: false,
-        };
-        adapter.set_params(&DVector::from_column_slice(x));
-        adapter
-    }
-}
-
-impl<P: Problem + ?Sized> LeastSquaresProblem<f64, Dyn, Dyn> for CrateAdapter<'_, P> {
-    type ResidualStorage = Owned<f64, Dyn>;
-    type JacobianStorage = Owned<f64, Dyn, Dyn>;
-    type ParameterStorage = Owned<f64, Dyn>;
-
-    fn set_params(&mut self, x: &DVector<f64>) {
-        self.x.copy_from(x);
-        self.ok = self
-            .problem
-            .evaluate(self.x.as_slice(), &mut self.r, Some(&mut self.jac));
-    }
-
-    fn params(&self) -> DVector<f64> {
-        self.x.clone()
-    }
-
-    fn residuals(&self) -> Option<DVector<f64>> {
-        self.ok.then(|| DVector::from_column_slice(&self.r))
-    }
-
-    fn jacobian(&self) -> Option<DMatrix<f64>> {
-        let (m, n) = (self.r.len(), self.x.len());
-        self.ok.then(|| DMatrix::from_row_slice(m, n, &self.jac))
-    }
+/// Every registered solver (each from its catalog example), the levenberg-marquardt plugin
+/// first: the one the others' estimates are compared with.
+fn registered_solvers() -> Vec<(&'static str, Box<dyn Solver>)> {
+    magtrack_lm::link();
+    magtrack_gauss_newton::link();
+    let mut solvers = magtrack_fixtures::registered::solvers();
+    solvers.sort_by_key(|(name, _)| *name != "levenberg-marquardt");
+    solvers
 }
 
 /// What a full-state solve is judged on: the magnet and the background (rig frame, T).
@@ -324,8 +275,7 @@ fn full_state_readings(
 
 fn solve_full_state(c: &mut Criterion) {
     let model = Dipole::with_moment(MOMENT);
-    let lm: Box<dyn Solver> = Box::new(LevenbergMarquardt::default());
-    let gn: Box<dyn Solver> = Box::new(GaussNewton::default());
+    let solvers = registered_solvers();
     let crate_lm = CrateLm::new();
     let sensors = sensors(8);
 
@@ -396,7 +346,7 @@ fn solve_full_state(c: &mut Criterion) {
 
                 // Outside the timed loops: all three must reach the same estimate.
                 let mut estimates = Vec::new();
-                for (solver_name, solver) in [("magtrack-lm", &lm), ("magtrack-gn", &gn)] {
+                for &(solver_name, ref solver) in &solvers {
                     let mut x = warm_x.to_vec();
                     let report = solver.solve(problem, &mut x, &mut ws);
                     assert!(
@@ -421,7 +371,7 @@ fn solve_full_state(c: &mut Criterion) {
                     2.0 * report.objective_function,
                     report.termination
                 );
-                let crate_x = solved.x.clone();
+                let crate_x = solved.params();
                 estimates.push(("crate-lm", read(problem, crate_x.as_slice())));
                 let (reference, r) = &estimates[0];
                 for (solver_name, e) in &estimates[1..] {
@@ -450,7 +400,7 @@ fn solve_full_state(c: &mut Criterion) {
                     (r.background - truth.background).as_slice()
                 );
 
-                for (solver_name, solver) in [("magtrack-lm", &lm), ("magtrack-gn", &gn)] {
+                for &(solver_name, ref solver) in &solvers {
                     group.bench_function(BenchmarkId::new(solver_name, name), |b| {
                         let mut x = warm_x.to_vec();
                         b.iter(|| {
