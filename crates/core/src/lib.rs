@@ -4,6 +4,7 @@
 pub mod average;
 pub mod calibrator;
 pub mod catalog;
+pub mod clock;
 pub mod error;
 pub mod field;
 pub mod linalg;

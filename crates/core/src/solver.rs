@@ -53,6 +53,20 @@ impl Termination {
         )
     }
 
+    /// The number the pose payload carries: the index in [`Termination::ALL`] (0-3 the
+    /// successes).
+    pub fn code(self) -> u32 {
+        Termination::ALL
+            .iter()
+            .position(|t| *t == self)
+            .unwrap_or(0) as u32
+    }
+
+    /// The termination a payload number stands for; None for a number no termination has.
+    pub fn from_code(code: u32) -> Option<Termination> {
+        Termination::ALL.get(code as usize).copied()
+    }
+
     /// The name used in CSV and JSON output.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -239,4 +253,19 @@ pub fn decrement_converged(g: &[f64], gn_step: &[f64], cost: f64, ftol: f64) -> 
 pub fn step_converged(step: &[f64], x: &[f64], xtol: f64) -> bool {
     let square = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>();
     square(step) <= xtol * xtol * (square(x) + xtol * xtol)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Termination;
+
+    #[test]
+    fn every_termination_has_its_payload_number() {
+        for (code, t) in Termination::ALL.iter().enumerate() {
+            assert_eq!(t.code(), code as u32, "{t:?}");
+            assert_eq!(Termination::from_code(code as u32), Some(*t));
+            assert_eq!(t.is_success(), code <= 3, "0-3 are the successes");
+        }
+        assert_eq!(Termination::from_code(Termination::ALL.len() as u32), None);
+    }
 }

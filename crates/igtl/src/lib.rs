@@ -2,15 +2,17 @@
 //! and PLUS (`OpenIGTLinkTracker`), which connect to it as clients.
 //!
 //! ```
-//! use magtrack_igtl::{now_ns, TransformServer, DEFAULT_DEVICE_NAME, IDENTITY};
+//! use magtrack_igtl::{unix_time_ns, TransformServer, DEFAULT_DEVICE_NAME, IDENTITY};
 //! use std::net::{Ipv4Addr, SocketAddr};
 //!
 //! // Port 0 for the example; a real sink listens on DEFAULT_PORT (18944), Slicer's default.
 //! let server = TransformServer::bind((Ipv4Addr::LOCALHOST, 0).into(), DEFAULT_DEVICE_NAME)?;
 //! println!("OpenIGTLink on {}", server.local_addr());
 //! // In the tracker's loop: position in metres, row-major rotation (identity when orientation
-//! // is not estimated), nanoseconds since 1970. Returns at once whatever the clients do.
-//! server.send([0.01, -0.02, 0.25], IDENTITY, now_ns());
+//! // is not estimated), nanoseconds since 1970 (the pose's timestamp, on the host clock the
+//! // drivers stamp with). Returns at once whatever the clients do.
+//! let t_ns = unix_time_ns(std::time::SystemTime::now());
+//! server.send([0.01, -0.02, 0.25], IDENTITY, t_ns);
 //! assert_eq!(server.stats().poses, 1);
 //! # Ok::<(), std::io::Error>(())
 //! ```
@@ -62,9 +64,9 @@ pub mod message;
 pub mod server;
 
 pub use message::{
-    crc64, encode_transform, igtl_timestamp, igtl_timestamp_to_ns, now_ns, transform_body,
-    unix_time_ns, DeviceName, DeviceNameError, Header, TransformBody, TransformMessage,
-    DEFAULT_DEVICE_NAME, DEFAULT_PORT, DEVICE_NAME_LEN, HEADER_LEN, HEADER_VERSION, IDENTITY,
-    TRANSFORM_BODY_LEN, TRANSFORM_MESSAGE_LEN, TRANSFORM_TYPE,
+    crc64, encode_transform, igtl_timestamp, igtl_timestamp_to_ns, transform_body, unix_time_ns,
+    DeviceName, DeviceNameError, Header, TransformBody, TransformMessage, DEFAULT_DEVICE_NAME,
+    DEFAULT_PORT, DEVICE_NAME_LEN, HEADER_LEN, HEADER_VERSION, IDENTITY, TRANSFORM_BODY_LEN,
+    TRANSFORM_MESSAGE_LEN, TRANSFORM_TYPE,
 };
 pub use server::{ClientStats, ServerConfig, ServerStats, TransformServer};

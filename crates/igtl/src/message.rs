@@ -159,11 +159,6 @@ pub fn unix_time_ns(time: SystemTime) -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
-/// Now, as nanoseconds since 1970.
-pub fn now_ns() -> u64 {
-    unix_time_ns(SystemTime::now())
-}
-
 /// The TRANSFORM body: `rotation` (row-major, `rotation[i][j]` = R(i+1)(j+1)) column by column,
 /// then `position_m` converted to millimetres, each as a big-endian `f32`. Values are not checked
 /// (a non-finite or non-orthogonal input is sent as given).

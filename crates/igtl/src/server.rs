@@ -182,7 +182,7 @@ impl TransformServer {
     /// Sends one pose to every connected client: `position_m` in metres (sent in millimetres),
     /// `rotation` row-major (`rotation[i][j]` = R(i+1)(j+1); [`IDENTITY`](crate::IDENTITY) when
     /// orientation is not estimated), `timestamp_ns` nanoseconds since 1970 UTC (see
-    /// [`now_ns`](crate::now_ns)). Does not allocate and does not wait for any socket: it takes
+    /// [`unix_time_ns`](crate::unix_time_ns)). Does not allocate and does not wait for any socket: it takes
     /// the client list's lock, and per client that client's queue lock (held only for a copy by
     /// this thread and its writer), and wakes that client's writer.
     pub fn send(&self, position_m: [f64; 3], rotation: [[f64; 3]; 3], timestamp_ns: u64) {

@@ -7,7 +7,6 @@ use crate::monotonic_ns;
 use crate::sinks::Sink;
 use magtrack_core::{Pose, Rig};
 use magtrack_ipc::{service_name, Node, PosePayload, SamplePayload, Topic};
-use magtrack_payload::status_code;
 use magtrack_tracker::Estimator;
 use magtrack_tracker::Tracker;
 use nalgebra::Vector3;
@@ -317,29 +316,9 @@ fn to_payload(pose: &Pose, frame: &Frame, sequence: u64) -> PosePayload {
         covariance,
         cost: pose.cost,
         iterations: pose.iterations,
-        status: status_code(pose.status.as_str()),
+        status: pose.status.code(),
         sensors: frame.readings.iter().fold(0u64, |bits, (k, _)| {
             bits | 1u64.checked_shl(*k as u32).unwrap_or(0)
         }),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use magtrack_core::Termination;
-    use magtrack_payload::{status_code, STATUS_NAMES};
-
-    #[test]
-    fn every_termination_has_its_payload_number() {
-        assert_eq!(Termination::ALL.len(), STATUS_NAMES.len());
-        for (code, t) in Termination::ALL.iter().enumerate() {
-            assert_eq!(status_code(t.as_str()), code as u32, "{t:?}");
-            assert_eq!(STATUS_NAMES[code], t.as_str());
-            assert_eq!(t.is_success(), code <= 3, "0-3 are the successes");
-        }
-        assert_eq!(
-            STATUS_NAMES[status_code("no such status") as usize],
-            "numerical_failure"
-        );
     }
 }

@@ -48,27 +48,9 @@ pub struct PosePayload {
     /// Chi-square of the fit.
     pub cost: f64,
     pub iterations: u32,
-    /// The solver's termination, as [`status_code`] numbers it.
+    /// The pose's status: `magtrack_core::Termination::code` (0-3 the successes; a number no
+    /// termination has is to be read as a failure).
     pub status: u32,
     /// Bit k set when sensor k (k < 64) contributed to this frame.
     pub sensors: u64,
-}
-
-/// Numbers for the solver's termination in [`PosePayload::status`]; 0-3 are successes.
-pub const STATUS_NAMES: [&str; 9] = [
-    "converged_gradient",
-    "converged_step",
-    "converged_cost",
-    "converged_zero_residual",
-    "max_iterations",
-    "diverged",
-    "numerical_failure",
-    "no_readings",
-    "rejected",
-];
-
-/// The number of a termination name, as in [`STATUS_NAMES`]; a name it does not know is
-/// numbered as `numerical_failure`, a failure, never as a success.
-pub fn status_code(name: &str) -> u32 {
-    STATUS_NAMES.iter().position(|n| *n == name).unwrap_or(6) as u32
 }

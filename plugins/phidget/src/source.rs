@@ -24,6 +24,7 @@
 //! - each callback body runs under `catch_unwind`: nothing unwinds into C.
 
 use crate::ffi::{self, Api, Handle};
+use magtrack_core::clock::host_ns;
 use magtrack_core::{DriverError, DriverEvent, Reading, SampleSource};
 use nalgebra::Vector3;
 use std::collections::HashMap;
@@ -32,7 +33,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::sync::{Arc, Mutex, OnceLock};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 /// Tesla per gauss.
 pub const TESLA_PER_GAUSS: f64 = 1e-4;
@@ -59,13 +60,6 @@ pub fn gauss_to_tesla(gauss: [f64; 3]) -> Vector3<f64> {
 pub fn timestamp_ms_to_ns(ms: f64) -> Option<u64> {
     let ns = (ms * 1e6).round();
     (ns.is_finite() && ns >= 0.0 && ns < u64::MAX as f64).then_some(ns as u64)
-}
-
-/// Nanoseconds since the Unix epoch, now.
-fn unix_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Puts the device's timestamps (ms) on the host's wall clock, the clock every driver's
@@ -250,7 +244,7 @@ unsafe extern "system" fn on_field(_ch: Handle, ctx: *mut c_void, field: *const 
         s.push(Raw::Field {
             gauss,
             timestamp_ms: ts,
-            arrival_ns: unix_ns(),
+            arrival_ns: host_ns(),
         });
     })
 }

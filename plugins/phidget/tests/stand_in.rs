@@ -221,14 +221,6 @@ fn expect_device_spacing(readings: &[(u64, Reading)], interval_ms: u64) {
     }
 }
 
-/// Nanoseconds since the Unix epoch, the clock of `Reading::t_ns`.
-fn unix_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos() as u64
-}
-
 fn error_message(result: Result<Box<dyn SampleSource>, DriverError>) -> String {
     match result {
         Ok(_) => panic!("open succeeded, expected an error"),
@@ -244,7 +236,7 @@ fn readings_in_tesla_on_the_device_clock_events_in_order_and_clean_shutdown() {
     let stand_in = StandIn::new(Device::default());
     let rig = stand_in.rig(&format!("serial_number = {SERIAL}"));
     let started = Instant::now();
-    let opened_ns = unix_ns();
+    let opened_ns = magtrack_core::clock::host_ns();
     let mut source = open(&rig).unwrap();
 
     match next(&mut *source) {
@@ -257,7 +249,7 @@ fn readings_in_tesla_on_the_device_clock_events_in_order_and_clean_shutdown() {
     for k in 0..3 {
         first_attach.push((k, reading(next(&mut *source))));
     }
-    let received_ns = unix_ns();
+    let received_ns = magtrack_core::clock::host_ns();
     match next(&mut *source) {
         DriverEvent::Dropped { reason } => {
             assert!(reason.contains("Magnetic field saturated"), "{reason}");
@@ -287,7 +279,7 @@ fn readings_in_tesla_on_the_device_clock_events_in_order_and_clean_shutdown() {
     for k in 7..10 {
         second_attach.push((k, reading(next(&mut *source))));
     }
-    let done_ns = unix_ns();
+    let done_ns = magtrack_core::clock::host_ns();
 
     for (k, r) in first_attach.iter().chain(&second_attach) {
         expect_field(r, *k);

@@ -22,7 +22,7 @@
 //!   still parse (`12345,-200.1,33.2` cut to `45,-200.1,33.2`). A board that starts with a line
 //!   end loses nothing. An unfinished line at a disconnect is dropped as a partial line too.
 //! - Timestamps (`Reading::t_ns`): with a `t` column, the first timed line after a connect gets
-//!   its arrival time on the host clock, Unix-epoch ns ([`host_clock_ns`]) and later lines that
+//!   its arrival time on the host clock, Unix-epoch ns ([`magtrack_core::clock::host_ns`]) and later lines that
 //!   time plus the device time elapsed since ([`DeviceClock`]: re-anchored when device time goes
 //!   backwards, never decreasing, drift not corrected); without one, each line gets its arrival
 //!   time (when the read that completed it returned).
@@ -267,21 +267,6 @@ impl Sensor for Serial {
     }
 }
 
-/// The host clock (`CLOCK_REALTIME`) in nanoseconds since the Unix epoch: the time base of every
-/// [`magtrack_core::Reading`] this driver makes, shared by all drivers and processes on the host.
-pub fn host_clock_ns() -> u64 {
-    let mut now = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // Unix-epoch time, the clock every driver stamps with (frames are assembled across sensors
-    // by timestamp, and OpenIGTLink carries wall-clock time).
-    // SAFETY: `now` is a valid timespec to write to; CLOCK_REALTIME always exists on Linux.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut now) };
-    assert_eq!(rc, 0, "clock_gettime(CLOCK_REALTIME) failed");
-    now.tv_sec as u64 * 1_000_000_000 + now.tv_nsec as u64
-}
-
 fn parse_fields(text: &str) -> Result<Vec<Field>, Invalid> {
     let value = || format!("{text:?}");
     let mut fields = Vec::new();
@@ -507,17 +492,5 @@ mod tests {
             err("port = \"p\"\nunit = \"mG\"\nreconnect = { initial = \"1 m\" }")
                 .contains("is a length")
         );
-    }
-
-    #[test]
-    fn host_clock_reads_unix_ns() {
-        let a = host_clock_ns();
-        let instant = std::time::Instant::now();
-        std::thread::sleep(Duration::from_millis(5));
-        let b = host_clock_ns();
-        let elapsed = instant.elapsed().as_nanos() as u64;
-        assert!(b > a && b - a >= 5_000_000 && b - a <= elapsed + 1_000_000);
-        // 2020-01-01 or later: Unix-epoch time, not time since boot.
-        assert!(a > 1_577_836_800_000_000_000);
     }
 }

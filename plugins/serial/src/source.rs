@@ -2,7 +2,7 @@
 //! events down a bounded channel to the [`SerialSource`] the caller polls.
 
 use crate::format::{quote, DeviceClock, DropReason, LineFormat, LineSplitter, Piece};
-use crate::host_clock_ns;
+use magtrack_core::clock::host_ns;
 use magtrack_core::{DriverError, DriverEvent, DropCounts, Reading, SampleSource};
 use serialport::{ClearBuffer, SerialPort, TTYPort};
 use std::io::Read;
@@ -288,7 +288,7 @@ impl Reader {
             let lost = match port.0.read(&mut buf) {
                 Ok(0) => "end of file".to_string(),
                 Ok(n) => {
-                    let arrival = host_clock_ns();
+                    let arrival = host_ns();
                     if let Flow::Stop = self.take(&buf[..n], arrival) {
                         return Flow::Stop;
                     }

@@ -2,8 +2,9 @@
 //! (or a symlink to it) as it would open /dev/ttyACM0, the test writes to the master side as the
 //! board would. Every wait is bounded; every source is dropped (its thread joined) at the end.
 
+use magtrack_core::clock::host_ns;
 use magtrack_core::{DriverEvent, Reading, SampleSource};
-use magtrack_serial::{host_clock_ns, DropReason, Serial, SerialSource, MAX_LINE, QUEUE_CAPACITY};
+use magtrack_serial::{DropReason, Serial, SerialSource, MAX_LINE, QUEUE_CAPACITY};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -121,10 +122,10 @@ fn timed_lines_in_milligauss() {
         .start(Path::new("/"))
         .unwrap();
     connected(&mut source);
-    let before = host_clock_ns();
+    let before = host_ns();
     pty.write(b"\n1000,1,2,3\r\n1010, -4.5 ,5e1,0\n1012.5,0.001,-0,+7\n");
     let events = collect(&mut source, Duration::from_secs(30), count_readings(3));
-    let after = host_clock_ns();
+    let after = host_ns();
     let r = readings(&events);
     assert_eq!(events.len(), 3, "no drops expected: {events:?}");
     let mg = 1e-7;
@@ -150,11 +151,11 @@ fn untimed_whitespace_lines_in_microtesla_and_every_line_end() {
         .start(Path::new("/"))
         .unwrap();
     connected(&mut source);
-    let before = host_clock_ns();
+    let before = host_ns();
     // LF, CRLF, CR alone, LFCR, tabs and runs of spaces.
     pty.write(b"\r\n1.5 -2 3\n  4\t5   6  \r\n7 8 9\r10 11 12\n\r-13 14 15\n");
     let events = collect(&mut source, Duration::from_secs(30), count_readings(5));
-    let after = host_clock_ns();
+    let after = host_ns();
     assert_eq!(events.len(), 5, "no drops expected: {events:?}");
     let r = readings(&events);
     let ut = 1e-6;

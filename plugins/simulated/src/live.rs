@@ -3,6 +3,7 @@
 //! belongs to the time slot k / rate since the Unix epoch, and the magnet's place on the path is a
 //! function of that slot, so separate sensor processes agree on where the magnet is.
 
+use magtrack_core::clock::host_ns;
 use magtrack_core::{
     DriverError, DriverEvent, FieldModel, MagnetState, Reading, Rig, SampleSource,
 };
@@ -13,7 +14,7 @@ use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 pub struct LiveSimulation {
     model: Arc<dyn FieldModel>,
@@ -29,13 +30,6 @@ pub struct LiveSimulation {
     next_slot: u64,
     rng: ChaCha8Rng,
     announced: bool,
-}
-
-/// Nanoseconds since the Unix epoch.
-pub fn unix_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 impl LiveSimulation {
@@ -64,7 +58,7 @@ impl LiveSimulation {
             rotation: spec.rotation,
             moment: rig.magnets[0].direction * rig.magnets[0].strength,
             period_ns: period_ns.max(1),
-            next_slot: unix_ns() / period_ns.max(1) + 1,
+            next_slot: host_ns() / period_ns.max(1) + 1,
             rng: ChaCha8Rng::seed_from_u64(rig.simulation.seed.wrapping_add(1000 + sensor as u64)),
             announced: false,
         })
@@ -89,7 +83,7 @@ impl SampleSource for LiveSimulation {
             }));
         }
         let due = self.next_slot * self.period_ns;
-        let now = unix_ns();
+        let now = host_ns();
         if due > now {
             let wait = Duration::from_nanos(due - now);
             if wait > timeout {

@@ -121,9 +121,7 @@ pub fn monitor(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
                     p.position[1] * 1e3,
                     p.position[2] * 1e3,
                     (p.covariance[0] + p.covariance[10] + p.covariance[20]).sqrt() * 1e3,
-                    magtrack_payload::STATUS_NAMES
-                        .get(p.status as usize)
-                        .unwrap_or(&"?"),
+                    magtrack_core::Termination::from_code(p.status).map_or("?", |t| t.as_str()),
                     pose_count as f64 / elapsed
                 ),
                 None => "no pose yet".to_string(),
