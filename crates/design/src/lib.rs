@@ -17,6 +17,8 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::Serialize;
 
+pub mod optimize;
+
 /// The most grid points one map evaluates (a 1 mm grid of a 30 cm cube is 27 million).
 pub const MAX_POINTS: usize = 2_000_000;
 
@@ -74,13 +76,16 @@ pub struct BoundMap {
     pub points: Vec<PointBound>,
 }
 
+/// A grid: points per axis, the step per axis (m), the points (x fastest).
+pub type Grid = ([usize; 3], [f64; 3], Vec<Vector3<f64>>);
+
 /// The cell centres of an axis-aligned box cut into cells of at most `spacing`: per axis the
 /// count ceil(extent / spacing), at least 1. Errors name `key` for a bad spacing or box.
 pub fn grid(
     min: &Vector3<f64>,
     max: &Vector3<f64>,
     spacing: f64,
-) -> Result<([usize; 3], [f64; 3], Vec<Vector3<f64>>), Invalid> {
+) -> Result<Grid, Invalid> {
     if !(spacing > 0.0 && spacing.is_finite()) {
         return Err(Invalid::new(
             "grid",
@@ -197,6 +202,29 @@ pub fn mapped_layout(rig: &Rig) -> Result<Layout, Invalid> {
     Ok(Layout::single(layout.magnet(0), layout.background))
 }
 
+/// The directions a map's worst case is over: the first magnet's nominal one, and `n` on the
+/// Fibonacci sphere when `layout` estimates the direction.
+pub(crate) fn directions_for(
+    rig: &Rig,
+    layout: Layout,
+    n: usize,
+) -> Result<Vec<Vector3<f64>>, Invalid> {
+    let nominal = rig.magnets[0].direction;
+    if !layout.magnet(0).direction {
+        return Ok(vec![nominal]);
+    }
+    if n == 0 {
+        return Err(Invalid::new(
+            "directions",
+            0,
+            "must be at least 1 when the direction is estimated",
+        ));
+    }
+    let mut all = vec![nominal];
+    all.extend(fibonacci_sphere(n));
+    Ok(all)
+}
+
 /// The bound over the rig's workspace grid, with the sensor geometry and weights `sensors` (what
 /// `Tracker::new(rig).sensors()` returns), in parallel over the points.
 pub fn map_with(
@@ -206,20 +234,7 @@ pub fn map_with(
 ) -> Result<BoundMap, Invalid> {
     let layout = mapped_layout(rig)?;
     let magnet = &rig.magnets[0];
-    let directions = if layout.magnet(0).direction {
-        if options.directions == 0 {
-            return Err(Invalid::new(
-                "directions",
-                0,
-                "must be at least 1 when the direction is estimated",
-            ));
-        }
-        let mut all = vec![magnet.direction];
-        all.extend(fibonacci_sphere(options.directions));
-        all
-    } else {
-        vec![magnet.direction]
-    };
+    let directions = directions_for(rig, layout, options.directions)?;
     let w = &rig.simulation.workspace;
     let min = magtrack_core::units::vector3(&w.min);
     let max = magtrack_core::units::vector3(&w.max);

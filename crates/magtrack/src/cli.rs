@@ -124,28 +124,9 @@ pub enum Command {
         fast: bool,
     },
     /// Where the rig can track its (first) magnet to a target, by the Cramér-Rao bound over a
-    /// grid of its workspace: writes summary.json and grid.csv, prints the covered fractions.
-    Design {
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Output folder (default: a fresh folder under the current directory).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Position target: a point is covered when sqrt(trace) of its position bound is at most
-        /// this.
-        #[arg(long, default_value = "5 mm")]
-        target: String,
-        /// Angle target, when the rig estimates the magnet's direction.
-        #[arg(long, default_value = "2 deg")]
-        angle_target: String,
-        /// Grid spacing: the workspace is cut into cells of at most this size, one point each.
-        #[arg(long, default_value = "1 cm")]
-        grid: String,
-        /// Directions spread over the sphere the bound's worst case is taken over (with the
-        /// nominal one), when the direction is estimated.
-        #[arg(long, default_value_t = 26)]
-        directions: usize,
-    },
+    /// grid of its workspace: writes summary.json and grid.csv, prints the covered fractions;
+    /// with --optimize, searches sensor places on a mounting and writes the best rig.
+    Design(crate::commands::design::DesignArgs),
     /// Print the fully resolved rig as JSON (defaults filled in, SI units).
     Rig {
         #[arg(long)]

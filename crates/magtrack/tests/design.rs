@@ -95,6 +95,33 @@ fn design_refuses_bad_options_with_exit_2() {
             &["--angle-target", "2 mm", "angle"],
         ),
         (&["--directions", "0"], &["--directions", "at least 1"]),
+        (
+            &["--optimize", "--sensors", "4"],
+            &["--mount", "plane|ring|frame|box"],
+        ),
+        (
+            &["--optimize", "--sensors", "4", "--mount", "dome"],
+            &["--mount", "dome", "plane, ring, frame, box"],
+        ),
+        (
+            &["--optimize", "--sensors", "none", "--mount", "box"],
+            &["--sensors", "none", "auto"],
+        ),
+        (
+            &["--optimize", "--sensors", "0", "--mount", "box"],
+            &["--sensors", "0", "at least 1"],
+        ),
+        (
+            &[
+                "--optimize",
+                "--sensors",
+                "2",
+                "--mount",
+                "box",
+                "--clearance=-1 cm",
+            ],
+            &["--clearance", "-1 cm", "negative"],
+        ),
     ];
     for (extra, needles) in cases {
         let out = dir.path().join("out");
@@ -112,4 +139,158 @@ fn design_refuses_bad_options_with_exit_2() {
         }
         assert!(!out.join("summary.json").exists(), "{args:?}");
     }
+}
+
+/// The quick search settings of the tests: a coarse grid, few directions, points and layouts.
+const QUICK: &[&str] = &[
+    "--grid",
+    "5 cm",
+    "--directions",
+    "6",
+    "--search-points",
+    "60",
+    "--search-directions",
+    "4",
+    "--restarts",
+    "4",
+    "--climbs",
+    "2",
+    "--evaluations",
+    "80",
+];
+
+#[test]
+fn design_optimize_writes_a_rig_that_loads_and_simulates() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = configs().join("cube-eight-sensors-turning.toml");
+    let out = dir.path().join("frame");
+    let mut args = vec![
+        "design",
+        "--optimize",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--sensors",
+        "4",
+        "--mount",
+        "frame",
+    ];
+    args.extend_from_slice(QUICK);
+    let run = magtrack(&args, dir.path());
+    let stdout = text(&run.stdout);
+    assert!(run.status.success(), "{stdout}{}", text(&run.stderr));
+    assert!(
+        stdout.contains("4 sensors: the search's points"),
+        "{stdout}"
+    );
+    let rig = std::fs::read_to_string(out.join("rig.toml")).unwrap();
+    assert!(
+        rig.starts_with("# Found by `magtrack design --optimize --config"),
+        "{rig}"
+    );
+    let comment: Vec<&str> = rig
+        .lines()
+        .take_while(|l| l.starts_with("# "))
+        .map(|l| &l[2..])
+        .collect();
+    let comment = comment.join(" ");
+    assert!(comment.contains("--sensors 4 --mount frame"), "{comment}");
+    assert!(comment.contains("--seed 1`"), "{comment}");
+    assert_eq!(rig.matches("[[sensors]]").count(), 4, "{rig}");
+    // The summary is the written rig's map.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["rig"], "cube-eight-sensors-turning-frame-4");
+    assert_eq!(summary["optimize"]["sensors"], 4);
+    assert_eq!(summary["summary"]["points"], 216);
+    let positions = summary["optimize"]["positions"].as_array().unwrap();
+    assert_eq!(positions.len(), 4);
+    // On the frame: each sensor on two faces of the box 5 cm out of the workspace.
+    for p in positions {
+        let p: Vec<f64> = p
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let on = [(0, -0.2, 0.2), (1, -0.2, 0.2), (2, 0.0, 0.4)]
+            .iter()
+            .filter(|(i, lo, hi)| (p[*i] - lo).abs() < 1e-6 || (p[*i] - hi).abs() < 1e-6)
+            .count();
+        assert!(on >= 2, "{p:?}");
+    }
+    let path = out.join("rig.toml");
+    let path = path.to_str().unwrap();
+    let shown = magtrack(&["rig", "--config", path], dir.path());
+    assert!(shown.status.success(), "{}", text(&shown.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&shown.stdout).unwrap();
+    assert_eq!(json["sensors"].as_array().unwrap().len(), 4);
+    let sim_out = dir.path().join("sim");
+    let sim = magtrack(
+        &[
+            "simulate",
+            "--config",
+            path,
+            "--trials",
+            "2",
+            "--out",
+            sim_out.to_str().unwrap(),
+        ],
+        dir.path(),
+    );
+    assert!(
+        sim.status.success(),
+        "{}{}",
+        text(&sim.stdout),
+        text(&sim.stderr)
+    );
+    assert!(sim_out.join("summary.json").exists());
+}
+
+#[test]
+fn design_optimize_auto_stops_at_the_fewest_sensors_that_cover_the_workspace() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = configs().join("cube-eight-sensors-turning.toml");
+    let out = dir.path().join("auto");
+    let mut args = vec![
+        "design",
+        "--optimize",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--sensors",
+        "auto",
+        "--mount",
+        "box",
+        "--target",
+        "2 cm",
+    ];
+    args.extend_from_slice(QUICK);
+    let run = magtrack(&args, dir.path());
+    let stdout = text(&run.stdout);
+    assert!(run.status.success(), "{stdout}{}", text(&run.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let n = summary["optimize"]["sensors"].as_u64().unwrap() as usize;
+    assert_eq!(summary["summary"]["covered_fraction"], 1.0, "{stdout}");
+    // Every count below it was tried and fell short; one sensor cannot fix five states.
+    assert!(n >= 2, "{stdout}");
+    let full_grid = |k: usize| -> f64 {
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with(&format!("{k} sensors: ")))
+            .unwrap_or_else(|| panic!("no line for {k} sensors in {stdout}"));
+        let last = line.rsplit("-> ").next().unwrap();
+        last.trim_end_matches(" %").parse().unwrap()
+    };
+    for k in 1..n {
+        assert!(full_grid(k) < 100.0, "{k}: {stdout}");
+    }
+    assert_eq!(full_grid(n), 100.0, "{stdout}");
+    assert!(
+        !stdout.contains(&format!("\n{} sensors: ", n + 1)),
+        "{stdout}"
+    );
 }

@@ -4,65 +4,101 @@
 use super::calibrate::argument;
 use crate::error::{CliError, InputError, Result};
 use crate::output::output_dir;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use magtrack_core::units::Dimension;
-use magtrack_core::Invalid;
-use magtrack_design::{map, BoundMap, MapOptions, Percentiles, Summary};
-use std::io::Write;
-use std::path::Path;
+use magtrack_core::{Invalid, Rig};
+use magtrack_design::optimize::{rounded, search, Mount, Objective, SearchOptions, Space};
+use magtrack_design::{map, map_with, mapped_layout, BoundMap, MapOptions, Percentiles, Summary};
+use nalgebra::Vector3;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// How many of the worst points the summary lists.
 const WORST: usize = 10;
 
-pub fn run(
-    config: Option<&Path>,
-    out: Option<&Path>,
-    target: &str,
-    angle_target: &str,
-    grid: &str,
-    directions: usize,
-) -> Result<()> {
-    let rig = crate::load_rig(config)?;
-    let target = positive("target", target, Dimension::Length)?;
-    let angle_target = positive("angle-target", angle_target, Dimension::Angle)?;
-    let spacing = positive("grid", grid, Dimension::Length)?;
-    if directions == 0 {
-        return Err(InputError::Value {
-            file: "--directions".into(),
-            invalid: Invalid::new("directions", 0, "must be at least 1"),
-        }
-        .into());
-    }
+/// `magtrack design`'s options.
+#[derive(Debug, clap::Args)]
+pub struct DesignArgs {
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output folder (default: a fresh folder under the current directory).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Position target: a point is covered when sqrt(trace) of its position bound is at most
+    /// this.
+    #[arg(long, default_value = "5 mm")]
+    pub target: String,
+    /// Angle target, when the rig estimates the magnet's direction.
+    #[arg(long, default_value = "2 deg")]
+    pub angle_target: String,
+    /// Grid spacing: the workspace is cut into cells of at most this size, one point each.
+    #[arg(long, default_value = "1 cm")]
+    pub grid: String,
+    /// Directions spread over the sphere the bound's worst case is taken over (with the
+    /// nominal one), when the direction is estimated.
+    #[arg(long, default_value_t = 26)]
+    pub directions: usize,
+    /// Search the sensors' places on a mounting (--mount) for the largest covered fraction of
+    /// --sensors sensors, and write the best rig (rig.toml) and its map.
+    #[arg(long)]
+    pub optimize: bool,
+    /// How many sensors to place, or `auto`: the fewest (up to --max-sensors) that cover the
+    /// whole workspace on the full grid.
+    #[arg(long, requires = "optimize")]
+    pub sensors: Option<String>,
+    /// Where the sensors go: plane (under the workspace), ring (around it), frame (the edges of a
+    /// box around it), box (the faces of that box).
+    #[arg(long, requires = "optimize")]
+    pub mount: Option<String>,
+    /// The mounting's distance from the workspace.
+    #[arg(long, default_value = "5 cm")]
+    pub clearance: String,
+    /// The search's random seed (the same seed, the same rig).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Points of the grid (drawn with --seed) the search scores layouts on.
+    #[arg(long, default_value_t = 1000)]
+    pub search_points: usize,
+    /// Directions of the search's worst case (with the nominal one).
+    #[arg(long, default_value_t = 12)]
+    pub search_directions: usize,
+    /// Random layouts tried beside the regular one before the climbs.
+    #[arg(long, default_value_t = 32)]
+    pub restarts: usize,
+    /// Climbs: from the regular layout and from the best of the random ones.
+    #[arg(long, default_value_t = 4)]
+    pub climbs: usize,
+    /// The most layouts the search scores per sensor count.
+    #[arg(long, default_value_t = 4000)]
+    pub evaluations: usize,
+    /// With --sensors auto: the most sensors tried.
+    #[arg(long, default_value_t = 16)]
+    pub max_sensors: usize,
+}
+
+/// Where the written rig's positions are rounded to, m.
+const QUANTUM: f64 = 1e-4;
+
+pub fn run(args: &DesignArgs) -> Result<()> {
+    let rig = crate::load_rig(args.config.as_deref())?;
+    let target = positive("target", &args.target, Dimension::Length)?;
+    let angle_target = positive("angle-target", &args.angle_target, Dimension::Angle)?;
+    let spacing = positive("grid", &args.grid, Dimension::Length)?;
     let options = MapOptions {
         spacing,
-        directions,
+        directions: at_least_one("directions", args.directions)?,
     };
+    if args.optimize {
+        return optimize(args, &rig, &options, target, angle_target);
+    }
     let started = Instant::now();
-    let bound = map(&rig, &options).map_err(|invalid| {
-        let file = match invalid.key.as_str() {
-            "grid" => "--grid".into(),
-            "directions" => "--directions".into(),
-            _ => rig.source.clone(),
-        };
-        CliError::from(InputError::Value { file, invalid })
-    })?;
+    let bound = map(&rig, &options).map_err(|invalid| map_error(&rig, invalid))?;
     let elapsed = started.elapsed().as_secs_f64();
     let summary = bound.summary(target, angle_target, WORST);
-    let dir = output_dir(out, "design", &rig.name)?;
-    write_grid(&dir.join("grid.csv"), &bound)?;
-    plot_slice(&dir.join("slice.svg"), &rig.name, &bound, target)?;
-    let states = states(&bound);
-    let json = serde_json::json!({
-        "rig": rig.name,
-        "magnet": rig.magnets[0].id,
-        "estimated": states,
-        "units": "m, rad; null where the bound is singular (the states are not determined)",
-        "summary": summary,
-    });
-    let text = serde_json::to_string_pretty(&json).map_err(CliError::runtime)?;
-    let path = dir.join("summary.json");
-    std::fs::write(&path, text + "\n").map_err(|e| InputError::io(&path, e))?;
-    report(&rig.name, &states, &summary, elapsed);
+    let dir = output_dir(args.out.as_deref(), "design", &rig.name)?;
+    write_map(&dir, &rig, &bound, &summary, serde_json::Value::Null)?;
+    report(&rig.name, &states(&bound), &summary, elapsed);
     if rig.magnets.len() > 1 {
         println!(
             "note: the map is of the first magnet ({}) alone; the other {} are not in its problem",
@@ -72,6 +108,362 @@ pub fn run(
     }
     println!("wrote {}", dir.display());
     Ok(())
+}
+
+fn map_error(rig: &Rig, invalid: Invalid) -> CliError {
+    let file = match invalid.key.as_str() {
+        "grid" => "--grid".into(),
+        "directions" => "--directions".into(),
+        _ => rig.source.clone(),
+    };
+    CliError::from(InputError::Value { file, invalid })
+}
+
+fn at_least_one(flag: &str, n: usize) -> Result<usize> {
+    if n == 0 {
+        return Err(InputError::Value {
+            file: format!("--{flag}").into(),
+            invalid: Invalid::new(flag, 0, "must be at least 1"),
+        }
+        .into());
+    }
+    Ok(n)
+}
+
+fn bad(flag: &str, value: impl std::fmt::Display, message: impl Into<String>) -> CliError {
+    InputError::Value {
+        file: format!("--{flag}").into(),
+        invalid: Invalid::new(flag, value, message),
+    }
+    .into()
+}
+
+/// summary.json, grid.csv and the slice plots of one map; `extra` joins summary.json as
+/// "optimize" when not null.
+fn write_map(
+    dir: &Path,
+    rig: &Rig,
+    bound: &BoundMap,
+    summary: &Summary,
+    extra: serde_json::Value,
+) -> Result<()> {
+    write_grid(&dir.join("grid.csv"), bound)?;
+    plot_slice(&dir.join("slice.svg"), &rig.name, bound, summary.target)?;
+    let mut json = serde_json::json!({
+        "rig": rig.name,
+        "magnet": rig.magnets[0].id,
+        "estimated": states(bound),
+        "units": "m, rad; null where the bound is singular (the states are not determined)",
+        "summary": summary,
+    });
+    if !extra.is_null() {
+        json["optimize"] = extra;
+    }
+    let text = serde_json::to_string_pretty(&json).map_err(CliError::runtime)?;
+    let path = dir.join("summary.json");
+    std::fs::write(&path, text + "\n").map_err(|e| InputError::io(&path, e))?;
+    Ok(())
+}
+
+/// A progress bar on stderr when it is a terminal and not under CI, else hidden.
+fn progress(total: u64) -> ProgressBar {
+    let visible = std::io::stderr().is_terminal() && std::env::var_os("CI").is_none();
+    let bar = ProgressBar::with_draw_target(
+        Some(total),
+        if visible {
+            ProgressDrawTarget::stderr()
+        } else {
+            ProgressDrawTarget::hidden()
+        },
+    );
+    if let Ok(style) =
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} layouts ({elapsed})")
+    {
+        bar.set_style(style);
+    }
+    bar
+}
+
+/// `--optimize`: the search, the best rig written and loaded back, its map on the full grid.
+fn optimize(
+    args: &DesignArgs,
+    rig: &Rig,
+    options: &MapOptions,
+    target: f64,
+    angle_target: f64,
+) -> Result<()> {
+    let mount_name = args.mount.as_deref().ok_or_else(|| {
+        bad(
+            "mount",
+            "(none)",
+            "--optimize needs --mount plane|ring|frame|box",
+        )
+    })?;
+    let mount = Mount::from_name(mount_name).ok_or_else(|| {
+        bad(
+            "mount",
+            mount_name,
+            "must be one of plane, ring, frame, box",
+        )
+    })?;
+    let sensors_text = args
+        .sensors
+        .as_deref()
+        .ok_or_else(|| bad("sensors", "(none)", "--optimize needs --sensors N or auto"))?;
+    let counts: Vec<usize> = if sensors_text == "auto" {
+        (1..=at_least_one("max-sensors", args.max_sensors)?).collect()
+    } else {
+        match sensors_text.parse::<usize>() {
+            Ok(n) if n >= 1 => vec![n],
+            _ => {
+                return Err(bad(
+                    "sensors",
+                    sensors_text,
+                    "must be a count of at least 1 or auto",
+                ))
+            }
+        }
+    };
+    let clearance = argument("clearance", &args.clearance, Dimension::Length)?;
+    if clearance.is_nan() || clearance < 0.0 {
+        return Err(bad("clearance", &args.clearance, "must not be negative"));
+    }
+    let search_options = MapOptions {
+        spacing: options.spacing,
+        directions: at_least_one("search-directions", args.search_directions)?,
+    };
+    let sample = at_least_one("search-points", args.search_points)?;
+    let objective =
+        Objective::new(rig, &search_options, sample, args.seed, target).map_err(|invalid| {
+            let file = match invalid.key.as_str() {
+                "grid" => "--grid".into(),
+                "directions" => "--search-directions".into(),
+                _ => rig.source.clone(),
+            };
+            CliError::from(InputError::Value { file, invalid })
+        })?;
+    let space = Space::of_rig(rig, clearance);
+    let search_settings = SearchOptions {
+        mount,
+        clearance,
+        restarts: args.restarts,
+        climbs: at_least_one("climbs", args.climbs)?,
+        evaluations: at_least_one("evaluations", args.evaluations)?,
+        min_step: 1.0 / 512.0,
+        seed: args.seed,
+    };
+    let command = command_line(args, mount, sensors_text);
+    println!(
+        "searching {} for {} sensor(s) on a {} {} mm from the workspace: {} search points, worst of {} directions",
+        rig.name,
+        sensors_text,
+        mount.name(),
+        clearance * 1e3,
+        objective.points(),
+        if mapped_layout(rig).map_err(|i| map_error(rig, i))?.magnet(0).direction {
+            search_options.directions + 1
+        } else {
+            1
+        },
+    );
+    let started = Instant::now();
+    let mut chosen = None;
+    for &n in &counts {
+        let bar = progress(search_settings.evaluations as u64);
+        bar.set_message(format!("{n} sensors"));
+        let found = search(&objective, space, n, &search_settings, &mut |p| {
+            bar.set_position(p.evaluations as u64);
+            bar.set_message(format!(
+                "{n} sensors: {:.1} % covered, step {:.4}",
+                p.best.covered * 100.0,
+                p.step
+            ));
+        });
+        bar.finish_and_clear();
+        let positions = rounded(&found.best.positions, QUANTUM);
+        let full = map_with(rig, &objective.sensors(&positions), options)
+            .map_err(|i| map_error(rig, i))?;
+        let covered = full.covered_fraction(target);
+        let regular = map_with(rig, &objective.sensors(&found.regular.positions), options)
+            .map_err(|i| map_error(rig, i))?
+            .covered_fraction(target);
+        println!(
+            "{n} sensors: the search's points {:.1} % (regular layout) -> {:.1} % (best, {} layouts); the full grid {:.1} % -> {:.1} %",
+            found.regular.score.covered * 100.0,
+            found.best.score.covered * 100.0,
+            found.evaluations,
+            regular * 100.0,
+            covered * 100.0
+        );
+        let whole = covered >= 1.0;
+        chosen = Some((n, found, positions, full, regular));
+        if whole {
+            break;
+        }
+    }
+    let Some((n, found, positions, full, regular)) = chosen else {
+        return Err(CliError::runtime("no sensor count searched"));
+    };
+    if sensors_text == "auto" && full.covered_fraction(target) < 1.0 {
+        println!(
+            "no layout of up to {} sensors covers the whole workspace; writing the best of {n}",
+            args.max_sensors
+        );
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    let dir = output_dir(args.out.as_deref(), "design", &rig.name)?;
+    let summary = full.summary(target, angle_target, WORST);
+    let how = format!(
+        "Found by `{command}` from {} (magnet, noise, workspace, solver and tracking copied from it): \
+         a pattern search over each sensor's place on the mount (scored on {} points of the grid, {} layouts) \
+         climbing from a regular layout and the best of {} random ones (seed {}). On the {} point grid: {:.1} % of the workspace \
+         within {} mm (the regular layout: {:.1} %). Orientations are not \
+         searched: for sensors with the same noise on all three axes the bound does not depend on them.",
+        rig.source.display(),
+        objective.points(),
+        found.evaluations,
+        search_settings.restarts,
+        args.seed,
+        full.points.len(),
+        summary.covered_fraction * 100.0,
+        target * 1e3,
+        regular * 100.0,
+    );
+    let name = format!("{}-{}-{n}", rig.name, mount.name());
+    let text = rig_toml(rig, args.config.as_deref(), &name, &how, &positions)?;
+    let path = dir.join("rig.toml");
+    std::fs::write(&path, text).map_err(|e| InputError::io(&path, e))?;
+    // The file is what the search found: it loads, and its map is the one reported.
+    let written = crate::load_rig(Some(&path))?;
+    let check = map(&written, options).map_err(|i| map_error(&written, i))?;
+    let same = check.points.iter().zip(&full.points).all(|(a, b)| {
+        let close = |x: f64, y: f64| x == y || (x - y).abs() <= 1e-9 * x.abs().max(y.abs());
+        close(a.sigma_position, b.sigma_position)
+            && close(
+                a.sigma_direction.unwrap_or(0.0),
+                b.sigma_direction.unwrap_or(0.0),
+            )
+    });
+    if !same || check.points.len() != full.points.len() {
+        return Err(CliError::runtime(format!(
+            "{}: the written rig's map differs from the one found",
+            path.display()
+        )));
+    }
+    let extra = serde_json::json!({
+        "command": command,
+        "mount": mount.name(),
+        "sensors": n,
+        "clearance": clearance,
+        "seed": args.seed,
+        "search_points": objective.points(),
+        "evaluations": found.evaluations,
+        "regular_search_covered_fraction": found.regular.score.covered,
+        "regular_covered_fraction": regular,
+        "best_search_covered_fraction": found.best.score.covered,
+        "positions": positions.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>(),
+        "seconds": elapsed,
+    });
+    write_map(&dir, &written, &check, &summary, extra)?;
+    report(&written.name, &states(&check), &summary, elapsed);
+    println!("wrote {} (the best rig: {})", dir.display(), path.display());
+    Ok(())
+}
+
+/// The command that reproduces a search (what the written rig's comment quotes).
+fn command_line(args: &DesignArgs, mount: Mount, sensors: &str) -> String {
+    let mut c = String::from("magtrack design --optimize");
+    if let Some(config) = &args.config {
+        c += &format!(" --config {}", config.display());
+    }
+    c += &format!(
+        " --sensors {sensors} --mount {} --clearance '{}' --target '{}' --grid '{}' --directions {} \
+         --search-points {} --search-directions {} --restarts {} --climbs {} --evaluations {} --seed {}",
+        mount.name(),
+        args.clearance,
+        args.target,
+        args.grid,
+        args.directions,
+        args.search_points,
+        args.search_directions,
+        args.restarts,
+        args.climbs,
+        args.evaluations,
+        args.seed
+    );
+    if sensors == "auto" {
+        c += &format!(" --max-sensors {}", args.max_sensors);
+    }
+    c
+}
+
+/// The rig file of the found layout: the base file's tables without its sensors and calibration
+/// (both belong to the old sensors), the new name, and one sensor per position copying the base
+/// file's first sensor (noise, range, driver), unrotated; `how` as the leading comment.
+fn rig_toml(
+    rig: &Rig,
+    config: Option<&Path>,
+    name: &str,
+    how: &str,
+    positions: &[Vector3<f64>],
+) -> Result<String> {
+    let text = match config {
+        Some(path) => std::fs::read_to_string(path).map_err(|e| InputError::io(path, e))?,
+        None => crate::DEFAULT_RIG.to_string(),
+    };
+    let mut table: toml::Table = toml::from_str(&text)
+        .map_err(|e| CliError::runtime(format!("{}: {e}", rig.source.display())))?;
+    let template = table
+        .get("sensors")
+        .and_then(|s| s.as_array())
+        .and_then(|a| a.first())
+        .and_then(|s| s.as_table())
+        .cloned()
+        .ok_or_else(|| {
+            CliError::runtime(format!("{}: no [[sensors]] to copy", rig.source.display()))
+        })?;
+    table.remove("sensors");
+    table.remove("calibration");
+    table.insert("name".into(), toml::Value::String(name.into()));
+    let mut out = String::new();
+    for line in wrap(how, 98) {
+        out += &format!("# {line}\n");
+    }
+    out += "\n";
+    out += &toml::to_string(&table).map_err(CliError::runtime)?;
+    for (k, p) in positions.iter().enumerate() {
+        out += &format!(
+            "\n[[sensors]]\nid = \"s{}\"\nposition = [\"{:.1} mm\", \"{:.1} mm\", \"{:.1} mm\"]\n",
+            k + 1,
+            p.x * 1e3,
+            p.y * 1e3,
+            p.z * 1e3
+        );
+        for (key, value) in &template {
+            if matches!(key.as_str(), "id" | "position" | "rotation") {
+                continue;
+            }
+            out += &format!("{key} = {value}\n");
+        }
+    }
+    Ok(out)
+}
+
+/// `text` in lines of at most `width` characters (words kept whole).
+fn wrap(text: &str, width: usize) -> Vec<String> {
+    let mut lines = vec![String::new()];
+    for word in text.split_whitespace() {
+        let line = lines.last_mut().expect("one line at least");
+        if !line.is_empty() && line.len() + 1 + word.len() > width {
+            lines.push(word.to_string());
+        } else {
+            if !line.is_empty() {
+                line.push(' ');
+            }
+            line.push_str(word);
+        }
+    }
+    lines
 }
 
 /// A quantity option that must be positive.

@@ -1,7 +1,7 @@
 //! One module per verb.
 
 mod calibrate;
-mod design;
+pub(crate) mod design;
 mod field;
 mod live;
 mod plugins;
@@ -47,21 +47,7 @@ pub fn run(cli: Cli) -> Result<()> {
         } => track::run(config.as_deref(), &samples, out.as_deref()),
         Command::Plugins { json } => plugins::run(json),
         Command::Rig { config } => rig::run(config.as_deref()),
-        Command::Design {
-            config,
-            out,
-            target,
-            angle_target,
-            grid,
-            directions,
-        } => design::run(
-            config.as_deref(),
-            out.as_deref(),
-            &target,
-            &angle_target,
-            &grid,
-            directions,
-        ),
+        Command::Design(args) => design::run(&args),
         Command::Sensor { config, id } => live::sensor(config.as_deref(), &id),
         Command::Tracker { config } => live::tracker(config.as_deref()),
         Command::Run { config, seconds } => live::run(config.as_deref(), seconds),
