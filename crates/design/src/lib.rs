@@ -18,6 +18,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 pub mod optimize;
+pub mod validate;
 
 /// The most grid points one map evaluates (a 1 mm grid of a 30 cm cube is 27 million).
 pub const MAX_POINTS: usize = 2_000_000;
@@ -81,11 +82,7 @@ pub type Grid = ([usize; 3], [f64; 3], Vec<Vector3<f64>>);
 
 /// The cell centres of an axis-aligned box cut into cells of at most `spacing`: per axis the
 /// count ceil(extent / spacing), at least 1. Errors name `key` for a bad spacing or box.
-pub fn grid(
-    min: &Vector3<f64>,
-    max: &Vector3<f64>,
-    spacing: f64,
-) -> Result<Grid, Invalid> {
+pub fn grid(min: &Vector3<f64>, max: &Vector3<f64>, spacing: f64) -> Result<Grid, Invalid> {
     if !(spacing > 0.0 && spacing.is_finite()) {
         return Err(Invalid::new(
             "grid",

@@ -294,3 +294,51 @@ fn design_optimize_auto_stops_at_the_fewest_sensors_that_cover_the_workspace() {
         "{stdout}"
     );
 }
+
+#[test]
+fn design_validate_reports_the_tracker_against_the_bound() {
+    let dir = tempfile::tempdir().unwrap();
+    for (config, departs) in [
+        ("cube-eight-sensors.toml", false),
+        ("seed-one-sensor.toml", true),
+    ] {
+        let out = dir.path().join(config);
+        let config = configs().join(config);
+        let run = magtrack(
+            &[
+                "design",
+                "--validate",
+                "--config",
+                config.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--grid",
+                "3 cm",
+                "--points",
+                "5",
+                "--trials",
+                "300",
+            ],
+            dir.path(),
+        );
+        let stdout = text(&run.stdout);
+        assert!(run.status.success(), "{stdout}{}", text(&run.stderr));
+        assert!(
+            stdout.contains("validation: 5 points with a bound under 5.00 mm"),
+            "{stdout}"
+        );
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("validation.json")).unwrap())
+                .unwrap();
+        let points = json["points"].as_array().unwrap();
+        assert_eq!(points.len(), 5);
+        let departing = points.iter().filter(|p| p["departs"] == true).count();
+        assert_eq!(departing > 0, departs, "{stdout}");
+        if departs {
+            assert!(
+                stdout.contains("quantisation coarser than the noise"),
+                "{stdout}"
+            );
+        }
+    }
+}

@@ -8,6 +8,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use magtrack_core::units::Dimension;
 use magtrack_core::{Invalid, Rig};
 use magtrack_design::optimize::{rounded, search, Mount, Objective, SearchOptions, Space};
+use magtrack_design::validate::{PointCheck, ValidateOptions};
 use magtrack_design::{map, map_with, mapped_layout, BoundMap, MapOptions, Percentiles, Summary};
 use nalgebra::Vector3;
 use std::io::{IsTerminal, Write};
@@ -16,6 +17,23 @@ use std::time::Instant;
 
 /// How many of the worst points the summary lists.
 const WORST: usize = 10;
+
+/// A flux density as a rig file writes it: mG, to six decimals, trailing zeros dropped.
+fn milligauss(tesla: f64) -> String {
+    let text = format!("{:.6}", tesla * 1e7);
+    let text = text.trim_end_matches('0').trim_end_matches('.');
+    format!("{text} mG")
+}
+
+/// A quantity option that must not be negative.
+fn non_negative(flag: &str, text: &str, dimension: Dimension) -> Result<f64> {
+    let value = argument(flag, text, dimension)?;
+    if value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(bad(flag, text, "must not be negative"))
+    }
+}
 
 /// `magtrack design`'s options.
 #[derive(Debug, clap::Args)]
@@ -72,6 +90,29 @@ pub struct DesignArgs {
     /// The most layouts the search scores per sensor count.
     #[arg(long, default_value_t = 4000)]
     pub evaluations: usize,
+    /// The placed sensors' white noise, 1 sigma per axis (default: the config's first sensor's).
+    #[arg(long, requires = "optimize")]
+    pub white: Option<String>,
+    /// The placed sensors' resolution (default: the config's first sensor's).
+    #[arg(long, requires = "optimize")]
+    pub resolution: Option<String>,
+    /// The written rig's name (default: the config's name, the mount and the count).
+    #[arg(long, requires = "optimize")]
+    pub name: Option<String>,
+    /// Run the real tracker (cold starts, every error source the rig configures) at grid points
+    /// where the bound is under --validate-limit, and report where its RMS error departs from
+    /// the bound by more than 15 %, and why when it can tell (validation.json).
+    #[arg(long, conflicts_with = "optimize")]
+    pub validate: bool,
+    /// Points the validation draws (with --seed).
+    #[arg(long, default_value_t = 20)]
+    pub points: usize,
+    /// Trials per validated point.
+    #[arg(long, default_value_t = 200)]
+    pub trials: usize,
+    /// Only points whose bound is under this are validated.
+    #[arg(long, default_value = "5 mm")]
+    pub validate_limit: String,
     /// With --sensors auto: the most sensors tried.
     #[arg(long, default_value_t = 16)]
     pub max_sensors: usize,
@@ -106,8 +147,77 @@ pub fn run(args: &DesignArgs) -> Result<()> {
             rig.magnets.len() - 1
         );
     }
+    if args.validate {
+        validate(args, &rig, &dir, spacing)?;
+    }
     println!("wrote {}", dir.display());
     Ok(())
+}
+
+/// `--validate`: the tracker's Monte-Carlo RMS against the bound at sampled points.
+fn validate(args: &DesignArgs, rig: &Rig, dir: &Path, spacing: f64) -> Result<()> {
+    let options = ValidateOptions {
+        spacing,
+        points: at_least_one("points", args.points)?,
+        trials: args.trials,
+        bound_limit: positive("validate-limit", &args.validate_limit, Dimension::Length)?,
+        tolerance: 0.15,
+        seed: args.seed,
+    };
+    if options.trials < 2 {
+        return Err(bad("trials", options.trials, "must be at least 2"));
+    }
+    let started = Instant::now();
+    let checks =
+        magtrack_design::validate::validate(rig, &options).map_err(|i| map_error(rig, i))?;
+    let departing: Vec<&PointCheck> = checks.iter().filter(|c| c.departs).collect();
+    println!(
+        "validation: {} points with a bound under {:.2} mm (nominal axis), {} cold-start trials each, in {:.1} s: {} depart from the bound by more than {:.0} %",
+        checks.len(),
+        options.bound_limit * 1e3,
+        options.trials,
+        started.elapsed().as_secs_f64(),
+        departing.len(),
+        options.tolerance * 100.0
+    );
+    if let (Some(lo), Some(hi)) = (
+        checks.iter().map(|c| c.ratio).reduce(f64::min),
+        checks.iter().map(|c| c.ratio).reduce(f64::max),
+    ) {
+        println!("RMS / bound: {lo:.3} to {hi:.3}");
+    }
+    for c in &departing {
+        let why: Vec<&str> = c.reasons.iter().map(|r| r.describe()).collect();
+        println!(
+            "  ({:.1}, {:.1}, {:.1}) cm: bound {:.3} mm, RMS {:.3} mm ({:+.0} %), mean error {:.3} mm, {} of {} trials far off: {}",
+            c.position[0] * 1e2,
+            c.position[1] * 1e2,
+            c.position[2] * 1e2,
+            c.bound * 1e3,
+            c.rms * 1e3,
+            (c.ratio - 1.0) * 100.0,
+            c.mean_error * 1e3,
+            c.far,
+            c.trials,
+            if why.is_empty() {
+                "no reason found".to_string()
+            } else {
+                why.join("; ")
+            }
+        );
+    }
+    let json = serde_json::json!({
+        "rig": rig.name,
+        "bound_limit": options.bound_limit,
+        "tolerance": options.tolerance,
+        "trials": options.trials,
+        "seed": options.seed,
+        "units": "m",
+        "points": checks,
+    });
+    let text = serde_json::to_string_pretty(&json).map_err(CliError::runtime)?;
+    let path = dir.join("validation.json");
+    std::fs::write(&path, text + "\n").map_err(|e| InputError::io(&path, e).into())
 }
 
 fn map_error(rig: &Rig, invalid: Invalid) -> CliError {
@@ -242,6 +352,30 @@ fn optimize(
             };
             CliError::from(InputError::Value { file, invalid })
         })?;
+    let mut objective = objective;
+    let mut noise = rig.sensors[0].noise;
+    let mut noise_table = None;
+    if args.white.is_some() || args.resolution.is_some() {
+        if let Some(w) = &args.white {
+            noise.white = non_negative("white", w, Dimension::FluxDensity)?;
+        }
+        if let Some(r) = &args.resolution {
+            noise.resolution = non_negative("resolution", r, Dimension::FluxDensity)?;
+        }
+        if noise.sigma() <= 0.0 {
+            return Err(bad(
+                "white",
+                "0",
+                "the placed sensors need some noise (white or resolution)",
+            ));
+        }
+        objective.weight = 1.0 / noise.sigma();
+        noise_table = Some(format!(
+            "{{ white = \"{}\", resolution = \"{}\" }}",
+            milligauss(noise.white),
+            milligauss(noise.resolution)
+        ));
+    }
     let space = Space::of_rig(rig, clearance);
     let search_settings = SearchOptions {
         mount,
@@ -329,8 +463,18 @@ fn optimize(
         target * 1e3,
         regular * 100.0,
     );
-    let name = format!("{}-{}-{n}", rig.name, mount.name());
-    let text = rig_toml(rig, args.config.as_deref(), &name, &how, &positions)?;
+    let name = args
+        .name
+        .clone()
+        .unwrap_or_else(|| format!("{}-{}-{n}", rig.name, mount.name()));
+    let text = rig_toml(
+        rig,
+        args.config.as_deref(),
+        &name,
+        &how,
+        &positions,
+        noise_table.as_deref(),
+    )?;
     let path = dir.join("rig.toml");
     std::fs::write(&path, text).map_err(|e| InputError::io(&path, e))?;
     // The file is what the search found: it loads, and its map is the one reported.
@@ -394,6 +538,15 @@ fn command_line(args: &DesignArgs, mount: Mount, sensors: &str) -> String {
     if sensors == "auto" {
         c += &format!(" --max-sensors {}", args.max_sensors);
     }
+    if let Some(w) = &args.white {
+        c += &format!(" --white '{w}'");
+    }
+    if let Some(r) = &args.resolution {
+        c += &format!(" --resolution '{r}'");
+    }
+    if let Some(n) = &args.name {
+        c += &format!(" --name {n}");
+    }
     c
 }
 
@@ -406,6 +559,7 @@ fn rig_toml(
     name: &str,
     how: &str,
     positions: &[Vector3<f64>],
+    noise: Option<&str>,
 ) -> Result<String> {
     let text = match config {
         Some(path) => std::fs::read_to_string(path).map_err(|e| InputError::io(path, e))?,
@@ -440,10 +594,11 @@ fn rig_toml(
             p.z * 1e3
         );
         for (key, value) in &template {
-            if matches!(key.as_str(), "id" | "position" | "rotation") {
-                continue;
+            match (key.as_str(), noise) {
+                ("id" | "position" | "rotation", _) => continue,
+                ("noise", Some(noise)) => out += &format!("noise = {noise}\n"),
+                _ => out += &format!("{key} = {value}\n"),
             }
-            out += &format!("{key} = {value}\n");
         }
     }
     Ok(out)
