@@ -2,11 +2,15 @@
 //! 30 x 30 x 30 grid (1 cm cells, 27 000 points), in parallel over the points (rayon, every
 //! core), position only, and position + direction (5 DOF) with the worst case over the nominal
 //! direction and 6 directions on the Fibonacci sphere (the CLI's default is 26: the 5-DOF map's
-//! time grows linearly with the count).
+//! time grows linearly with the count). And one step of `magtrack design --optimize`'s search:
+//! one layout of 8 sensors on the box mount scored (the CLI's defaults: 1000 points of the 1 cm
+//! grid, worst of the nominal direction and 12 more); a climb's sweep is at most two such scores
+//! per parameter (32 for 8 sensors on the box).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use magtrack_core::rig::EstimatedState;
 use magtrack_core::Rig;
+use magtrack_design::optimize::{positions, Mount, Objective, Space};
 use magtrack_design::{map, MapOptions};
 use std::hint::black_box;
 use std::path::Path;
@@ -43,5 +47,28 @@ fn bound_map(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bound_map);
+fn optimizer_step(c: &mut Criterion) {
+    let rig = cube(true);
+    let objective = Objective::new(
+        &rig,
+        &MapOptions {
+            spacing: 0.01,
+            directions: 12,
+        },
+        1000,
+        1,
+        0.005,
+    )
+    .unwrap();
+    let space = Space::of_rig(&rig, 0.05);
+    let layout = positions(Mount::Box, &space, &Mount::Box.regular(8));
+    let mut group = c.benchmark_group("design_optimize");
+    group.sample_size(10);
+    group.bench_function("score_box8_1000_points_13_directions", |b| {
+        b.iter(|| objective.score(black_box(&layout)))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bound_map, optimizer_step);
 criterion_main!(benches);

@@ -13,7 +13,7 @@ use magtrack_core::{FieldModel, Invalid, MagnetState, Rig};
 use magtrack_tracker::pose_problem::joint_crlb;
 use magtrack_tracker::state::Layout;
 use magtrack_tracker::SensorGeometry;
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -148,6 +148,69 @@ pub fn fibonacci_sphere(n: usize) -> Vec<Vector3<f64>> {
         .collect()
 }
 
+/// Calibration residuals a calibrated rig keeps, 1 sigma, the same for every sensor: what is
+/// left of each sensor's mount offset, mount rotation and per-axis scale after calibration.
+///
+/// They are folded into each sensor's noise at each point, for each magnet direction: the
+/// reading's error from them is, to first order, G dp (G = dB/ds, the field's gradient at the
+/// sensor, dp the mount offset), -[dθ]x B (the mount rotation) and diag(B) dk (the scale), of
+/// covariance sp^2 G G^T + sr^2 (|B|^2 I - B B^T) + ss^2 diag(B_i^2) in the sensor frame. Adding
+/// a covariance J_n P J_n^T to the noise is, by the Woodbury identity, exactly the Schur
+/// complement of nuisance parameters n with prior covariance P (here the 7 per sensor) in one
+/// frame's Fisher information, without growing the problem. The tracker weighs each sensor by one
+/// sigma, so the fold takes the largest eigenvalue of that covariance (a bound no tighter than
+/// the exact one). The residuals are constant on a rig, not white: the map is then the spread of
+/// the error over calibrated rigs, not over frames of one rig.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Residuals {
+    /// m.
+    pub mount_position: f64,
+    /// rad.
+    pub mount_rotation: f64,
+    /// Relative (0.002: 0.2 %).
+    pub scale: f64,
+}
+
+impl Residuals {
+    pub fn is_zero(&self) -> bool {
+        self.mount_position == 0.0 && self.mount_rotation == 0.0 && self.scale == 0.0
+    }
+
+    /// The largest eigenvalue of the residuals' covariance (T^2) for a sensor reading `field`
+    /// (T) with field gradient `gradient` (dB/ds, T/m), both in the sensor frame.
+    pub fn variance(&self, field: &Vector3<f64>, gradient: &Matrix3<f64>) -> f64 {
+        let (sp, sr, ss) = (self.mount_position, self.mount_rotation, self.scale);
+        let c = gradient * gradient.transpose() * (sp * sp)
+            + (Matrix3::identity() * field.norm_squared() - field * field.transpose()) * (sr * sr)
+            + Matrix3::from_diagonal(&field.component_mul(field)) * (ss * ss);
+        c.symmetric_eigenvalues().max().max(0.0)
+    }
+
+    /// `sensors` with their weights lowered by the residuals' variance for a magnet `state` of
+    /// `model`.
+    pub fn apply(
+        &self,
+        model: &dyn FieldModel,
+        state: &MagnetState,
+        sensors: &[SensorGeometry],
+    ) -> Vec<SensorGeometry> {
+        sensors
+            .iter()
+            .map(|s| {
+                let (b, j) = model.field_and_jacobian(state, &s.position);
+                // The field depends on sensor minus magnet: dB/ds = -dB/dp.
+                let field = s.rig_to_sensor * b;
+                let gradient = -(s.rig_to_sensor * j.d_position);
+                let sigma2 = 1.0 / (s.weight * s.weight) + self.variance(&field, &gradient);
+                SensorGeometry {
+                    weight: 1.0 / sigma2.sqrt(),
+                    ..*s
+                }
+            })
+            .collect()
+    }
+}
+
 /// The bound at `point` for one magnet of `model` and moment magnitude `strength` (A m^2),
 /// estimating `layout` (one magnet), the worst over `directions` (unit vectors): each sigma is
 /// its own worst over the directions (the position's and the direction's may come from
@@ -160,6 +223,27 @@ pub fn bound_at(
     point: &Vector3<f64>,
     sensors: &[SensorGeometry],
 ) -> PointBound {
+    bound_with_residuals(
+        model,
+        layout,
+        strength,
+        directions,
+        point,
+        sensors,
+        &Residuals::default(),
+    )
+}
+
+/// [`bound_at`] with calibration residuals folded into the sensors' noise.
+pub fn bound_with_residuals(
+    model: &dyn FieldModel,
+    layout: Layout,
+    strength: f64,
+    directions: &[Vector3<f64>],
+    point: &Vector3<f64>,
+    sensors: &[SensorGeometry],
+    residuals: &Residuals,
+) -> PointBound {
     let direction_index = layout.direction_index(0);
     let mut sigma_position: f64 = 0.0;
     let mut sigma_direction: f64 = 0.0;
@@ -168,7 +252,14 @@ pub fn bound_at(
             position: *point,
             moment: u * strength,
         };
-        let bound = joint_crlb(&[(model, state)], layout, sensors);
+        let inflated;
+        let used = if residuals.is_zero() {
+            sensors
+        } else {
+            inflated = residuals.apply(model, &state, sensors);
+            &inflated[..]
+        };
+        let bound = joint_crlb(&[(model, state)], layout, used);
         let (p, d) = match bound {
             Some(c) => {
                 let p = (c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt();
@@ -229,6 +320,16 @@ pub fn map_with(
     sensors: &[SensorGeometry],
     options: &MapOptions,
 ) -> Result<BoundMap, Invalid> {
+    map_with_residuals(rig, sensors, options, &Residuals::default())
+}
+
+/// [`map_with`], with calibration `residuals` folded into the sensors' noise at every point.
+pub fn map_with_residuals(
+    rig: &Rig,
+    sensors: &[SensorGeometry],
+    options: &MapOptions,
+    residuals: &Residuals,
+) -> Result<BoundMap, Invalid> {
     let layout = mapped_layout(rig)?;
     let magnet = &rig.magnets[0];
     let directions = directions_for(rig, layout, options.directions)?;
@@ -239,7 +340,17 @@ pub fn map_with(
     let model = magnet.model.as_ref();
     let points = points
         .par_iter()
-        .map(|p| bound_at(model, layout, magnet.strength, &directions, p, sensors))
+        .map(|p| {
+            bound_with_residuals(
+                model,
+                layout,
+                magnet.strength,
+                &directions,
+                p,
+                sensors,
+                residuals,
+            )
+        })
         .collect();
     Ok(BoundMap {
         layout,

@@ -12,7 +12,7 @@
 //! so turning one rotates its residuals and leaves its Fisher information, and the bound,
 //! unchanged. The written rig has them unrotated.
 
-use crate::{bound_at, directions_for, grid, mapped_layout, MapOptions};
+use crate::{bound_with_residuals, directions_for, grid, mapped_layout, MapOptions, Residuals};
 use magtrack_core::{FieldModel, Invalid, Rig};
 use magtrack_tracker::state::Layout;
 use magtrack_tracker::SensorGeometry;
@@ -207,6 +207,8 @@ pub struct Objective {
     pub target: f64,
     /// 1 / sigma of the sensors placed, 1/T (the rig's first sensor's).
     pub weight: f64,
+    /// Calibration residuals folded into the sensors' noise (none by default).
+    pub residuals: Residuals,
 }
 
 /// A layout's score.
@@ -258,6 +260,7 @@ impl Objective {
             points,
             target,
             weight,
+            residuals: Residuals::default(),
         })
     }
 
@@ -286,13 +289,14 @@ impl Objective {
             .points
             .par_iter()
             .map(|p| {
-                let b = bound_at(
+                let b = bound_with_residuals(
                     model,
                     self.layout,
                     self.strength,
                     &self.directions,
                     p,
                     &sensors,
+                    &self.residuals,
                 );
                 let s = b.sigma_position;
                 let clamp = 1000f64.ln();

@@ -172,3 +172,107 @@ fn one_sensor_cannot_reach_5_mm_in_the_cube_and_eight_reach_more() {
     .unwrap();
     assert!(five.covered_fraction(0.005) <= b);
 }
+
+#[test]
+fn calibration_residuals_have_their_closed_forms_and_only_widen_the_bound() {
+    use magtrack_design::{bound_with_residuals, map_with_residuals, Residuals};
+    use nalgebra::Matrix3;
+    // The residuals' variance alone: a rotation's is sr^2 |B|^2 (|B|^2 I - B B^T has eigenvalues
+    // |B|^2, |B|^2, 0), a scale's ss^2 max B_i^2, an offset's sp^2 times G's largest singular
+    // value squared.
+    let b = Vector3::new(3e-6, -4e-6, 1e-6);
+    let g = Matrix3::new(1e-4, 2e-5, 0.0, 2e-5, -3e-4, 1e-5, 0.0, 1e-5, 2e-4);
+    let only = |p: f64, r: f64, s: f64| Residuals {
+        mount_position: p,
+        mount_rotation: r,
+        scale: s,
+    };
+    let rel = |a: f64, e: f64| (a - e).abs() <= 1e-9 * e;
+    assert!(rel(
+        only(0.0, 0.01, 0.0).variance(&b, &g),
+        1e-4 * b.norm_squared()
+    ));
+    assert!(rel(only(0.0, 0.0, 0.002).variance(&b, &g), 4e-6 * 16e-12));
+    let s = g.singular_values().max();
+    assert!(rel(only(5e-4, 0.0, 0.0).variance(&b, &g), 25e-8 * s * s));
+    assert_eq!(Residuals::default().variance(&b, &g), 0.0);
+
+    let rig = rig("cube-eight-sensors.toml");
+    let tracker = Tracker::new(&rig);
+    let sensors = tracker.sensors();
+    let magnet = &rig.magnets[0];
+    let model = magnet.model.as_ref();
+    let layout = mapped_layout(&rig).unwrap();
+    let residuals = Residuals {
+        mount_position: 5e-4,
+        mount_rotation: 0.2f64.to_radians(),
+        scale: 0.002,
+    };
+    // At one point, by hand: each sensor's gradient by central differences of the field in the
+    // sensor's position, its variance added to the noise, the closed-form position bound.
+    let at = Vector3::new(0.03, -0.05, 0.12);
+    let state = magnet.state_at(at);
+    let weighted: Vec<_> = sensors
+        .iter()
+        .map(|s| {
+            let h = 1e-6;
+            let mut grad = Matrix3::zeros();
+            for j in 0..3 {
+                let mut d = Vector3::zeros();
+                d[j] = h;
+                let column = (model.field(&state, &(s.position + d))
+                    - model.field(&state, &(s.position - d)))
+                    / (2.0 * h);
+                grad.set_column(j, &(s.rig_to_sensor * column));
+            }
+            let field = s.rig_to_sensor * model.field(&state, &s.position);
+            let variance = 1.0 / (s.weight * s.weight) + residuals.variance(&field, &grad);
+            magtrack_tracker::SensorGeometry {
+                weight: 1.0 / variance.sqrt(),
+                ..*s
+            }
+        })
+        .collect();
+    let by_hand = magtrack_tracker::position_crlb(model, &state, &weighted)
+        .unwrap()
+        .trace()
+        .sqrt();
+    let folded = bound_with_residuals(
+        model,
+        layout,
+        magnet.strength,
+        &[magnet.direction],
+        &at,
+        sensors,
+        &residuals,
+    );
+    assert!(
+        (folded.sigma_position - by_hand).abs() <= 1e-6 * by_hand,
+        "{} vs {by_hand}",
+        folded.sigma_position
+    );
+    // Over the map: none is the plain map; some only widen it, more widen it more.
+    let plain = map(&rig, &coarse()).unwrap();
+    let zero = map_with_residuals(&rig, sensors, &coarse(), &Residuals::default()).unwrap();
+    assert_eq!(zero.points, plain.points);
+    let some = map_with_residuals(&rig, sensors, &coarse(), &residuals).unwrap();
+    let more = map_with_residuals(
+        &rig,
+        sensors,
+        &coarse(),
+        &Residuals {
+            mount_position: 2e-3,
+            ..residuals
+        },
+    )
+    .unwrap();
+    let mut wider = 0;
+    for ((p, s), m) in plain.points.iter().zip(&some.points).zip(&more.points) {
+        assert!(s.sigma_position >= p.sigma_position && m.sigma_position >= s.sigma_position);
+        if s.sigma_position > 1.05 * p.sigma_position {
+            wider += 1;
+        }
+    }
+    assert!(wider > plain.points.len() / 2, "{wider}");
+    assert!(more.covered_fraction(0.002) < plain.covered_fraction(0.002));
+}

@@ -96,6 +96,15 @@ fn design_refuses_bad_options_with_exit_2() {
         ),
         (&["--directions", "0"], &["--directions", "at least 1"]),
         (
+            &["--mount-position-sigma", "1 deg"],
+            &["--mount-position-sigma", "1 deg", "length"],
+        ),
+        (
+            &["--mount-rotation-sigma=-1 deg"],
+            &["--mount-rotation-sigma", "negative"],
+        ),
+        (&["--scale-sigma=-0.1"], &["--scale-sigma", "-0.1"]),
+        (
             &["--optimize", "--sensors", "4"],
             &["--mount", "plane|ring|frame|box"],
         ),
@@ -341,4 +350,50 @@ fn design_validate_reports_the_tracker_against_the_bound() {
             );
         }
     }
+}
+
+#[test]
+fn design_folds_calibration_residuals_into_the_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = configs().join("cube-eight-sensors.toml");
+    let covered = |extra: &[&str], name: &str| -> (f64, serde_json::Value) {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "design",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--grid",
+            "3 cm",
+            "--target",
+            "2 mm",
+        ];
+        args.extend_from_slice(extra);
+        let run = magtrack(&args, dir.path());
+        assert!(run.status.success(), "{}", text(&run.stderr));
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        (
+            json["summary"]["covered_fraction"].as_f64().unwrap(),
+            json["calibration_residuals"].clone(),
+        )
+    };
+    let (plain, none) = covered(&[], "plain");
+    assert_eq!(none["mount_position"], 0.0);
+    let (calibrated, residuals) = covered(
+        &[
+            "--mount-position-sigma",
+            "1 mm",
+            "--mount-rotation-sigma",
+            "0.5 deg",
+            "--scale-sigma",
+            "0.005",
+        ],
+        "residuals",
+    );
+    assert!((residuals["mount_position"].as_f64().unwrap() - 1e-3).abs() < 1e-12);
+    assert!((residuals["scale"].as_f64().unwrap() - 0.005).abs() < 1e-12);
+    assert!(calibrated < plain, "{calibrated} vs {plain}");
 }

@@ -9,7 +9,9 @@ use magtrack_core::units::Dimension;
 use magtrack_core::{Invalid, Rig};
 use magtrack_design::optimize::{rounded, search, Mount, Objective, SearchOptions, Space};
 use magtrack_design::validate::{PointCheck, ValidateOptions};
-use magtrack_design::{map, map_with, mapped_layout, BoundMap, MapOptions, Percentiles, Summary};
+use magtrack_design::{
+    map_with_residuals, mapped_layout, BoundMap, MapOptions, Percentiles, Residuals, Summary,
+};
 use nalgebra::Vector3;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
@@ -57,6 +59,17 @@ pub struct DesignArgs {
     /// nominal one), when the direction is estimated.
     #[arg(long, default_value_t = 26)]
     pub directions: usize,
+    /// Calibration residual: each sensor's mount offset left after calibration (1 sigma), folded
+    /// into its noise by the field's gradient at each point.
+    #[arg(long, default_value = "0 mm")]
+    pub mount_position_sigma: String,
+    /// Calibration residual: each sensor's mount rotation left after calibration (1 sigma).
+    #[arg(long, default_value = "0 deg")]
+    pub mount_rotation_sigma: String,
+    /// Calibration residual: each sensor axis's relative scale left after calibration (1 sigma,
+    /// e.g. 0.002).
+    #[arg(long, default_value_t = 0.0)]
+    pub scale_sigma: f64,
     /// Search the sensors' places on a mounting (--mount) for the largest covered fraction of
     /// --sensors sensors, and write the best rig (rig.toml) and its map.
     #[arg(long)]
@@ -130,16 +143,47 @@ pub fn run(args: &DesignArgs) -> Result<()> {
         spacing,
         directions: at_least_one("directions", args.directions)?,
     };
+    let residuals = Residuals {
+        mount_position: non_negative(
+            "mount-position-sigma",
+            &args.mount_position_sigma,
+            Dimension::Length,
+        )?,
+        mount_rotation: non_negative(
+            "mount-rotation-sigma",
+            &args.mount_rotation_sigma,
+            Dimension::Angle,
+        )?,
+        scale: if args.scale_sigma >= 0.0 && args.scale_sigma.is_finite() {
+            args.scale_sigma
+        } else {
+            return Err(bad(
+                "scale-sigma",
+                args.scale_sigma,
+                "must be a non-negative number",
+            ));
+        },
+    };
     if args.optimize {
-        return optimize(args, &rig, &options, target, angle_target);
+        return optimize(args, &rig, &options, &residuals, target, angle_target);
     }
     let started = Instant::now();
-    let bound = map(&rig, &options).map_err(|invalid| map_error(&rig, invalid))?;
+    let tracker = magtrack_tracker::Tracker::new(&rig);
+    let bound = map_with_residuals(&rig, tracker.sensors(), &options, &residuals)
+        .map_err(|invalid| map_error(&rig, invalid))?;
     let elapsed = started.elapsed().as_secs_f64();
     let summary = bound.summary(target, angle_target, WORST);
     let dir = output_dir(args.out.as_deref(), "design", &rig.name)?;
-    write_map(&dir, &rig, &bound, &summary, serde_json::Value::Null)?;
+    write_map(
+        &dir,
+        &rig,
+        &bound,
+        &summary,
+        &residuals,
+        serde_json::Value::Null,
+    )?;
     report(&rig.name, &states(&bound), &summary, elapsed);
+    describe_residuals(&residuals);
     if rig.magnets.len() > 1 {
         println!(
             "note: the map is of the first magnet ({}) alone; the other {} are not in its problem",
@@ -255,6 +299,7 @@ fn write_map(
     rig: &Rig,
     bound: &BoundMap,
     summary: &Summary,
+    residuals: &Residuals,
     extra: serde_json::Value,
 ) -> Result<()> {
     write_grid(&dir.join("grid.csv"), bound)?;
@@ -265,6 +310,7 @@ fn write_map(
         "estimated": states(bound),
         "units": "m, rad; null where the bound is singular (the states are not determined)",
         "summary": summary,
+        "calibration_residuals": residuals,
     });
     if !extra.is_null() {
         json["optimize"] = extra;
@@ -299,6 +345,7 @@ fn optimize(
     args: &DesignArgs,
     rig: &Rig,
     options: &MapOptions,
+    residuals: &Residuals,
     target: f64,
     angle_target: f64,
 ) -> Result<()> {
@@ -353,6 +400,7 @@ fn optimize(
             CliError::from(InputError::Value { file, invalid })
         })?;
     let mut objective = objective;
+    objective.residuals = *residuals;
     let mut noise = rig.sensors[0].noise;
     let mut noise_table = None;
     if args.white.is_some() || args.resolution.is_some() {
@@ -415,12 +463,17 @@ fn optimize(
         });
         bar.finish_and_clear();
         let positions = rounded(&found.best.positions, QUANTUM);
-        let full = map_with(rig, &objective.sensors(&positions), options)
+        let full = map_with_residuals(rig, &objective.sensors(&positions), options, residuals)
             .map_err(|i| map_error(rig, i))?;
         let covered = full.covered_fraction(target);
-        let regular = map_with(rig, &objective.sensors(&found.regular.positions), options)
-            .map_err(|i| map_error(rig, i))?
-            .covered_fraction(target);
+        let regular = map_with_residuals(
+            rig,
+            &objective.sensors(&found.regular.positions),
+            options,
+            residuals,
+        )
+        .map_err(|i| map_error(rig, i))?
+        .covered_fraction(target);
         println!(
             "{n} sensors: the search's points {:.1} % (regular layout) -> {:.1} % (best, {} layouts); the full grid {:.1} % -> {:.1} %",
             found.regular.score.covered * 100.0,
@@ -479,7 +532,13 @@ fn optimize(
     std::fs::write(&path, text).map_err(|e| InputError::io(&path, e))?;
     // The file is what the search found: it loads, and its map is the one reported.
     let written = crate::load_rig(Some(&path))?;
-    let check = map(&written, options).map_err(|i| map_error(&written, i))?;
+    let check = map_with_residuals(
+        &written,
+        magtrack_tracker::Tracker::new(&written).sensors(),
+        options,
+        residuals,
+    )
+    .map_err(|i| map_error(&written, i))?;
     let same = check.points.iter().zip(&full.points).all(|(a, b)| {
         let close = |x: f64, y: f64| x == y || (x - y).abs() <= 1e-9 * x.abs().max(y.abs());
         close(a.sigma_position, b.sigma_position)
@@ -508,8 +567,9 @@ fn optimize(
         "positions": positions.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>(),
         "seconds": elapsed,
     });
-    write_map(&dir, &written, &check, &summary, extra)?;
+    write_map(&dir, &written, &check, &summary, residuals, extra)?;
     report(&written.name, &states(&check), &summary, elapsed);
+    describe_residuals(residuals);
     println!("wrote {} (the best rig: {})", dir.display(), path.display());
     Ok(())
 }
@@ -546,6 +606,15 @@ fn command_line(args: &DesignArgs, mount: Mount, sensors: &str) -> String {
     }
     if let Some(n) = &args.name {
         c += &format!(" --name {n}");
+    }
+    if args.mount_position_sigma != "0 mm" {
+        c += &format!(" --mount-position-sigma '{}'", args.mount_position_sigma);
+    }
+    if args.mount_rotation_sigma != "0 deg" {
+        c += &format!(" --mount-rotation-sigma '{}'", args.mount_rotation_sigma);
+    }
+    if args.scale_sigma != 0.0 {
+        c += &format!(" --scale-sigma {}", args.scale_sigma);
     }
     c
 }
@@ -602,6 +671,17 @@ fn rig_toml(
         }
     }
     Ok(out)
+}
+
+fn describe_residuals(r: &Residuals) {
+    if !r.is_zero() {
+        println!(
+            "calibration residuals in the noise: mount offset {:.3} mm, mount rotation {:.3} deg, scale {:.4} (1 sigma)",
+            r.mount_position * 1e3,
+            r.mount_rotation.to_degrees(),
+            r.scale
+        );
+    }
 }
 
 /// `text` in lines of at most `width` characters (words kept whole).
