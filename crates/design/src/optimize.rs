@@ -376,8 +376,7 @@ pub struct Progress {
     pub step: f64,
 }
 
-/// One pattern-search state: the point, its candidate, the step (for the bench: [`Search::step`]
-/// is one sweep over the parameters).
+/// One climb of the pattern search: the best layout so far, the step, the scores spent.
 pub struct Search<'a> {
     objective: &'a Objective,
     space: Space,

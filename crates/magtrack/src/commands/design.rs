@@ -462,18 +462,16 @@ fn optimize(
             ));
         });
         bar.finish_and_clear();
-        let positions = rounded(&found.best.positions, QUANTUM);
-        let full = map_with_residuals(rig, &objective.sensors(&positions), options, residuals)
-            .map_err(|i| map_error(rig, i))?;
-        let covered = full.covered_fraction(target);
-        let regular = map_with_residuals(
-            rig,
-            &objective.sensors(&found.regular.positions),
-            options,
-            residuals,
-        )
-        .map_err(|i| map_error(rig, i))?
-        .covered_fraction(target);
+        let full_map = |positions: &[Vector3<f64>]| {
+            map_with_residuals(rig, &objective.sensors(positions), options, residuals)
+                .map_err(|i| map_error(rig, i))
+        };
+        let best_positions = rounded(&found.best.positions, QUANTUM);
+        let best_map = full_map(&best_positions)?;
+        let covered = best_map.covered_fraction(target);
+        let regular_positions = rounded(&found.regular.positions, QUANTUM);
+        let regular_map = full_map(&regular_positions)?;
+        let regular = regular_map.covered_fraction(target);
         println!(
             "{n} sensors: the search's points {:.1} % (regular layout) -> {:.1} % (best, {} layouts); the full grid {:.1} % -> {:.1} %",
             found.regular.score.covered * 100.0,
@@ -482,13 +480,24 @@ fn optimize(
             regular * 100.0,
             covered * 100.0
         );
-        let whole = covered >= 1.0;
-        chosen = Some((n, found, positions, full, regular));
+        // The search scores a sample: where its best covers less of the full grid than the
+        // regular layout, the regular layout is the better rig.
+        let keep_regular = regular > covered;
+        if keep_regular {
+            println!("{n} sensors: the regular layout kept (it covers more of the full grid)");
+        }
+        let (positions, full) = if keep_regular {
+            (regular_positions, regular_map)
+        } else {
+            (best_positions, best_map)
+        };
+        let whole = full.covered_fraction(target) >= 1.0;
+        chosen = Some((n, found, positions, full, regular, keep_regular));
         if whole {
             break;
         }
     }
-    let Some((n, found, positions, full, regular)) = chosen else {
+    let Some((n, found, positions, full, regular, keep_regular)) = chosen else {
         return Err(CliError::runtime("no sensor count searched"));
     };
     if sensors_text == "auto" && full.covered_fraction(target) < 1.0 {
@@ -501,10 +510,11 @@ fn optimize(
     let dir = output_dir(args.out.as_deref(), "design", &rig.name)?;
     let summary = full.summary(target, angle_target, WORST);
     let how = format!(
-        "Found by `{command}` from {} (magnet, noise, workspace, solver and tracking copied from it): \
+        "Found by `{command}` from {} (magnet, workspace, solver and tracking copied from it, and the \
+         sensor noise unless --white or --resolution is given): \
          a pattern search over each sensor's place on the mount (scored on {} points of the grid, {} layouts) \
          climbing from a regular layout and the best of {} random ones (seed {}). On the {} point grid: {:.1} % of the workspace \
-         within {} mm (the regular layout: {:.1} %). Orientations are not \
+         within {} mm (the regular layout: {:.1} %{}). Orientations are not \
          searched: for sensors with the same noise on all three axes the bound does not depend on them.",
         rig.source.display(),
         objective.points(),
@@ -515,6 +525,11 @@ fn optimize(
         summary.covered_fraction * 100.0,
         target * 1e3,
         regular * 100.0,
+        if keep_regular {
+            ", kept: the search's best covered less"
+        } else {
+            ""
+        },
     );
     let name = args
         .name
@@ -563,6 +578,7 @@ fn optimize(
         "evaluations": found.evaluations,
         "regular_search_covered_fraction": found.regular.score.covered,
         "regular_covered_fraction": regular,
+        "regular_kept": keep_regular,
         "best_search_covered_fraction": found.best.score.covered,
         "positions": positions.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>(),
         "seconds": elapsed,
