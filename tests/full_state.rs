@@ -283,7 +283,7 @@ fn a_turning_magnet_is_tracked_at_the_bound_along_the_path() {
     let rig = Rig::load(&path).unwrap();
     assert!(rig.simulation.trajectory.swing.si > 1.0, "a large swing");
     let errors = magtrack_sim::ErrorModel::from_rig(&rig);
-    let points = magtrack_sim::simulate(&rig, &errors, &|| {});
+    let points = magtrack_sim::simulate(&rig, &errors, &|| {}).unwrap();
     let rms = |f: &dyn Fn(&magtrack_sim::PointResult) -> f64| {
         (points.iter().map(|p| f(p).powi(2)).sum::<f64>() / points.len() as f64).sqrt()
     };

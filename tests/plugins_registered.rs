@@ -5,7 +5,10 @@ use magtrack_core::{catalog, PluginKind};
 #[test]
 fn every_expected_plugin_is_registered() {
     magtrack::plugins::link();
-    for (kind, name) in magtrack::plugins::EXPECTED {
+    for (kind, name) in magtrack::plugins::EXPECTED
+        .iter()
+        .chain(magtrack::plugins::BUILT_IN)
+    {
         assert!(
             catalog::names(*kind).contains(name),
             "{} plugin `{name}` is not registered; registered: {:?}",
@@ -22,9 +25,11 @@ fn every_expected_plugin_is_registered() {
         PluginKind::Sensor,
         PluginKind::Solver,
         PluginKind::Calibrator,
+        PluginKind::Estimator,
     ] {
         let expected: Vec<&str> = magtrack::plugins::EXPECTED
             .iter()
+            .chain(magtrack::plugins::BUILT_IN)
             .filter(|(k, _)| *k == kind)
             .map(|(_, name)| *name)
             .collect();
@@ -96,6 +101,9 @@ fn catalog_names_match_typetag_names() {
             }
             magtrack_core::PluginKind::Calibrator => {
                 toml::from_str::<Box<dyn magtrack_core::Calibrator>>(&text).err()
+            }
+            magtrack_core::PluginKind::Estimator => {
+                toml::from_str::<Box<dyn magtrack_tracker::EstimatorConfig>>(&text).err()
             }
         };
         let known = !error.is_some_and(|e| e.to_string().contains("unknown variant"));

@@ -74,7 +74,7 @@ fn load(config: &str) -> Rig {
 /// What `magtrack simulate` computes for `rig`: its points and report.
 fn simulate_rig(rig: &Rig) -> (Vec<PointResult>, Report) {
     let errors = ErrorModel::from_rig(rig);
-    let points = simulate(rig, &errors, &|| {});
+    let points = simulate(rig, &errors, &|| {}).unwrap();
     let report = Report::for_noise(&points, &errors.noise);
     (points, report)
 }
@@ -84,7 +84,7 @@ fn sweep(rig: &Rig) -> Vec<(String, Vec<PointResult>, Report)> {
     default_sweep(rig)
         .into_iter()
         .map(|case| {
-            let points = simulate(rig, &case.errors, &|| {});
+            let points = simulate(rig, &case.errors, &|| {}).unwrap();
             let report = Report::for_noise(&points, &case.errors.noise);
             (case.name, points, report)
         })

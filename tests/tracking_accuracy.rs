@@ -23,7 +23,7 @@ fn noise_free_data_is_tracked_to_better_than_a_micrometre() {
         rig.simulation.trials = 1;
         rig.simulation.trajectory.points = 1500;
         let errors = ErrorModel::none(rig.sensors.len());
-        let points = simulate(&rig, &errors, &|| {});
+        let points = simulate(&rig, &errors, &|| {}).unwrap();
         let worst = points.iter().map(|p| p.error).fold(0.0, f64::max);
         assert!(worst < 1e-6, "{config}: worst error {worst} m");
         assert!(points.iter().all(|p| p.status().is_success()), "{config}");

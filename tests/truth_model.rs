@@ -22,7 +22,7 @@ fn run(config: &str, truth: bool) -> Vec<PointResult> {
     let mut rig = Rig::parse(&text, &path).unwrap();
     assert_eq!(rig.simulation.truth_model.is_some(), truth);
     rig.simulation.trials = 3;
-    simulate(&rig, &ErrorModel::from_rig(&rig), &|| {})
+    simulate(&rig, &ErrorModel::from_rig(&rig), &|| {}).unwrap()
 }
 
 /// RMS error (m) of the converged poses between `from` and `to` m, and how many were refused.

@@ -9,6 +9,7 @@ pub enum PluginKind {
     Sensor,
     Solver,
     Calibrator,
+    Estimator,
 }
 
 impl PluginKind {
@@ -18,6 +19,7 @@ impl PluginKind {
             PluginKind::Sensor => "sensor",
             PluginKind::Solver => "solver",
             PluginKind::Calibrator => "calibrator",
+            PluginKind::Estimator => "estimator",
         }
     }
 }

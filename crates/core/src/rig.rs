@@ -28,6 +28,10 @@ pub struct RigConfig {
     pub solver: Option<Box<dyn Solver>>,
     #[serde(default)]
     pub tracking: TrackingConfig,
+    /// The estimator (`type = "frame-by-frame"`, the default, or a registered filter), kept as
+    /// written: the tracker crate resolves it ([`parse_section`]).
+    #[serde(default)]
+    pub estimator: Option<toml::Table>,
     /// Calibration stages, applied in order.
     #[serde(default)]
     pub calibration: Vec<Box<dyn Calibrator>>,
@@ -444,6 +448,8 @@ pub struct Rig {
     pub sensors: Vec<SensorSpec>,
     pub solver: Box<dyn Solver>,
     pub tracking: TrackingConfig,
+    /// The `[estimator]` section as written (None: frame-by-frame), resolved by the tracker crate.
+    pub estimator: Option<toml::Table>,
     /// Calibration stages, prepared, in the order they apply.
     pub calibration: Vec<Box<dyn Calibrator>>,
     pub simulation: SimulationConfig,
@@ -559,6 +565,7 @@ impl Rig {
             sensors,
             solver,
             tracking: config.tracking,
+            estimator: config.estimator,
             calibration,
             simulation: config.simulation,
             live: config.live,
@@ -649,6 +656,7 @@ impl Rig {
                 "initial_guess": self.initial_guess().as_slice(),
                 "distance": self.tracking.distance,
             },
+            "estimator": self.estimator,
             "simulation": {
                 "trials": self.simulation.trials,
                 "seed": self.simulation.seed,
@@ -969,6 +977,30 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(
     })
 }
 
+/// Deserialises one section of a rig file kept as written (`[estimator]`), reporting the file,
+/// the key path within `section` and, for an unknown plugin, the registered names of that kind.
+pub fn parse_section<T: serde::de::DeserializeOwned>(
+    section: &str,
+    table: &toml::Table,
+    source: &Path,
+) -> Result<T, InputError> {
+    serde_path_to_error::deserialize(toml::Value::Table(table.clone())).map_err(|error| {
+        let path = match error.path().to_string().as_str() {
+            "." | "" => section.to_string(),
+            inner => format!("{section}.{inner}"),
+        };
+        let inner = error.into_inner();
+        let mut message = format!("key `{path}`: {}", inner.message().trim());
+        if let Some(hint) = plugin_hint(&path, inner.message()) {
+            message.push_str(&hint);
+        }
+        InputError::Config {
+            file: source.to_path_buf(),
+            message,
+        }
+    })
+}
+
 /// For an unknown `type = "..."`, lists the registered plugins of the kind the key path points to.
 fn plugin_hint(path: &str, message: &str) -> Option<String> {
     let wanted = message
@@ -983,6 +1015,8 @@ fn plugin_hint(path: &str, message: &str) -> Option<String> {
         PluginKind::Solver
     } else if path.contains("calibrat") {
         PluginKind::Calibrator
+    } else if path.contains("estimator") {
+        PluginKind::Estimator
     } else {
         return None;
     };

@@ -40,6 +40,13 @@ pub enum Termination {
     /// The solve ended but the data do not support the pose (chi-square, workspace, keep-out),
     /// and acquisition found none that they do.
     Rejected,
+    /// A Kalman filter's update: the frame's innovation passed the filter's chi-square gate and
+    /// the posterior pose passes the tracker's (workspace, keep-out).
+    Filtered,
+    /// A Kalman filter refused the frame: its innovation failed the chi-square gate (an outlier,
+    /// or the magnet jumped). The pose is the filter's prediction; a run of such frames
+    /// re-acquires.
+    Gated,
 }
 
 impl Termination {
@@ -50,6 +57,7 @@ impl Termination {
                 | Termination::ConvergedStep
                 | Termination::ConvergedCost
                 | Termination::ConvergedZeroResidual
+                | Termination::Filtered
         )
     }
 
@@ -65,11 +73,13 @@ impl Termination {
             Termination::NumericalFailure => "numerical_failure",
             Termination::NoReadings => "no_readings",
             Termination::Rejected => "rejected",
+            Termination::Filtered => "filtered",
+            Termination::Gated => "gated",
         }
     }
 
     /// Every termination, in the order the pose payload numbers them.
-    pub const ALL: [Termination; 9] = [
+    pub const ALL: [Termination; 11] = [
         Termination::ConvergedGradient,
         Termination::ConvergedStep,
         Termination::ConvergedCost,
@@ -79,6 +89,8 @@ impl Termination {
         Termination::NumericalFailure,
         Termination::NoReadings,
         Termination::Rejected,
+        Termination::Filtered,
+        Termination::Gated,
     ];
 }
 

@@ -5,11 +5,10 @@
 use crate::frames::{Frame, FrameAssembler};
 use crate::monotonic_ns;
 use crate::sinks::Sink;
-use magtrack_core::{Pose, Rig};
+use magtrack_core::{InputError, Pose, Rig};
 use magtrack_ipc::{service_name, Node, PosePayload, SamplePayload, Topic};
 use magtrack_payload::status_code;
-use magtrack_tracker::Estimator;
-use magtrack_tracker::Tracker;
+use magtrack_tracker::{build_estimator, Estimator, Tracker};
 use nalgebra::Vector3;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -26,6 +25,8 @@ pub struct TrackerSummary {
     /// and of those the ones recovered.
     pub acquisitions: u64,
     pub recovered: u64,
+    /// Frames a filter's innovation gate refused (0 frame-by-frame).
+    pub gated: u64,
     /// Per sensor: samples missing by sequence number.
     pub gaps: Vec<u64>,
     /// Per sensor: times it went silent.
@@ -39,12 +40,13 @@ impl TrackerSummary {
     pub fn describe(&self, rig: &Rig) -> String {
         let rate = |n: u64| n as f64 / self.seconds.max(1e-9);
         let mut text = format!(
-            "{} samples ({:.1}/s), {} frames ({:.1}/s), {} failed or rejected, acquisition on {} frames ({} recovered), {} calibration samples, {:.1} s",
+            "{} samples ({:.1}/s), {} frames ({:.1}/s), {} failed or rejected, {} gated, acquisition on {} frames ({} recovered), {} calibration samples, {:.1} s",
             self.samples,
             rate(self.samples),
             self.frames,
             rate(self.frames),
             self.failed,
+            self.gated,
             self.acquisitions,
             self.recovered,
             self.calibration_samples,
@@ -71,7 +73,7 @@ struct Health {
 /// silence is measured on: the host's monotonic clock live, the recorded time offline.
 pub struct Pipeline<'r> {
     rig: &'r Rig,
-    tracker: Tracker<'r>,
+    tracker: Box<dyn Estimator + 'r>,
     frames: FrameAssembler,
     health: Vec<Health>,
     live: Vec<bool>,
@@ -82,11 +84,12 @@ pub struct Pipeline<'r> {
 }
 
 impl<'r> Pipeline<'r> {
-    pub fn new(rig: &'r Rig) -> Self {
+    /// The pipeline of the rig's estimator (`[estimator]`; an error when it does not resolve).
+    pub fn new(rig: &'r Rig) -> Result<Self, InputError> {
         let n = rig.sensors.len();
-        Pipeline {
+        Ok(Pipeline {
             rig,
-            tracker: Tracker::new(rig),
+            tracker: build_estimator(rig, None, Tracker::new(rig))?,
             frames: FrameAssembler::new(rig.live.frames, n),
             health: (0..n)
                 .map(|_| Health {
@@ -104,7 +107,7 @@ impl<'r> Pipeline<'r> {
                 dropped: vec![0; n],
                 ..Default::default()
             },
-        }
+        })
     }
 
     pub fn summary(&self) -> &TrackerSummary {
@@ -113,7 +116,7 @@ impl<'r> Pipeline<'r> {
 
     /// The moment magnitude the tracker assumes, A m^2.
     pub fn strength(&self) -> f64 {
-        self.tracker.moment().norm()
+        self.tracker.strength()
     }
 
     /// One sample in; `out` gets every pose it completes with its frame.
@@ -230,6 +233,7 @@ impl<'r> Pipeline<'r> {
         }
         self.summary.dropped.copy_from_slice(self.tracker.dropped());
         (self.summary.acquisitions, self.summary.recovered) = self.tracker.acquisitions();
+        self.summary.gated = self.tracker.gated();
         self.frames.recycle(frame);
     }
 }
@@ -256,7 +260,7 @@ pub fn run(
     for stage in &rig.calibration {
         crate::say!("magtrack tracker: calibration: {}", stage.describe());
     }
-    let mut pipeline = Pipeline::new(rig);
+    let mut pipeline = Pipeline::new(rig).map_err(|e| e.to_string())?;
     // Said once subscribed and publishing, so that whoever starts the sensors or a replay next
     // (a user, a script, a test) can wait for this line instead of guessing a delay.
     crate::say!(
@@ -335,7 +339,12 @@ mod tests {
         for (code, t) in Termination::ALL.iter().enumerate() {
             assert_eq!(status_code(t.as_str()), code as u32, "{t:?}");
             assert_eq!(STATUS_NAMES[code], t.as_str());
-            assert_eq!(t.is_success(), code <= 3, "0-3 are the successes");
+            let success = code <= 3 || *t == Termination::Filtered;
+            assert_eq!(
+                t.is_success(),
+                success,
+                "0-3 and filtered are the successes"
+            );
         }
         assert_eq!(
             STATUS_NAMES[status_code("no such status") as usize],

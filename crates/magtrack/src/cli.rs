@@ -43,6 +43,16 @@ pub enum Command {
         /// '{ type = "cylinder", remanence = "1.45 T", diameter = "0.75 in", height = "0.125 in" }'.
         #[arg(long, value_name = "TOML")]
         truth_model: Option<String>,
+        /// Track with these estimators instead of the rig's, each on the same readings, and
+        /// report them side by side (RMS error per distance bin, lag, frames gated): e.g.
+        /// `--estimator frame-by-frame,ekf,ukf`. Repeatable.
+        #[arg(
+            long,
+            value_name = "NAME",
+            value_delimiter = ',',
+            conflicts_with = "sweep"
+        )]
+        estimator: Vec<String>,
     },
     /// Calibrate: a sensor's hard and soft iron, the background field, or the whole rig.
     Calibrate {

@@ -14,16 +14,18 @@ use std::path::{Path, PathBuf};
 /// The embedded default rig: the seed study's one-sensor simulation.
 pub const DEFAULT_RIG: &str = include_str!("../../../configs/seed-one-sensor.toml");
 
-/// Loads `--config`, or the embedded default when none is given.
+/// Loads `--config`, or the embedded default when none is given, its `[estimator]` checked too.
 pub fn load_rig(config: Option<&Path>) -> Result<Rig, magtrack_core::InputError> {
     plugins::link();
-    match config {
+    let rig = match config {
         Some(path) => Rig::load(path),
         None => Rig::parse(
             DEFAULT_RIG,
             &PathBuf::from("<embedded seed-one-sensor.toml>"),
         ),
-    }
+    }?;
+    magtrack_tracker::estimator_config(&rig, None)?;
+    Ok(rig)
 }
 
 /// Prints the rig's geometry warnings (coincident sensors, a sensor inside the workspace, a

@@ -38,4 +38,9 @@ in_tree_plugins! {
     magtrack_background: Calibrator "background";
     magtrack_ellipsoid: Calibrator "ellipsoid";
     magtrack_rig_calibration: Calibrator "rig";
+    magtrack_ekf: Estimator "ekf";
+    magtrack_ukf: Estimator "ukf";
 }
+
+/// The plugins the engine crates register themselves (not plugin crates under `plugins/`).
+pub const BUILT_IN: &[(PluginKind, &str)] = &[(PluginKind::Estimator, "frame-by-frame")];

@@ -54,8 +54,9 @@ pub struct PosePayload {
     pub sensors: u64,
 }
 
-/// Numbers for the solver's termination in [`PosePayload::status`]; 0-3 are successes.
-pub const STATUS_NAMES: [&str; 9] = [
+/// Numbers for the solver's termination in [`PosePayload::status`]; 0-3 and 9 (a filter's
+/// update) are successes.
+pub const STATUS_NAMES: [&str; 11] = [
     "converged_gradient",
     "converged_step",
     "converged_cost",
@@ -65,6 +66,8 @@ pub const STATUS_NAMES: [&str; 9] = [
     "numerical_failure",
     "no_readings",
     "rejected",
+    "filtered",
+    "gated",
 ];
 
 /// The number of a termination name, as in [`STATUS_NAMES`]; a name it does not know is

@@ -4,13 +4,15 @@
 //! Cramér-Rao bound.
 
 pub mod calibration_data;
+pub mod compare;
 pub mod errors;
 pub mod report;
 pub mod run;
 pub mod sweep;
 pub mod trajectory;
 
+pub use compare::{compare, Comparison};
 pub use errors::ErrorModel;
 pub use report::{BinSummary, Report};
-pub use run::{simulate, PointResult};
+pub use run::{simulate, simulate_with, PointResult};
 pub use sweep::{default_sweep, SweepCase};

@@ -1,12 +1,15 @@
-//! One simulation: Monte-Carlo trials of the whole trajectory, each tracked warm-started.
+//! One simulation: Monte-Carlo trials of the whole trajectory, each tracked by the rig's estimator
+//! (or any other on the same readings).
 
 use crate::errors::ErrorModel;
 use crate::trajectory::lissajous_at;
 use magtrack_core::rig::{Rig, SimulationConfig};
-use magtrack_core::{FieldModel, MagnetState, NoiseModel, Pose, SensorErrors, Termination};
+use magtrack_core::{
+    FieldModel, InputError, MagnetState, NoiseModel, Pose, SensorErrors, Termination,
+};
 use magtrack_tracker::pose_problem::{crlb, joint_crlb};
 use magtrack_tracker::state::Layout;
-use magtrack_tracker::Tracker;
+use magtrack_tracker::{estimator_config, EstimatorConfig, Tracker};
 use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -83,12 +86,29 @@ pub fn trial_axes(sim: &SimulationConfig, nominal: &Vector3<f64>, trial: u32) ->
         .collect()
 }
 
-/// Simulates `rig` with `errors`: every trial runs the full trajectory on its own poses
-/// ([`trial_path`]) with its own noise draw (seed = rig seed + trial). `on_trial_done` is called
-/// once per finished trial.
+/// Simulates `rig` with `errors`, tracked by the rig's estimator (`[estimator]`; an error when
+/// that section does not resolve): see [`simulate_with`].
 pub fn simulate(
     rig: &Rig,
     errors: &ErrorModel,
+    on_trial_done: &(dyn Fn() + Sync),
+) -> Result<Vec<PointResult>, InputError> {
+    let estimator = estimator_config(rig, None)?;
+    Ok(simulate_with(
+        rig,
+        errors,
+        estimator.as_ref(),
+        on_trial_done,
+    ))
+}
+
+/// Simulates `rig` with `errors`, tracked by `estimator`: every trial runs the full trajectory on
+/// its own poses ([`trial_path`]) with its own noise draw (seed = rig seed + trial), so two
+/// estimators see the same readings. `on_trial_done` is called once per finished trial.
+pub fn simulate_with(
+    rig: &Rig,
+    errors: &ErrorModel,
+    estimator: &dyn EstimatorConfig,
     on_trial_done: &(dyn Fn() + Sync),
 ) -> Vec<PointResult> {
     // The bound for the nominal rig and the noise the simulation draws.
@@ -144,7 +164,7 @@ pub fn simulate(
             let path = trial_path(&rig.simulation, trial);
             let axes = trial_axes(&rig.simulation, &moving.direction, trial);
             let mut rng = trial_rng(&rig.simulation, trial, 0);
-            let mut tracker = Tracker::new(rig).with_noise(&errors.noise);
+            let mut tracker = estimator.build(Tracker::new(rig).with_noise(&errors.noise));
             let mut before =
                 calibrated.then(|| Tracker::uncalibrated(rig).with_noise(&errors.noise));
             let dt = 1.0 / rig.simulation.rate.si;
@@ -192,7 +212,7 @@ pub fn simulate(
                         *reading = (k, sample(&truth, k, &mut rng));
                     }
                     let frame_t = t + index as f64 * dt;
-                    let pose = tracker.track(frame_t, &readings);
+                    let pose = tracker.update(frame_t, &readings)[0];
                     let (position_bound, angle_bound, strength_bound) = bound(point, &axis);
                     let uncalibrated_error = before
                         .as_mut()

@@ -1,22 +1,129 @@
 //! The estimator seam: what turns frames of readings into poses, keeping what it needs between
 //! frames (the last good pose to warm-start from, acquisition, gating, or a filter's state and
-//! covariance). [`Tracker`](crate::Tracker), one gated solve per frame, is the first
-//! implementation; a Kalman filter fits the same shape (predict to the frame's time, update from
-//! its readings). Solvers stay stateless underneath.
+//! covariance). [`Tracker`], one gated solve per frame, is the first implementation
+//! (`type = "frame-by-frame"`, the default); Kalman filters are plugins of the `estimator` kind
+//! ([`EstimatorConfig`]) built on a [`Tracker`], which keeps doing their acquisition and the
+//! correction of readings. Solvers stay stateless underneath.
 
-use magtrack_core::Pose;
+use crate::Tracker;
+use magtrack_core::catalog::{PluginInfo, PluginKind};
+use magtrack_core::rig::parse_section;
+use magtrack_core::{InputError, Invalid, Pose, Rig};
 use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use std::fmt::Debug;
 
 pub trait Estimator {
     /// Takes one frame at time `t` (s): readings as (sensor index in rig order, field in that
     /// sensor's frame, T). Returns every magnet's pose, in rig order, each with its status (a
-    /// frame that cannot be solved says so: no readings, rejected, a failed solve).
+    /// frame that cannot be solved says so: no readings, rejected, a failed solve, gated).
     fn update(&mut self, t: f64, readings: &[(usize, Vector3<f64>)]) -> &[Pose];
 
     /// The poses expected at time `t` from the frames so far, before any reading of `t` is used:
-    /// what a filter predicts, or the last poses for an estimator without a motion model.
-    fn predict(&self, t: f64) -> &[Pose];
+    /// what a filter predicts, or the last poses for an estimator without a motion model. The
+    /// estimator's state does not change.
+    fn predict(&mut self, t: f64) -> &[Pose];
 
     /// Forgets what was kept between frames: the next frame starts from the initial guesses.
     fn reset(&mut self);
+
+    /// Offers a raw sample to the calibration stages that learn from the stream (a background
+    /// window). Returns true when one consumed it: it then belongs to no frame.
+    fn observe(&mut self, sensor: usize, t: f64, raw: &Vector3<f64>) -> bool;
+
+    /// Per sensor (rig order): readings dropped so far (not finite, or saturated).
+    fn dropped(&self) -> &[u64];
+
+    /// Frames acquisition ran on, and those it recovered.
+    fn acquisitions(&self) -> (u64, u64);
+
+    /// Frames a filter's innovation gate refused (0 for frame-by-frame tracking).
+    fn gated(&self) -> u64 {
+        0
+    }
+
+    /// The first magnet's moment magnitude assumed (after calibration), A m^2.
+    fn strength(&self) -> f64;
+}
+
+/// An `[estimator]` section: builds its estimator on a frame-by-frame [`Tracker`] of the rig (the
+/// tracker holds the calibrated geometry, corrects and drops readings, and acquires).
+#[typetag::serde(tag = "type")]
+pub trait EstimatorConfig: Debug + Send + Sync {
+    /// Checks the values against the rig (an error names the key within `[estimator]`).
+    fn validate(&self, rig: &Rig) -> Result<(), Invalid> {
+        let _ = rig;
+        Ok(())
+    }
+
+    /// The estimator, on `tracker`.
+    fn build<'r>(&self, tracker: Tracker<'r>) -> Box<dyn Estimator + 'r>;
+}
+
+/// `type = "frame-by-frame"`: one gated, warm-started solve per frame (the [`Tracker`]).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameByFrame {}
+
+#[typetag::serde(name = "frame-by-frame")]
+impl EstimatorConfig for FrameByFrame {
+    fn build<'r>(&self, tracker: Tracker<'r>) -> Box<dyn Estimator + 'r> {
+        Box::new(tracker)
+    }
+}
+
+inventory::submit! {
+    PluginInfo {
+        kind: PluginKind::Estimator,
+        name: "frame-by-frame",
+        summary: "one gated least-squares solve per frame, warm-started from the last pose; acquisition over the workspace when the gate refuses it",
+        keys: &[],
+    }
+}
+
+/// The rig's estimator config: its `[estimator]` section, with `type` replaced by `name` when
+/// given (`--estimator NAME`: the section's other keys are kept when they are that type's, as
+/// for two filters; otherwise `name`'s defaults). No section: frame-by-frame. Errors name the
+/// file, the key within `[estimator]` and, for an unknown type, the registered estimators.
+pub fn estimator_config(
+    rig: &Rig,
+    name: Option<&str>,
+) -> Result<Box<dyn EstimatorConfig>, InputError> {
+    let mut table = rig.estimator.clone().unwrap_or_default();
+    let own = table
+        .get("type")
+        .and_then(|t| t.as_str())
+        .unwrap_or("frame-by-frame")
+        .to_string();
+    table.insert("type".into(), own.clone().into());
+    let parse = |table: &toml::Table| -> Result<Box<dyn EstimatorConfig>, InputError> {
+        let config: Box<dyn EstimatorConfig> = parse_section("estimator", table, &rig.source)?;
+        config.validate(rig).map_err(|invalid| InputError::Value {
+            file: rig.source.clone(),
+            invalid: invalid.within("estimator"),
+        })?;
+        Ok(config)
+    };
+    let own_config = parse(&table)?;
+    match name {
+        None => Ok(own_config),
+        Some(name) if name == own => Ok(own_config),
+        Some(name) => {
+            let mut with_keys = table.clone();
+            with_keys.insert("type".into(), name.into());
+            let mut alone = toml::Table::new();
+            alone.insert("type".into(), name.into());
+            // The rig's keys belong to its own type: another takes them only if they are its too.
+            parse(&with_keys).or_else(|_| parse(&alone))
+        }
+    }
+}
+
+/// The estimator the rig names (or `name`), on `tracker`.
+pub fn build_estimator<'r>(
+    rig: &Rig,
+    name: Option<&str>,
+    tracker: Tracker<'r>,
+) -> Result<Box<dyn Estimator + 'r>, InputError> {
+    Ok(estimator_config(rig, name)?.build(tracker))
 }

@@ -13,6 +13,6 @@ pub mod tracker;
 
 pub use checks::{rig_notes, rig_warnings};
 pub use crlb::position_crlb;
-pub use estimator::Estimator;
+pub use estimator::{build_estimator, estimator_config, Estimator, EstimatorConfig, FrameByFrame};
 pub use problem::{PositionProblem, SensorGeometry};
 pub use tracker::Tracker;

@@ -56,6 +56,50 @@ struct Candidate {
     has_covariance: bool,
 }
 
+/// Magnet `m`'s block of a covariance of a layout's parameters (`covariance`, n x n row-major,
+/// parameter units: m, chart coordinates, strength in units of `strength_scale`, background in
+/// [`BACKGROUND_UNIT`]), in [`Pose::STATES`] order and units. At the estimate the chart's
+/// coordinates are small angles along its tangent vectors (exactly so at its centre). States not
+/// estimated are NaN.
+pub fn pose_covariance(
+    layout: Layout,
+    strength_scale: f64,
+    m: usize,
+    covariance: &[f64],
+) -> StateCovariance {
+    let mut out = StateCovariance::from_element(f64::NAN);
+    // (row of the pose's covariance, parameter index, scale to SI)
+    let mut map = [(0usize, 0usize, 0.0f64); 9];
+    let mut len = 0;
+    let mut add = |row: usize, at: usize, scale: f64| {
+        map[len] = (row, at, scale);
+        len += 1;
+    };
+    let p = layout.position_index(m);
+    for c in 0..3 {
+        add(c, p + c, 1.0);
+    }
+    if let Some(d) = layout.direction_index(m) {
+        add(3, d, 1.0);
+        add(4, d + 1, 1.0);
+    }
+    if let Some(s) = layout.strength_index(m) {
+        add(5, s, strength_scale);
+    }
+    if let Some(b) = layout.background_index() {
+        for c in 0..3 {
+            add(6 + c, b + c, BACKGROUND_UNIT);
+        }
+    }
+    let n = layout.dim();
+    for &(i, a, sa) in &map[..len] {
+        for &(j, b, sb) in &map[..len] {
+            out[(i, j)] = covariance[a * n + b] * sa * sb;
+        }
+    }
+    out
+}
+
 pub struct Tracker<'r> {
     rig: &'r Rig,
     stages: Vec<Box<dyn Calibrator>>,
@@ -583,44 +627,17 @@ impl<'r> Tracker<'r> {
             .copy_from_slice(&self.workspace.covariance()[..n * n]);
     }
 
-    /// Magnet `m`'s block of the kept covariance, in [`Pose::STATES`] order and units. At the
-    /// estimate the chart's coordinates are small angles along its tangent vectors (exactly so
-    /// at its centre).
+    /// Magnet `m`'s block of the kept covariance, in [`Pose::STATES`] order and units.
     fn state_covariance(&self, m: usize, has_covariance: bool) -> StateCovariance {
-        let mut covariance = StateCovariance::from_element(f64::NAN);
         if !has_covariance {
-            return covariance;
+            return StateCovariance::from_element(f64::NAN);
         }
-        // (row of the pose's covariance, parameter index, scale to SI)
-        let mut map = [(0usize, 0usize, 0.0f64); 9];
-        let mut len = 0;
-        let mut add = |row: usize, at: usize, scale: f64| {
-            map[len] = (row, at, scale);
-            len += 1;
-        };
-        let p = self.layout.position_index(m);
-        for c in 0..3 {
-            add(c, p + c, 1.0);
-        }
-        if let Some(d) = self.layout.direction_index(m) {
-            add(3, d, 1.0);
-            add(4, d + 1, 1.0);
-        }
-        if let Some(s) = self.layout.strength_index(m) {
-            add(5, s, self.terms[m].strength);
-        }
-        if let Some(b) = self.layout.background_index() {
-            for c in 0..3 {
-                add(6 + c, b + c, BACKGROUND_UNIT);
-            }
-        }
-        let n = self.layout.dim();
-        for &(i, a, sa) in &map[..len] {
-            for &(j, b, sb) in &map[..len] {
-                covariance[(i, j)] = self.best_covariance[a * n + b] * sa * sb;
-            }
-        }
-        covariance
+        pose_covariance(
+            self.layout,
+            self.terms[m].strength,
+            m,
+            &self.best_covariance,
+        )
     }
 
     /// Whether a solve converged to poses the data support: the joint cost passes the
@@ -659,26 +676,91 @@ impl<'r> Tracker<'r> {
     pub fn gate(&self) -> &Gate {
         &self.gate
     }
-}
 
-impl Estimator for Tracker<'_> {
-    fn update(&mut self, t: f64, readings: &[(usize, Vector3<f64>)]) -> &[Pose] {
+    /// Per magnet: its model, chart and strength scale as the solves use them.
+    pub fn terms(&self) -> &[MagnetTerm<'r>] {
+        &self.terms
+    }
+
+    /// The first magnet's centre minus its tracked point (from rig calibration), m: reported
+    /// positions are the centre minus this.
+    pub fn magnet_offset(&self) -> Vector3<f64> {
+        self.magnet_offset
+    }
+
+    /// The rig tracked.
+    pub fn rig(&self) -> &'r Rig {
+        self.rig
+    }
+
+    /// Corrects one frame of raw readings (dropping and counting those not finite or saturated)
+    /// into [`corrected`](Self::corrected), for an estimator that solves them its own way.
+    pub fn correct_frame(&mut self, readings: &[(usize, Vector3<f64>)]) {
         self.correct(readings);
+    }
+
+    /// The last frame's readings as corrected by the calibration stages (the dropped left out).
+    pub fn corrected(&self) -> &[(usize, Vector3<f64>)] {
+        &self.corrected
+    }
+
+    /// Solves the frame [`correct_frame`](Self::correct_frame) prepared (warm, gated, acquiring
+    /// when the gate refuses), as [`Estimator::update`] does.
+    pub fn solve_corrected(&mut self, t: f64) -> &[Pose] {
         if self.corrected.is_empty() {
-            for (m, pose) in self.poses.iter_mut().enumerate() {
-                *pose = Pose::unsolved(t, m, Termination::NoReadings);
-                // The states held between frames, though none was solved.
-                pose.direction = self.now[m].direction;
-                pose.strength = self.now[m].strength;
-                pose.background = self.background;
-            }
+            self.no_readings(t);
         } else {
             self.solve_frame(t);
         }
         &self.poses
     }
 
-    fn predict(&self, t: f64) -> &[Pose] {
+    /// The covariance of the last frame's poses: every parameter of the layout (n x n,
+    /// row-major, in the units of [`pose_covariance`]); NaN when there is none.
+    pub fn covariance(&self) -> &[f64] {
+        &self.best_covariance
+    }
+
+    /// Where the next solve starts: magnet `m` at `position` (its centre, m) with this axis and
+    /// strength (A m^2); an estimator that tracks between solves keeps the tracker's warm start
+    /// on its own estimate.
+    pub fn hold(
+        &mut self,
+        m: usize,
+        position: Vector3<f64>,
+        direction: Vector3<f64>,
+        strength: f64,
+    ) {
+        self.now[m] = MagnetNow {
+            position,
+            direction,
+            strength,
+        };
+    }
+
+    /// Where the next solve starts the background (rig frame, T).
+    pub fn hold_background(&mut self, background: Vector3<f64>) {
+        self.background = background;
+    }
+
+    fn no_readings(&mut self, t: f64) {
+        for (m, pose) in self.poses.iter_mut().enumerate() {
+            *pose = Pose::unsolved(t, m, Termination::NoReadings);
+            // The states held between frames, though none was solved.
+            pose.direction = self.now[m].direction;
+            pose.strength = self.now[m].strength;
+            pose.background = self.background;
+        }
+    }
+}
+
+impl Estimator for Tracker<'_> {
+    fn update(&mut self, t: f64, readings: &[(usize, Vector3<f64>)]) -> &[Pose] {
+        self.correct(readings);
+        self.solve_corrected(t)
+    }
+
+    fn predict(&mut self, t: f64) -> &[Pose] {
         // No motion model: the last poses are the best guess at any later time.
         let _ = t;
         &self.poses
@@ -686,5 +768,21 @@ impl Estimator for Tracker<'_> {
 
     fn reset(&mut self) {
         self.restart();
+    }
+
+    fn observe(&mut self, sensor: usize, t: f64, raw: &Vector3<f64>) -> bool {
+        Tracker::observe(self, sensor, t, raw)
+    }
+
+    fn dropped(&self) -> &[u64] {
+        Tracker::dropped(self)
+    }
+
+    fn acquisitions(&self) -> (u64, u64) {
+        Tracker::acquisitions(self)
+    }
+
+    fn strength(&self) -> f64 {
+        self.moment().norm()
     }
 }

@@ -25,6 +25,7 @@ pub fn run(cli: Cli) -> Result<()> {
             sweep,
             emit_calibration_data,
             truth_model,
+            estimator,
         } => simulate::run(
             config.as_deref(),
             out.as_deref(),
@@ -33,6 +34,7 @@ pub fn run(cli: Cli) -> Result<()> {
             sweep,
             emit_calibration_data.as_deref(),
             truth_model.as_deref(),
+            &estimator,
         ),
         Command::Calibrate { what } => calibrate::run(what),
         Command::Field {

@@ -5,7 +5,7 @@ use crate::output::output_dir;
 use crate::plot;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use magtrack_core::{Invalid, Pose, Rig};
-use magtrack_sim::{default_sweep, simulate, ErrorModel, PointResult, Report};
+use magtrack_sim::{compare, default_sweep, simulate, Comparison, ErrorModel, PointResult, Report};
 use std::io::{IsTerminal, Write};
 use std::path::Path;
 use std::time::Instant;
@@ -18,6 +18,7 @@ pub fn run(
     sweep: bool,
     emit_calibration_data: Option<&Path>,
     truth_model: Option<&str>,
+    estimators: &[String],
 ) -> Result<()> {
     let mut rig = crate::load_rig(config)?;
     crate::warn_about(&rig);
@@ -45,8 +46,9 @@ pub fn run(
         rig.simulation.seed = seed;
     }
     let dir = output_dir(out, if sweep { "sweep" } else { "simulate" }, &rig.name)?;
+    let estimator = magtrack_tracker::estimator_config(&rig, None)?;
     println!(
-        "rig {} ({}): {} sensor{}, {} trials x {} poses, seed {}, solver {}",
+        "rig {} ({}): {} sensor{}, {} trials x {} poses, seed {}, solver {}, estimator {}",
         rig.name,
         rig.source.display(),
         rig.sensors.len(),
@@ -55,12 +57,15 @@ pub fn run(
         rig.simulation.trajectory.points,
         rig.simulation.seed,
         rig.solver.typetag_name(),
+        estimator.typetag_name(),
     );
     if let Some(data_dir) = emit_calibration_data {
         super::calibrate::emit_data(&rig, data_dir)?;
     }
     if sweep {
         run_sweep(&rig, &dir)
+    } else if !estimators.is_empty() {
+        run_comparison(&rig, &dir, estimators)
     } else {
         run_single(&rig, &dir)
     }
@@ -91,11 +96,21 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
         println!("calibration: {}", stage.describe());
     }
     let errors = ErrorModel::from_rig(rig);
-    let points = simulate(rig, &errors, &|| bar.inc(1));
+    let points = simulate(rig, &errors, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let seconds = start.elapsed().as_secs_f64();
     let report = Report::for_noise(&points, &errors.noise);
     print_table(&mut std::io::stdout(), &report).map_err(CliError::runtime)?;
+    let lag = magtrack_sim::compare::mean_lag(&points, 1.0 / rig.simulation.rate.si);
+    let gated = points
+        .iter()
+        .filter(|p| p.pose.status == magtrack_core::Termination::Gated)
+        .count();
+    println!(
+        "lag of the estimate behind the truth {:.1} ms; {gated} frames gated ({:.2} %)",
+        lag * 1e3,
+        100.0 * gated as f64 / points.len().max(1) as f64
+    );
 
     let points_csv = dir.join("points.csv");
     let ids: Vec<String> = rig.magnets.iter().map(|m| m.id.clone()).collect();
@@ -163,6 +178,8 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
         "bins": report.bins,
         "total": report.total,
         "acquisition": acquisition,
+        "lag_s": lag,
+        "gated": gated,
         "axis": axis,
         "strength": strength,
         "files": {
@@ -186,7 +203,7 @@ fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
     let start = Instant::now();
     let mut results = Vec::new();
     for case in &cases {
-        let points = simulate(rig, &case.errors, &|| bar.inc(1));
+        let points = simulate(rig, &case.errors, &|| bar.inc(1))?;
         results.push((
             case.name.clone(),
             Report::for_noise(&points, &case.errors.noise),
@@ -242,6 +259,66 @@ fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
         results.len(),
         dir.display()
     );
+    Ok(())
+}
+
+/// Each estimator on the same trajectory and readings, side by side.
+fn run_comparison(rig: &Rig, dir: &Path, estimators: &[String]) -> Result<()> {
+    let start = Instant::now();
+    let names: Vec<&str> = estimators.iter().map(String::as_str).collect();
+    let bar = progress((names.len() * rig.simulation.trials) as u64, "comparing");
+    let errors = ErrorModel::from_rig(rig);
+    let results = compare(rig, &errors, &names, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let seconds = start.elapsed().as_secs_f64();
+    print_comparison(&mut std::io::stdout(), &results).map_err(CliError::runtime)?;
+    let summary = serde_json::json!({
+        "rig": rig.to_json(),
+        "trials": rig.simulation.trials,
+        "seed": rig.simulation.seed,
+        "wall_seconds": seconds,
+        "estimators": results,
+    });
+    write_json(&dir.join("comparison.json"), &summary)?;
+    let ids: Vec<String> = rig.magnets.iter().map(|m| m.id.clone()).collect();
+    for result in &results {
+        write_points(
+            &dir.join(format!("points-{}.csv", result.estimator)),
+            &result.points,
+            &ids,
+        )?;
+    }
+    println!(
+        "{} estimators in {seconds:.2} s; wrote {}/comparison.json and points-<estimator>.csv",
+        results.len(),
+        dir.display()
+    );
+    Ok(())
+}
+
+/// RMS error (mm) per distance bin, then over all poses, the lag (ms) and the frames gated, one
+/// row per estimator.
+pub fn print_comparison(out: &mut dyn Write, results: &[Comparison]) -> std::io::Result<()> {
+    let Some(first) = results.first() else {
+        return Ok(());
+    };
+    write!(out, "{:<16}", "RMS error mm")?;
+    for bin in first.report.bins.iter().chain([&first.report.total]) {
+        write!(out, " {:>9}", bin.label)?;
+    }
+    writeln!(out, " {:>8} {:>8}", "lag ms", "gated")?;
+    for result in results {
+        write!(out, "{:<16}", result.estimator)?;
+        for bin in result.report.bins.iter().chain([&result.report.total]) {
+            write!(out, " {:>9.3}", bin.rms_error * 1e3)?;
+        }
+        writeln!(
+            out,
+            " {:>8.1} {:>7.2}%",
+            result.lag * 1e3,
+            result.gated * 100.0
+        )?;
+    }
     Ok(())
 }
 

@@ -6,12 +6,12 @@ use crate::csv_io::{finite, BadRows, Table};
 use crate::error::{CliError, InputError, Result};
 use crate::output::csv_writer;
 use magtrack_core::{Pose, Rig};
-use magtrack_tracker::{Estimator, Tracker};
+use magtrack_tracker::{build_estimator, Estimator, Tracker};
 use nalgebra::Vector3;
 use std::path::Path;
 
 struct Frames<'r, W: std::io::Write> {
-    tracker: Tracker<'r>,
+    tracker: Box<dyn Estimator + 'r>,
     /// The magnets' ids, rig order: the CSV's `magnet` column.
     tracker_magnets: Vec<String>,
     writer: csv::Writer<W>,
@@ -53,7 +53,7 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
         .write_record(Pose::CSV_COLUMNS)
         .map_err(CliError::runtime)?;
     let mut frames = Frames {
-        tracker: Tracker::new(&rig),
+        tracker: build_estimator(&rig, None, Tracker::new(&rig))?,
         tracker_magnets: rig.magnets.iter().map(|m| m.id.clone()).collect(),
         writer,
         t: None,
@@ -91,8 +91,10 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
         eprintln!("magtrack: {consumed} samples went to calibration (background window)");
     }
     eprintln!(
-        "magtrack: tracked {} frames ({} solves did not converge)",
-        frames.poses, frames.failed
+        "magtrack: tracked {} frames ({} not converged, {} gated by the filter)",
+        frames.poses,
+        frames.failed,
+        frames.tracker.gated()
     );
     let (acquisitions, recovered) = frames.tracker.acquisitions();
     eprintln!(
@@ -166,7 +168,7 @@ fn track_recording(config: Option<&Path>, path: &Path, out: Option<&Path>) -> Re
     writer
         .write_record(Pose::CSV_COLUMNS)
         .map_err(CliError::runtime)?;
-    let mut pipeline = magtrack_live::tracker_service::Pipeline::new(&rig);
+    let mut pipeline = magtrack_live::tracker_service::Pipeline::new(&rig)?;
     let mut error = None;
     let ids: Vec<String> = rig.magnets.iter().map(|m| m.id.clone()).collect();
     let mut write = |pose: &Pose, _: &magtrack_live::frames::Frame| {

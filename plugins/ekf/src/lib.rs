@@ -1,0 +1,129 @@
+//! Estimator `ekf`: the extended Kalman filter. The measurement is linearised at the prediction
+//! (the pose problem's whitened Jacobian, chained into the error state) and the update is taken
+//! in information form, which inverts N x N matrices rather than the M x M innovation covariance
+//! (M = 3 per sensor exceeds N for every layout a rig can determine):
+//! P+ = (P^-1 + H^T H)^-1, delta = P+ H^T nu, and by the matrix inversion lemma
+//! nu^T S^-1 nu = nu^T nu - (H^T nu)^T delta, S = H P H^T + I (Simon 2006, Sec. 6.2).
+
+use magtrack_core::catalog::{PluginInfo, PluginKind};
+use magtrack_core::linalg::{cholesky_in_place, cholesky_inverse};
+use magtrack_core::{Invalid, Rig};
+use magtrack_kalman::{KalmanConfig, KalmanFilter, Observation, Update};
+use magtrack_tracker::{Estimator, EstimatorConfig, Tracker};
+use serde::{Deserialize, Serialize};
+
+/// Link anchor: `magtrack::plugins::link` references it so that a binary keeps this crate and its
+/// plugin registrations. Never inlined, so the reference reaches this crate.
+#[inline(never)]
+pub fn link() {}
+
+/// `[estimator] type = "ekf"`: the engine's keys ([`KalmanConfig`]).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Ekf(pub KalmanConfig);
+
+#[typetag::serde(name = "ekf")]
+impl EstimatorConfig for Ekf {
+    fn validate(&self, rig: &Rig) -> Result<(), Invalid> {
+        self.0.validate(rig)
+    }
+
+    fn build<'r>(&self, tracker: Tracker<'r>) -> Box<dyn Estimator + 'r> {
+        let n = KalmanFilter::error_dim(tracker.layout(), self.0.motion);
+        let m = 3 * tracker.sensors().len();
+        Box::new(KalmanFilter::new(
+            tracker,
+            &self.0,
+            Box::new(EkfUpdate::new(n, m)),
+        ))
+    }
+}
+
+inventory::submit! {
+    PluginInfo {
+        kind: PluginKind::Estimator,
+        name: "ekf",
+        summary: "extended Kalman filter: error state on the sphere, update linearised at the prediction, innovation gate, re-acquisition",
+        keys: magtrack_kalman::KEYS,
+    }
+}
+
+/// The EKF's update and its buffers (sized for N states and up to M residuals).
+pub struct EkfUpdate {
+    r: Vec<f64>,
+    h: Vec<f64>,
+    information: Vec<f64>,
+    prior_inverse: Vec<f64>,
+    gradient: Vec<f64>,
+}
+
+impl EkfUpdate {
+    pub fn new(n: usize, m: usize) -> EkfUpdate {
+        EkfUpdate {
+            r: vec![0.0; m],
+            h: vec![0.0; m * n],
+            information: vec![0.0; n * n],
+            prior_inverse: vec![0.0; n * n],
+            gradient: vec![0.0; n],
+        }
+    }
+}
+
+impl Update for EkfUpdate {
+    fn update(
+        &mut self,
+        observation: &mut dyn Observation,
+        prior: &[f64],
+        delta: &mut [f64],
+        posterior: &mut [f64],
+    ) -> Option<f64> {
+        let (n, m) = (observation.dim(), observation.residual_count());
+        let (r, h) = (&mut self.r[..m], &mut self.h[..m * n]);
+        if !observation.jacobian(r, h) {
+            return None;
+        }
+        // P^-1.
+        let a = &mut self.information[..n * n];
+        a.copy_from_slice(&prior[..n * n]);
+        if !cholesky_in_place(a, n) {
+            return None;
+        }
+        cholesky_inverse(a, n, &mut self.prior_inverse[..n * n]);
+        // P^-1 + H^T H, and H^T nu (nu = -r: the residual is prediction minus reading).
+        let g = &mut self.gradient[..n];
+        for i in 0..n {
+            g[i] = -(0..m).map(|k| h[k * n + i] * r[k]).sum::<f64>();
+            for j in 0..=i {
+                let hh: f64 = (0..m).map(|k| h[k * n + i] * h[k * n + j]).sum();
+                a[i * n + j] = self.prior_inverse[i * n + j] + hh;
+                a[j * n + i] = a[i * n + j];
+            }
+        }
+        if !cholesky_in_place(a, n) {
+            return None;
+        }
+        cholesky_inverse(a, n, &mut posterior[..n * n]);
+        for i in 0..n {
+            delta[i] = (0..n).map(|j| posterior[i * n + j] * g[j]).sum();
+        }
+        let nu_nu: f64 = r.iter().map(|v| v * v).sum();
+        let explained: f64 = g.iter().zip(delta.iter()).map(|(g, d)| g * d).sum();
+        Some(nu_nu - explained)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn on_a_linear_gaussian_case_the_ekf_is_the_closed_form_kalman_filter() {
+        let mut update = EkfUpdate::new(5, 3);
+        let (mean, covariance, chi) =
+            magtrack_kalman::linear::compare_with_closed_form(&mut update, 200);
+        assert!(
+            mean < 1e-9 && covariance < 1e-9 && chi < 1e-9,
+            "{mean:e} {covariance:e} {chi:e}"
+        );
+    }
+}
