@@ -240,3 +240,51 @@ fn a_two_magnet_frame_does_not_allocate_warm_or_by_acquisition() {
     });
     assert!(pose.status.is_success() && pose.acquired, "{pose:?}");
 }
+
+/// A Kalman filter's frame (readings corrected, prediction, the EKF's or UKF's update, the
+/// innovation gate, the axis's chart re-centred, the poses written) allocates nothing either,
+/// for every layout on the eight-sensor cube.
+#[test]
+fn a_kalman_filter_frame_does_not_allocate() {
+    magtrack::plugins::link();
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    for estimate in [
+        "\"position\"",
+        "\"position\", \"direction\"",
+        "\"position\", \"direction\", \"strength\", \"background\"",
+    ] {
+        let rig = magtrack_core::Rig::parse(
+            &text.replacen(
+                "[tracking]\n",
+                &format!("[tracking]\nestimate = [{estimate}]\n"),
+                1,
+            ),
+            &path,
+        )
+        .unwrap();
+        let truth = Vector3::new(0.03, -0.02, 0.17);
+        let magnet = MagnetState {
+            position: truth,
+            moment: rig.magnets[0].direction * rig.magnets[0].strength,
+        };
+        let frame = exact_frame(&rig, &magnet);
+        for name in ["ekf", "ukf"] {
+            let mut tracker = magtrack_tracker::Tracker::new(&rig);
+            tracker.set_guess(truth);
+            let mut filter = magtrack_tracker::build_estimator(&rig, Some(name), tracker).unwrap();
+            assert!(filter.update(0.0, &frame)[0].status.is_success());
+            let mut t = 0.0;
+            let pose = assert_no_allocation(&format!("{name} frame, {estimate}"), || {
+                t += 0.008;
+                filter.update(t, black_box(&frame))[0]
+            });
+            assert_eq!(
+                pose.status,
+                magtrack_core::Termination::Filtered,
+                "{pose:?}"
+            );
+        }
+    }
+}

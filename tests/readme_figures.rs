@@ -20,7 +20,7 @@ mod common;
 use magtrack::commands::print_table;
 use magtrack_core::{Rig, Solver, Workspace};
 use magtrack_sim::report::Bound;
-use magtrack_sim::{default_sweep, simulate, ErrorModel, PointResult, Report};
+use magtrack_sim::{compare, default_sweep, simulate, ErrorModel, PointResult, Report};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
 use magtrack_tracker::{position_crlb, Tracker};
 use nalgebra::Vector3;
@@ -435,4 +435,110 @@ fn the_gauss_newton_sentence_holds() {
         lm.is_success() && (x_lm - truth).norm() < 1e-6,
         "LM: {lm:?} at {x_lm}"
     );
+}
+
+/// The estimator tables: what `simulate --estimator` computes for each rig (the third with the
+/// `[estimator]` the README names appended), pinned cell by cell.
+#[test]
+fn the_estimator_tables_are_what_simulate_compares() {
+    let readme = readme();
+    let stiff = "\n[estimator]\ntype = \"ekf\"\nprocess_noise.position = \"1 cm/s^1.5\"\n";
+    assert!(readme.contains("`process_noise.position = \"1 cm/s^1.5\"`"));
+    for (header, config, extra) in [
+        ("| seed-two-sensors |", "seed-two-sensors.toml", ""),
+        ("| cube-eight-sensors |", "cube-eight-sensors.toml", ""),
+        (
+            "| seed-two-sensors, stiff |",
+            "seed-two-sensors.toml",
+            stiff,
+        ),
+    ] {
+        let path = common::root().join("configs").join(config);
+        let text = std::fs::read_to_string(&path).unwrap() + extra;
+        magtrack::plugins::link();
+        let rig = Rig::parse(&text, &path).unwrap();
+        let rows = table(&readme, header);
+        let names: Vec<&str> = rows[1..].iter().map(|r| r[0].as_str()).collect();
+        assert_eq!(names, ["frame-by-frame", "ekf", "ukf"], "{header}");
+        let results = compare(&rig, &ErrorModel::from_rig(&rig), &names, &|| {}).unwrap();
+        let labels: Vec<String> = results[0]
+            .report
+            .bins
+            .iter()
+            .map(|b| b.label.clone())
+            .chain(["all".to_string(), "lag ms".to_string(), "gated".to_string()])
+            .collect();
+        assert_eq!(rows[0][1..], labels[..], "{header}");
+        for (row, result) in rows[1..].iter().zip(&results) {
+            let values = result
+                .report
+                .bins
+                .iter()
+                .chain([&result.report.total])
+                .map(|b| b.rms_error * 1e3)
+                .chain([result.lag * 1e3, result.gated * 100.0]);
+            for (cell, value) in row[1..].iter().zip(values) {
+                let printed = cell.trim_end_matches(" %");
+                assert!(
+                    pinned(printed, value),
+                    "{header} {}: {cell} vs {value}",
+                    row[0]
+                );
+            }
+        }
+    }
+}
+
+/// The README's `[estimator]` block is a valid section, and its values are the defaults.
+#[test]
+fn the_readme_estimator_block_parses_to_the_defaults() {
+    let readme = readme();
+    let start = readme.find("```toml\n[estimator]\ntype = \"ekf\"").unwrap() + "```toml\n".len();
+    let block = &readme[start..start + readme[start..].find("```").unwrap()];
+    let path = common::root().join("configs/seed-two-sensors.toml");
+    let text = std::fs::read_to_string(&path).unwrap() + "\n" + block;
+    magtrack::plugins::link();
+    let rig = Rig::parse(&text, &path).unwrap();
+    let config = magtrack_tracker::estimator_config(&rig, None).unwrap();
+    let defaults =
+        magtrack_tracker::estimator_config(&load("seed-two-sensors.toml"), Some("ekf")).unwrap();
+    assert_eq!(config.typetag_name(), "ekf");
+    let (written, default) = (
+        serde_json::to_value(&config).unwrap(),
+        serde_json::to_value(&defaults).unwrap(),
+    );
+    // The block writes gate_p out; the default takes it from the rig's gate (1e-6 too).
+    assert_eq!(written["gate_p"], 1e-6);
+    for key in [
+        "motion",
+        "reacquire_after",
+        "initialise",
+        "initial_velocity",
+        "process_noise",
+    ] {
+        let (a, b) = (&written[key], &default[key]);
+        assert!(
+            a == b || key == "process_noise" && close(a, b),
+            "{key}: {a} vs {b}"
+        );
+    }
+}
+
+/// Whether two JSON objects of numbers (or null for a default) agree to 1e-12 relative.
+fn close(a: &serde_json::Value, b: &serde_json::Value) -> bool {
+    let defaults = magtrack_kalman::ProcessNoise::default();
+    let position = magtrack_kalman::MotionModel::ConstantVelocity;
+    let value = |v: &serde_json::Value, key: &str| -> f64 {
+        match (v[key].as_f64(), key) {
+            (Some(x), _) => x,
+            (None, "position") => defaults.position(position),
+            _ => f64::NAN,
+        }
+    };
+    ["position", "direction", "strength", "background"]
+        .iter()
+        .all(|k| {
+            let (x, y) = (value(a, k), value(b, k));
+            (x - y).abs() <= 1e-12 * x.abs().max(y.abs())
+        })
 }

@@ -143,6 +143,11 @@ fn plugins_lists_every_kind_with_keys() {
         "gauss-newton",
         "lambda0",
         "remanence",
+        "estimator:",
+        "frame-by-frame",
+        "ekf",
+        "ukf",
+        "process_noise.position",
     ] {
         assert!(stdout.contains(needle), "{needle} missing from:\n{stdout}");
     }
@@ -890,4 +895,104 @@ fn a_bad_truth_model_is_an_input_error_naming_the_option() {
     );
     // Nothing was written: the option is checked before any output.
     assert_eq!(std::fs::read_dir(d).unwrap().count(), 0);
+}
+
+#[test]
+fn a_bad_estimator_is_an_input_error_listing_the_registered_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let unknown = edited(
+        d,
+        "estimator.toml",
+        "[tracking]",
+        "[estimator]\ntype = \"ekff\"\n\n[tracking]",
+    );
+    expect_input_error(
+        &["simulate", "--config", &unknown, "--trials", "1"],
+        d,
+        &[
+            "estimator.toml",
+            "estimator.type",
+            "ekff",
+            "registered estimator plugins: ekf, frame-by-frame, ukf",
+            "did you mean `ekf`",
+        ],
+    );
+    let bad_value = edited(
+        d,
+        "noise.toml",
+        "[tracking]",
+        "[estimator]\ntype = \"ukf\"\nprocess_noise.position = \"5 cm/s^0.5\"\n\n[tracking]",
+    );
+    // Constant velocity (the default) drives position by acceleration: m/s^1.5.
+    expect_input_error(
+        &["simulate", "--config", &bad_value, "--trials", "1"],
+        d,
+        &["noise.toml", "estimator.process_noise.position", "m/s^1.5"],
+    );
+    let bad_key = edited(
+        d,
+        "key.toml",
+        "[tracking]",
+        "[estimator]\ntype = \"ekf\"\ngain = 2\n\n[tracking]",
+    );
+    expect_input_error(&["rig", "--config", &bad_key], d, &["key.toml", "gain"]);
+    let seed = configs().join("seed-two-sensors.toml");
+    expect_input_error(
+        &[
+            "simulate",
+            "--config",
+            seed.to_str().unwrap(),
+            "--estimator",
+            "ekf,kalman",
+        ],
+        d,
+        &["kalman", "registered estimator plugins"],
+    );
+}
+
+#[test]
+fn simulate_compares_estimators_on_the_same_readings() {
+    let dir = tempfile::tempdir().unwrap();
+    let seed = configs().join("seed-two-sensors.toml");
+    let out = magtrack(
+        &[
+            "simulate",
+            "--config",
+            seed.to_str().unwrap(),
+            "--trials",
+            "2",
+            "--estimator",
+            "frame-by-frame,ekf",
+            "--estimator",
+            "ukf",
+            "--out",
+            "cmp",
+        ],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    for needle in [
+        "RMS error mm",
+        "lag ms",
+        "gated",
+        "frame-by-frame",
+        "ekf",
+        "ukf",
+    ] {
+        assert!(stdout.contains(needle), "{needle} missing from:\n{stdout}");
+    }
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("cmp/comparison.json")).unwrap(),
+    )
+    .unwrap();
+    let names: Vec<&str> = summary["estimators"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["estimator"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["frame-by-frame", "ekf", "ukf"]);
+    assert!(dir.path().join("cmp/points-ukf.csv").exists());
 }
