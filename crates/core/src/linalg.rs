@@ -12,6 +12,9 @@ macro_rules! specialise {
             4 => $f::<4>($($arg),*),
             5 => $f::<5>($($arg),*),
             6 => $f::<6>($($arg),*),
+            // A Kalman filter's 5-DOF error state under constant velocity (position, velocity,
+            // 2 tangent coordinates).
+            8 => $f::<8>($($arg),*),
             // Full state (position, axis, strength, background), and two magnets of 5 DOF.
             9 => $f::<9>($($arg),*),
             10 => $f::<10>($($arg),*),

@@ -85,6 +85,9 @@ impl Observation for PoseObservation<'_> {
         let m = self.residual_count();
         self.problem.evaluate(&self.trial[..k], &mut r[..m], None)
     }
+    fn observes(&self, i: usize) -> bool {
+        self.param_of[i].is_some()
+    }
     fn jacobian(&mut self, r: &mut [f64], h: &mut [f64]) -> bool {
         let (k, n, m) = (self.x.len(), self.dim(), self.residual_count());
         if !self

@@ -15,6 +15,12 @@ pub trait Observation {
     fn residuals(&mut self, delta: &[f64], r: &mut [f64]) -> bool;
     /// Residuals at delta = 0 into `r` and their Jacobian dr/d delta (M x N, row-major) into `h`.
     fn jacobian(&mut self, r: &mut [f64], h: &mut [f64]) -> bool;
+    /// Whether the residuals depend on error state `i` at all (a velocity does not: only the
+    /// prediction moves it). False lets an update skip work that cannot change its result.
+    fn observes(&self, i: usize) -> bool {
+        let _ = i;
+        true
+    }
 }
 
 /// One measurement update: what a filter plugin supplies.

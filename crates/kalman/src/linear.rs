@@ -27,6 +27,9 @@ impl Observation for LinearObservation {
         r[..residual.len()].copy_from_slice(residual.as_slice());
         true
     }
+    fn observes(&self, i: usize) -> bool {
+        self.h.column(i).iter().any(|v| *v != 0.0)
+    }
     fn jacobian(&mut self, r: &mut [f64], h: &mut [f64]) -> bool {
         let zero = vec![0.0; self.dim()];
         self.residuals(&zero, r);

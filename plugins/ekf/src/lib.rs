@@ -91,11 +91,21 @@ impl Update for EkfUpdate {
         cholesky_inverse(a, n, &mut self.prior_inverse[..n * n]);
         // P^-1 + H^T H, and H^T nu (nu = -r: the residual is prediction minus reading).
         let g = &mut self.gradient[..n];
+        g.fill(0.0);
+        a.copy_from_slice(&self.prior_inverse[..n * n]);
+        // One residual row at a time: contiguous, the lower triangle only.
+        for (row, rk) in h.chunks_exact(n).zip(r.iter()) {
+            for i in 0..n {
+                let hi = row[i];
+                g[i] -= hi * rk;
+                let lower = &mut a[i * n..i * n + i + 1];
+                for (value, hj) in lower.iter_mut().zip(&row[..=i]) {
+                    *value += hi * hj;
+                }
+            }
+        }
         for i in 0..n {
-            g[i] = -(0..m).map(|k| h[k * n + i] * r[k]).sum::<f64>();
-            for j in 0..=i {
-                let hh: f64 = (0..m).map(|k| h[k * n + i] * h[k * n + j]).sum();
-                a[i * n + j] = self.prior_inverse[i * n + j] + hh;
+            for j in 0..i {
                 a[j * n + i] = a[i * n + j];
             }
         }

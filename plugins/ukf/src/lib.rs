@@ -3,10 +3,13 @@
 //! 1 / (2 (N + kappa))) go through the whitened pose problem (the axis moved along its chart);
 //! their mean and spread give the innovation covariance S = P_yy + I and the cross covariance
 //! P_xy, then K = P_xy S^-1, delta = K nu, P+ = P - K P_xy^T (Julier & Uhlmann 1997; Simon 2006,
-//! Sec. 14.3).
+//! Sec. 14.3). The states the measurement does not see (velocities) are factored last, so the
+//! sigma points along their columns move only them and share the prediction's residuals: they
+//! are weighted, not evaluated. The gain is computed through S's Cholesky factor C: W = C^-1 P_xy^T, u = C^-1 nu,
+//! delta = W^T u, P+ = P - W^T W, nu^T S^-1 nu = |u|^2 (forward substitution only).
 
 use magtrack_core::catalog::{PluginInfo, PluginKind};
-use magtrack_core::linalg::{cholesky_in_place, cholesky_solve};
+use magtrack_core::linalg::cholesky_in_place;
 use magtrack_core::{Invalid, Rig};
 use magtrack_kalman::{KalmanConfig, KalmanFilter, Observation, Update};
 use magtrack_tracker::{Estimator, EstimatorConfig, Tracker};
@@ -48,34 +51,55 @@ inventory::submit! {
     }
 }
 
+/// Solves C X = B in place for a lower-triangular C as [`cholesky_in_place`] leaves it (the
+/// reciprocal of its diagonal on the diagonal); B is `m` x `columns`, row-major.
+fn forward_substitute(c: &[f64], m: usize, b: &mut [f64], columns: usize) {
+    for i in 0..m {
+        let (done, rest) = b.split_at_mut(i * columns);
+        let row = &mut rest[..columns];
+        for k in 0..i {
+            let cik = c[i * m + k];
+            let bk = &done[k * columns..(k + 1) * columns];
+            for (r, v) in row.iter_mut().zip(bk) {
+                *r -= cik * v;
+            }
+        }
+        let recip = c[i * m + i];
+        for r in row.iter_mut() {
+            *r *= recip;
+        }
+    }
+}
+
 /// The spread parameter kappa: the centre point's weight kappa / (N + kappa) stays positive.
 const KAPPA: f64 = 1.0;
 
 /// The UKF's update and its buffers (sized for N states and up to M residuals).
 pub struct UkfUpdate {
     root: Vec<f64>,
+    /// The error states, those the measurement sees first.
+    order: Vec<usize>,
     point: Vec<f64>,
     /// Residuals of the 2N + 1 sigma points, one row each.
     y: Vec<f64>,
     mean: Vec<f64>,
     s: Vec<f64>,
-    /// P_xy (N x M).
+    /// P_xy^T (M x N), then C^-1 P_xy^T.
     cross: Vec<f64>,
     row: Vec<f64>,
-    gain: Vec<f64>,
 }
 
 impl UkfUpdate {
     pub fn new(n: usize, m: usize) -> UkfUpdate {
         UkfUpdate {
             root: vec![0.0; n * n],
+            order: vec![0; n],
             point: vec![0.0; n],
             y: vec![0.0; (2 * n + 1) * m],
             mean: vec![0.0; m],
             s: vec![0.0; m * m],
             cross: vec![0.0; n * m],
             row: vec![0.0; m],
-            gain: vec![0.0; m],
         }
     }
 }
@@ -89,9 +113,25 @@ impl Update for UkfUpdate {
         posterior: &mut [f64],
     ) -> Option<f64> {
         let (n, m) = (observation.dim(), observation.residual_count());
-        // L with L L^T = P (the factor keeps the reciprocal of its diagonal).
+        // The states the measurement sees first, then those it does not (velocities): a sigma
+        // point along a column of L past the seen ones moves only unseen states, so its
+        // residuals are the prediction's, exactly, and need no evaluation.
+        let order = &mut self.order[..n];
+        let mut at = 0;
+        for pass in [true, false] {
+            for i in (0..n).filter(|&i| observation.observes(i) == pass) {
+                order[at] = i;
+                at += 1;
+            }
+        }
+        let seen = (0..n).filter(|&i| observation.observes(i)).count();
+        // L with L L^T = P in that order (the factor keeps the reciprocal of its diagonal).
         let l = &mut self.root[..n * n];
-        l.copy_from_slice(&prior[..n * n]);
+        for a in 0..n {
+            for b in 0..n {
+                l[a * n + b] = prior[order[a] * n + order[b]];
+            }
+        }
         if !cholesky_in_place(l, n) {
             return None;
         }
@@ -101,77 +141,93 @@ impl Update for UkfUpdate {
             std::cmp::Ordering::Less => 0.0,
         };
         let spread = (n as f64 + KAPPA).sqrt();
-        let (w0, wi) = (KAPPA / (n as f64 + KAPPA), 0.5 / (n as f64 + KAPPA));
-        // Sigma point 0 is the prediction; 1 + 2i and 2 + 2i are +- column i.
+        let wi = 0.5 / (n as f64 + KAPPA);
+        // The centre's weight, with the 2 (n - seen) points whose residuals are its own.
+        let w0 = KAPPA / (n as f64 + KAPPA) + 2.0 * (n - seen) as f64 * wi;
+        // Sigma point 0 is the prediction; 1 + 2c and 2 + 2c are +- column c of L.
         self.point[..n].fill(0.0);
         if !observation.residuals(&self.point[..n], &mut self.y[..m]) {
             return None;
         }
-        for i in 0..n {
-            for (sign, slot) in [(1.0, 1 + 2 * i), (-1.0, 2 + 2 * i)] {
-                for (j, p) in self.point[..n].iter_mut().enumerate() {
-                    *p = sign * spread * lower(l, j, i);
+        for c in 0..seen {
+            for (sign, slot) in [(1.0, 1 + 2 * c), (-1.0, 2 + 2 * c)] {
+                for (j, &i) in order.iter().enumerate() {
+                    self.point[i] = sign * spread * lower(l, j, c);
                 }
                 if !observation.residuals(&self.point[..n], &mut self.y[slot * m..(slot + 1) * m]) {
                     return None;
                 }
             }
         }
-        let y = &mut self.y[..(2 * n + 1) * m];
+        let y = &mut self.y[..(2 * seen + 1) * m];
         let mean = &mut self.mean[..m];
         for (k, value) in mean.iter_mut().enumerate() {
-            *value = w0 * y[k] + wi * (1..=2 * n).map(|s| y[s * m + k]).sum::<f64>();
+            *value = w0 * y[k] + wi * (1..=2 * seen).map(|s| y[s * m + k]).sum::<f64>();
         }
-        for s in 0..=2 * n {
-            for k in 0..m {
-                y[s * m + k] -= mean[k];
+        for point in y.chunks_exact_mut(m) {
+            for (v, mu) in point.iter_mut().zip(mean.iter()) {
+                *v -= mu;
             }
         }
-        // S = sum w (y - mean)(y - mean)^T + I.
+        // S = sum w (y - mean)(y - mean)^T + I, lower triangle, one sigma point at a time.
         let s = &mut self.s[..m * m];
+        s.fill(0.0);
+        for (p, point) in y.chunks_exact(m).enumerate() {
+            let w = if p == 0 { w0 } else { wi };
+            for a in 0..m {
+                let wa = w * point[a];
+                let row = &mut s[a * m..a * m + a + 1];
+                for (value, yb) in row.iter_mut().zip(&point[..=a]) {
+                    *value += wa * yb;
+                }
+            }
+        }
         for a in 0..m {
-            for b in 0..=a {
-                let spread_ab = w0 * y[a] * y[b]
-                    + wi * (1..=2 * n)
-                        .map(|p| y[p * m + a] * y[p * m + b])
-                        .sum::<f64>();
-                s[a * m + b] = spread_ab + if a == b { 1.0 } else { 0.0 };
-                s[b * m + a] = s[a * m + b];
+            s[a * m + a] += 1.0;
+        }
+        // P_xy = sum w delta_s (y_s - mean)^T: the points are +- spread L e_i, so
+        // P_xy = wi spread L D^T with D's row c = y_(+c) - y_(-c); stored transposed (M x N).
+        let cross = &mut self.cross[..m * n];
+        cross.fill(0.0);
+        for c in 0..seen {
+            let (plus, minus) = (
+                &y[(1 + 2 * c) * m..(2 + 2 * c) * m],
+                &y[(2 + 2 * c) * m..(3 + 2 * c) * m],
+            );
+            for (j, &i) in order.iter().enumerate().skip(c) {
+                let lic = wi * spread * lower(l, j, c);
+                for k in 0..m {
+                    cross[k * n + i] += lic * (plus[k] - minus[k]);
+                }
             }
         }
-        // P_xy = sum w delta_s (y_s - mean)^T: the points are +- spread L e_i.
-        let cross = &mut self.cross[..n * m];
-        for i in 0..n {
-            for k in 0..m {
-                cross[i * m + k] = wi
-                    * spread
-                    * (0..n)
-                        .map(|c| lower(l, i, c) * (y[(1 + 2 * c) * m + k] - y[(2 + 2 * c) * m + k]))
-                        .sum::<f64>();
-            }
-        }
+        // S = C C^T (C lower): with W = C^-1 P_xy^T and u = C^-1 nu, the gain's products are
+        // K nu = W^T u, K P_xy^T = W^T W, and nu^T S^-1 nu = |u|^2 (nu = -mean).
         if !cholesky_in_place(s, m) {
             return None;
         }
-        // nu = -mean; chi-square nu^T S^-1 nu.
-        let row = &mut self.row[..m];
-        for (r, v) in row.iter_mut().zip(mean.iter()) {
+        let u = &mut self.row[..m];
+        for (r, v) in u.iter_mut().zip(mean.iter()) {
             *r = -v;
         }
-        cholesky_solve(s, m, row);
-        let chi: f64 = row.iter().zip(mean.iter()).map(|(a, b)| -a * b).sum();
-        // delta = P_xy S^-1 nu, and P+ = P - K P_xy^T with K's row i = S^-1 P_xy's row i (S is
-        // symmetric).
-        for i in 0..n {
-            delta[i] = (0..m).map(|k| cross[i * m + k] * row[k]).sum();
-        }
+        forward_substitute(s, m, u, 1);
+        forward_substitute(s, m, cross, n);
+        let chi = u.iter().map(|v| v * v).sum();
+        delta[..n].fill(0.0);
         posterior[..n * n].copy_from_slice(&prior[..n * n]);
-        let gain = &mut self.gain[..m];
+        for k in 0..m {
+            let w = &cross[k * n..(k + 1) * n];
+            for i in 0..n {
+                delta[i] += w[i] * u[k];
+                let wi = w[i];
+                for j in 0..=i {
+                    posterior[i * n + j] -= wi * w[j];
+                }
+            }
+        }
         for i in 0..n {
-            gain.copy_from_slice(&cross[i * m..(i + 1) * m]);
-            cholesky_solve(s, m, gain);
-            for j in 0..n {
-                posterior[i * n + j] -= (0..m).map(|k| gain[k] * cross[j * m + k]).sum::<f64>();
+            for j in 0..i {
+                posterior[j * n + i] = posterior[i * n + j];
             }
         }
         Some(chi)
