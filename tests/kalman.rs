@@ -4,7 +4,7 @@
 
 use magtrack_core::{MagnetState, Rig, Termination};
 use magtrack_ekf::EkfUpdate;
-use magtrack_kalman::{KalmanConfig, KalmanFilter, MotionModel};
+use magtrack_kalman::{KalmanConfig, KalmanFilter};
 use magtrack_tracker::gate::chi_square_quantile;
 use magtrack_tracker::{Estimator, Tracker};
 use magtrack_ukf::UkfUpdate;
@@ -250,5 +250,60 @@ fn a_jump_is_gated_reacquired_and_tracked_again_within_three_frames() {
         }
         // Frames 100, 101 and 102: the third gated in a row is the one that re-acquires.
         assert_eq!(filter.gated(), 3, "{name}");
+    }
+}
+
+/// Every layout with both filters: the axis swinging 60 degrees (5-DOF), the full state (axis,
+/// strength and background: 9-DOF) and two magnets tracked jointly (5-DOF each), on the
+/// eight-sensor rigs in the tree, each simulated (3 trials x 3000 poses) and compared with
+/// frame-by-frame tracking on the same readings: no frame is gated, the filters refuse no more
+/// frames than frame-by-frame does (none with one magnet; with two, the probe's path passes
+/// within the 1 cm keep-out of the reference magnet at about frame 1115, where both refuse, and
+/// frame-by-frame refuses more as ambiguous, where continuity lets the filters go on), and the
+/// filters' RMS error is below frame-by-frame's.
+#[test]
+fn every_layout_is_filtered_several_magnets_included() {
+    magtrack::plugins::link();
+    let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let turning = configs.join("cube-eight-sensors-turning.toml");
+    let text = std::fs::read_to_string(&turning).unwrap();
+    let five = "estimate = [\"position\", \"direction\"]";
+    assert!(text.contains(five));
+    let full = text.replacen(
+        five,
+        "estimate = [\"position\", \"direction\", \"strength\", \"background\"]",
+        1,
+    );
+    let two = configs.join("cube-eight-sensors-two-magnets.toml");
+    for (name, rig) in [
+        ("5-DOF", Rig::load(&turning).unwrap()),
+        ("9-DOF", Rig::parse(&full, &turning).unwrap()),
+        ("two magnets", Rig::load(&two).unwrap()),
+    ] {
+        let mut rig = rig;
+        rig.simulation.trials = 3;
+        let errors = magtrack_sim::ErrorModel::from_rig(&rig);
+        let results =
+            magtrack_sim::compare(&rig, &errors, &["frame-by-frame", "ekf", "ukf"], &|| {})
+                .unwrap();
+        let rms = |i: usize| results[i].report.total.rms_error;
+        for (i, result) in results.iter().enumerate().skip(1) {
+            let failed = result.report.total.failed;
+            assert!(
+                failed <= results[0].report.total.failed,
+                "{name} {}: {failed} failed",
+                result.estimator
+            );
+            if rig.magnets.len() == 1 {
+                assert_eq!(failed, 0, "{name} {}", result.estimator);
+            }
+            assert_eq!(result.gated, 0.0, "{name} {}", result.estimator);
+            let (filtered, frame_by_frame) = (rms(i), rms(0));
+            assert!(
+                filtered < frame_by_frame,
+                "{name} {}: {filtered} vs {frame_by_frame}",
+                result.estimator
+            );
+        }
     }
 }
