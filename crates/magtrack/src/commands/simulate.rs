@@ -10,6 +10,8 @@ use std::io::{IsTerminal, Write};
 use std::path::Path;
 use std::time::Instant;
 
+// One parameter per command-line option of `simulate`.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     config: Option<&Path>,
     out: Option<&Path>,
