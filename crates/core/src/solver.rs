@@ -40,6 +40,13 @@ pub enum Termination {
     /// The solve ended but the data do not support the pose (chi-square, workspace, keep-out),
     /// and acquisition found none that they do.
     Rejected,
+    /// A Kalman filter's update: the frame's innovation passed the filter's chi-square gate and
+    /// the posterior pose passes the tracker's (workspace, keep-out).
+    Filtered,
+    /// A Kalman filter refused the frame: its innovation failed the chi-square gate (an outlier,
+    /// or the magnet jumped). The pose is the filter's prediction; a run of such frames
+    /// re-acquires.
+    Gated,
 }
 
 impl Termination {
@@ -50,6 +57,7 @@ impl Termination {
                 | Termination::ConvergedStep
                 | Termination::ConvergedCost
                 | Termination::ConvergedZeroResidual
+                | Termination::Filtered
         )
     }
 
@@ -79,11 +87,13 @@ impl Termination {
             Termination::NumericalFailure => "numerical_failure",
             Termination::NoReadings => "no_readings",
             Termination::Rejected => "rejected",
+            Termination::Filtered => "filtered",
+            Termination::Gated => "gated",
         }
     }
 
     /// Every termination, in the order the pose payload numbers them.
-    pub const ALL: [Termination; 9] = [
+    pub const ALL: [Termination; 11] = [
         Termination::ConvergedGradient,
         Termination::ConvergedStep,
         Termination::ConvergedCost,
@@ -93,6 +103,8 @@ impl Termination {
         Termination::NumericalFailure,
         Termination::NoReadings,
         Termination::Rejected,
+        Termination::Filtered,
+        Termination::Gated,
     ];
 }
 
@@ -264,7 +276,12 @@ mod tests {
         for (code, t) in Termination::ALL.iter().enumerate() {
             assert_eq!(t.code(), code as u32, "{t:?}");
             assert_eq!(Termination::from_code(code as u32), Some(*t));
-            assert_eq!(t.is_success(), code <= 3, "0-3 are the successes");
+            let success = code <= 3 || *t == Termination::Filtered;
+            assert_eq!(
+                t.is_success(),
+                success,
+                "0-3 and filtered are the successes"
+            );
         }
         assert_eq!(Termination::from_code(Termination::ALL.len() as u32), None);
     }

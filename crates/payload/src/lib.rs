@@ -48,7 +48,7 @@ pub struct PosePayload {
     /// Chi-square of the fit.
     pub cost: f64,
     pub iterations: u32,
-    /// The pose's status: `magtrack_core::Termination::code` (0-3 the successes; a number no
+    /// The pose's status: `magtrack_core::Termination::code` (0-3 and 9, a filter's update, the successes; a number no
     /// termination has is to be read as a failure).
     pub status: u32,
     /// Bit k set when sensor k (k < 64) contributed to this frame.
