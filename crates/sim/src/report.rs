@@ -189,7 +189,8 @@ fn summarise<'a>(
     let mut located = 0usize;
     let mut uncalibrated: Option<f64> = None;
     // (sum of squared errors over the located poses, sum of squared bounds), when estimated.
-    let (mut angle, mut strength): (Option<(f64, f64)>, Option<(f64, f64)>) = (None, None);
+    let mut angle: Option<(f64, f64)> = None;
+    let mut strength: Option<(f64, f64)> = None;
     for p in points {
         n += 1;
         if let Some(b) = p.angle_crlb {
