@@ -22,7 +22,8 @@ pub use field::{FieldJacobian, FieldModel, MagnetState, MU0};
 pub use rig::Rig;
 pub use sample::{Pose, StateCovariance};
 pub use sensor::{
-    DriverError, DriverEvent, DropCounts, NoiseModel, Reading, SampleSource, Sensor, SensorErrors,
+    DriverError, DriverEvent, DropCounts, NoiseModel, OpenContext, Reading, SampleSource, Sensor,
+    SensorErrors,
 };
 pub use solver::{Problem, SolveReport, Solver, Termination, Workspace};
 

@@ -1,10 +1,13 @@
 //! Sensors: the drivers that produce magnetometer samples, and the noise model the tracker trusts.
 
 use nalgebra::{Matrix3, Vector3};
+use std::any::Any;
 use std::fmt::Debug;
+use std::path::Path;
 
 /// The errors a simulated sensor adds to the truth (seed study Eq. 4-6). Hardware drivers have none:
-/// their errors are real.
+/// their errors are real. The simulator reads them from the simulated driver's options (the sim
+/// crate's `simulated_errors`), not through the [`Sensor`] trait.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorErrors {
     /// Per-axis gain s in B_sensor = s B_true + b + e (Eq. 4); 1 is ideal.
@@ -100,21 +103,75 @@ pub trait SampleSource: Send {
     ) -> Result<Option<DriverEvent>, DriverError>;
 }
 
+/// What a driver is opened with: which sensor it serves and where its relative paths start. Not
+/// the rig: a driver knows its own options and this, nothing of the other sensors or sections.
+#[derive(Clone, Copy)]
+pub struct OpenContext<'a> {
+    /// The sensor's id in the rig (for messages).
+    pub id: &'a str,
+    /// The sensor's index in the rig (the `sensor` of its readings).
+    pub index: usize,
+    /// Where relative paths in the driver's options resolve: the rig file's folder.
+    pub base_dir: &'a Path,
+    /// The simulated world, for a driver that draws its readings from a simulation instead of a
+    /// device (the simulated driver takes the sim crate's `World`; the core does not know its
+    /// type). None where the caller runs no simulation; hardware drivers ignore it.
+    pub world: Option<&'a (dyn Any + Send + Sync)>,
+}
+
+impl<'a> OpenContext<'a> {
+    /// The context of the sensor at `index` of `rig`, with no simulated world.
+    pub fn of(rig: &'a crate::Rig, index: usize) -> Self {
+        OpenContext {
+            id: rig.sensors.get(index).map_or("?", |s| s.id.as_str()),
+            index,
+            base_dir: rig.source.parent().unwrap_or(Path::new(".")),
+            world: None,
+        }
+    }
+}
+
+impl Debug for OpenContext<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OpenContext")
+            .field("id", &self.id)
+            .field("index", &self.index)
+            .field("base_dir", &self.base_dir)
+            .field("world", &self.world.is_some())
+            .finish()
+    }
+}
+
+/// Any `'static` type as [`Any`], so a [`Sensor`] behind `dyn` can be downcast to its options
+/// ([`dyn Sensor::downcast_ref`]). Implemented for every type; plugins write nothing.
+pub trait AsAny {
+    fn as_any(&self) -> &dyn Any;
+}
+
+impl<T: Any> AsAny for T {
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+}
+
 /// A sensor driver plugin (`[sensors.driver]` in a rig).
 #[typetag::serde(tag = "type")]
-pub trait Sensor: Debug + Send + Sync {
-    /// The errors the simulator injects for this sensor, or None for a hardware driver.
-    fn simulated_errors(&self) -> Option<SensorErrors> {
-        None
-    }
-
-    /// Starts the driver for the sensor at index `sensor` of `rig` (relative paths resolve
-    /// against the rig file's folder). An error says what is missing and how to fix it.
-    fn open(&self, rig: &crate::Rig, sensor: usize) -> Result<Box<dyn SampleSource>, DriverError>;
+pub trait Sensor: AsAny + Debug + Send + Sync {
+    /// Starts the driver for the sensor `cx` names (relative paths resolve against
+    /// `cx.base_dir`). An error says what is missing and how to fix it.
+    fn open(&self, cx: &OpenContext) -> Result<Box<dyn SampleSource>, DriverError>;
 
     /// Checks the options; the error names the key and the bad value.
     fn validate(&self) -> Result<(), crate::error::Invalid> {
         Ok(())
+    }
+}
+
+impl dyn Sensor + '_ {
+    /// The driver's options as the plugin's own type, if it is one (for a crate that knows the
+    /// plugin, such as the simulator reading the simulated driver's errors).
+    pub fn downcast_ref<T: Sensor + Any>(&self) -> Option<&T> {
+        self.as_any().downcast_ref()
     }
 }
 

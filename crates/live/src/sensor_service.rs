@@ -1,7 +1,8 @@
 //! `magtrack sensor`: one driver, its readings published on the rig's sample channel.
 
-use magtrack_core::{DriverError, DriverEvent, DropCounts, Rig};
+use magtrack_core::{DriverError, DriverEvent, DropCounts, OpenContext, Rig};
 use magtrack_ipc::{service_name, Node, SamplePayload, Topic};
+use magtrack_sim::World;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -16,7 +17,15 @@ pub struct SensorSummary {
 /// Runs the driver of sensor `index` until `stop` is set, publishing every reading.
 pub fn run(rig: &Rig, index: usize, stop: &AtomicBool) -> Result<SensorSummary, DriverError> {
     let spec = &rig.sensors[index];
-    let mut source = spec.driver.open(rig, index)?;
+    // A simulated sensor draws from the rig's simulation; a hardware driver needs none.
+    let world = magtrack_sim::simulated_errors(spec.driver.as_ref()).map(|_| World::from_rig(rig));
+    let cx = OpenContext {
+        world: world
+            .as_ref()
+            .map(|w| w as &(dyn std::any::Any + Send + Sync)),
+        ..OpenContext::of(rig, index)
+    };
+    let mut source = spec.driver.open(&cx)?;
     let node = Node::new().map_err(|e| DriverError::new(e.to_string()))?;
     let sender = node
         .publisher::<SamplePayload>(&service_name(&rig.name, Topic::Samples))

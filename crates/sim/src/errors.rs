@@ -2,8 +2,27 @@
 
 use magtrack_core::rig::Rig;
 use magtrack_core::units::vector3;
-use magtrack_core::{NoiseModel, SensorErrors};
+use magtrack_core::{NoiseModel, Sensor, SensorErrors};
 use nalgebra::{Matrix3, Rotation3, Vector3};
+
+/// A sensor driver that simulates its readings registers here how its options give the errors the
+/// simulator injects (`inventory::submit!`): the simulator asks this registry, not the driver
+/// trait, which stays free of simulation.
+pub struct SimulatedDriver {
+    /// The driver's errors, if `driver` is of the registering plugin's type (downcast it with
+    /// [`dyn Sensor::downcast_ref`]); None otherwise.
+    pub errors: fn(driver: &dyn Sensor) -> Option<SensorErrors>,
+}
+
+inventory::collect!(SimulatedDriver);
+
+/// The errors the simulator injects for a sensor with this driver: a registered simulating
+/// driver's, None for a hardware driver (whose errors are real).
+pub fn simulated_errors(driver: &dyn Sensor) -> Option<SensorErrors> {
+    inventory::iter::<SimulatedDriver>
+        .into_iter()
+        .find_map(|registered| (registered.errors)(driver))
+}
 
 /// Every error source of the seed study's simulator, per sensor and for the magnet.
 #[derive(Debug, Clone, PartialEq)]
@@ -31,7 +50,7 @@ impl ErrorModel {
                 .iter()
                 .map(|s| SensorErrors {
                     full_scale: s.range,
-                    ..s.driver.simulated_errors().unwrap_or_default()
+                    ..simulated_errors(s.driver.as_ref()).unwrap_or_default()
                 })
                 .collect(),
             magnet_position: vector3(&rig.simulation.magnet_position_error),

@@ -10,9 +10,11 @@ pub mod report;
 pub mod run;
 pub mod sweep;
 pub mod trajectory;
+pub mod world;
 
 pub use compare::{compare, Comparison};
-pub use errors::ErrorModel;
+pub use errors::{simulated_errors, ErrorModel, SimulatedDriver};
 pub use report::{BinSummary, Report};
 pub use run::{simulate, simulate_with, PointResult};
 pub use sweep::{default_sweep, SweepCase};
+pub use world::World;

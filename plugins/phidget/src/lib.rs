@@ -20,7 +20,7 @@ mod source;
 
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
 use magtrack_core::units::Time;
-use magtrack_core::{DriverError, Invalid, Rig, SampleSource, Sensor};
+use magtrack_core::{DriverError, Invalid, OpenContext, SampleSource, Sensor};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -126,8 +126,8 @@ fn whole_ms(t: &Time) -> Option<u32> {
 }
 
 impl Phidget {
-    /// The library names to try for the sensor of `rig`.
-    fn library_candidates(&self, rig: &Rig) -> Vec<String> {
+    /// The library names to try; a relative path resolves against `base_dir` (the rig file's folder).
+    fn library_candidates(&self, base_dir: &Path) -> Vec<String> {
         match &self.library {
             None => DEFAULT_LIBRARY_NAMES
                 .iter()
@@ -137,8 +137,7 @@ impl Phidget {
                 let path = Path::new(name);
                 // A bare file name goes to the loader's search; a relative path is the rig's.
                 if path.is_relative() && path.components().count() > 1 {
-                    let base = rig.source.parent().unwrap_or(Path::new("."));
-                    vec![base.join(path).to_string_lossy().into_owned()]
+                    vec![base_dir.join(path).to_string_lossy().into_owned()]
                 } else {
                     vec![name.clone()]
                 }
@@ -221,18 +220,14 @@ impl Sensor for Phidget {
         Ok(())
     }
 
-    fn open(&self, rig: &Rig, sensor: usize) -> Result<Box<dyn SampleSource>, DriverError> {
+    fn open(&self, cx: &OpenContext) -> Result<Box<dyn SampleSource>, DriverError> {
         self.validate().map_err(|e| {
             DriverError::new(format!("{}: {} (value: {})", e.key, e.message, e.value))
         })?;
-        let sensor_id = rig
-            .sensors
-            .get(sensor)
-            .map(|s| s.id.clone())
-            .unwrap_or_else(|| format!("#{sensor}"));
+        let sensor_id = cx.id.to_string();
         let mut tried = Vec::new();
         let mut api = None;
-        for name in self.library_candidates(rig) {
+        for name in self.library_candidates(cx.base_dir) {
             match ffi::load(&name) {
                 Ok(found) => {
                     api = Some(found);

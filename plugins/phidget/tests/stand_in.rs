@@ -4,7 +4,7 @@
 //! stand-in's state. Every wait is bounded.
 
 use libloading::Library;
-use magtrack_core::{DriverError, DriverEvent, Reading, Rig, SampleSource};
+use magtrack_core::{DriverError, DriverEvent, OpenContext, Reading, Rig, SampleSource};
 use magtrack_phidget::{Phidget, UNKNOWN_VALUE};
 use std::ffi::{c_char, c_int, CString};
 use std::path::{Path, PathBuf};
@@ -177,7 +177,7 @@ impl StandIn {
 }
 
 fn open(rig: &Rig) -> Result<Box<dyn SampleSource>, DriverError> {
-    rig.sensors[0].driver.open(rig, 0)
+    rig.sensors[0].driver.open(&OpenContext::of(rig, 0))
 }
 
 fn next(source: &mut dyn SampleSource) -> DriverEvent {

@@ -47,7 +47,7 @@ pub use source::{SerialSource, Stats, StatsHandle, QUEUE_CAPACITY, READ_TIMEOUT}
 
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
 use magtrack_core::units::{parse_quantity, Dimension, Time};
-use magtrack_core::{DriverError, Invalid, Rig, SampleSource, Sensor};
+use magtrack_core::{DriverError, Invalid, OpenContext, SampleSource, Sensor};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -252,12 +252,10 @@ impl Serial {
 
 #[typetag::serde(name = "serial")]
 impl Sensor for Serial {
-    fn open(&self, rig: &Rig, sensor: usize) -> Result<Box<dyn SampleSource>, DriverError> {
-        let base_dir = rig.source.parent().unwrap_or(Path::new("."));
-        let id = rig.sensors.get(sensor).map_or("?", |s| s.id.as_str());
+    fn open(&self, cx: &OpenContext) -> Result<Box<dyn SampleSource>, DriverError> {
         let source = self
-            .start(base_dir)
-            .map_err(|e| DriverError::new(format!("sensor {id:?} (serial): {}", e.message)))?;
+            .start(cx.base_dir)
+            .map_err(|e| DriverError::new(format!("sensor {:?} (serial): {}", cx.id, e.message)))?;
         Ok(Box::new(source))
     }
 

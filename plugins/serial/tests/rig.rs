@@ -2,7 +2,7 @@
 //! the catalog, opened through `Sensor::open` with a port path relative to the rig file.
 
 use magtrack_core::catalog::{self, PluginKind};
-use magtrack_core::{DriverEvent, Rig};
+use magtrack_core::{DriverEvent, OpenContext, Rig};
 use std::io::Write;
 use std::os::fd::FromRawFd;
 use std::time::{Duration, Instant};
@@ -68,7 +68,13 @@ fn a_rig_checks_the_driver_and_names_the_key() {
     )
     .unwrap();
     assert_eq!(rig.sensors[0].driver.typetag_name(), "serial");
-    assert!(rig.sensors[0].driver.simulated_errors().is_none());
+    let serial = rig.sensors[0]
+        .driver
+        .downcast_ref::<magtrack_serial::Serial>();
+    assert_eq!(
+        serial.map(|s| s.port.as_path()),
+        Some(std::path::Path::new("/dev/ttyACM0"))
+    );
 
     let err = Rig::parse(
         &rig_text(
@@ -139,7 +145,10 @@ fn opened_through_the_rig_with_a_relative_port() {
     let rig_file = dir.path().join("rig.toml");
     let text = rig_text(r#"{ type = "serial", port = "board-tty", unit = "G" }"#);
     let rig = Rig::parse(&text, &rig_file).unwrap();
-    let mut source = rig.sensors[0].driver.open(&rig, 0).unwrap();
+    let mut source = rig.sensors[0]
+        .driver
+        .open(&OpenContext::of(&rig, 0))
+        .unwrap();
     let deadline = Instant::now() + Duration::from_secs(5);
     let mut events = vec![];
     while !events.iter().any(|e| matches!(e, DriverEvent::Reading(_))) {
@@ -161,7 +170,12 @@ fn opened_through_the_rig_with_a_relative_port() {
 
     let missing = rig_text(r#"{ type = "serial", port = "no-such-tty", unit = "G" }"#);
     let rig = Rig::parse(&missing, &rig_file).unwrap();
-    let err = rig.sensors[0].driver.open(&rig, 0).err().unwrap().message;
+    let err = rig.sensors[0]
+        .driver
+        .open(&OpenContext::of(&rig, 0))
+        .err()
+        .unwrap()
+        .message;
     assert!(
         err.starts_with("sensor \"board\" (serial): cannot open"),
         "{err}"

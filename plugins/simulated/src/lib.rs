@@ -6,7 +6,8 @@
 
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
 use magtrack_core::units::{vector3, Angle, FluxDensity, Length};
-use magtrack_core::{DriverError, Invalid, Rig, SampleSource, Sensor, SensorErrors};
+use magtrack_core::{DriverError, Invalid, OpenContext, SampleSource, Sensor, SensorErrors};
+use magtrack_sim::{SimulatedDriver, World};
 use nalgebra::{Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -69,23 +70,46 @@ inventory::submit! {
     }
 }
 
-#[typetag::serde(name = "simulated")]
-impl Sensor for Simulated {
-    fn simulated_errors(&self) -> Option<SensorErrors> {
+impl Simulated {
+    /// The errors the simulator injects for this sensor (the rig's `range` is added by the
+    /// simulator's error model).
+    pub fn errors(&self) -> SensorErrors {
         let [roll, pitch, yaw] = self.rotation_error.map(|a| a.si);
-        Some(SensorErrors {
+        SensorErrors {
             scale: Vector3::from(self.scale),
             cross: Vector3::from(self.non_orthogonality),
             bias: vector3(&self.bias),
             position_offset: vector3(&self.position_error),
             rotation_offset: Rotation3::from_euler_angles(roll, pitch, yaw).into_inner(),
-            // The rig's `range`, which the simulator's error model adds.
             full_scale: None,
-        })
+        }
     }
+}
 
-    fn open(&self, rig: &Rig, sensor: usize) -> Result<Box<dyn SampleSource>, DriverError> {
-        Ok(Box::new(live::LiveSimulation::new(rig, sensor)?))
+fn simulated_errors(driver: &dyn Sensor) -> Option<SensorErrors> {
+    driver.downcast_ref::<Simulated>().map(Simulated::errors)
+}
+
+inventory::submit! {
+    SimulatedDriver { errors: simulated_errors }
+}
+
+#[typetag::serde(name = "simulated")]
+impl Sensor for Simulated {
+    /// Draws from the simulated world in `cx.world` (the sim crate's [`World`]), which the caller
+    /// builds from the rig.
+    fn open(&self, cx: &OpenContext) -> Result<Box<dyn SampleSource>, DriverError> {
+        let world = cx
+            .world
+            .and_then(|w| w.downcast_ref::<World>())
+            .ok_or_else(|| {
+                DriverError::new(format!(
+                    "sensor {:?} (simulated): opened without a simulated world; open it through \
+                     the live pipeline (`magtrack sensor`), which builds one from the rig",
+                    cx.id
+                ))
+            })?;
+        Ok(Box::new(live::LiveSimulation::new(world, cx.index)?))
     }
 
     fn validate(&self) -> Result<(), Invalid> {

@@ -4,12 +4,9 @@
 //! function of that slot, so separate sensor processes agree on where the magnet is.
 
 use magtrack_core::clock::host_ns;
-use magtrack_core::{
-    DriverError, DriverEvent, FieldModel, MagnetState, Reading, Rig, SampleSource,
-};
+use magtrack_core::{DriverError, DriverEvent, FieldModel, MagnetState, Reading, SampleSource};
 use magtrack_sim::run::measure;
-use magtrack_sim::trajectory::lissajous;
-use magtrack_sim::ErrorModel;
+use magtrack_sim::{ErrorModel, World};
 use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -33,33 +30,25 @@ pub struct LiveSimulation {
 }
 
 impl LiveSimulation {
-    pub fn new(rig: &Rig, sensor: usize) -> Result<Self, DriverError> {
-        let spec = rig
+    /// The sensor at `sensor` of `world`.
+    pub fn new(world: &World, sensor: usize) -> Result<Self, DriverError> {
+        let spec = world
             .sensors
             .get(sensor)
             .ok_or_else(|| DriverError::new(format!("no sensor at index {sensor}")))?;
-        let period_ns = (1e9 / rig.simulation.rate.si).round() as u64;
-        // The path moves the first magnet; the others stay at their nominal poses, so their
-        // field at this sensor (where it truly is) joins the background.
-        let model = Arc::clone(rig.truth_model());
-        let errors = ErrorModel::from_rig(rig);
-        let at = spec.position + errors.sensors[sensor].position_offset;
-        let still = rig.magnets[1..]
-            .iter()
-            .map(|m| m.model.field(&m.state_at(m.position), &at))
-            .sum::<Vector3<f64>>();
+        let period_ns = ((1e9 / world.rate).round() as u64).max(1);
         Ok(LiveSimulation {
-            model,
-            path: lissajous(&rig.simulation),
-            background: errors.background + still,
-            errors,
+            model: Arc::clone(&world.model),
+            path: world.path.clone(),
+            background: spec.background,
+            errors: world.errors.clone(),
             sensor,
             position: spec.position,
             rotation: spec.rotation,
-            moment: rig.magnets[0].direction * rig.magnets[0].strength,
-            period_ns: period_ns.max(1),
-            next_slot: host_ns() / period_ns.max(1) + 1,
-            rng: ChaCha8Rng::seed_from_u64(rig.simulation.seed.wrapping_add(1000 + sensor as u64)),
+            moment: world.moment,
+            period_ns,
+            next_slot: host_ns() / period_ns + 1,
+            rng: ChaCha8Rng::seed_from_u64(world.seed.wrapping_add(1000 + sensor as u64)),
             announced: false,
         })
     }

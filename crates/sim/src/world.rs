@@ -1,0 +1,72 @@
+//! The simulated world a live simulated sensor draws its readings from, built once from the rig:
+//! the simulated driver is opened with a small context carrying this, not with the rig.
+
+use crate::trajectory::lissajous;
+use crate::ErrorModel;
+use magtrack_core::{FieldModel, Rig};
+use nalgebra::{Matrix3, Vector3};
+use std::sync::Arc;
+
+/// Where a sensor nominally sits, and the field that does not move at its true place.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorldSensor {
+    /// Nominal position, m, rig frame.
+    pub position: Vector3<f64>,
+    /// Nominal sensor-to-rig rotation.
+    pub rotation: Matrix3<f64>,
+    /// The background and the still magnets' field at the sensor's true place, T, rig frame.
+    pub background: Vector3<f64>,
+}
+
+/// The rig's simulation as live simulated sensors need it: the first magnet moves along the
+/// simulation's path, the others stay at their nominal poses (their field joins the background).
+#[derive(Debug, Clone)]
+pub struct World {
+    /// The truth model of the moving magnet.
+    pub model: Arc<dyn FieldModel>,
+    /// The moving magnet's path (mount point, m), one point per time slot, repeated.
+    pub path: Vec<Vector3<f64>>,
+    /// Every error source (per sensor and the magnet's).
+    pub errors: ErrorModel,
+    /// Per sensor, rig order.
+    pub sensors: Vec<WorldSensor>,
+    /// The moving magnet's nominal moment (direction times strength).
+    pub moment: Vector3<f64>,
+    /// Sample rate, Hz.
+    pub rate: f64,
+    /// The simulation's seed (each sensor draws from its own stream of it).
+    pub seed: u64,
+}
+
+impl World {
+    /// The world the rig's `[simulation]` describes.
+    pub fn from_rig(rig: &Rig) -> World {
+        let errors = ErrorModel::from_rig(rig);
+        let sensors = rig
+            .sensors
+            .iter()
+            .zip(&errors.sensors)
+            .map(|(spec, e)| {
+                let at = spec.position + e.position_offset;
+                let still = rig.magnets[1..]
+                    .iter()
+                    .map(|m| m.model.field(&m.state_at(m.position), &at))
+                    .sum::<Vector3<f64>>();
+                WorldSensor {
+                    position: spec.position,
+                    rotation: spec.rotation,
+                    background: errors.background + still,
+                }
+            })
+            .collect();
+        World {
+            model: Arc::clone(rig.truth_model()),
+            path: lissajous(&rig.simulation),
+            errors,
+            sensors,
+            moment: rig.magnets[0].direction * rig.magnets[0].strength,
+            rate: rig.simulation.rate.si,
+            seed: rig.simulation.seed,
+        }
+    }
+}
