@@ -23,7 +23,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt as CrateLm};
-use magtrack_core::{FieldModel, MagnetState, Problem, Solver, Workspace};
+use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver, Workspace};
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
 use magtrack_fixtures::baseline::CrateAdapter;
 use magtrack_fixtures::cube::{
@@ -46,7 +46,7 @@ const AGREEMENT: f64 = 1e-8;
 struct CrateProblem<'a> {
     moment: Vector3<f64>,
     sensors: &'a [SensorGeometry],
-    readings: &'a [(usize, Vector3<f64>)],
+    readings: &'a [SensorReading],
     p: Vector3<f64>,
 }
 
@@ -65,7 +65,14 @@ impl LeastSquaresProblem<f64, Dyn, U3> for CrateProblem<'_> {
 
     fn residuals(&self) -> Option<OVector<f64, Dyn>> {
         let mut r = OVector::<f64, Dyn>::zeros(3 * self.readings.len());
-        for (k, (sensor, reading)) in self.readings.iter().enumerate() {
+        for (
+            k,
+            SensorReading {
+                sensor,
+                field: reading,
+            },
+        ) in self.readings.iter().enumerate()
+        {
             let s = &self.sensors[*sensor];
             let predicted = s.rig_to_sensor * dipole_field(&self.moment, &(s.position - self.p));
             let residual = (predicted - reading) * s.weight;
@@ -79,7 +86,7 @@ impl LeastSquaresProblem<f64, Dyn, U3> for CrateProblem<'_> {
 
     fn jacobian(&self) -> Option<OMatrix<f64, Dyn, U3>> {
         let mut jac = OMatrix::<f64, Dyn, U3>::zeros(3 * self.readings.len());
-        for (k, (sensor, _)) in self.readings.iter().enumerate() {
+        for (k, SensorReading { sensor, .. }) in self.readings.iter().enumerate() {
             let s = &self.sensors[*sensor];
             let (_, j) = dipole_field_and_jacobian(&self.moment, &(s.position - self.p));
             let block = s.rig_to_sensor * j.d_position * s.weight;
@@ -218,7 +225,7 @@ fn with_pose_problem<R>(
     case: Case,
     warm: &Estimate,
     sensors: &[SensorGeometry],
-    readings: &[(usize, Vector3<f64>)],
+    readings: &[SensorReading],
     f: impl FnOnce(&mut PoseProblem<'_>, &[f64], ReadEstimate) -> R,
 ) -> R {
     let states = MagnetStates {
@@ -260,7 +267,7 @@ fn full_state_readings(
     sensors: &[SensorGeometry],
     magnet: &MagnetState,
     background: &Vector3<f64>,
-) -> Vec<(usize, Vector3<f64>)> {
+) -> Vec<SensorReading> {
     sensors
         .iter()
         .enumerate()
@@ -268,7 +275,7 @@ fn full_state_readings(
             let exact = s.rig_to_sensor * (model.field(magnet, &s.position) + background);
             let perturbation =
                 Vector3::from_fn(|i, _| PERTURBATION * (1.7 * (3 * k + i) as f64 + 0.3).sin());
-            (k, exact + perturbation)
+            SensorReading::new(k, exact + perturbation)
         })
         .collect()
 }

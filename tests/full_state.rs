@@ -3,7 +3,7 @@
 //! with the axis tilted far from its nominal direction, and random poses with random axes are
 //! found and never reported wrong.
 
-use magtrack_core::{MagnetState, Rig, SensorErrors};
+use magtrack_core::{MagnetState, Rig, SensorErrors, SensorReading};
 use magtrack_sim::run::measure;
 use magtrack_tracker::pose_problem::crlb;
 use magtrack_tracker::state::{Layout, MagnetStates};
@@ -33,7 +33,7 @@ fn cube(estimate: &str) -> Rig {
     Rig::parse(&text, &path).unwrap()
 }
 
-fn readings(rig: &Rig, magnet: &MagnetState, rng: &mut ChaCha8Rng) -> Vec<(usize, Vector3<f64>)> {
+fn readings(rig: &Rig, magnet: &MagnetState, rng: &mut ChaCha8Rng) -> Vec<SensorReading> {
     rig.sensors
         .iter()
         .enumerate()
@@ -47,7 +47,7 @@ fn readings(rig: &Rig, magnet: &MagnetState, rng: &mut ChaCha8Rng) -> Vec<(usize
                 &s.noise,
                 rng,
             );
-            (k, b)
+            SensorReading::new(k, b)
         })
         .collect()
 }
@@ -247,7 +247,7 @@ fn a_turning_uniform_background_is_estimated_with_the_pose() {
                     &s.noise,
                     &mut rng,
                 );
-                (k, b)
+                SensorReading::new(k, b)
             })
             .collect();
         tracker.set_guess(truth + Vector3::new(2e-3, -1e-3, 1e-3));

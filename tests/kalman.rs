@@ -2,7 +2,7 @@
 //! 95 % chi-square band), accuracy against frame-by-frame least squares when the process noise
 //! is right, and a jump of the magnet gated, re-acquired and tracked again.
 
-use magtrack_core::{MagnetState, Rig, Termination};
+use magtrack_core::{MagnetState, Rig, SensorReading, Termination};
 use magtrack_ekf::EkfUpdate;
 use magtrack_kalman::{KalmanConfig, KalmanFilter};
 use magtrack_tracker::gate::chi_square_quantile;
@@ -29,7 +29,7 @@ fn cube() -> Rig {
 
 /// The readings of `rig`'s sensors for the first magnet at `position` (nominal moment), with
 /// each sensor's white noise.
-fn frame(rig: &Rig, position: &Vector3<f64>, rng: &mut ChaCha8Rng) -> Vec<(usize, Vector3<f64>)> {
+fn frame(rig: &Rig, position: &Vector3<f64>, rng: &mut ChaCha8Rng) -> Vec<SensorReading> {
     let magnet = &rig.magnets[0];
     let state = MagnetState {
         position: *position,
@@ -44,7 +44,7 @@ fn frame(rig: &Rig, position: &Vector3<f64>, rng: &mut ChaCha8Rng) -> Vec<(usize
                 let e: f64 = StandardNormal.sample(rng);
                 e * s.noise.white
             });
-            (k, field + noise)
+            SensorReading::new(k, field + noise)
         })
         .collect()
 }

@@ -8,7 +8,7 @@
 //! measurement. Positive controls check that an allocation is in fact seen, so the tests cannot
 //! pass vacuously. The set-up is the solver benches' cube rig (`magtrack_fixtures::cube`).
 
-use magtrack_core::{FieldModel, MagnetState, Problem, Solver, Workspace};
+use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver, Workspace};
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
 use magtrack_fixtures::alloc::{
     allocations, allocations_on_all_threads, allocations_on_this_thread, assert_no_allocation,
@@ -212,7 +212,7 @@ fn a_two_magnet_frame_does_not_allocate_warm_or_by_acquisition() {
         },
         rig.magnets[1].state_at(rig.magnets[1].position),
     ];
-    let frame: Vec<(usize, Vector3<f64>)> = rig
+    let frame: Vec<SensorReading> = rig
         .sensors
         .iter()
         .enumerate()
@@ -223,7 +223,7 @@ fn a_two_magnet_frame_does_not_allocate_warm_or_by_acquisition() {
                 .zip(&truth)
                 .map(|(m, t)| m.model.field(t, &s.position))
                 .sum();
-            (k, s.rotation.transpose() * field)
+            SensorReading::new(k, s.rotation.transpose() * field)
         })
         .collect();
     let mut tracker = magtrack_tracker::Tracker::new(&rig);

@@ -3,7 +3,7 @@
 //! the answer: the tracker must find each pose or say it failed, never report a wrong pose as
 //! converged. Readings carry 1 mG white noise and 3 mG resolution.
 
-use magtrack_core::{MagnetState, Rig};
+use magtrack_core::{MagnetState, Rig, SensorReading};
 use magtrack_sim::run::measure;
 use magtrack_sim::ErrorModel;
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
@@ -30,7 +30,7 @@ fn random_frame(
     rig: &Rig,
     errors: &ErrorModel,
     rng: &mut ChaCha8Rng,
-) -> (MagnetState, Vec<(usize, Vector3<f64>)>) {
+) -> (MagnetState, Vec<SensorReading>) {
     let w = &rig.simulation.workspace;
     let (min, max) = (
         magtrack_core::units::vector3(&w.min),
@@ -53,7 +53,7 @@ fn random_frame(
                 &errors.noise[k],
                 rng,
             );
-            (k, b)
+            SensorReading::new(k, b)
         })
         .collect();
     (magnet, readings)

@@ -18,7 +18,7 @@
 mod common;
 
 use magtrack::commands::print_table;
-use magtrack_core::{Rig, Solver, Workspace};
+use magtrack_core::{Rig, SensorReading, Solver, Workspace};
 use magtrack_sim::report::Bound;
 use magtrack_sim::{compare, default_sweep, simulate, ErrorModel, PointResult, Report};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
@@ -398,12 +398,12 @@ fn the_gauss_newton_sentence_holds() {
     let truth = Vector3::new(0.0, 0.0, 0.15);
     let start = Vector3::new(0.12, 0.1, 0.02);
     let state = rig.magnets[0].state_at(truth);
-    let readings: Vec<(usize, Vector3<f64>)> = rig
+    let readings: Vec<SensorReading> = rig
         .sensors
         .iter()
         .enumerate()
         .map(|(k, s)| {
-            (
+            SensorReading::new(
                 k,
                 s.rotation.transpose() * rig.magnets[0].model.field(&state, &s.position),
             )

@@ -5,7 +5,7 @@
 //! solve, and with white noise its position errors reach the Cramér-Rao bound.
 
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt as CrateLm};
-use magtrack_core::{FieldModel, MagnetState, Problem, Solver, Workspace};
+use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver, Workspace};
 use magtrack_dipole::Dipole;
 use magtrack_fixtures::alloc::{assert_no_allocation, CountingAllocator};
 use magtrack_fixtures::baseline::CrateAdapter;
@@ -91,7 +91,7 @@ fn setups() -> Vec<Setup> {
 }
 
 /// The exact readings of the setup's truth plus the cube's fixed perturbation.
-fn readings(setup: &Setup, model: &dyn FieldModel) -> Vec<(usize, Vector3<f64>)> {
+fn readings(setup: &Setup, model: &dyn FieldModel) -> Vec<SensorReading> {
     let magnet = MagnetState {
         position: truth(),
         moment: setup.axis * MOMENT,
@@ -104,7 +104,7 @@ fn readings(setup: &Setup, model: &dyn FieldModel) -> Vec<(usize, Vector3<f64>)>
             let exact = s.rig_to_sensor * (model.field(&magnet, &s.position) + setup.background);
             let perturbation =
                 Vector3::from_fn(|i, _| PERTURBATION * (1.7 * (3 * k + i) as f64 + 0.3).sin());
-            (k, exact + perturbation)
+            SensorReading::new(k, exact + perturbation)
         })
         .collect()
 }
@@ -197,7 +197,7 @@ fn every_solver_reaches_the_bound_with_white_noise() {
                 .enumerate()
                 .map(|(k, s)| {
                     let exact = s.rig_to_sensor * model.field(&magnet, &s.position);
-                    (k, exact + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
+                    SensorReading::new(k, exact + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
                 })
                 .collect();
             let mut problem = PoseProblem::position(&terms, &sensors, &readings);

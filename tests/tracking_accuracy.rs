@@ -3,7 +3,7 @@
 
 mod common;
 
-use magtrack_core::{SensorErrors, Solver, Workspace};
+use magtrack_core::{SensorErrors, SensorReading, Solver, Workspace};
 use magtrack_sim::run::measure;
 use magtrack_sim::{simulate, ErrorModel};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
@@ -80,7 +80,7 @@ fn noisy_rms_error_matches_the_cramer_rao_bound_within_its_statistical_band() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
         let noise = rig.sensors[0].noise;
         let mut sum_squared = 0.0;
-        let mut readings = vec![(0, Vector3::zeros()); rig.sensors.len()];
+        let mut readings = vec![SensorReading::new(0, Vector3::zeros()); rig.sensors.len()];
         for _ in 0..TRIALS {
             for (k, sensor) in rig.sensors.iter().enumerate() {
                 let b = measure(
@@ -92,7 +92,7 @@ fn noisy_rms_error_matches_the_cramer_rao_bound_within_its_statistical_band() {
                     &noise,
                     &mut rng,
                 );
-                readings[k] = (k, b);
+                readings[k] = SensorReading::new(k, b);
             }
             tracker.set_guess(truth + Vector3::new(2e-3, -1e-3, 1e-3));
             let pose = tracker.track(0.0, &readings);
@@ -143,7 +143,7 @@ fn pose_covariance_is_the_inverse_fisher_matrix_the_bound_computes() {
     let reading = rig.magnets[0].model.field(&state, &rig.sensors[0].position);
     let mut tracker = Tracker::new(&rig);
     tracker.set_guess(truth + Vector3::repeat(1e-3));
-    let pose = tracker.track(0.0, &[(0, reading)]);
+    let pose = tracker.track(0.0, &[SensorReading::new(0, reading)]);
     let bound = position_crlb(rig.magnets[0].model.as_ref(), &state, &geometry).unwrap();
     assert!((pose.position_covariance() - bound).norm() < 1e-6 * bound.norm());
 }
@@ -151,7 +151,7 @@ fn pose_covariance_is_the_inverse_fisher_matrix_the_bound_computes() {
 fn solve_with(
     solver: &dyn Solver,
     rig: &magtrack_core::Rig,
-    readings: &[(usize, Vector3<f64>)],
+    readings: &[SensorReading],
     start: Vector3<f64>,
 ) -> (Vector3<f64>, magtrack_core::SolveReport) {
     let geometry = Tracker::uncalibrated(rig).sensors().to_vec();
@@ -170,13 +170,13 @@ fn two_sensor_rig() -> magtrack_core::Rig {
     magtrack_core::Rig::load(&common::root().join("configs/seed-two-sensors.toml")).unwrap()
 }
 
-fn exact_readings(rig: &magtrack_core::Rig, truth: Vector3<f64>) -> Vec<(usize, Vector3<f64>)> {
+fn exact_readings(rig: &magtrack_core::Rig, truth: Vector3<f64>) -> Vec<SensorReading> {
     let state = rig.magnets[0].state_at(truth);
     rig.sensors
         .iter()
         .enumerate()
         .map(|(k, s)| {
-            (
+            SensorReading::new(
                 k,
                 s.rotation.transpose() * rig.magnets[0].model.field(&state, &s.position),
             )
@@ -199,7 +199,7 @@ fn lm_and_gauss_newton_agree_on_well_conditioned_problems() {
         );
         // Readings off the model by ~1 mG so the minimum is not a zero residual.
         let mut readings = exact_readings(&rig, truth);
-        for (_, b) in &mut readings {
+        for SensorReading { field: b, .. } in &mut readings {
             *b += Vector3::from_fn(|_, _| rng.random_range(-1e-7..1e-7));
         }
         let start = truth + Vector3::new(2e-3, -2e-3, 1e-3);
@@ -264,16 +264,16 @@ fn a_failed_solve_is_acquired_afresh_and_what_no_pose_explains_is_refused() {
     // 500 G on both sensors: only a magnet within about 2 cm of them, outside the workspace and
     // its margin, could make that. Refused, never converged.
     let strong = [
-        (0, Vector3::new(0.0, 0.0, 0.05)),
-        (1, Vector3::new(0.0, 0.0, 0.05)),
+        SensorReading::new(0, Vector3::new(0.0, 0.0, 0.05)),
+        SensorReading::new(1, Vector3::new(0.0, 0.0, 0.05)),
     ];
     let pose = tracker.track(2.0, &strong);
     assert!(!pose.status.is_success(), "{pose:?}");
     assert_eq!(tracker.acquisitions(), (2, 1));
     // Readings that are not numbers are not solved, and say so.
     let bad = [
-        (0, Vector3::repeat(f64::NAN)),
-        (1, Vector3::repeat(f64::NAN)),
+        SensorReading::new(0, Vector3::repeat(f64::NAN)),
+        SensorReading::new(1, Vector3::repeat(f64::NAN)),
     ];
     assert_eq!(tracker.track(3.0, &bad).status.as_str(), "no_readings");
 }

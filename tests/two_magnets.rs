@@ -3,7 +3,7 @@
 //! readings). The errors of both reach the Cramér-Rao bound of the joint problem, and when the
 //! probe is lifted and put down anywhere, each frame is found or refused, never reported wrong.
 
-use magtrack_core::{FieldModel, MagnetState, Pose, Rig};
+use magtrack_core::{FieldModel, MagnetState, Pose, Rig, SensorReading};
 use magtrack_sim::run::measure;
 use magtrack_tracker::pose_problem::joint_crlb;
 use magtrack_tracker::{Estimator, Tracker};
@@ -35,7 +35,7 @@ fn scene<'r>(rig: &'r Rig, truth: &[MagnetState; 2]) -> Vec<(&'r dyn FieldModel,
         .collect()
 }
 
-fn frame(rig: &Rig, truth: &[MagnetState; 2], rng: &mut ChaCha8Rng) -> Vec<(usize, Vector3<f64>)> {
+fn frame(rig: &Rig, truth: &[MagnetState; 2], rng: &mut ChaCha8Rng) -> Vec<SensorReading> {
     let scene = scene(rig, truth);
     rig.sensors
         .iter()
@@ -50,7 +50,7 @@ fn frame(rig: &Rig, truth: &[MagnetState; 2], rng: &mut ChaCha8Rng) -> Vec<(usiz
                 &s.noise,
                 rng,
             );
-            (k, b)
+            SensorReading::new(k, b)
         })
         .collect()
 }

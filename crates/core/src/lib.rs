@@ -23,7 +23,7 @@ pub use rig::Rig;
 pub use sample::{Pose, StateCovariance};
 pub use sensor::{
     DriverError, DriverEvent, DropCounts, NoiseModel, OpenContext, Reading, SampleSource, Sensor,
-    SensorErrors,
+    SensorErrors, SensorReading,
 };
 pub use solver::{Problem, SolveReport, Solver, Termination, Workspace};
 

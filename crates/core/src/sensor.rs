@@ -57,6 +57,23 @@ pub struct Reading {
     pub field: Vector3<f64>,
 }
 
+/// One sensor's reading in a frame, from frame assembly to the tracker: the sensor's index in the
+/// rig and its field, T, in the sensor's own frame (corrected stage by stage before the solve).
+/// The time is the frame's, not each reading's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorReading {
+    /// The sensor's index in the rig (`rig.sensors`).
+    pub sensor: usize,
+    /// Flux density, T, sensor frame.
+    pub field: Vector3<f64>,
+}
+
+impl SensorReading {
+    pub fn new(sensor: usize, field: Vector3<f64>) -> Self {
+        SensorReading { sensor, field }
+    }
+}
+
 /// What a running driver reports.
 #[derive(Debug, Clone, PartialEq)]
 pub enum DriverEvent {

@@ -10,7 +10,7 @@
 //! readings whose quantisation is coarser than their noise (the bound counts it as noise).
 
 use crate::{bound_at, grid, mapped_layout, optimize::Space};
-use magtrack_core::{FieldModel, Invalid, MagnetState, Rig};
+use magtrack_core::{FieldModel, Invalid, MagnetState, Rig, SensorReading};
 use magtrack_sim::run::measure;
 use magtrack_sim::ErrorModel;
 use magtrack_tracker::Tracker;
@@ -152,12 +152,12 @@ pub fn validate(rig: &Rig, options: &ValidateOptions) -> Result<Vec<PointCheck>,
             )];
             let (mut sum, mut sum2, mut far) = (Vector3::zeros(), 0.0, 0);
             for _ in 0..options.trials {
-                let readings: Vec<(usize, Vector3<f64>)> = rig
+                let readings: Vec<SensorReading> = rig
                     .sensors
                     .iter()
                     .enumerate()
                     .map(|(s, sensor)| {
-                        (
+                        SensorReading::new(
                             s,
                             measure(
                                 &truth,

@@ -9,7 +9,7 @@
 
 use crate::config::{KalmanConfig, MotionModel};
 use crate::gaussian::{symmetrise, Observation, ProcessModel, Update};
-use magtrack_core::{Pose, Problem, Termination};
+use magtrack_core::{Pose, Problem, SensorReading, Termination};
 use magtrack_tracker::gate::{chi_square_quantile, Verdict};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
 use magtrack_tracker::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS};
@@ -421,7 +421,7 @@ impl<'r> KalmanFilter<'r> {
 }
 
 impl Estimator for KalmanFilter<'_> {
-    fn update(&mut self, t: f64, readings: &[(usize, Vector3<f64>)]) -> &[Pose] {
+    fn update(&mut self, t: f64, readings: &[SensorReading]) -> &[Pose] {
         self.tracker.correct_frame(readings);
         if !self.initialised {
             self.acquire(t);

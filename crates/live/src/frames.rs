@@ -1,13 +1,14 @@
 //! Frame assembly: which samples are solved together.
 
 use magtrack_core::rig::FramePolicy;
+use magtrack_core::SensorReading;
 use nalgebra::Vector3;
 
 /// A frame: its time and one reading per contributing sensor.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
     pub t_ns: u64,
-    pub readings: Vec<(usize, Vector3<f64>)>,
+    pub readings: Vec<SensorReading>,
 }
 
 /// Collects samples into frames by the configured policy. Which sensors are live (expected in a
@@ -22,7 +23,7 @@ pub struct FrameAssembler {
     /// Latest policy: when the next frame is due, ns (host clock).
     next_due: u64,
     /// A returned frame's buffer, reused so assembling a frame allocates nothing.
-    spare: Vec<(usize, Vector3<f64>)>,
+    spare: Vec<SensorReading>,
 }
 
 impl FrameAssembler {
@@ -89,7 +90,7 @@ impl FrameAssembler {
                     self.pending
                         .iter()
                         .enumerate()
-                        .filter_map(|(k, p)| p.map(|(_, b)| (k, b))),
+                        .filter_map(|(k, p)| p.map(|(_, b)| SensorReading::new(k, b))),
                 );
                 Some(Frame { t_ns, readings })
             }
@@ -123,7 +124,8 @@ impl FrameAssembler {
         let start = self.start.take()?;
         let mut readings = std::mem::take(&mut self.spare);
         let filled = self.pending.iter_mut().enumerate();
-        readings.extend(filled.filter_map(|(k, p)| p.take().map(|(_, b)| (k, b))));
+        readings
+            .extend(filled.filter_map(|(k, p)| p.take().map(|(_, b)| SensorReading::new(k, b))));
         if readings.is_empty() {
             self.spare = readings;
             return None;
@@ -144,6 +146,10 @@ mod tests {
         Vector3::repeat(v)
     }
 
+    fn r(sensor: usize, v: f64) -> SensorReading {
+        SensorReading::new(sensor, b(v))
+    }
+
     #[test]
     fn window_frames_close_when_complete_or_passed() {
         let mut a = FrameAssembler::new(
@@ -156,16 +162,16 @@ mod tests {
         assert!(a.push(0, 1_000_000, b(1.0), &live).is_none());
         let frame = a.push(1, 1_001_000, b(2.0), &live).unwrap();
         assert_eq!(frame.t_ns, 1_000_000);
-        assert_eq!(frame.readings, vec![(0, b(1.0)), (1, b(2.0))]);
+        assert_eq!(frame.readings, vec![r(0, 1.0), r(1, 2.0)]);
         // Sensor 1 is late: the next sample of sensor 0 past the window closes the frame alone.
         assert!(a.push(0, 9_000_000, b(3.0), &live).is_none());
         let frame = a.push(0, 20_000_000, b(4.0), &live).unwrap();
-        assert_eq!(frame.readings, vec![(0, b(3.0))]);
+        assert_eq!(frame.readings, vec![r(0, 3.0)]);
         // A lost sensor is not waited for.
         let frame = a.push(1, 20_001_000, b(5.0), &[true, true]).unwrap();
         assert_eq!(frame.readings.len(), 2);
         let frame = a.push(0, 30_000_000, b(6.0), &[true, false]).unwrap();
-        assert_eq!(frame.readings, vec![(0, b(6.0))]);
+        assert_eq!(frame.readings, vec![r(0, 6.0)]);
     }
 
     #[test]
@@ -185,6 +191,6 @@ mod tests {
         assert!(a.poll(2).is_none(), "next one is due 10 ms later");
         a.forget(1);
         let frame = a.poll(10_000_002).unwrap();
-        assert_eq!(frame.readings, vec![(0, b(1.0))]);
+        assert_eq!(frame.readings, vec![r(0, 1.0)]);
     }
 }

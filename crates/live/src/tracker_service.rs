@@ -321,8 +321,8 @@ fn to_payload(pose: &Pose, frame: &Frame, sequence: u64) -> PosePayload {
         cost: pose.cost,
         iterations: pose.iterations,
         status: pose.status.code(),
-        sensors: frame.readings.iter().fold(0u64, |bits, (k, _)| {
-            bits | 1u64.checked_shl(*k as u32).unwrap_or(0)
+        sensors: frame.readings.iter().fold(0u64, |bits, r| {
+            bits | 1u64.checked_shl(r.sensor as u32).unwrap_or(0)
         }),
     }
 }

@@ -5,7 +5,7 @@ use crate::errors::ErrorModel;
 use crate::trajectory::lissajous_at;
 use magtrack_core::rig::{Rig, SimulationConfig};
 use magtrack_core::{
-    FieldModel, InputError, MagnetState, NoiseModel, Pose, SensorErrors, Termination,
+    FieldModel, InputError, MagnetState, NoiseModel, Pose, SensorErrors, SensorReading, Termination,
 };
 use magtrack_tracker::pose_problem::{crlb, joint_crlb};
 use magtrack_tracker::state::Layout;
@@ -168,7 +168,7 @@ pub fn simulate_with(
             let mut before =
                 calibrated.then(|| Tracker::uncalibrated(rig).with_noise(&errors.noise));
             let dt = 1.0 / rig.simulation.rate.si;
-            let mut readings = vec![(0, Vector3::zeros()); rig.sensors.len()];
+            let mut readings = vec![SensorReading::new(0, Vector3::zeros()); rig.sensors.len()];
             let mut truth = scene.clone();
             let sample =
                 |magnets: &[(&dyn FieldModel, MagnetState)], k: usize, rng: &mut ChaCha8Rng| {
@@ -209,7 +209,7 @@ pub fn simulate_with(
                         moment: errors.magnet_rotation * axis * nominal_moment.norm(),
                     };
                     for (k, reading) in readings.iter_mut().enumerate() {
-                        *reading = (k, sample(&truth, k, &mut rng));
+                        *reading = SensorReading::new(k, sample(&truth, k, &mut rng));
                     }
                     let frame_t = t + index as f64 * dt;
                     let pose = tracker.update(frame_t, &readings)[0];

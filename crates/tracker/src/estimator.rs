@@ -8,7 +8,7 @@
 use crate::Tracker;
 use magtrack_core::catalog::{PluginInfo, PluginKind};
 use magtrack_core::rig::parse_section;
-use magtrack_core::{InputError, Invalid, Pose, Rig};
+use magtrack_core::{InputError, Invalid, Pose, Rig, SensorReading};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::fmt::Debug;
@@ -17,7 +17,7 @@ pub trait Estimator {
     /// Takes one frame at time `t` (s): readings as (sensor index in rig order, field in that
     /// sensor's frame, T). Returns every magnet's pose, in rig order, each with its status (a
     /// frame that cannot be solved says so: no readings, rejected, a failed solve, gated).
-    fn update(&mut self, t: f64, readings: &[(usize, Vector3<f64>)]) -> &[Pose];
+    fn update(&mut self, t: f64, readings: &[SensorReading]) -> &[Pose];
 
     /// The poses expected at time `t` from the frames so far, before any reading of `t` is used:
     /// what a filter predicts, or the last poses for an estimator without a motion model. The

@@ -8,7 +8,7 @@
 use crate::problem::SensorGeometry;
 use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS};
 use magtrack_core::linalg::dim;
-use magtrack_core::{FieldModel, MagnetState, Problem};
+use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading};
 use nalgebra::{DMatrix, Matrix3x2, Vector3};
 
 /// One magnet of a pose problem: its field model, and what its states not estimated are held at.
@@ -41,7 +41,7 @@ pub struct PoseProblem<'a> {
     /// The fixed background (rig frame, T), when it is not estimated.
     pub background: Vector3<f64>,
     pub sensors: &'a [SensorGeometry],
-    pub readings: &'a [(usize, Vector3<f64>)],
+    pub readings: &'a [SensorReading],
 }
 
 impl<'a> PoseProblem<'a> {
@@ -50,7 +50,7 @@ impl<'a> PoseProblem<'a> {
     pub fn position(
         magnet: &'a [MagnetTerm<'a>; 1],
         sensors: &'a [SensorGeometry],
-        readings: &'a [(usize, Vector3<f64>)],
+        readings: &'a [SensorReading],
     ) -> PoseProblem<'a> {
         PoseProblem {
             layout: Layout::POSITION,
@@ -201,7 +201,14 @@ impl PoseProblem<'_> {
         let background_column = self.layout.background_index();
         let background = self.background_at(x);
         let mut jac = jac;
-        for (k, (sensor, reading)) in self.readings.iter().enumerate() {
+        for (
+            k,
+            SensorReading {
+                sensor,
+                field: reading,
+            },
+        ) in self.readings.iter().enumerate()
+        {
             let s = &self.sensors[*sensor];
             let to_sensor = s.rig_to_sensor * s.weight;
             let mut predicted = background;
@@ -295,8 +302,9 @@ pub fn fisher(
     layout: Layout,
     sensors: &[SensorGeometry],
 ) -> Option<DMatrix<f64>> {
-    let readings: Vec<(usize, Vector3<f64>)> =
-        (0..sensors.len()).map(|k| (k, Vector3::zeros())).collect();
+    let readings: Vec<SensorReading> = (0..sensors.len())
+        .map(|k| SensorReading::new(k, Vector3::zeros()))
+        .collect();
     let terms: Vec<MagnetTerm> = magnets
         .iter()
         .map(|(model, state)| MagnetTerm {
@@ -411,7 +419,7 @@ mod tests {
     fn the_jacobian_of_every_layout_matches_central_differences() {
         let sensors = sensors();
         let readings: Vec<_> = (0..sensors.len())
-            .map(|k| (k, Vector3::new(1e-6, -2e-6, 3e-6)))
+            .map(|k| SensorReading::new(k, Vector3::new(1e-6, -2e-6, 3e-6)))
             .collect();
         let magnets = [
             (
@@ -491,7 +499,7 @@ mod tests {
                 let field = TestDipole.field(&a, &s.position)
                     + TestDipole.field(&b, &s.position)
                     + background;
-                (k, s.rig_to_sensor * field)
+                SensorReading::new(k, s.rig_to_sensor * field)
             })
             .collect();
         let terms: Vec<MagnetTerm> = [a, b]

@@ -1,7 +1,7 @@
 //! The position problem (Eq. 2-3): find the magnet position p minimising
 //! sum_k |(R_k^T B(p_k - p) - b_k) / sigma_k|^2 over the sensors k that reported in this frame.
 
-use magtrack_core::{FieldModel, MagnetState, Problem};
+use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading};
 use nalgebra::{Matrix3, Vector3};
 
 /// Lowest sigma used for weighting, T: a rig with no noise at all still gets finite weights.
@@ -24,7 +24,7 @@ pub struct PositionProblem<'a> {
     /// Known moment vector, A m^2.
     pub moment: Vector3<f64>,
     pub sensors: &'a [SensorGeometry],
-    pub readings: &'a [(usize, Vector3<f64>)],
+    pub readings: &'a [SensorReading],
 }
 
 impl PositionProblem<'_> {
@@ -48,7 +48,14 @@ impl Problem for PositionProblem<'_> {
     fn evaluate(&mut self, x: &[f64], r: &mut [f64], jac: Option<&mut [f64]>) -> bool {
         let state = self.state(x);
         let mut jac = jac;
-        for (k, (sensor, reading)) in self.readings.iter().enumerate() {
+        for (
+            k,
+            SensorReading {
+                sensor,
+                field: reading,
+            },
+        ) in self.readings.iter().enumerate()
+        {
             let s = &self.sensors[*sensor];
             let predicted = match jac.as_deref_mut() {
                 Some(jac) => {

@@ -13,7 +13,7 @@ use crate::problem::{SensorGeometry, SIGMA_FLOOR};
 use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS, MAX_PARAMETERS};
 use magtrack_core::rig::Rig;
 use magtrack_core::{
-    Calibrator, Geometry, NoiseModel, Pose, StateCovariance, Termination, Workspace,
+    Calibrator, Geometry, NoiseModel, Pose, SensorReading, StateCovariance, Termination, Workspace,
 };
 use nalgebra::{Matrix3, Vector3};
 
@@ -124,7 +124,7 @@ pub struct Tracker<'r> {
     best_covariance: Vec<f64>,
     /// The first magnet's centre minus its tracked point (from rig calibration), m.
     magnet_offset: Vector3<f64>,
-    corrected: Vec<(usize, Vector3<f64>)>,
+    corrected: Vec<SensorReading>,
     /// Per sensor (rig order): full scale, T, if the rig gives one.
     ranges: Vec<Option<f64>>,
     /// Per sensor: readings dropped before the solve (not finite, or at or beyond full scale).
@@ -299,13 +299,13 @@ impl<'r> Tracker<'r> {
     /// is corrected by the calibration stages first. A reading that is not finite, or has a
     /// component at or beyond its sensor's range (saturated), is dropped and counted; a frame
     /// left with none is not solved and says so (`no_readings`).
-    pub fn track(&mut self, t: f64, readings: &[(usize, Vector3<f64>)]) -> Pose {
+    pub fn track(&mut self, t: f64, readings: &[SensorReading]) -> Pose {
         self.update(t, readings)[0]
     }
 
-    fn correct(&mut self, readings: &[(usize, Vector3<f64>)]) {
+    fn correct(&mut self, readings: &[SensorReading]) {
         self.corrected.clear();
-        for &(sensor, mut field) in readings {
+        for &SensorReading { sensor, mut field } in readings {
             let finite = field.iter().all(|v| v.is_finite());
             let in_range = self.ranges[sensor].is_none_or(|range| field.amax() < range);
             if !(finite && in_range) {
@@ -315,7 +315,7 @@ impl<'r> Tracker<'r> {
             for stage in &self.stages {
                 stage.correct(sensor, &mut field);
             }
-            self.corrected.push((sensor, field));
+            self.corrected.push(SensorReading { sensor, field });
         }
     }
 
@@ -597,7 +597,11 @@ impl<'r> Tracker<'r> {
             moment: magnets[m].direction * magnets[m].strength,
         };
         let (mut normal, mut rhs) = (Matrix3::zeros(), Vector3::zeros());
-        for (sensor, reading) in &self.corrected {
+        for SensorReading {
+            sensor,
+            field: reading,
+        } in &self.corrected
+        {
             let s = &self.sensors[*sensor];
             let mut rest = self.background;
             for (o, other) in magnets.iter().enumerate().take(self.layout.count()) {
@@ -695,12 +699,12 @@ impl<'r> Tracker<'r> {
 
     /// Corrects one frame of raw readings (dropping and counting those not finite or saturated)
     /// into [`corrected`](Self::corrected), for an estimator that solves them its own way.
-    pub fn correct_frame(&mut self, readings: &[(usize, Vector3<f64>)]) {
+    pub fn correct_frame(&mut self, readings: &[SensorReading]) {
         self.correct(readings);
     }
 
     /// The last frame's readings as corrected by the calibration stages (the dropped left out).
-    pub fn corrected(&self) -> &[(usize, Vector3<f64>)] {
+    pub fn corrected(&self) -> &[SensorReading] {
         &self.corrected
     }
 
@@ -755,7 +759,7 @@ impl<'r> Tracker<'r> {
 }
 
 impl Estimator for Tracker<'_> {
-    fn update(&mut self, t: f64, readings: &[(usize, Vector3<f64>)]) -> &[Pose] {
+    fn update(&mut self, t: f64, readings: &[SensorReading]) -> &[Pose] {
         self.correct(readings);
         self.solve_corrected(t)
     }

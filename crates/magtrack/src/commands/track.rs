@@ -5,7 +5,7 @@
 use crate::csv_io::{finite, BadRows, Table};
 use crate::error::{CliError, InputError, Result};
 use crate::output::csv_writer;
-use magtrack_core::{Pose, Rig};
+use magtrack_core::{Pose, Rig, SensorReading};
 use magtrack_tracker::{build_estimator, Estimator, Tracker};
 use nalgebra::Vector3;
 use std::path::Path;
@@ -16,7 +16,7 @@ struct Frames<'r, W: std::io::Write> {
     tracker_magnets: Vec<String>,
     writer: csv::Writer<W>,
     t: Option<f64>,
-    readings: Vec<(usize, Vector3<f64>)>,
+    readings: Vec<SensorReading>,
     poses: usize,
     failed: usize,
     error: Option<csv::Error>,
@@ -76,10 +76,10 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
             frames.flush_frame();
             frames.t = Some(t);
         }
-        if frames.readings.iter().any(|(s, _)| *s == sensor) {
+        if frames.readings.iter().any(|r| r.sensor == sensor) {
             return Err("sensor already has a reading in this frame".into());
         }
-        frames.readings.push((sensor, field));
+        frames.readings.push(SensorReading::new(sensor, field));
         Ok(())
     });
     frames.flush_frame();
