@@ -1,6 +1,10 @@
 //! Samples and poses between processes: iceoryx2 publish-subscribe (zero-copy shared memory)
 //! paired with an iceoryx2 event service, so a subscriber sleeps until a publisher notifies it
 //! instead of polling. Service names derive from the rig name in [`service_name`].
+//!
+//! Processes meet in one iceoryx2 domain: iceoryx2's default unless the environment variable
+//! [`DOMAIN_VAR`] names another (iceoryx2's file prefix), so that two sets of processes on one
+//! host can be kept apart (tests of the cross-host bridge, two rigs of the same name).
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -9,6 +13,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::time::Duration;
 
+pub use iceoryx2::prelude::ZeroCopySend;
 pub use magtrack_payload::{PosePayload, SamplePayload};
 
 /// Why a channel could not be set up or used.
@@ -59,18 +64,63 @@ pub const BUFFER: usize = 1024;
 /// Sensors and trackers that may share a rig's channels.
 const MAX_PORTS: usize = 64;
 
+/// The environment variable naming the iceoryx2 domain (letters, digits, `-`, `_`); unset or
+/// empty: iceoryx2's default domain.
+pub const DOMAIN_VAR: &str = "MAGTRACK_IPC_DOMAIN";
+
+/// The iceoryx2 config of domain `domain`: the global config with the file prefix
+/// `iox2_<domain>_`, so that no shared memory, event or service file is shared with another domain.
+fn domain_config(domain: &str) -> Result<Config, ChannelError> {
+    let ok = domain
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if !ok || domain.len() > 64 {
+        return Err(ChannelError(format!(
+            "{DOMAIN_VAR}={domain:?}: a domain is up to 64 letters, digits, '-' or '_'"
+        )));
+    }
+    let mut config = Config::global_config().clone();
+    config.global.prefix = FileName::new(format!("iox2_{domain}_").as_bytes())
+        .map_err(|e| error(&format!("{DOMAIN_VAR}={domain:?}"), e))?;
+    Ok(config)
+}
+
+/// Who published a message: lets a relay skip what it published itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Origin(iceoryx2::identifiers::UniquePublisherId);
+
+impl Origin {
+    /// The publisher's id, unique on its host while it lives (a restarted process gets a new one).
+    pub fn value(&self) -> u128 {
+        self.0.value()
+    }
+}
+
 /// The iceoryx2 node of this process.
 pub struct Node {
     node: iceoryx2::node::Node<ipc::Service>,
 }
 
 impl Node {
+    /// The node in the domain [`DOMAIN_VAR`] names (iceoryx2's default when unset).
     pub fn new() -> Result<Node, ChannelError> {
+        let domain = std::env::var(DOMAIN_VAR).ok();
+        Node::in_domain(domain.as_deref())
+    }
+
+    /// The node in iceoryx2 domain `domain` (`None` or empty: the default domain), whatever the
+    /// environment says: for a process that works in two domains at once (tests, benches).
+    pub fn in_domain(domain: Option<&str>) -> Result<Node, ChannelError> {
         // iceoryx2 warns on every start that it runs on its default config: not news to our users.
         set_log_level_from_env_or(LogLevel::Error);
-        let node = NodeBuilder::new()
+        let builder = NodeBuilder::new()
             // The tracker and drivers handle Ctrl-C and SIGTERM themselves.
-            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .signal_handling_mode(SignalHandlingMode::Disabled);
+        let builder = match domain {
+            Some(domain) if !domain.is_empty() => builder.config(&domain_config(domain)?),
+            _ => builder,
+        };
+        let node = builder
             .create::<ipc::Service>()
             .map_err(|e| error("cannot create the iceoryx2 node", e))?;
         Ok(Node { node })
@@ -154,6 +204,11 @@ pub struct Sender<T: std::fmt::Debug + ZeroCopySend + 'static> {
 }
 
 impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Sender<T> {
+    /// What receivers see as the origin of this sender's messages.
+    pub fn origin(&self) -> Origin {
+        Origin(self.publisher.id())
+    }
+
     /// Writes `value` into shared memory, hands it to every subscriber and wakes them.
     pub fn send(&self, value: T) -> Result<(), ChannelError> {
         let sample = self
@@ -185,6 +240,15 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
         timeout: Duration,
         mut each: impl FnMut(T),
     ) -> Result<usize, ChannelError> {
+        self.wait_and_drain_with_origin(timeout, |_, value| each(value))
+    }
+
+    /// [`Receiver::wait_and_drain`], with who published each message.
+    pub fn wait_and_drain_with_origin(
+        &self,
+        timeout: Duration,
+        mut each: impl FnMut(Origin, T),
+    ) -> Result<usize, ChannelError> {
         let mut count = self.drain(&mut each)?;
         // Below a microsecond iceoryx2 would pass a zero timeout to the kernel, which means
         // "wait forever": such a call only drains.
@@ -205,14 +269,14 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
         Ok(count)
     }
 
-    fn drain(&self, each: &mut impl FnMut(T)) -> Result<usize, ChannelError> {
+    fn drain(&self, each: &mut impl FnMut(Origin, T)) -> Result<usize, ChannelError> {
         let mut count = 0;
         while let Some(sample) = self
             .subscriber
             .receive()
             .map_err(|e| error("cannot receive", e))?
         {
-            each(*sample);
+            each(Origin(sample.header().publisher_id()), *sample);
             count += 1;
         }
         Ok(count)
