@@ -1,0 +1,69 @@
+//! Gaps and duplicates by sequence number, per stream: a stream is one iceoryx2 publisher on the
+//! sending host (tagged by its bridge) and, for samples, one sensor. A restarted driver has a new
+//! publisher, so its sequence starting over is a new stream, not duplicates.
+
+use std::collections::HashMap;
+
+/// What to do with a message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Next in its stream, or the first of a stream.
+    InOrder,
+    /// `missing` messages were lost before this one (delivered).
+    Gap { missing: u64, after: u64 },
+    /// Seen already, or older than what was delivered: dropped.
+    Duplicate,
+}
+
+#[derive(Debug, Default)]
+pub struct SequenceCheck {
+    last: HashMap<(u128, u32), u64>,
+}
+
+impl SequenceCheck {
+    pub fn check(&mut self, source: u128, stream: u32, sequence: u64) -> Verdict {
+        match self.last.get_mut(&(source, stream)) {
+            None => {
+                self.last.insert((source, stream), sequence);
+                Verdict::InOrder
+            }
+            Some(last) if sequence <= *last => Verdict::Duplicate,
+            Some(last) => {
+                let after = *last;
+                *last = sequence;
+                if sequence == after + 1 {
+                    Verdict::InOrder
+                } else {
+                    Verdict::Gap {
+                        missing: sequence - after - 1,
+                        after,
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaps_are_counted_duplicates_dropped_restarts_are_new_streams() {
+        let mut c = SequenceCheck::default();
+        assert_eq!(c.check(1, 0, 5), Verdict::InOrder, "joined mid-stream");
+        assert_eq!(c.check(1, 0, 6), Verdict::InOrder);
+        assert_eq!(c.check(1, 1, 0), Verdict::InOrder, "another sensor");
+        assert_eq!(c.check(1, 0, 6), Verdict::Duplicate);
+        assert_eq!(c.check(1, 0, 3), Verdict::Duplicate);
+        assert_eq!(
+            c.check(1, 0, 10),
+            Verdict::Gap {
+                missing: 3,
+                after: 6
+            }
+        );
+        assert_eq!(c.check(2, 0, 0), Verdict::InOrder, "restarted driver");
+        assert_eq!(c.check(1, 0, 11), Verdict::InOrder);
+    }
+}

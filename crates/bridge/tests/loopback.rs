@@ -1,0 +1,454 @@
+//! Two iceoryx2 domains on one machine (separate file prefixes, `MAGTRACK_IPC_DOMAIN`) joined by
+//! two `magtrack-bridge` processes over Zenoh on loopback TCP: the drivers, recorder and replay
+//! in domain A, trackers in both, real processes throughout.
+//!
+//! Every step waits for an event (a line a process prints, a CSV reaching a size, a process
+//! exiting), never for a fixed delay: PATIENCE bounds each wait only so that a hang fails.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+const PATIENCE: Duration = Duration::from_secs(60);
+
+fn bridge_exe() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_magtrack-bridge"))
+}
+
+/// The `magtrack` binary beside the bridge's, built first (a no-op when the workspace was built):
+/// this package does not depend on it, so that the CLI never pulls Zenoh in.
+fn magtrack_exe() -> PathBuf {
+    static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let mut cargo = Command::new(std::env::var("CARGO").unwrap_or("cargo".into()));
+            cargo
+                .args(["build", "-q", "-p", "magtrack", "--bin", "magtrack"])
+                .current_dir(env!("CARGO_MANIFEST_DIR"));
+            if !cfg!(debug_assertions) {
+                cargo.arg("--release");
+            }
+            let status = cargo.status().expect("cargo runs");
+            assert!(status.success(), "building magtrack failed");
+            bridge_exe().with_file_name("magtrack")
+        })
+        .clone()
+}
+
+fn configs() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs")
+}
+
+/// A two-sensor rig of its own name (its own channels and keys), noise-free so the truth is exact.
+fn rig(dir: &Path, name: &str, live: &str) -> PathBuf {
+    let text = std::fs::read_to_string(configs().join("seed-two-sensors.toml"))
+        .unwrap()
+        .replace("name = \"seed-two-sensors\"", &format!("name = \"{name}\""))
+        .replace(
+            "noise = { white = \"0 mG\", resolution = \"3 mG\" }",
+            "noise = { white = \"0 mG\", resolution = \"0 mG\" }",
+        );
+    let path = dir.join(format!("{name}-{}.toml", live.len()));
+    std::fs::write(&path, format!("{text}\n[live]\n{live}\n")).unwrap();
+    path
+}
+
+/// A loopback port nobody listens on now.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Domains of this test run only.
+fn domain(test: &str, side: &str) -> String {
+    format!("bt{}{test}{side}", std::process::id())
+}
+
+/// A process whose stderr lines are collected as they come, so a test can wait for one.
+struct Process {
+    child: Child,
+    name: String,
+    log: Arc<(Mutex<Vec<String>>, Condvar)>,
+    reader: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Process {
+    fn start(exe: &Path, args: &[&str], dir: &Path, domain: &str) -> Process {
+        let mut child = Command::new(exe)
+            .args(args)
+            .current_dir(dir)
+            .env("MAGTRACK_IPC_DOMAIN", domain)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let log = Arc::new((Mutex::new(Vec::new()), Condvar::new()));
+        let stderr = BufReader::new(child.stderr.take().unwrap());
+        let sink = Arc::clone(&log);
+        let reader = std::thread::spawn(move || {
+            for line in stderr.lines() {
+                let Ok(line) = line else { break };
+                sink.0.lock().unwrap().push(line);
+                sink.1.notify_all();
+            }
+        });
+        Process {
+            child,
+            name: format!(
+                "{} {} ({domain})",
+                exe.file_name().unwrap().to_string_lossy(),
+                args.first().unwrap_or(&"")
+            ),
+            log,
+            reader: Some(reader),
+        }
+    }
+
+    fn magtrack(args: &[&str], dir: &Path, domain: &str) -> Process {
+        Process::start(&magtrack_exe(), args, dir, domain)
+    }
+
+    fn bridge(config: &Path, link: &[&str], dir: &Path, domain: &str) -> Process {
+        let mut args = vec!["--config", config.to_str().unwrap(), "--clock-every", "1"];
+        args.extend_from_slice(link);
+        Process::start(&bridge_exe(), &args, dir, domain)
+    }
+
+    /// Waits for a stderr line containing every one of `texts`; returns it.
+    fn wait_for_all(&self, texts: &[&str]) -> String {
+        let deadline = Instant::now() + PATIENCE;
+        let (lines, changed) = &*self.log;
+        let mut lines = lines.lock().unwrap();
+        loop {
+            if let Some(line) = lines.iter().find(|l| texts.iter().all(|t| l.contains(t))) {
+                return line.clone();
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            assert!(
+                !left.is_zero(),
+                "`{}` never said {texts:?}; it said:\n{}",
+                self.name,
+                lines.join("\n")
+            );
+            lines = changed.wait_timeout(lines, left).unwrap().0;
+        }
+    }
+
+    fn wait_for(&self, text: &str) -> String {
+        self.wait_for_all(&[text])
+    }
+
+    fn log(&self) -> String {
+        self.log.0.lock().unwrap().join("\n")
+    }
+
+    /// Waits for it to exit by itself; returns its stderr.
+    fn wait_exit(mut self) -> String {
+        let deadline = Instant::now() + PATIENCE;
+        while self.child.try_wait().unwrap().is_none() {
+            assert!(Instant::now() < deadline, "`{}` did not exit", self.name);
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        if let Some(reader) = self.reader.take() {
+            reader.join().unwrap();
+        }
+        self.log()
+    }
+
+    /// SIGTERM, then waits for it to stop; returns its stderr.
+    fn terminate(self) -> String {
+        // SAFETY: kill(2) on our own child, not yet reaped.
+        unsafe {
+            libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM);
+        }
+        self.wait_exit()
+    }
+
+    /// SIGKILL: no goodbye, no clean close of its Zenoh session or iceoryx2 ports.
+    fn kill(mut self) {
+        self.child.kill().unwrap();
+        self.child.wait().unwrap();
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        // A test that failed midway leaves no process behind.
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The lines of a CSV sink so far, header included, a partly written last line left out.
+fn lines_in(path: &Path) -> Vec<String> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Vec::new();
+    };
+    let complete = text.rfind('\n').map_or("", |end| &text[..end + 1]);
+    complete.lines().map(str::to_string).collect()
+}
+
+fn wait_for_lines(path: &Path, count: usize) -> Vec<String> {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        let lines = lines_in(path);
+        if lines.len() >= count {
+            return lines;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{}: {} lines, waited for {count}",
+            path.display(),
+            lines.len()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// A number in the bridge's closing summary, by the words that follow it.
+fn counted(log: &str, words: &str) -> u64 {
+    let line = log
+        .lines()
+        .rev()
+        .find(|l| l.contains(" in ") && l.contains("duplicates dropped"))
+        .unwrap_or_else(|| panic!("no summary in:\n{log}"));
+    let at = line
+        .find(words)
+        .unwrap_or_else(|| panic!("{words:?} not in {line}"));
+    line[..at]
+        .trim_end()
+        .rsplit(|c: char| !c.is_ascii_digit())
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap()
+}
+
+fn samples_missing(tracker_log: &str, sensor: &str) -> u64 {
+    let line = tracker_log
+        .lines()
+        .find(|l| l.trim_start().starts_with(&format!("{sensor}: ")) && l.contains("missing by"))
+        .unwrap_or_else(|| panic!("no summary of {sensor} in:\n{tracker_log}"));
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+#[test]
+fn a_replay_in_domain_a_is_tracked_in_domain_b_bit_identical_to_domain_a() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (a, b) = (domain("id", "a"), domain("id", "b"));
+    let name = format!("bridge-identical-{}", std::process::id());
+    let config = rig(d, &name, "");
+    let c = config.to_str().unwrap();
+
+    // A recording in domain A, from the simulated drivers in real time.
+    let left = Process::magtrack(&["sensor", "--config", c, "--id", "left"], d, &a);
+    let right = Process::magtrack(&["sensor", "--config", c, "--id", "right"], d, &a);
+    left.wait_for("connected");
+    right.wait_for("connected");
+    let recorder = Process::magtrack(
+        &[
+            "record",
+            "--config",
+            c,
+            "--out",
+            "run.mtrec",
+            "--seconds",
+            "2",
+        ],
+        d,
+        &a,
+    );
+    let log = recorder.wait_exit();
+    left.terminate();
+    right.terminate();
+    assert!(log.contains("samples into run.mtrec"), "{log}");
+
+    // The bridges: both ways for both topics (their defaults), so that a loop would show.
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let bridge_b = Process::bridge(&config, &["--listen", &endpoint], d, &b);
+    bridge_b.wait_for("receiving samples and poses");
+    let bridge_a = Process::bridge(&config, &["--connect", &endpoint], d, &a);
+    bridge_a.wait_for_all(&["link to bridge", "up"]);
+    bridge_b.wait_for_all(&["link to bridge", "up"]);
+
+    // One tracker in each domain, the same rig and sink.
+    let with_sink = |file: &str| {
+        rig(
+            d,
+            &name,
+            &format!("sinks = [{{ type = \"csv\", path = \"{file}\" }}]"),
+        )
+    };
+    let local_config = with_sink("local.csv");
+    let remote_config = with_sink("remote-.csv");
+    let local = Process::magtrack(
+        &["tracker", "--config", local_config.to_str().unwrap()],
+        d,
+        &a,
+    );
+    let remote = Process::magtrack(
+        &["tracker", "--config", remote_config.to_str().unwrap()],
+        d,
+        &b,
+    );
+    local.wait_for("listening on");
+    remote.wait_for("listening on");
+
+    let replay = Process::magtrack(&["replay", "run.mtrec"], d, &a);
+    let replay_log = replay.wait_exit();
+    assert!(replay_log.contains("replay"), "{replay_log}");
+
+    // The offline run of the same recording: what one domain gives (the live tests show a
+    // tracker in one domain gives it too, less the last frame it keeps open).
+    let offline = Command::new(magtrack_exe())
+        .args(["track", "--samples", "run.mtrec", "--out", "offline.csv"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert!(
+        offline.status.success(),
+        "{}",
+        String::from_utf8_lossy(&offline.stderr)
+    );
+    let offline = lines_in(&d.join("offline.csv"));
+    assert!(offline.len() > 150, "{} poses offline", offline.len());
+    let local_lines = wait_for_lines(&d.join("local.csv"), offline.len() - 1);
+    let remote_lines = wait_for_lines(&d.join("remote-.csv"), offline.len() - 1);
+    let local_log = local.terminate();
+    let remote_log = remote.terminate();
+    let log_a = bridge_a.terminate();
+    let log_b = bridge_b.terminate();
+
+    assert_eq!(
+        remote_lines.len(),
+        local_lines.len(),
+        "tracker B:\n{remote_log}\ntracker A:\n{local_log}"
+    );
+    for (i, (r, l)) in remote_lines.iter().zip(&local_lines).enumerate() {
+        assert_eq!(r, l, "pose {i}: domain B vs domain A");
+        assert_eq!(r, &offline[i], "pose {i}: domain B vs offline");
+    }
+    // Every sample crossed once, none came back, nothing was lost.
+    let samples: u64 = log
+        .lines()
+        .find_map(|l| l.split_once(" samples into run.mtrec"))
+        .and_then(|(head, _)| head.rsplit(' ').next()?.parse().ok())
+        .unwrap_or_else(|| panic!("{log}"));
+    assert_eq!(counted(&log_a, "samples and"), samples, "{log_a}");
+    assert_eq!(
+        counted(&log_b, "samples and"),
+        0,
+        "B sent no samples back: {log_b}"
+    );
+    assert_eq!(counted(&log_a, "missing by sequence"), 0, "{log_a}");
+    assert_eq!(counted(&log_b, "missing by sequence"), 0, "{log_b}");
+    assert_eq!(counted(&log_b, "duplicates dropped"), 0, "{log_b}");
+    assert!(
+        log_a.contains("clock: bridge"),
+        "the clock offset is reported: {log_a}"
+    );
+    assert_eq!(samples_missing(&remote_log, "left"), 0, "{remote_log}");
+}
+
+#[test]
+fn a_bridge_killed_mid_stream_is_reported_and_recovers_without_duplicates() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (a, b) = (domain("kill", "a"), domain("kill", "b"));
+    let name = format!("bridge-restart-{}", std::process::id());
+    let config = rig(
+        d,
+        &name,
+        "sensor_timeout = \"0.3 s\"\nsinks = [{ type = \"csv\", path = \"poses.csv\" }]",
+    );
+    let c = config.to_str().unwrap();
+    let csv = d.join("poses.csv");
+
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let bridge_b = Process::bridge(
+        &config,
+        &[
+            "--listen",
+            &endpoint,
+            "--send",
+            "poses",
+            "--receive",
+            "samples",
+        ],
+        d,
+        &b,
+    );
+    bridge_b.wait_for("receiving samples");
+    let tracker = Process::magtrack(&["tracker", "--config", c], d, &b);
+    tracker.wait_for("listening on");
+    let left = Process::magtrack(&["sensor", "--config", c, "--id", "left"], d, &a);
+    let right = Process::magtrack(&["sensor", "--config", c, "--id", "right"], d, &a);
+    let a_link = [
+        "--connect",
+        endpoint.as_str(),
+        "--send",
+        "samples",
+        "--receive",
+        "poses",
+    ];
+    let bridge_a = Process::bridge(&config, &a_link, d, &a);
+    tracker.wait_for("sensor left joined");
+    tracker.wait_for("sensor right joined");
+    let before = wait_for_lines(&csv, 100).len();
+
+    bridge_a.kill();
+    bridge_b.wait_for_all(&["link to bridge", "lost"]);
+    tracker.wait_for("sensor left lost");
+    tracker.wait_for("sensor right lost");
+    let during = lines_in(&csv).len();
+    assert!(during >= before);
+
+    let bridge_a = Process::bridge(&config, &a_link, d, &a);
+    tracker.wait_for("sensor left rejoined");
+    tracker.wait_for("sensor right rejoined");
+    bridge_b.wait_for_all(&["sensor 0 from bridge", "missing (sequence"]);
+    bridge_b.wait_for_all(&["sensor 1 from bridge", "missing (sequence"]);
+    wait_for_lines(&csv, during + 100);
+
+    let log_a = bridge_a.terminate();
+    let tracker_log = tracker.terminate();
+    left.terminate();
+    right.terminate();
+    let log_b = bridge_b.terminate();
+
+    // The gap is the sensors' own sequence numbers, seen the same by bridge and tracker; the
+    // drivers kept running, so nothing reads as a restart (which a repeated or older sequence
+    // number would).
+    let missing = counted(&log_b, "missing by sequence");
+    assert!(missing > 0, "{log_b}");
+    assert_eq!(
+        samples_missing(&tracker_log, "left") + samples_missing(&tracker_log, "right"),
+        missing,
+        "tracker:\n{tracker_log}\nbridge B:\n{log_b}"
+    );
+    assert!(!tracker_log.contains("driver restarted"), "{tracker_log}");
+    assert_eq!(counted(&log_b, "duplicates dropped"), 0, "{log_b}");
+    assert!(counted(&log_a, "samples and") > 0, "{log_a}");
+    // Poses resumed after the outage, in sample time.
+    let last: f64 = lines_in(&csv)
+        .last()
+        .and_then(|l| l.split(',').next().map(str::to_string))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let at_outage: f64 = lines_in(&csv)[during - 1]
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(last > at_outage, "{last} after {at_outage}");
+}
