@@ -100,8 +100,9 @@ pub fn zenoh_config(
     };
     if !connect.is_empty() {
         set("connect/endpoints", &list(connect))?;
-        // Open returns at once; the links come up (and come back) in the background.
-        set("connect/timeout_ms", "0")?;
+        // Connect in the background, retrying forever: open does not fail while the other
+        // end is down, and a link that drops is reconnected (Zenoh's connectors).
+        set("connect/timeout_ms", "-1")?;
         set("connect/exit_on_failure", "false")?;
         set(
             "connect/retry",
@@ -258,14 +259,15 @@ pub fn run(
                         .map_err(|e| format!("cannot subscribe to {poses_key}: {e}"))?,
                 );
             }
-            drop(to_in);
+            // Held to the end: with nothing received from Zenoh, the in thread still waits for stop.
+            let _in_open = to_in;
 
             // Out: iceoryx2 to Zenoh, one thread per topic.
             let mut outs = Vec::new();
             if options.send.samples {
                 let publisher = session
                     .declare_publisher(samples_key.clone())
-                    .express(true)
+                    .express(false)
                     .wait()
                     .map_err(|e| format!("cannot publish on {samples_key}: {e}"))?;
                 let own = own.clone();
@@ -290,7 +292,7 @@ pub fn run(
             if options.send.poses {
                 let publisher = session
                     .declare_publisher(poses_key.clone())
-                    .express(true)
+                    .express(false)
                     .wait()
                     .map_err(|e| format!("cannot publish on {poses_key}: {e}"))?;
                 let own = own.clone();

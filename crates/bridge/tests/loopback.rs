@@ -418,21 +418,63 @@ fn a_bridge_killed_mid_stream_is_reported_and_recovers_without_duplicates() {
     bridge_b.wait_for_all(&["sensor 1 from bridge", "missing (sequence"]);
     wait_for_lines(&csv, during + 100);
 
+    // Now the listening end dies and comes back on its port: bridge A, still running, connects
+    // again by itself (Zenoh retries its `connect` endpoint).
+    let log_b = bridge_b.terminate();
+    let b_link = [
+        "--listen",
+        endpoint.as_str(),
+        "--send",
+        "poses",
+        "--receive",
+        "samples",
+    ];
+    let bridge_b2 = Process::bridge(&config, &b_link, d, &b);
+    bridge_b2.wait_for_all(&["link to bridge", "up"]);
+    let resumed = lines_in(&csv).len();
+    wait_for_lines(&csv, resumed + 100);
+
     let log_a = bridge_a.terminate();
     let tracker_log = tracker.terminate();
     left.terminate();
     right.terminate();
-    let log_b = bridge_b.terminate();
+    let log_b2 = bridge_b2.terminate();
+    assert!(log_a.matches("link to bridge").count() >= 3, "{log_a}");
+    assert_eq!(counted(&log_b2, "duplicates dropped"), 0, "{log_b2}");
 
     // The gap is the sensors' own sequence numbers, seen the same by bridge and tracker; the
     // drivers kept running, so nothing reads as a restart (which a repeated or older sequence
     // number would).
     let missing = counted(&log_b, "missing by sequence");
     assert!(missing > 0, "{log_b}");
-    assert_eq!(
-        samples_missing(&tracker_log, "left") + samples_missing(&tracker_log, "right"),
-        missing,
-        "tracker:\n{tracker_log}\nbridge B:\n{log_b}"
+    // The tracker's first gap of each sensor is the one bridge B saw (the second outage, with
+    // bridge B itself restarted, only the tracker can count).
+    for sensor in ["left", "right"] {
+        let first = |log: &str, what: &str| -> String {
+            let line = log
+                .lines()
+                .find(|l| l.contains(what) && l.contains("missing (sequence"))
+                .unwrap_or_else(|| panic!("no gap of {what} in:\n{log}"));
+            line[line.find("(sequence").unwrap()..]
+                .split(')')
+                .next()
+                .unwrap()
+                .to_string()
+        };
+        let index = if sensor == "left" {
+            "sensor 0 "
+        } else {
+            "sensor 1 "
+        };
+        assert_eq!(
+            first(&tracker_log, &format!("sensor {sensor}:")),
+            first(&log_b, index),
+            "tracker:\n{tracker_log}\nbridge B:\n{log_b}"
+        );
+    }
+    assert!(
+        samples_missing(&tracker_log, "left") + samples_missing(&tracker_log, "right") > missing,
+        "two outages: {tracker_log}"
     );
     assert!(!tracker_log.contains("driver restarted"), "{tracker_log}");
     assert_eq!(counted(&log_b, "duplicates dropped"), 0, "{log_b}");
