@@ -52,6 +52,15 @@ pub struct LiveConfig {
     /// A sensor silent for this long is reported lost and frames go on without it.
     #[serde(default = "default_sensor_timeout")]
     pub sensor_timeout: crate::units::Time,
+    /// How far the clocks of the hosts whose sensors meet in one frame may disagree (samples
+    /// relayed from other hosts carry their host's time): a window frame takes a sample this much
+    /// beyond its window. 0 (default) for sensors on one host.
+    #[serde(default = "default_skew")]
+    pub skew: crate::units::Time,
+}
+
+fn default_skew() -> crate::units::Time {
+    crate::units::Time::new(0.0)
 }
 
 fn default_sensor_timeout() -> crate::units::Time {
@@ -64,6 +73,7 @@ impl Default for LiveConfig {
             frames: FramePolicy::default(),
             sinks: Vec::new(),
             sensor_timeout: default_sensor_timeout(),
+            skew: default_skew(),
         }
     }
 }

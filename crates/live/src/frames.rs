@@ -23,6 +23,8 @@ pub struct FrameAssembler {
     next_due: u64,
     /// A returned frame's buffer, reused so assembling a frame allocates nothing.
     spare: Vec<(usize, Vector3<f64>)>,
+    /// Window policy: how far beyond the window a sample still joins the frame, ns (`[live] skew`).
+    skew_ns: u64,
 }
 
 impl FrameAssembler {
@@ -33,7 +35,15 @@ impl FrameAssembler {
             start: None,
             next_due: 0,
             spare: Vec::with_capacity(sensors),
+            skew_ns: 0,
         }
+    }
+
+    /// Tolerates clocks that disagree by up to `skew` s between the hosts of the sensors (the
+    /// window policy's window widened by it; the latest policy does not look at sample times).
+    pub fn with_skew(mut self, skew: f64) -> Self {
+        self.skew_ns = (skew.max(0.0) * 1e9) as u64;
+        self
     }
 
     /// Adds a sample; returns the frames it completes (the window policy closes the pending frame
@@ -51,7 +61,7 @@ impl FrameAssembler {
                 None
             }
             FramePolicy::Window { window } => {
-                let window_ns = (window.si * 1e9) as u64;
+                let window_ns = (window.si * 1e9) as u64 + self.skew_ns;
                 let mut done = None;
                 if let Some(start) = self.start {
                     let outside = t_ns > start + window_ns || t_ns + window_ns < start;
@@ -166,6 +176,23 @@ mod tests {
         assert_eq!(frame.readings.len(), 2);
         let frame = a.push(0, 30_000_000, b(6.0), &[true, false]).unwrap();
         assert_eq!(frame.readings, vec![(0, b(6.0))]);
+    }
+
+    #[test]
+    fn a_skew_lets_a_late_clock_join_the_frame() {
+        let window = FramePolicy::Window {
+            window: Time::new(0.004),
+        };
+        let live = [true, true];
+        // Sensor 1's host runs 6 ms behind: without the skew its samples are frames of their own.
+        let mut strict = FrameAssembler::new(window, 2);
+        assert!(strict.push(0, 10_000_000, b(1.0), &live).is_none());
+        let alone = strict.push(1, 4_000_000, b(2.0), &live).unwrap();
+        assert_eq!(alone.readings, vec![(0, b(1.0))]);
+        let mut tolerant = FrameAssembler::new(window, 2).with_skew(0.003);
+        assert!(tolerant.push(0, 10_000_000, b(1.0), &live).is_none());
+        let joint = tolerant.push(1, 4_000_000, b(2.0), &live).unwrap();
+        assert_eq!(joint.readings, vec![(0, b(1.0)), (1, b(2.0))]);
     }
 
     #[test]

@@ -89,7 +89,7 @@ impl<'r> Pipeline<'r> {
         Ok(Pipeline {
             rig,
             tracker: build_estimator(rig, None, Tracker::new(rig))?,
-            frames: FrameAssembler::new(rig.live.frames, n),
+            frames: FrameAssembler::new(rig.live.frames, n).with_skew(rig.live.skew.si),
             health: (0..n)
                 .map(|_| Health {
                     last_seen: None,
