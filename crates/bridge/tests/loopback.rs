@@ -17,12 +17,19 @@ fn bridge_exe() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_magtrack-bridge"))
 }
 
-/// The `magtrack` binary beside the bridge's, built first (a no-op when the workspace was built):
-/// this package does not depend on it, so that the CLI never pulls Zenoh in.
+/// The `magtrack` binary beside the bridge's. This package does not depend on it (so that the
+/// CLI never pulls Zenoh in): a workspace build (`cargo test --workspace`, CI) has made it; alone
+/// (`cargo test -p magtrack-bridge`) it is built here when missing. Not rebuilt when present: a
+/// build of `-p magtrack` alone resolves features apart from the workspace's, and would rebuild
+/// a good part of it in CI. After changing magtrack, build it before testing this package alone.
 fn magtrack_exe() -> PathBuf {
     static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     BUILT
         .get_or_init(|| {
+            let exe = bridge_exe().with_file_name("magtrack");
+            if exe.exists() {
+                return exe;
+            }
             let mut cargo = Command::new(std::env::var("CARGO").unwrap_or("cargo".into()));
             cargo
                 .args(["build", "-q", "-p", "magtrack", "--bin", "magtrack"])
@@ -32,7 +39,7 @@ fn magtrack_exe() -> PathBuf {
             }
             let status = cargo.status().expect("cargo runs");
             assert!(status.success(), "building magtrack failed");
-            bridge_exe().with_file_name("magtrack")
+            exe
         })
         .clone()
 }
