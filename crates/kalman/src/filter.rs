@@ -106,6 +106,18 @@ impl Observation for PoseObservation<'_> {
 }
 
 impl<'r> KalmanFilter<'r> {
+    /// What a filter plugin's `build` is: the filter of `config` on `tracker`, with the update
+    /// `update` makes for its sizes (error states, residuals: 3 per sensor).
+    pub fn boxed(
+        tracker: Tracker<'r>,
+        config: &KalmanConfig,
+        update: impl FnOnce(usize, usize) -> Box<dyn Update + 'r>,
+    ) -> Box<dyn magtrack_tracker::Estimator + 'r> {
+        let n = Self::error_dim(tracker.layout(), config.motion);
+        let m = 3 * tracker.sensors().len();
+        Box::new(Self::new(tracker, config, update(n, m)))
+    }
+
     /// A filter of the rig's layout on `tracker`, updating with `update` (sized by
     /// [`error_dim`](Self::error_dim) and 3 residuals per sensor).
     pub fn new(tracker: Tracker<'r>, config: &KalmanConfig, update: Box<dyn Update + 'r>) -> Self {

@@ -29,13 +29,7 @@ impl EstimatorConfig for Ekf {
     }
 
     fn build<'r>(&self, tracker: Tracker<'r>) -> Box<dyn Estimator + 'r> {
-        let n = KalmanFilter::error_dim(tracker.layout(), self.0.motion);
-        let m = 3 * tracker.sensors().len();
-        Box::new(KalmanFilter::new(
-            tracker,
-            &self.0,
-            Box::new(EkfUpdate::new(n, m)),
-        ))
+        KalmanFilter::boxed(tracker, &self.0, |n, m| Box::new(EkfUpdate::new(n, m)))
     }
 }
 
