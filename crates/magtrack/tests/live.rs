@@ -21,8 +21,10 @@ fn configs() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs")
 }
 
-/// A two-sensor rig named `name` (its channels are its own), noise-free so the truth is exact.
+/// A two-sensor rig named `name` and this test process's id (its channels are its own, also
+/// when another run of the suite shares the machine), noise-free so the truth is exact.
 fn rig(dir: &Path, name: &str, live: &str) -> PathBuf {
+    let name = format!("{name}-{}", std::process::id());
     let text = std::fs::read_to_string(configs().join("seed-two-sensors.toml"))
         .unwrap()
         .replace("name = \"seed-two-sensors\"", &format!("name = \"{name}\""))
