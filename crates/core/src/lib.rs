@@ -5,6 +5,7 @@ pub mod average;
 pub mod calibrator;
 pub mod catalog;
 pub mod clock;
+pub mod data_file;
 pub mod error;
 pub mod field;
 pub mod linalg;

@@ -6,7 +6,7 @@
 use magtrack_core::average::WindowMean;
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
 use magtrack_core::units::Time;
-use magtrack_core::{Calibrator, Invalid};
+use magtrack_core::{data_file, Calibrator, InputError, Invalid};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -42,16 +42,16 @@ pub struct StoredBackground {
 }
 
 impl BackgroundFile {
-    pub fn read(path: &Path) -> Result<BackgroundFile, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message()))
+    pub fn read(path: &Path) -> Result<BackgroundFile, InputError> {
+        data_file::read_toml(path)
     }
 
-    pub fn write(&self, path: &Path) -> Result<(), String> {
-        let text = toml::to_string(self).map_err(|e| e.to_string())?;
-        let header = "# Background field per sensor (T, sensor frame), written by magtrack calibrate background\n";
-        std::fs::write(path, format!("{header}{text}"))
-            .map_err(|e| format!("{}: {e}", path.display()))
+    pub fn write(&self, path: &Path) -> Result<(), InputError> {
+        data_file::write_toml(
+            path,
+            "Background field per sensor (T, sensor frame), written by magtrack calibrate background",
+            self,
+        )
     }
 }
 
@@ -124,7 +124,7 @@ impl Calibrator for Background {
             (None, Some(file)) => {
                 let path = base_dir.join(file);
                 let stored = BackgroundFile::read(&path)
-                    .map_err(|e| Invalid::new("file", path.display(), e))?;
+                    .map_err(|e| Invalid::new("file", path.display(), e.to_string()))?;
                 for entry in &stored.sensors {
                     let index = sensor_ids
                         .iter()

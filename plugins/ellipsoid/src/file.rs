@@ -4,11 +4,11 @@
 //! `matrix = A^T`) needs only the three keys.
 
 use crate::fit::EllipsoidFit;
-use magtrack_core::rig::parse_toml;
+use magtrack_core::{data_file, InputError};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// A calibration file as written: one table per sensor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -120,57 +120,32 @@ impl StoredCalibration {
     }
 }
 
-/// Why a calibration file could not be used.
-#[derive(Debug, thiserror::Error)]
-pub enum FileError {
-    #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("{}: {message}", path.display())]
-    Format { path: PathBuf, message: String },
-}
-
 /// Writes the calibrations of several sensors (id, fit) to a TOML file.
-pub fn write_file(path: &Path, fits: &[(String, EllipsoidFit)]) -> Result<(), FileError> {
+pub fn write_file(path: &Path, fits: &[(String, EllipsoidFit)]) -> Result<(), InputError> {
     let file = CalibrationFile {
         sensors: fits
             .iter()
             .map(|(id, fit)| StoredCalibration::of(id, fit))
             .collect(),
     };
-    let text = toml::to_string(&file).map_err(|e| FileError::Format {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    let header = "# Hard- and soft-iron calibration per sensor: corrected = matrix (raw - bias), \
-                  all values SI (T).\n# Written by magtrack-ellipsoid (ellipsoid fit after Li & \
-                  Griffiths 2004, refined to the geometric fit).\n";
-    std::fs::write(path, format!("{header}{text}")).map_err(|source| FileError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    data_file::write_toml(
+        path,
+        "Hard- and soft-iron calibration per sensor: corrected = matrix (raw - bias), all values \
+         SI (T).\nWritten by magtrack-ellipsoid (ellipsoid fit after Li & Griffiths 2004, refined \
+         to the geometric fit).",
+        &file,
+    )
 }
 
 /// Reads a calibration file: its tables, in file order. Refuses unknown keys, duplicate ids and
 /// values a correction cannot use (non-finite, a singular matrix); the message names the file,
 /// the key path and the value.
-pub fn read_file(path: &Path) -> Result<Vec<StoredCalibration>, FileError> {
-    let format = |message: String| FileError::Format {
-        path: path.to_path_buf(),
+pub fn read_file(path: &Path) -> Result<Vec<StoredCalibration>, InputError> {
+    let format = |message: String| InputError::Data {
+        file: path.to_path_buf(),
         message,
     };
-    let text = std::fs::read_to_string(path).map_err(|source| FileError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    // The key path and line, as for the rig file.
-    let file: CalibrationFile = parse_toml(&text, path).map_err(|e| match e {
-        magtrack_core::InputError::Config { message, .. } => format(message),
-        other => format(other.to_string()),
-    })?;
+    let file: CalibrationFile = data_file::read_toml(path)?;
     if file.sensors.is_empty() {
         return Err(format(
             "the file calibrates no sensor ([[sensors]] is empty)".into(),

@@ -40,7 +40,7 @@ pub mod fit;
 mod refine;
 pub mod wmm;
 
-pub use file::{read_file, write_file, CalibrationFile, FileError, StoredCalibration};
+pub use file::{read_file, write_file, CalibrationFile, StoredCalibration};
 pub use fit::{
     check_finite, check_saturation, fit_ellipsoid, fit_ellipsoid_algebraic, fit_ellipsoid_with,
     EllipsoidFit, FitError, FitOptions,

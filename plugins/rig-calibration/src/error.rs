@@ -1,8 +1,7 @@
-//! Why a calibration could not be made or loaded.
+//! Why a calibration could not be made (a file that cannot be read or written is a
+//! `magtrack_core::InputError`).
 
-use std::path::PathBuf;
-
-/// Input that cannot give a calibration, and file errors. Poorly determined parameters are not
+/// Input that cannot give a calibration. Poorly determined parameters are not
 /// errors: they are named in [`crate::RigCalibration::warnings`].
 #[derive(Debug, thiserror::Error)]
 pub enum RigCalibrationError {
@@ -61,12 +60,4 @@ pub enum RigCalibrationError {
         sensors: usize,
         parameters: usize,
     },
-    #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("{}: {message}", path.display())]
-    Format { path: PathBuf, message: String },
 }

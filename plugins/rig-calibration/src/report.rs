@@ -1,9 +1,9 @@
 //! The calibration result: what the tracker applies, each value with its 1-sigma, the fit's
 //! quality and the warnings; a TOML file and a Table-1-style text report.
 
-use crate::error::RigCalibrationError;
 use crate::gauge::ScaleGauge;
 use crate::options::Schedule;
+use magtrack_core::{data_file, InputError};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -149,46 +149,24 @@ impl RigCalibration {
         toml::to_string(self)
     }
 
-    /// Parses and checks a calibration from TOML; `source` names it in messages.
-    pub fn from_toml(text: &str, source: &Path) -> Result<Self, RigCalibrationError> {
-        let format = |message: String| RigCalibrationError::Format {
-            path: source.to_path_buf(),
-            message,
-        };
-        let calibration: RigCalibration =
-            toml::from_str(text).map_err(|e| format(e.to_string()))?;
-        calibration.check().map_err(format)?;
-        Ok(calibration)
-    }
-
     /// Writes the calibration file: the table as a comment, then the TOML.
-    pub fn write_file(&self, path: &Path) -> Result<(), RigCalibrationError> {
-        let body = self.to_toml().map_err(|e| RigCalibrationError::Format {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        let mut text = String::from(
-            "# magtrack rig calibration (seed study Eq. 7-8), written by magtrack-rig-calibration.\n\
-             # SI units: m, rad, A m^2; *_deg in degrees. Each value's 1-sigma is in *_sigma.\n#\n",
+    pub fn write_file(&self, path: &Path) -> Result<(), InputError> {
+        let header = format!(
+            "magtrack rig calibration (seed study Eq. 7-8), written by magtrack-rig-calibration.\n\
+             SI units: m, rad, A m^2; *_deg in degrees. Each value's 1-sigma is in *_sigma.\n\n{}",
+            self.table()
         );
-        for line in self.table().lines() {
-            let _ = writeln!(text, "# {line}");
-        }
-        text.push('\n');
-        text.push_str(&body);
-        std::fs::write(path, text).map_err(|source| RigCalibrationError::Io {
-            path: path.to_path_buf(),
-            source,
-        })
+        data_file::write_toml(path, &header, self)
     }
 
     /// Reads and checks a calibration file.
-    pub fn read_file(path: &Path) -> Result<Self, RigCalibrationError> {
-        let text = std::fs::read_to_string(path).map_err(|source| RigCalibrationError::Io {
-            path: path.to_path_buf(),
-            source,
+    pub fn read_file(path: &Path) -> Result<Self, InputError> {
+        let calibration: RigCalibration = data_file::read_toml(path)?;
+        calibration.check().map_err(|message| InputError::Data {
+            file: path.to_path_buf(),
+            message,
         })?;
-        RigCalibration::from_toml(&text, path)
+        Ok(calibration)
     }
 
     /// What a loaded file must satisfy to be applied: finite values, a unit direction, proper
