@@ -13,6 +13,7 @@ pub mod sample;
 pub mod sensor;
 pub mod solver;
 pub mod strength;
+pub mod time;
 pub mod units;
 
 pub use calibrator::{Calibrator, Geometry, SensorPose};
