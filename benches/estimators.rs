@@ -36,30 +36,31 @@ fn estimators(c: &mut Criterion) {
     let mut group = c.benchmark_group("estimators");
     let mut tracker = Tracker::new(&rig);
     tracker.set_guess(truth);
-    assert!(tracker.track(0.0, &readings).status.is_success());
+    assert!(tracker.track(0, &readings).status.is_success());
     group.bench_function(BenchmarkId::new("frame-by-frame", "5-DOF"), |b| {
         b.iter(|| {
             tracker.set_guess(truth + Vector3::new(1e-3, -1e-3, 1e-3));
-            black_box(tracker.track(0.0, black_box(&readings)))
+            black_box(tracker.track(0, black_box(&readings)))
         })
     });
     for name in ["ekf", "ukf"] {
         let mut tracker = Tracker::new(&rig);
         tracker.set_guess(truth);
         let mut filter = build_estimator(&rig, Some(name), tracker).unwrap();
-        let mut t = 0.0;
+        // Frames 8 ms apart (125 Hz), ns.
+        let mut t_ns = 0;
         for _ in 0..10 {
-            assert!(filter.update(t, &readings)[0].status.is_success());
-            t += 0.008;
+            assert!(filter.update(t_ns, &readings)[0].status.is_success());
+            t_ns += 8_000_000;
         }
         group.bench_function(BenchmarkId::new(name, "5-DOF"), |b| {
             b.iter(|| {
-                t += 0.008;
-                black_box(filter.update(t, black_box(&readings))[0])
+                t_ns += 8_000_000;
+                black_box(filter.update(t_ns, black_box(&readings))[0])
             })
         });
         assert_eq!(
-            filter.update(t + 0.008, &readings)[0].status,
+            filter.update(t_ns + 8_000_000, &readings)[0].status,
             magtrack_core::Termination::Filtered
         );
     }

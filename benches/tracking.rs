@@ -49,11 +49,11 @@ fn tracking(c: &mut Criterion) {
         let mut tracker = Tracker::new(&rig);
         // Settle on the pose once, so the warm case starts next to it.
         tracker.set_guess(truth);
-        assert!(tracker.track(0.0, &readings).status.is_success());
+        assert!(tracker.track(0, &readings).status.is_success());
         group.bench_function(BenchmarkId::new("warm", layout), |b| {
             b.iter(|| {
                 tracker.set_guess(truth + Vector3::new(1e-3, -1e-3, 1e-3));
-                black_box(tracker.track(0.0, black_box(&readings)))
+                black_box(tracker.track(0, black_box(&readings)))
             })
         });
         // A start below the sensors: the solve lands outside the workspace, the gate refuses
@@ -61,7 +61,7 @@ fn tracking(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("acquisition", layout), |b| {
             b.iter(|| {
                 tracker.set_guess(Vector3::new(0.0, 0.0, -0.3));
-                let pose = tracker.track(0.0, black_box(&readings));
+                let pose = tracker.track(0, black_box(&readings));
                 assert!(pose.acquired && pose.status.is_success());
                 black_box(pose)
             })
@@ -80,7 +80,7 @@ fn tracking(c: &mut Criterion) {
                     || Tracker::new(&rig),
                     |mut fresh| {
                         fresh.set_guess(Vector3::new(0.0, 0.0, -0.3));
-                        let pose = fresh.track(0.0, black_box(&readings));
+                        let pose = fresh.track(0, black_box(&readings));
                         assert!(pose.acquired && pose.status.is_success());
                         black_box(pose)
                     },

@@ -104,7 +104,7 @@ fn position_and_angle_errors_reach_the_bound_of_their_layout() {
         for _ in 0..TRIALS {
             let frame = readings(&rig, &magnet, &mut rng);
             tracker.set_guess(truth + Vector3::new(2e-3, -1e-3, 1e-3));
-            let pose = tracker.track(0.0, &frame);
+            let pose = tracker.track(0, &frame);
             assert!(pose.status.is_success() && !pose.acquired, "{pose:?}");
             position_sq += (pose.position - truth).norm_squared();
             angle_sq += pose.direction.angle(&axis).powi(2);
@@ -169,7 +169,10 @@ fn random_poses_with_random_axes_are_found_or_refused() {
             position,
             moment: axis * rig.magnets[0].strength,
         };
-        let pose = tracker.track(frame as f64, &readings(&rig, &magnet, &mut rng));
+        let pose = tracker.track(
+            frame as u64 * 1_000_000_000,
+            &readings(&rig, &magnet, &mut rng),
+        );
         let bound = crlb(
             rig.magnets[0].model.as_ref(),
             tracker.layout(),
@@ -251,7 +254,7 @@ fn a_turning_uniform_background_is_estimated_with_the_pose() {
             })
             .collect();
         tracker.set_guess(truth + Vector3::new(2e-3, -1e-3, 1e-3));
-        let pose = tracker.track(0.0, &frame);
+        let pose = tracker.track(0, &frame);
         assert!(pose.status.is_success(), "{pose:?}");
         position_sq += (pose.position - truth).norm_squared();
         background_sq += (pose.background - earth).norm_squared();

@@ -50,6 +50,8 @@ fn frame(rig: &Rig, position: &Vector3<f64>, rng: &mut ChaCha8Rng) -> Vec<Sensor
 }
 
 const RATE: f64 = 125.0;
+/// The frames' spacing at [`RATE`], ns.
+const PERIOD_NS: u64 = 8_000_000;
 
 /// Acceleration density of the simulated motion and of the filter, m/s^1.5 (a run of 1.6 s then
 /// stays inside the cube's workspace).
@@ -122,7 +124,7 @@ fn the_ekf_is_consistent_on_constant_velocity_motion() {
         let mut filter = ekf(&rig, &config);
         for (k, (p, v)) in path(frames, &mut rng).iter().enumerate() {
             let readings = frame(&rig, p, &mut rng);
-            let pose = filter.update(k as f64 / RATE, &readings)[0];
+            let pose = filter.update(k as u64 * PERIOD_NS, &readings)[0];
             assert!(pose.status.is_success(), "run {run} frame {k}: {pose:?}");
             let e: Vec<f64> = (filter.centre(0) - p)
                 .iter()
@@ -184,7 +186,7 @@ fn with_the_right_process_noise_the_filters_beat_frame_by_frame() {
         for (k, (p, _)) in path(frames, &mut rng).iter().enumerate() {
             let readings = frame(&rig, p, &mut rng);
             for (estimator, se) in estimators.iter_mut().zip(se.iter_mut()) {
-                let pose = estimator.update(k as f64 / RATE, &readings)[0];
+                let pose = estimator.update(k as u64 * PERIOD_NS, &readings)[0];
                 *se += (pose.position - p).norm_squared();
             }
         }
@@ -232,7 +234,7 @@ fn a_jump_is_gated_reacquired_and_tracked_again_within_three_frames() {
         for k in 0..200 {
             let truth = if k < 100 { a } else { b };
             let readings = frame(&rig, &truth, &mut rng);
-            let pose = filter.update(k as f64 / RATE, &readings)[0];
+            let pose = filter.update(k as u64 * PERIOD_NS, &readings)[0];
             match k {
                 0..100 => assert!(pose.status.is_success(), "{name} {k}: {pose:?}"),
                 100 | 101 => assert_eq!(pose.status, Termination::Gated, "{name} {k}"),
@@ -250,6 +252,48 @@ fn a_jump_is_gated_reacquired_and_tracked_again_within_three_frames() {
         }
         // Frames 100, 101 and 102: the third gated in a row is the one that re-acquires.
         assert_eq!(filter.gated(), 3, "{name}");
+    }
+}
+
+/// A frame older than the filter's last (delivered late, or a clock stepped back) is neither a
+/// step back in time nor, by an unsigned difference wrapping around, one of 584 years: the filter
+/// predicts nothing for it (dt = 0), updates from its readings, and measures the next step from
+/// the latest frame.
+#[test]
+fn a_frame_older_than_the_last_predicts_nothing_and_time_does_not_go_back() {
+    let rig = cube();
+    let config = config(Q);
+    for (name, mut filter) in [("ekf", ekf(&rig, &config)), ("ukf", ukf(&rig, &config))] {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let path = path(50, &mut rng);
+        for (k, (p, _)) in path.iter().enumerate() {
+            let pose = filter.update(k as u64 * PERIOD_NS, &frame(&rig, p, &mut rng))[0];
+            assert!(pose.status.is_success(), "{name} {k}: {pose:?}");
+        }
+        let latest = filter.predict(49 * PERIOD_NS)[0];
+        let older = 47 * PERIOD_NS;
+        let predicted = filter.predict(older)[0];
+        assert_eq!(predicted.t_ns, older, "{name}");
+        assert_eq!(
+            predicted.position, latest.position,
+            "{name}: moved for an older frame"
+        );
+        // The latest frame's readings once more, stamped older (a late duplicate).
+        let pose = filter.update(older, &frame(&rig, &path[49].0, &mut rng))[0];
+        assert!(pose.status.is_success(), "{name}: {pose:?}");
+        assert_eq!(pose.t_ns, older, "{name}");
+        assert!(
+            (pose.position - path[49].0).norm() < 1e-3 && pose.sigma().norm() < 1e-3,
+            "{name}: {pose:?}"
+        );
+        // One frame on from the latest (49), not three from the older one.
+        let next = filter.predict(50 * PERIOD_NS)[0];
+        let expected = pose.position + filter.velocity(0) * 0.008;
+        assert!(
+            (next.position - expected).norm() < 1e-12,
+            "{name}: {} vs {expected}",
+            next.position
+        );
     }
 }
 

@@ -180,15 +180,15 @@ fn a_tracker_frame_does_not_allocate_warm_or_by_acquisition() {
         let frame = exact_frame(&rig, &magnet);
         let mut tracker = magtrack_tracker::Tracker::new(&rig);
         tracker.set_guess(truth);
-        assert!(tracker.track(0.0, &frame).status.is_success());
+        assert!(tracker.track(0, &frame).status.is_success());
         let pose = assert_no_allocation(&format!("warm frame, {estimate}"), || {
             tracker.set_guess(truth + Vector3::new(1e-3, -1e-3, 1e-3));
-            tracker.track(0.0, black_box(&frame))
+            tracker.track(0, black_box(&frame))
         });
         assert!(pose.status.is_success() && !pose.acquired, "{pose:?}");
         let pose = assert_no_allocation(&format!("acquisition, {estimate}"), || {
             tracker.set_guess(Vector3::new(0.0, 0.0, -0.3));
-            tracker.track(0.0, black_box(&frame))
+            tracker.track(0, black_box(&frame))
         });
         assert!(pose.status.is_success() && pose.acquired, "{pose:?}");
     }
@@ -228,15 +228,15 @@ fn a_two_magnet_frame_does_not_allocate_warm_or_by_acquisition() {
         .collect();
     let mut tracker = magtrack_tracker::Tracker::new(&rig);
     tracker.set_guess(probe);
-    assert!(tracker.track(0.0, &frame).status.is_success());
+    assert!(tracker.track(0, &frame).status.is_success());
     let pose = assert_no_allocation("two magnets, warm frame", || {
         tracker.set_guess(probe + Vector3::new(1e-3, -1e-3, 1e-3));
-        tracker.track(0.0, black_box(&frame))
+        tracker.track(0, black_box(&frame))
     });
     assert!(pose.status.is_success() && !pose.acquired, "{pose:?}");
     let pose = assert_no_allocation("two magnets, acquisition", || {
         tracker.set_guess(Vector3::new(0.1, -0.1, 0.3));
-        tracker.track(0.0, black_box(&frame))
+        tracker.track(0, black_box(&frame))
     });
     assert!(pose.status.is_success() && pose.acquired, "{pose:?}");
 }
@@ -274,11 +274,11 @@ fn a_kalman_filter_frame_does_not_allocate() {
             let mut tracker = magtrack_tracker::Tracker::new(&rig);
             tracker.set_guess(truth);
             let mut filter = magtrack_tracker::build_estimator(&rig, Some(name), tracker).unwrap();
-            assert!(filter.update(0.0, &frame)[0].status.is_success());
-            let mut t = 0.0;
+            assert!(filter.update(0, &frame)[0].status.is_success());
+            let mut t_ns = 0;
             let pose = assert_no_allocation(&format!("{name} frame, {estimate}"), || {
-                t += 0.008;
-                filter.update(t, black_box(&frame))[0]
+                t_ns += 8_000_000;
+                filter.update(t_ns, black_box(&frame))[0]
             });
             assert_eq!(
                 pose.status,

@@ -98,7 +98,7 @@ fn track_random_poses(rig: &Rig, frames: usize, seed: u64) -> Outcome {
     };
     for frame in 0..frames {
         let (magnet, readings) = random_frame(rig, &errors, &mut rng);
-        let pose = tracker.track(frame as f64, &readings);
+        let pose = tracker.track(frame as u64 * 1_000_000_000, &readings);
         let right = is_right(rig, &geometry, &magnet, &pose.position);
         match (pose.status.is_success(), right) {
             (true, true) => outcome.right += 1,

@@ -95,7 +95,7 @@ fn noisy_rms_error_matches_the_cramer_rao_bound_within_its_statistical_band() {
                 readings[k] = SensorReading::new(k, b);
             }
             tracker.set_guess(truth + Vector3::new(2e-3, -1e-3, 1e-3));
-            let pose = tracker.track(0.0, &readings);
+            let pose = tracker.track(0, &readings);
             assert!(pose.status.is_success(), "{:?}", pose.status);
             sum_squared += (pose.position - truth).norm_squared();
         }
@@ -143,7 +143,7 @@ fn pose_covariance_is_the_inverse_fisher_matrix_the_bound_computes() {
     let reading = rig.magnets[0].model.field(&state, &rig.sensors[0].position);
     let mut tracker = Tracker::new(&rig);
     tracker.set_guess(truth + Vector3::repeat(1e-3));
-    let pose = tracker.track(0.0, &[SensorReading::new(0, reading)]);
+    let pose = tracker.track(0, &[SensorReading::new(0, reading)]);
     let bound = position_crlb(rig.magnets[0].model.as_ref(), &state, &geometry).unwrap();
     assert!((pose.position_covariance() - bound).norm() < 1e-6 * bound.norm());
 }
@@ -251,14 +251,14 @@ fn a_failed_solve_is_acquired_afresh_and_what_no_pose_explains_is_refused() {
     let mut tracker = Tracker::new(&rig);
     tracker.set_guess(Vector3::new(0.12, 0.1, 0.02));
     let truth = Vector3::new(0.0, 0.0, 0.15);
-    let pose = tracker.track(0.0, &exact_readings(&rig, truth));
+    let pose = tracker.track(0, &exact_readings(&rig, truth));
     assert!(pose.status.is_success(), "{:?}", pose.status);
     assert!(pose.acquired);
     assert!((pose.position - truth).norm() < 1e-6, "{}", pose.position);
     assert_eq!(tracker.acquisitions(), (1, 1));
     // The next frame starts from there, and needs no search.
     let truth = Vector3::new(0.01, 0.0, 0.16);
-    let pose = tracker.track(1.0, &exact_readings(&rig, truth));
+    let pose = tracker.track(1_000_000_000, &exact_readings(&rig, truth));
     assert!(pose.status.is_success() && !pose.acquired, "{pose:?}");
     assert!((pose.position - truth).norm() < 1e-6);
     // 500 G on both sensors: only a magnet within about 2 cm of them, outside the workspace and
@@ -267,7 +267,7 @@ fn a_failed_solve_is_acquired_afresh_and_what_no_pose_explains_is_refused() {
         SensorReading::new(0, Vector3::new(0.0, 0.0, 0.05)),
         SensorReading::new(1, Vector3::new(0.0, 0.0, 0.05)),
     ];
-    let pose = tracker.track(2.0, &strong);
+    let pose = tracker.track(2_000_000_000, &strong);
     assert!(!pose.status.is_success(), "{pose:?}");
     assert_eq!(tracker.acquisitions(), (2, 1));
     // Readings that are not numbers are not solved, and say so.
@@ -275,5 +275,8 @@ fn a_failed_solve_is_acquired_afresh_and_what_no_pose_explains_is_refused() {
         SensorReading::new(0, Vector3::repeat(f64::NAN)),
         SensorReading::new(1, Vector3::repeat(f64::NAN)),
     ];
-    assert_eq!(tracker.track(3.0, &bad).status.as_str(), "no_readings");
+    assert_eq!(
+        tracker.track(3_000_000_000, &bad).status.as_str(),
+        "no_readings"
+    );
 }

@@ -90,7 +90,7 @@ fn both_magnets_reach_the_bound_of_the_joint_problem() {
     for _ in 0..TRIALS {
         let readings = frame(&rig, &truth, &mut rng);
         tracker.set_guess(truth[0].position + Vector3::new(1e-3, -1e-3, 5e-4));
-        let poses: Vec<Pose> = tracker.update(0.0, &readings).to_vec();
+        let poses: Vec<Pose> = tracker.update(0, &readings).to_vec();
         assert_eq!(poses.len(), 2);
         for (m, pose) in poses.iter().enumerate() {
             assert!(pose.status.is_success() && !pose.acquired, "{pose:?}");
@@ -138,7 +138,7 @@ fn both_magnets_reach_the_bound_of_the_joint_problem() {
     // The pose's covariance is the joint bound's block for its magnet (the bound at the truth,
     // the covariance at the estimate: close, not equal).
     let readings = frame(&rig, &truth, &mut rng);
-    let pose = tracker.update(1.0, &readings)[1];
+    let pose = tracker.update(1_000_000_000, &readings)[1];
     let p = layout.position_index(1);
     let expected = bound.view((p, p), (3, 3)).into_owned();
     let reported = pose.position_covariance();
@@ -175,7 +175,7 @@ fn a_probe_put_down_anywhere_is_found_or_refused() {
         let readings = frame(&rig, &truth, &mut rng);
         let bound = bound(&rig, &tracker, &truth);
         let layout = tracker.layout();
-        let poses = tracker.update(k as f64, &readings);
+        let poses = tracker.update(k as u64 * 1_000_000_000, &readings);
         let found = (0..2).all(|m| {
             let p = layout.position_index(m);
             let d = layout.direction_index(m).unwrap();

@@ -72,12 +72,12 @@ pub(crate) fn spawn_server(
             match kind {
                 Server::Tracker => {
                     let capture = StderrCapture::start(&rig.name);
-                    let on_pose = |_: &magtrack_core::Pose, t_ns: u64| {
+                    let on_pose = |pose: &magtrack_core::Pose| {
                         shared
                             .allocations
                             .store(allocations_on_this_thread(), Ordering::Relaxed);
                         shared.poses.fetch_add(1, Ordering::Relaxed);
-                        if let Some(f) = shared.frame_of(t_ns) {
+                        if let Some(f) = shared.frame_of(pose.t_ns) {
                             shared.done_ns[f].store(monotonic_ns(), Ordering::Release);
                         }
                     };

@@ -1,23 +1,25 @@
 //! Averaging over a time window: the background window, and the per-position averaging of
 //! calibration data (the seed study: 4 s at 125 Hz per peg-board position).
 
+use crate::time::secs_since;
 use nalgebra::Vector3;
 
 /// Running mean and spread of readings within a window that starts at the first reading.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct WindowMean {
-    start: Option<f64>,
+    /// The first reading's time, ns.
+    start_ns: Option<u64>,
     count: usize,
     sum: Vector3<f64>,
     sum_squares: Vector3<f64>,
 }
 
 impl WindowMean {
-    /// Adds `field` at time `t` if it falls within `window` seconds of the first reading; returns
-    /// whether it was added.
-    pub fn add_within(&mut self, t: f64, field: &Vector3<f64>, window: f64) -> bool {
-        let start = *self.start.get_or_insert(t);
-        if t - start >= window {
+    /// Adds `field` at time `t_ns` (ns) if it falls within `window` seconds of the first reading
+    /// (or before it); returns whether it was added.
+    pub fn add_within(&mut self, t_ns: u64, field: &Vector3<f64>, window: f64) -> bool {
+        let start_ns = *self.start_ns.get_or_insert(t_ns);
+        if secs_since(t_ns, start_ns) >= window {
             return false;
         }
         self.add(field);
@@ -58,13 +60,16 @@ mod tests {
     #[test]
     fn mean_and_spread_over_a_window() {
         let mut w = WindowMean::default();
+        let second = 1_000_000_000;
         for (k, v) in [1.0, 3.0, 5.0, 7.0].iter().enumerate() {
-            assert!(w.add_within(k as f64, &Vector3::repeat(*v), 4.0));
+            assert!(w.add_within(10 * second + k as u64 * second, &Vector3::repeat(*v), 4.0));
         }
-        assert!(!w.add_within(4.0, &Vector3::repeat(100.0), 4.0));
-        assert_eq!(w.count(), 4);
+        assert!(!w.add_within(14 * second, &Vector3::repeat(100.0), 4.0));
+        // A reading older than the first is within the window, not 584 years after it.
+        assert!(w.add_within(9 * second, &Vector3::repeat(4.0), 4.0));
+        assert_eq!(w.count(), 5);
         assert_eq!(w.mean().unwrap(), Vector3::repeat(4.0));
-        let expected = (20.0f64 / 3.0).sqrt();
+        let expected = (20.0f64 / 4.0).sqrt();
         assert!((w.std().x - expected).abs() < 1e-12);
     }
 }

@@ -68,10 +68,10 @@ pub trait Calibrator: Debug + Send + Sync {
 
     /// Offers a sample to a stage that learns from the stream (a background window). `field` is
     /// the reading as the stages before this one leave it (their corrections applied), the same
-    /// domain [`correct`](Self::correct) later works in. Returns true when the stage consumed it:
-    /// it is then not tracked.
-    fn observe(&mut self, sensor: usize, t: f64, field: &Vector3<f64>) -> bool {
-        let _ = (sensor, t, field);
+    /// domain [`correct`](Self::correct) later works in; `t_ns` its time (ns, host clock epoch).
+    /// Returns true when the stage consumed it: it is then not tracked.
+    fn observe(&mut self, sensor: usize, t_ns: u64, field: &Vector3<f64>) -> bool {
+        let _ = (sensor, t_ns, field);
         false
     }
 

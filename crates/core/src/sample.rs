@@ -11,8 +11,8 @@ pub type StateCovariance = SMatrix<f64, 9, 9>;
 /// One magnet's tracked pose in one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose {
-    /// Seconds: the frame's time.
-    pub t: f64,
+    /// The frame's time: ns on the host clock's epoch, as its samples carry it.
+    pub t_ns: u64,
     /// The magnet's index in the rig (`rig.magnets`).
     pub magnet: usize,
     /// Magnet position, m, rig frame: of its tracked point (the mount point, when rig
@@ -43,9 +43,9 @@ impl Pose {
     pub const STATES: [&'static str; 9] = ["x", "y", "z", "a", "b", "moment", "bgx", "bgy", "bgz"];
 
     /// A frame with no pose to report (nothing to solve): NaN where there is no estimate.
-    pub fn unsolved(t: f64, magnet: usize, status: Termination) -> Pose {
+    pub fn unsolved(t_ns: u64, magnet: usize, status: Termination) -> Pose {
         Pose {
-            t,
+            t_ns,
             magnet,
             position: Vector3::from_element(f64::NAN),
             direction: Vector3::from_element(f64::NAN),
@@ -89,7 +89,7 @@ impl Pose {
 
 impl Pose {
     /// The columns of the poses CSV (`magtrack track`, the live CSV sink): a public interface.
-    /// One row per magnet per frame.
+    /// One row per magnet per frame; `t` in decimal seconds, every nanosecond digit kept.
     pub const CSV_COLUMNS: [&'static str; 24] = [
         "t",
         "magnet",
@@ -130,7 +130,7 @@ impl Pose {
         };
         let (s, bg) = (self.sigma(), self.sigma_background());
         [
-            format!("{}", self.t),
+            crate::time::format_seconds(self.t_ns),
             magnet.to_string(),
             value(self.position.x),
             value(self.position.y),

@@ -172,7 +172,7 @@ pub fn validate(rig: &Rig, options: &ValidateOptions) -> Result<Vec<PointCheck>,
                     })
                     .collect();
                 let mut tracker = Tracker::new(rig).with_noise(&errors.noise);
-                let e = tracker.track(0.0, &readings).position - p;
+                let e = tracker.track(0, &readings).position - p;
                 sum += e;
                 sum2 += e.norm_squared();
                 if e.norm() > FAR * sigma {

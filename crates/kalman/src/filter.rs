@@ -9,6 +9,7 @@
 
 use crate::config::{KalmanConfig, MotionModel};
 use crate::gaussian::{symmetrise, Observation, ProcessModel, Update};
+use magtrack_core::time::secs_since;
 use magtrack_core::{Pose, Problem, SensorReading, Termination};
 use magtrack_tracker::gate::{chi_square_quantile, Verdict};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
@@ -47,8 +48,8 @@ pub struct KalmanFilter<'r> {
     trial: Vec<f64>,
     param_jac: Vec<f64>,
     param_cov: Vec<f64>,
-    /// The time of the mean, s.
-    t: f64,
+    /// The time of the mean, ns: the latest frame's (an older frame does not move it back).
+    t_ns: u64,
     initialised: bool,
     /// Indexed by the number of readings: the innovation gate's chi-square limit.
     limits: Vec<f64>,
@@ -181,7 +182,7 @@ impl<'r> KalmanFilter<'r> {
             trial: vec![0.0; k],
             param_jac: vec![0.0; m * k],
             param_cov: vec![0.0; k * k],
-            t: 0.0,
+            t_ns: 0,
             initialised: false,
             limits: (0..=rig.sensors.len())
                 .map(|r| chi_square_quantile(3 * r, gate_p))
@@ -228,7 +229,7 @@ impl<'r> KalmanFilter<'r> {
 
     /// Starts the filter from the tracker's poses of this frame, when they are supported and
     /// have a covariance.
-    fn start_from_tracker(&mut self, t: f64) {
+    fn start_from_tracker(&mut self, t_ns: u64) {
         let poses = self.tracker.poses();
         let covariance = self.tracker.covariance();
         self.initialised =
@@ -270,21 +271,27 @@ impl<'r> KalmanFilter<'r> {
                 None => self.p[i * n + i] = self.config.initial_velocity.si.powi(2),
             }
         }
-        self.t = t;
+        self.t_ns = t_ns;
         self.gated_run = 0;
     }
 
     /// The frame-by-frame tracker's solve of the corrected frame (warm from the filter's
     /// estimate, acquiring when its gate refuses), and the filter started from it.
-    fn acquire(&mut self, t: f64) {
-        self.tracker.solve_corrected(t);
+    fn acquire(&mut self, t_ns: u64) {
+        self.tracker.solve_corrected(t_ns);
         self.poses.copy_from_slice(self.tracker.poses());
-        self.start_from_tracker(t);
+        self.start_from_tracker(t_ns);
     }
 
-    /// Moves the mean and covariance to time `t`.
-    fn predict_to(&mut self, t: f64) {
-        let dt = (t - self.t).max(0.0);
+    /// Seconds from the mean's time to `t_ns`; zero for a frame older than the mean, which is
+    /// then updated without predicting backwards.
+    fn step_to(&self, t_ns: u64) -> f64 {
+        secs_since(t_ns, self.t_ns).max(0.0)
+    }
+
+    /// Moves the mean and covariance to time `t_ns` (not back in time).
+    fn predict_to(&mut self, t_ns: u64) {
+        let dt = self.step_to(t_ns);
         for m in 0..self.layout.count() {
             let at = self.layout.position_index(m);
             for c in 0..3 {
@@ -293,7 +300,7 @@ impl<'r> KalmanFilter<'r> {
         }
         let n = self.n();
         self.process.predict(&mut self.p, n, dt);
-        self.t = t;
+        self.t_ns = self.t_ns.max(t_ns);
     }
 
     /// Adds the correction to the mean, then moves each axis along its chart and re-centres the
@@ -368,7 +375,7 @@ impl<'r> KalmanFilter<'r> {
 
     /// Every magnet's pose from the mean and covariance, with `status`; the tracker's warm start
     /// kept on the estimate.
-    fn write_poses(&mut self, t: f64, status: Termination, cost: f64, readings: usize) {
+    fn write_poses(&mut self, t_ns: u64, status: Termination, cost: f64, readings: usize) {
         let (n, k) = (self.n(), self.layout.dim());
         for (i, a) in self.map.param_of.iter().enumerate() {
             let Some(a) = a else { continue };
@@ -388,7 +395,7 @@ impl<'r> KalmanFilter<'r> {
             );
             self.tracker.hold(m, position, direction, strength);
             self.poses[m] = Pose {
-                t,
+                t_ns,
                 magnet: m,
                 position: position - if m == 0 { offset } else { Vector3::zeros() },
                 direction,
@@ -433,16 +440,16 @@ impl<'r> KalmanFilter<'r> {
 }
 
 impl Estimator for KalmanFilter<'_> {
-    fn update(&mut self, t: f64, readings: &[SensorReading]) -> &[Pose] {
+    fn update(&mut self, t_ns: u64, readings: &[SensorReading]) -> &[Pose] {
         self.tracker.correct_frame(readings);
         if !self.initialised {
-            self.acquire(t);
+            self.acquire(t_ns);
             return &self.poses;
         }
         let count = self.tracker.corrected().len();
-        self.predict_to(t);
+        self.predict_to(t_ns);
         if count == 0 {
-            self.write_poses(t, Termination::NoReadings, f64::NAN, 0);
+            self.write_poses(t_ns, Termination::NoReadings, f64::NAN, 0);
             return &self.poses;
         }
         let mut observation = PoseObservation {
@@ -473,26 +480,31 @@ impl Estimator for KalmanFilter<'_> {
                 } else {
                     Termination::Rejected
                 };
-                self.write_poses(t, status, chi, count);
+                self.write_poses(t_ns, status, chi, count);
             }
             _ => {
                 self.gated += 1;
                 self.gated_run += 1;
                 if self.gated_run >= self.config.reacquire_after {
-                    self.acquire(t);
+                    self.acquire(t_ns);
                 } else {
-                    self.write_poses(t, Termination::Gated, chi_square.unwrap_or(f64::NAN), count);
+                    self.write_poses(
+                        t_ns,
+                        Termination::Gated,
+                        chi_square.unwrap_or(f64::NAN),
+                        count,
+                    );
                 }
             }
         }
         &self.poses
     }
 
-    fn predict(&mut self, t: f64) -> &[Pose] {
+    fn predict(&mut self, t_ns: u64) -> &[Pose] {
         self.predicted.copy_from_slice(&self.poses);
-        let dt = (t - self.t).max(0.0);
+        let dt = self.step_to(t_ns);
         for (m, pose) in self.predicted.iter_mut().enumerate() {
-            pose.t = t;
+            pose.t_ns = t_ns;
             if self.initialised {
                 pose.position += self.velocity[m] * dt;
             }
@@ -506,8 +518,8 @@ impl Estimator for KalmanFilter<'_> {
         self.gated_run = 0;
     }
 
-    fn observe(&mut self, sensor: usize, t: f64, raw: &Vector3<f64>) -> bool {
-        self.tracker.observe(sensor, t, raw)
+    fn observe(&mut self, sensor: usize, t_ns: u64, raw: &Vector3<f64>) -> bool {
+        self.tracker.observe(sensor, t_ns, raw)
     }
 
     fn dropped(&self) -> &[u64] {

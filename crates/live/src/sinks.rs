@@ -75,8 +75,8 @@ impl Sink {
         Ok(Sink::Csv(Box::new(w), ids))
     }
 
-    /// Hands a pose on; `t_ns` is the frame time in ns.
-    pub fn send(&mut self, pose: &Pose, t_ns: u64) -> Result<(), String> {
+    /// Hands a pose on, stamped with its frame's time (`pose.t_ns`).
+    pub fn send(&mut self, pose: &Pose) -> Result<(), String> {
         match self {
             Sink::Csv(w, ids) => {
                 w.write_record(pose.csv_record(&ids[pose.magnet]))
@@ -89,7 +89,12 @@ impl Sink {
                     // held at +z; see `axis_rotation` for the roll convention).
                     let rotation: Matrix3<f64> =
                         magtrack_tracker::state::axis_rotation(&pose.direction).into();
-                    server.send_pose_as(&devices[pose.magnet], &pose.position, &rotation, t_ns);
+                    server.send_pose_as(
+                        &devices[pose.magnet],
+                        &pose.position,
+                        &rotation,
+                        pose.t_ns,
+                    );
                 }
                 Ok(())
             }

@@ -170,7 +170,7 @@ impl<'r> Pipeline<'r> {
         h.last_seen = Some(now_ns);
         self.live[k] = true;
         let field = Vector3::from(s.field);
-        if self.tracker.observe(k, s.t_ns as f64 * 1e-9, &field) {
+        if self.tracker.observe(k, s.t_ns, &field) {
             self.summary.calibration_samples += 1;
             return;
         }
@@ -221,9 +221,7 @@ impl<'r> Pipeline<'r> {
     }
 
     fn solve(&mut self, frame: Frame, out: &mut impl FnMut(&Pose, &Frame)) {
-        let poses = self
-            .tracker
-            .update(frame.t_ns as f64 * 1e-9, &frame.readings);
+        let poses = self.tracker.update(frame.t_ns, &frame.readings);
         // One joint solve: every magnet's pose carries the frame's status.
         self.summary.frames += 1;
         self.summary.failed += (!poses[0].status.is_success()) as u64;
@@ -241,7 +239,7 @@ impl<'r> Pipeline<'r> {
 pub fn run(
     rig: &Rig,
     stop: &AtomicBool,
-    mut on_pose: impl FnMut(&Pose, u64),
+    mut on_pose: impl FnMut(&Pose),
 ) -> Result<TrackerSummary, String> {
     let node = Node::new().map_err(|e| e.to_string())?;
     let receiver = node
@@ -275,11 +273,11 @@ pub fn run(
         }
         sequence += 1;
         for sink in sinks.iter_mut() {
-            if let Err(e) = sink.send(pose, frame.t_ns) {
+            if let Err(e) = sink.send(pose) {
                 crate::say!("magtrack tracker: sink: {e}");
             }
         }
-        on_pose(pose, frame.t_ns);
+        on_pose(pose);
     };
     let mut ready = Vec::new();
     while !stop.load(Ordering::Relaxed) {
@@ -306,7 +304,7 @@ fn to_payload(pose: &Pose, frame: &Frame, sequence: u64) -> PosePayload {
         }
     }
     PosePayload {
-        t_ns: frame.t_ns,
+        t_ns: pose.t_ns,
         sequence,
         magnet: pose.magnet as u32,
         dof: pose.dof,

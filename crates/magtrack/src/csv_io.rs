@@ -126,3 +126,12 @@ pub fn finite(column: &str, text: &str) -> Result<f64, String> {
         Err(_) => Err(format!("{column} is not a number")),
     }
 }
+
+/// A time column in decimal seconds (the CSV formats' `t`) to ns on the host clock's epoch,
+/// exactly ([`magtrack_core::time::parse_seconds`]).
+pub fn seconds_ns(column: &str, text: &str) -> Result<u64, String> {
+    if text.is_empty() {
+        return Err(format!("{column} is empty"));
+    }
+    magtrack_core::time::parse_seconds(text).map_err(|e| format!("{column}: {e}"))
+}

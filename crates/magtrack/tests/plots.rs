@@ -138,7 +138,7 @@ fn points() -> Vec<PointResult> {
             let spread = 0.5 + f64::from(i * 7 % 13) / 13.0;
             let error = 2e-5 * (distance / 0.05).powi(4) * spread;
             let truth = Vector3::new(distance, 0.0, 0.0);
-            let mut pose = Pose::unsolved(0.0, 0, Termination::ConvergedStep);
+            let mut pose = Pose::unsolved(0, 0, Termination::ConvergedStep);
             pose.position = truth + Vector3::new(error, 0.0, 0.0);
             pose.covariance = magtrack_core::StateCovariance::from_diagonal_element(error * error);
             pose.cost = 1.0;

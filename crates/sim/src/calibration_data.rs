@@ -3,7 +3,7 @@
 //! calibration, averaged per position and background-subtracted as the seed study does.
 
 use crate::errors::ErrorModel;
-use crate::run::measure;
+use crate::run::{frame_time_ns, measure};
 use magtrack_core::average::WindowMean;
 use magtrack_core::rig::Rig;
 use magtrack_core::units::vector3;
@@ -15,8 +15,8 @@ use rand_chacha::ChaCha8Rng;
 /// The Earth's field used when the rig sets no background: 0.55 G, mostly downward (T, rig frame).
 pub const DEFAULT_EARTH_FIELD: [f64; 3] = [1.5e-5, -0.4e-5, -5.26e-5];
 
-/// One raw sample: time (s), sensor index, field (T, sensor frame).
-pub type RawSample = (f64, usize, Vector3<f64>);
+/// One raw sample: time (ns), sensor index, field (T, sensor frame).
+pub type RawSample = (u64, usize, Vector3<f64>);
 
 /// The background the rotation data is taken in: the rig's, else [`DEFAULT_EARTH_FIELD`].
 pub fn calibration_background(errors: &ErrorModel) -> Vector3<f64> {
@@ -37,7 +37,7 @@ pub fn rotation_samples(
 ) -> Vec<RawSample> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let background = calibration_background(errors);
-    let dt = 1.0 / rig.simulation.rate.si;
+    let rate = rig.simulation.rate.si;
     let mut out = Vec::with_capacity(samples * rig.sensors.len());
     for (k, sensor) in rig.sensors.iter().enumerate() {
         for i in 0..samples {
@@ -58,7 +58,7 @@ pub fn rotation_samples(
                 &errors.noise[k],
                 &mut rng,
             );
-            out.push((i as f64 * dt, k, field));
+            out.push((frame_time_ns(i as u64, rate), k, field));
         }
     }
     out

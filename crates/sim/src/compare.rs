@@ -5,6 +5,7 @@ use crate::errors::ErrorModel;
 use crate::report::Report;
 use crate::run::{simulate_with, PointResult};
 use magtrack_core::rig::Rig;
+use magtrack_core::time::secs_since;
 use magtrack_core::{InputError, Termination};
 use magtrack_tracker::estimator_config;
 use serde::Serialize;
@@ -37,7 +38,6 @@ pub fn compare(
         .iter()
         .map(|name| estimator_config(rig, Some(name)))
         .collect::<Result<Vec<_>, _>>()?;
-    let dt = 1.0 / rig.simulation.rate.si;
     Ok(names
         .iter()
         .zip(configs)
@@ -51,7 +51,7 @@ pub fn compare(
             Comparison {
                 estimator: name.to_string(),
                 report: Report::for_noise(&points, &errors.noise),
-                lag: mean_lag(&points, dt),
+                lag: mean_lag(&points),
                 gated,
                 points,
             }
@@ -62,8 +62,9 @@ pub fn compare(
 /// The most frames a lag is looked for over, either way.
 const MAX_LAG: usize = 25;
 
-/// The mean over the trials of each trial's [`lag`].
-pub fn mean_lag(points: &[PointResult], dt: f64) -> f64 {
+/// The mean over the trials of each trial's [`lag`], s: frames times the trial's frame period
+/// (from its first and last frames' timestamps).
+pub fn mean_lag(points: &[PointResult]) -> f64 {
     let trials = points.iter().map(|p| p.trial).max().map_or(0, |t| t + 1);
     let lags: Vec<f64> = (0..trials)
         .filter_map(|trial| {
@@ -71,7 +72,13 @@ pub fn mean_lag(points: &[PointResult], dt: f64) -> f64 {
             path.sort_by_key(|p| p.index);
             let estimate: Vec<[f64; 3]> = path.iter().map(|p| p.pose.position.into()).collect();
             let truth: Vec<[f64; 3]> = path.iter().map(|p| p.truth.into()).collect();
-            lag(&estimate, &truth).map(|frames| frames * dt)
+            let period = match (path.first(), path.last()) {
+                (Some(first), Some(last)) if path.len() > 1 => {
+                    secs_since(last.pose.t_ns, first.pose.t_ns) / (path.len() - 1) as f64
+                }
+                _ => return None,
+            };
+            lag(&estimate, &truth).map(|frames| frames * period)
         })
         .collect();
     lags.iter().sum::<f64>() / lags.len().max(1) as f64

@@ -15,6 +15,6 @@ pub mod world;
 pub use compare::{compare, Comparison};
 pub use errors::{simulated_errors, ErrorModel, SimulatedDriver};
 pub use report::{BinSummary, Report};
-pub use run::{simulate, simulate_with, PointResult};
+pub use run::{frame_time_ns, simulate, simulate_with, PointResult};
 pub use sweep::{default_sweep, SweepCase};
 pub use world::World;

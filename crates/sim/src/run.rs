@@ -16,6 +16,12 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 
+/// The time of frame `k` at `rate` (Hz), ns from the start: round(k 1e9 / rate), one rounding
+/// per frame, so that no error accumulates along a run.
+pub fn frame_time_ns(k: u64, rate: f64) -> u64 {
+    (k as f64 * 1e9 / rate).round() as u64
+}
+
 /// One tracked pose of one trial, next to its truth.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PointResult {
@@ -167,7 +173,7 @@ pub fn simulate_with(
             let mut tracker = estimator.build(Tracker::new(rig).with_noise(&errors.noise));
             let mut before =
                 calibrated.then(|| Tracker::uncalibrated(rig).with_noise(&errors.noise));
-            let dt = 1.0 / rig.simulation.rate.si;
+            let rate = rig.simulation.rate.si;
             let mut readings = vec![SensorReading::new(0, Vector3::zeros()); rig.sensors.len()];
             let mut truth = scene.clone();
             let sample =
@@ -185,15 +191,16 @@ pub fn simulate_with(
                 };
             // Magnet away: feed the stages that learn from the stream (a background window) until
             // none wants more, at most a minute of samples.
-            let mut t = 0.0;
+            let mut first_frame = 0u64;
             if calibrated {
-                for _ in 0..(60.0 * rig.simulation.rate.si) as usize {
+                for _ in 0..(60.0 * rate) as usize {
                     let mut wanted = false;
+                    let t_ns = frame_time_ns(first_frame, rate);
                     for k in 0..rig.sensors.len() {
                         let field = sample(&[], k, &mut rng);
-                        wanted |= tracker.observe(k, t, &field);
+                        wanted |= tracker.observe(k, t_ns, &field);
                     }
-                    t += dt;
+                    first_frame += 1;
                     if !wanted {
                         break;
                     }
@@ -211,12 +218,12 @@ pub fn simulate_with(
                     for (k, reading) in readings.iter_mut().enumerate() {
                         *reading = SensorReading::new(k, sample(&truth, k, &mut rng));
                     }
-                    let frame_t = t + index as f64 * dt;
-                    let pose = tracker.update(frame_t, &readings)[0];
+                    let t_ns = frame_time_ns(first_frame + index as u64, rate);
+                    let pose = tracker.update(t_ns, &readings)[0];
                     let (position_bound, angle_bound, strength_bound) = bound(point, &axis);
                     let uncalibrated_error = before
                         .as_mut()
-                        .map(|b| (b.track(frame_t, &readings).position - point).norm());
+                        .map(|b| (b.track(t_ns, &readings).position - point).norm());
                     PointResult {
                         trial,
                         index: index as u32,
@@ -281,6 +288,14 @@ mod tests {
 
     fn key(p: &Vector3<f64>) -> [u64; 3] {
         [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()]
+    }
+
+    #[test]
+    fn frame_times_are_rounded_once_per_frame() {
+        assert!((0..1_000_000u64).all(|k| frame_time_ns(k, 125.0) == k * 8_000_000));
+        let at_300: Vec<u64> = (0..4).map(|k| frame_time_ns(k, 300.0)).collect();
+        assert_eq!(at_300, [0, 3_333_333, 6_666_667, 10_000_000]);
+        assert_eq!(frame_time_ns(3_000_000, 300.0), 10_000_000_000_000);
     }
 
     #[test]

@@ -14,22 +14,23 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Debug;
 
 pub trait Estimator {
-    /// Takes one frame at time `t` (s): readings as (sensor index in rig order, field in that
-    /// sensor's frame, T). Returns every magnet's pose, in rig order, each with its status (a
-    /// frame that cannot be solved says so: no readings, rejected, a failed solve, gated).
-    fn update(&mut self, t: f64, readings: &[SensorReading]) -> &[Pose];
+    /// Takes one frame at time `t_ns` (ns on the host clock's epoch, carried into the poses
+    /// unchanged): readings as (sensor index in rig order, field in that sensor's frame, T).
+    /// Returns every magnet's pose, in rig order, each with its status (a frame that cannot be
+    /// solved says so: no readings, rejected, a failed solve, gated).
+    fn update(&mut self, t_ns: u64, readings: &[SensorReading]) -> &[Pose];
 
-    /// The poses expected at time `t` from the frames so far, before any reading of `t` is used:
-    /// what a filter predicts, or the last poses for an estimator without a motion model. The
-    /// estimator's state does not change.
-    fn predict(&mut self, t: f64) -> &[Pose];
+    /// The poses expected at time `t_ns` from the frames so far, before any reading of it is
+    /// used: what a filter predicts, or the last poses for an estimator without a motion model.
+    /// The estimator's state does not change.
+    fn predict(&mut self, t_ns: u64) -> &[Pose];
 
     /// Forgets what was kept between frames: the next frame starts from the initial guesses.
     fn reset(&mut self);
 
     /// Offers a raw sample to the calibration stages that learn from the stream (a background
-    /// window). Returns true when one consumed it: it then belongs to no frame.
-    fn observe(&mut self, sensor: usize, t: f64, raw: &Vector3<f64>) -> bool;
+    /// window), taken at `t_ns`. Returns true when one consumed it: it then belongs to no frame.
+    fn observe(&mut self, sensor: usize, t_ns: u64, raw: &Vector3<f64>) -> bool;
 
     /// Per sensor (rig order): readings dropped so far (not finite, or saturated).
     fn dropped(&self) -> &[u64];

@@ -211,7 +211,7 @@ impl<'r> Tracker<'r> {
             magnet_offset: geometry.magnet_offset,
             gate: Gate::of_rig(rig, n),
             poses: (0..count)
-                .map(|m| Pose::unsolved(0.0, m, Termination::NoReadings))
+                .map(|m| Pose::unsolved(0, m, Termination::NoReadings))
                 .collect(),
             acquisitions: 0,
             recovered: 0,
@@ -283,10 +283,10 @@ impl<'r> Tracker<'r> {
     /// Offers a raw sample to the stages that learn from the stream (a background window), each
     /// seeing it as the stages before it correct it. Returns true when one consumed it: it then
     /// belongs to no frame.
-    pub fn observe(&mut self, sensor: usize, t: f64, raw: &Vector3<f64>) -> bool {
+    pub fn observe(&mut self, sensor: usize, t_ns: u64, raw: &Vector3<f64>) -> bool {
         let mut field = *raw;
         for stage in &mut self.stages {
-            if stage.observe(sensor, t, &field) {
+            if stage.observe(sensor, t_ns, &field) {
                 return true;
             }
             stage.correct(sensor, &mut field);
@@ -299,8 +299,8 @@ impl<'r> Tracker<'r> {
     /// is corrected by the calibration stages first. A reading that is not finite, or has a
     /// component at or beyond its sensor's range (saturated), is dropped and counted; a frame
     /// left with none is not solved and says so (`no_readings`).
-    pub fn track(&mut self, t: f64, readings: &[SensorReading]) -> Pose {
-        self.update(t, readings)[0]
+    pub fn track(&mut self, t_ns: u64, readings: &[SensorReading]) -> Pose {
+        self.update(t_ns, readings)[0]
     }
 
     fn correct(&mut self, readings: &[SensorReading]) {
@@ -319,7 +319,7 @@ impl<'r> Tracker<'r> {
         }
     }
 
-    fn solve_frame(&mut self, t: f64) {
+    fn solve_frame(&mut self, t_ns: u64) {
         let count = self.layout.count();
         let now = self.now;
         let warm = self.solve_from(&now);
@@ -458,7 +458,7 @@ impl<'r> Tracker<'r> {
                 Vector3::zeros()
             };
             self.poses[m] = Pose {
-                t,
+                t_ns,
                 magnet: m,
                 position: magnet.position - offset,
                 direction: magnet.direction,
@@ -710,11 +710,11 @@ impl<'r> Tracker<'r> {
 
     /// Solves the frame [`correct_frame`](Self::correct_frame) prepared (warm, gated, acquiring
     /// when the gate refuses), as [`Estimator::update`] does.
-    pub fn solve_corrected(&mut self, t: f64) -> &[Pose] {
+    pub fn solve_corrected(&mut self, t_ns: u64) -> &[Pose] {
         if self.corrected.is_empty() {
-            self.no_readings(t);
+            self.no_readings(t_ns);
         } else {
-            self.solve_frame(t);
+            self.solve_frame(t_ns);
         }
         &self.poses
     }
@@ -747,9 +747,9 @@ impl<'r> Tracker<'r> {
         self.background = background;
     }
 
-    fn no_readings(&mut self, t: f64) {
+    fn no_readings(&mut self, t_ns: u64) {
         for (m, pose) in self.poses.iter_mut().enumerate() {
-            *pose = Pose::unsolved(t, m, Termination::NoReadings);
+            *pose = Pose::unsolved(t_ns, m, Termination::NoReadings);
             // The states held between frames, though none was solved.
             pose.direction = self.now[m].direction;
             pose.strength = self.now[m].strength;
@@ -759,14 +759,14 @@ impl<'r> Tracker<'r> {
 }
 
 impl Estimator for Tracker<'_> {
-    fn update(&mut self, t: f64, readings: &[SensorReading]) -> &[Pose] {
+    fn update(&mut self, t_ns: u64, readings: &[SensorReading]) -> &[Pose] {
         self.correct(readings);
-        self.solve_corrected(t)
+        self.solve_corrected(t_ns)
     }
 
-    fn predict(&mut self, t: f64) -> &[Pose] {
+    fn predict(&mut self, t_ns: u64) -> &[Pose] {
         // No motion model: the last poses are the best guess at any later time.
-        let _ = t;
+        let _ = t_ns;
         &self.poses
     }
 
@@ -774,8 +774,8 @@ impl Estimator for Tracker<'_> {
         self.restart();
     }
 
-    fn observe(&mut self, sensor: usize, t: f64, raw: &Vector3<f64>) -> bool {
-        Tracker::observe(self, sensor, t, raw)
+    fn observe(&mut self, sensor: usize, t_ns: u64, raw: &Vector3<f64>) -> bool {
+        Tracker::observe(self, sensor, t_ns, raw)
     }
 
     fn dropped(&self) -> &[u64] {

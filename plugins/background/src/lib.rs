@@ -149,14 +149,14 @@ impl Calibrator for Background {
         Ok(())
     }
 
-    fn observe(&mut self, sensor: usize, t: f64, field: &Vector3<f64>) -> bool {
+    fn observe(&mut self, sensor: usize, t_ns: u64, field: &Vector3<f64>) -> bool {
         let (Some(window), Some(state)) = (self.window, self.state.get_mut(sensor)) else {
             return false;
         };
         if state.value.is_some() {
             return false;
         }
-        if state.learning.add_within(t, field, window.si) {
+        if state.learning.add_within(t_ns, field, window.si) {
             return true;
         }
         // The first sample past the window closes it; it is tracked like every later one.
@@ -212,10 +212,10 @@ mod tests {
         let mut stage = stage.instance();
         let earth = Vector3::new(2e-5, -1e-5, 4e-5);
         for k in 0..124 {
-            let t = k as f64 * 0.008;
+            let t_ns = k * 8_000_000;
             let wobble = Vector3::repeat(if k % 2 == 0 { 1e-7 } else { -1e-7 });
             assert!(
-                stage.observe(0, t, &(earth + wobble)),
+                stage.observe(0, t_ns, &(earth + wobble)),
                 "sample {k} is inside the window"
             );
         }
@@ -223,9 +223,9 @@ mod tests {
         let mut other = earth;
         stage.correct(1, &mut other);
         assert_eq!(other, earth);
-        // Past the window: passed on, corrected.
+        // At the window's end (1 s after the first sample): passed on, corrected.
         let reading = earth + Vector3::new(1e-6, 0.0, 0.0);
-        assert!(!stage.observe(0, 1.2, &reading));
+        assert!(!stage.observe(0, 1_000_000_000, &reading));
         let mut corrected = reading;
         stage.correct(0, &mut corrected);
         assert!((corrected - Vector3::new(1e-6, 0.0, 0.0)).norm() < 1e-12);

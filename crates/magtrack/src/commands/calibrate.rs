@@ -2,7 +2,7 @@
 //! writes.
 
 use crate::cli::CalibrateCommand;
-use crate::csv_io::{finite, Table};
+use crate::csv_io::{finite, seconds_ns, Table};
 use crate::error::{CliError, InputError, Result};
 use magtrack_background::{BackgroundFile, StoredBackground};
 use magtrack_core::average::WindowMean;
@@ -74,7 +74,7 @@ pub fn read_samples(rig: &Rig, path: &Path) -> Result<Vec<RawSample>> {
     let mut table = Table::open(path, &["t", "sensor", "bx", "by", "bz"])?;
     let mut samples = Vec::new();
     let bad = table.for_each(|_, f| {
-        let t = finite("t", f[0])?;
+        let t_ns = seconds_ns("t", f[0])?;
         let sensor = rig
             .sensor_index(f[1])
             .ok_or_else(|| format!("unknown sensor id {:?}", f[1]))?;
@@ -83,7 +83,7 @@ pub fn read_samples(rig: &Rig, path: &Path) -> Result<Vec<RawSample>> {
             finite("by", f[3])?,
             finite("bz", f[4])?,
         );
-        samples.push((t, sensor, b));
+        samples.push((t_ns, sensor, b));
         Ok(())
     });
     super::track::report_bad_rows(path, &bad)?;
@@ -130,7 +130,7 @@ fn samples_by_id(path: &Path) -> Result<Vec<(String, Vec<Vector3<f64>>)>> {
     let mut table = Table::open(path, &["t", "sensor", "bx", "by", "bz"])?;
     let mut groups: Vec<(String, Vec<Vector3<f64>>)> = Vec::new();
     let bad = table.for_each(|_, f| {
-        finite("t", f[0])?;
+        seconds_ns("t", f[0])?;
         let b = Vector3::new(
             finite("bx", f[2])?,
             finite("by", f[3])?,
@@ -428,11 +428,11 @@ fn background(config: Option<&Path>, samples: &Path, window: &str, out: &Path) -
         println!("applying calibration to the samples: {}", stage.describe());
     }
     let mut means = vec![WindowMean::default(); rig.sensors.len()];
-    for (t, sensor, mut field) in read_samples(&rig, samples)? {
+    for (t_ns, sensor, mut field) in read_samples(&rig, samples)? {
         for stage in stages {
             stage.correct(sensor, &mut field);
         }
-        means[sensor].add_within(t, &field, window);
+        means[sensor].add_within(t_ns, &field, window);
     }
     let mut stored = Vec::new();
     for (sensor, mean) in rig.sensors.iter().zip(&means) {
@@ -493,9 +493,9 @@ pub fn emit_data(rig: &Rig, dir: &Path) -> Result<()> {
     let mut w = csv::Writer::from_path(&rotation).map_err(CliError::runtime)?;
     w.write_record(["t", "sensor", "bx", "by", "bz"])
         .map_err(CliError::runtime)?;
-    for (t, k, b) in rotation_samples(rig, &errors, 1000, seed) {
+    for (t_ns, k, b) in rotation_samples(rig, &errors, 1000, seed) {
         w.write_record([
-            format!("{t}"),
+            magtrack_core::time::format_seconds(t_ns),
             rig.sensors[k].id.clone(),
             format!("{:e}", b.x),
             format!("{:e}", b.y),

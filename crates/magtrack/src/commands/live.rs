@@ -54,7 +54,7 @@ pub fn tracker(config: Option<&Path>) -> Result<()> {
     crate::warn_about(&rig);
     let stop = stop_flag()?;
     let summary =
-        magtrack_live::tracker_service::run(&rig, &stop, |_, _| {}).map_err(CliError::runtime)?;
+        magtrack_live::tracker_service::run(&rig, &stop, |_| {}).map_err(CliError::runtime)?;
     magtrack_live::say!("magtrack tracker: {}", summary.describe(&rig));
     Ok(())
 }
@@ -243,7 +243,7 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
         children.push((s.id.clone(), child));
     }
     stop_after(&stop, seconds);
-    let result = magtrack_live::tracker_service::run(&rig, &stop, |_, _| {});
+    let result = magtrack_live::tracker_service::run(&rig, &stop, |_| {});
     for (id, child) in &mut children {
         // SAFETY: kill(2) on a child this process started and has not reaped.
         unsafe {

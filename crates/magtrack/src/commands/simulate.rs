@@ -103,7 +103,7 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
     let seconds = start.elapsed().as_secs_f64();
     let report = Report::for_noise(&points, &errors.noise);
     print_table(&mut std::io::stdout(), &report).map_err(CliError::runtime)?;
-    let lag = magtrack_sim::compare::mean_lag(&points, 1.0 / rig.simulation.rate.si);
+    let lag = magtrack_sim::compare::mean_lag(&points);
     let gated = points
         .iter()
         .filter(|p| p.pose.status == magtrack_core::Termination::Gated)

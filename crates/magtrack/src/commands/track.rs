@@ -1,8 +1,8 @@
-//! `magtrack track`: offline tracking of recorded samples. Rows with the same `t` (consecutive)
-//! form one frame; each frame is solved warm-started from the previous pose and written at once,
+//! `magtrack track`: offline tracking of recorded samples. Rows with the same `t` (consecutive,
+//! compared to the nanosecond) form one frame; each frame is solved warm-started from the previous pose and written at once,
 //! so nothing solved is lost if a later row is bad.
 
-use crate::csv_io::{finite, BadRows, Table};
+use crate::csv_io::{finite, seconds_ns, BadRows, Table};
 use crate::error::{CliError, InputError, Result};
 use crate::output::csv_writer;
 use magtrack_core::{Pose, Rig, SensorReading};
@@ -15,7 +15,8 @@ struct Frames<'r, W: std::io::Write> {
     /// The magnets' ids, rig order: the CSV's `magnet` column.
     tracker_magnets: Vec<String>,
     writer: csv::Writer<W>,
-    t: Option<f64>,
+    /// The frame being filled: its time, ns.
+    t_ns: Option<u64>,
     readings: Vec<SensorReading>,
     poses: usize,
     failed: usize,
@@ -24,9 +25,9 @@ struct Frames<'r, W: std::io::Write> {
 
 impl<W: std::io::Write> Frames<'_, W> {
     fn flush_frame(&mut self) {
-        if let Some(t) = self.t.take() {
+        if let Some(t_ns) = self.t_ns.take() {
             if !self.readings.is_empty() {
-                let poses = self.tracker.update(t, &self.readings);
+                let poses = self.tracker.update(t_ns, &self.readings);
                 self.poses += 1;
                 self.failed += (!poses[0].status.is_success()) as usize;
                 for pose in poses {
@@ -56,7 +57,7 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
         tracker: build_estimator(&rig, None, Tracker::new(&rig))?,
         tracker_magnets: rig.magnets.iter().map(|m| m.id.clone()).collect(),
         writer,
-        t: None,
+        t_ns: None,
         readings: Vec::with_capacity(rig.sensors.len()),
         poses: 0,
         failed: 0,
@@ -67,14 +68,14 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
     }
     let mut consumed = 0usize;
     let bad = table.for_each(|_, fields| {
-        let (t, sensor, field) = parse_sample(&rig, fields)?;
-        if frames.tracker.observe(sensor, t, &field) {
+        let (t_ns, sensor, field) = parse_sample(&rig, fields)?;
+        if frames.tracker.observe(sensor, t_ns, &field) {
             consumed += 1;
             return Ok(());
         }
-        if frames.t != Some(t) {
+        if frames.t_ns != Some(t_ns) {
             frames.flush_frame();
-            frames.t = Some(t);
+            frames.t_ns = Some(t_ns);
         }
         if frames.readings.iter().any(|r| r.sensor == sensor) {
             return Err("sensor already has a reading in this frame".into());
@@ -133,8 +134,8 @@ pub fn report_bad_rows(file: &Path, bad: &BadRows) -> Result<()> {
 fn parse_sample(
     rig: &Rig,
     fields: &[&str],
-) -> std::result::Result<(f64, usize, Vector3<f64>), String> {
-    let t = finite("t", fields[0])?;
+) -> std::result::Result<(u64, usize, Vector3<f64>), String> {
+    let t_ns = seconds_ns("t", fields[0])?;
     let sensor = rig.sensor_index(fields[1]).ok_or_else(|| {
         let ids: Vec<&str> = rig.sensors.iter().map(|s| s.id.as_str()).collect();
         format!(
@@ -148,7 +149,7 @@ fn parse_sample(
         finite("by", fields[3])?,
         finite("bz", fields[4])?,
     );
-    Ok((t, sensor, b))
+    Ok((t_ns, sensor, b))
 }
 
 /// A recording goes through the live tracker's own pipeline, on recorded time, so the poses are
