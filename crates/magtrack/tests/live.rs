@@ -184,6 +184,30 @@ fn wait_for_poses(path: &Path, count: usize) -> Vec<csv::StringRecord> {
     }
 }
 
+/// The port in the tracker's "OpenIGTLink server on HOST:PORT ..." line.
+fn igtl_port(line: &str) -> u16 {
+    line.split("server on ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|addr| addr.rsplit(':').next())
+        .and_then(|port| port.parse::<u16>().ok())
+        .unwrap_or_else(|| panic!("no port in {line:?}"))
+}
+
+/// `magtrack replay` of `recording` at recorded speed, to its end.
+fn replay(dir: &Path, recording: &str) {
+    let replay = Command::new(exe())
+        .args(["replay", recording])
+        .current_dir(dir)
+        .output()
+        .unwrap();
+    assert!(
+        replay.status.success(),
+        "{}",
+        String::from_utf8_lossy(&replay.stderr)
+    );
+}
+
 /// The truth of the simulated drivers at a frame time: the rig's path at that time slot.
 fn truth(rig_path: &Path, t_ns: f64) -> [f64; 3] {
     magtrack::plugins::link();
@@ -213,13 +237,7 @@ fn run_streams_poses_to_pyigtl() {
     );
     let run = Process::start(&["run", "--config", config.to_str().unwrap()], dir.path());
     let line = run.wait_for("OpenIGTLink server on");
-    let port = line
-        .split("server on ")
-        .nth(1)
-        .and_then(|rest| rest.split_whitespace().next())
-        .and_then(|addr| addr.rsplit(':').next())
-        .and_then(|port| port.parse::<u16>().ok())
-        .unwrap_or_else(|| panic!("no port in {line:?}"));
+    let port = igtl_port(&line);
     let client = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/reference/igtl_client.py");
     let out = Command::new(&python)
         .arg(&client)
@@ -259,6 +277,121 @@ fn run_streams_poses_to_pyigtl() {
         }
     }
     assert!(stderr.contains("frames"), "a summary on stop: {stderr}");
+}
+
+/// A frame's timestamp, odd nanoseconds of a 2026 wall clock, goes from the samples to the pose
+/// (the CSV sink, which writes it), the pose channel and the OpenIGTLink header unchanged: a
+/// recording of exact readings at such times is replayed into a tracker with both sinks while
+/// this process listens on the channel and as an OpenIGTLink client.
+#[test]
+fn frame_timestamps_reach_the_pose_channel_and_openigtlink_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = rig(
+        d,
+        "e2e-time",
+        "sinks = [{ type = \"openigtlink\", port = 0 }, { type = \"csv\", path = \"poses.csv\" }]",
+    );
+    magtrack::plugins::link();
+    let rig = magtrack_core::Rig::load(&config).unwrap();
+    // Frames 8.000001 ms apart from an odd start: no time here is a round number of anything.
+    let frames: Vec<u64> = (0..40)
+        .map(|k| 1_797_000_000_123_456_789 + k * 8_000_001)
+        .collect();
+    let magnet = &rig.magnets[0];
+    let truth = magtrack_core::MagnetState {
+        position: nalgebra::Vector3::new(0.01, -0.02, 0.15),
+        moment: magnet.direction * magnet.strength,
+    };
+    let mut recording = magtrack_live::recording::RecordingWriter::create(
+        &d.join("times.mtrec"),
+        &std::fs::read_to_string(&config).unwrap(),
+    )
+    .unwrap();
+    for (k, &t_ns) in frames.iter().enumerate() {
+        for (index, sensor) in rig.sensors.iter().enumerate() {
+            let field = sensor.rotation.transpose() * magnet.model.field(&truth, &sensor.position);
+            recording
+                .write(&magtrack_payload::SamplePayload {
+                    sensor: index as u32,
+                    reserved: 0,
+                    sequence: k as u64,
+                    t_ns,
+                    field: field.into(),
+                })
+                .unwrap();
+        }
+    }
+    recording.finish().unwrap();
+
+    let tracker = Process::start(&["tracker", "--config", config.to_str().unwrap()], d);
+    let line = tracker.wait_for("OpenIGTLink server on");
+    tracker.wait_for("listening on");
+    let port = igtl_port(&line);
+    let node = magtrack_ipc::Node::new().unwrap();
+    let channel = node
+        .subscriber::<magtrack_payload::PosePayload>(&magtrack_ipc::service_name(
+            &rig.name,
+            magtrack_ipc::Topic::Poses,
+        ))
+        .unwrap();
+    let mut client = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+    client.set_read_timeout(Some(PATIENCE)).unwrap();
+
+    replay(d, "times.mtrec");
+    // Every frame is complete (both sensors at one time) and gives a pose; the first may give
+    // two, when a sensor's first sample comes after the frame was solved without it.
+    let mut on_channel = Vec::new();
+    let last = frames[frames.len() - 1];
+    let deadline = Instant::now() + PATIENCE;
+    while on_channel.last() != Some(&last) && Instant::now() < deadline {
+        channel
+            .wait_and_drain(PATIENCE, |p| on_channel.push(p.t_ns))
+            .unwrap();
+    }
+    on_channel.dedup();
+    assert_eq!(on_channel, frames, "the pose channel's t_ns");
+    // The client may have joined after the first poses; from then on it sees each frame's time
+    // as the 32.32 fixed point of its nanoseconds, up to the last frame's.
+    let mut in_headers = Vec::new();
+    let last_header = magtrack_igtl::igtl_timestamp(last);
+    while in_headers.last() != Some(&last_header) {
+        let mut message = [0u8; magtrack_igtl::HEADER_LEN + magtrack_igtl::TRANSFORM_BODY_LEN];
+        client
+            .read_exact(&mut message)
+            .unwrap_or_else(|e| panic!("after {} messages: {e}", in_headers.len()));
+        let header =
+            magtrack_igtl::Header::parse(message[..magtrack_igtl::HEADER_LEN].try_into().unwrap());
+        in_headers.push(header.timestamp);
+    }
+    let (_, log) = tracker.terminate();
+    in_headers.dedup();
+    assert!(
+        in_headers.len() >= 10,
+        "{} messages\n{log}",
+        in_headers.len()
+    );
+    let joined = &frames[frames.len() - in_headers.len()..];
+    let sent: Vec<u64> = joined
+        .iter()
+        .map(|&t| magtrack_igtl::igtl_timestamp(t))
+        .collect();
+    assert_eq!(
+        in_headers, sent,
+        "the OpenIGTLink headers' timestamps\n{log}"
+    );
+    let back: Vec<u64> = in_headers
+        .iter()
+        .map(|&h| magtrack_igtl::igtl_timestamp_to_ns(h))
+        .collect();
+    assert_eq!(back, joined, "to ns and back");
+    // The CSV sink writes the pose's t_ns as decimal seconds, which read back to the bit.
+    let mut in_csv: Vec<u64> = poses_in(&d.join("poses.csv"))
+        .iter()
+        .map(|p| magtrack_core::time::parse_seconds(&p[0]).unwrap())
+        .collect();
+    in_csv.dedup();
+    assert_eq!(in_csv, frames, "the poses CSV's t\n{log}");
 }
 
 #[test]
@@ -406,16 +539,7 @@ fn a_recording_replays_into_bit_identical_poses() {
     );
     let tracker = Process::start(&["tracker", "--config", with_sink.to_str().unwrap()], d);
     tracker.wait_for("listening on");
-    let replay = Command::new(exe())
-        .args(["replay", "run.mtrec"])
-        .current_dir(d)
-        .output()
-        .unwrap();
-    assert!(
-        replay.status.success(),
-        "{}",
-        String::from_utf8_lossy(&replay.stderr)
-    );
+    replay(d, "run.mtrec");
     // The offline run also solves the last, partly filled frame at the end of the file; the live
     // tracker keeps it open, waiting for more.
     wait_for_poses(&d.join("live.csv"), offline.len() - 2);
