@@ -1,52 +1,44 @@
-//! Every in-tree plugin is linked into the binary and registered under its stable name.
+//! Every plugin crate under `plugins/` is linked into the binary, registers in the catalog, and
+//! the catalog and typetag know the same names. No hand list: the linked crates come from
+//! `crates/magtrack`'s dependencies (its build script), the names from the registrations.
 
 use magtrack_core::{catalog, PluginKind};
 
+const KINDS: [PluginKind; 5] = [
+    PluginKind::FieldModel,
+    PluginKind::Sensor,
+    PluginKind::Solver,
+    PluginKind::Calibrator,
+    PluginKind::Estimator,
+];
+
 #[test]
-fn every_expected_plugin_is_registered() {
+fn every_linked_plugin_crate_registers_a_plugin() {
     magtrack::plugins::link();
-    for (kind, name) in magtrack::plugins::EXPECTED
-        .iter()
-        .chain(magtrack::plugins::BUILT_IN)
-    {
+    for package in magtrack::plugins::CRATES {
         assert!(
-            catalog::names(*kind).contains(name),
-            "{} plugin `{name}` is not registered; registered: {:?}",
-            kind.name(),
+            !catalog::registered_by(package).is_empty(),
+            "plugin crate `{package}` is linked but registers nothing (no `register_plugin!`, \
+             or its `link` anchor is not referenced); registered: {:?}",
             catalog::plugins()
                 .iter()
-                .map(|p| p.name)
+                .map(|p| (p.package, p.name))
                 .collect::<Vec<_>>()
         );
     }
-    // And nothing else: every registered name of every kind is on the list, and every kind has one.
-    for kind in [
-        PluginKind::FieldModel,
-        PluginKind::Sensor,
-        PluginKind::Solver,
-        PluginKind::Calibrator,
-        PluginKind::Estimator,
-    ] {
-        let expected: Vec<&str> = magtrack::plugins::EXPECTED
-            .iter()
-            .chain(magtrack::plugins::BUILT_IN)
-            .filter(|(k, _)| *k == kind)
-            .map(|(_, name)| *name)
-            .collect();
-        assert!(!expected.is_empty(), "no {} plugin expected", kind.name());
-        for name in catalog::names(kind) {
-            assert!(
-                expected.contains(&name),
-                "{} plugin `{name}` is registered but not in magtrack::plugins' list",
-                kind.name()
-            );
-        }
+    for kind in KINDS {
+        assert!(
+            !catalog::names(kind).is_empty(),
+            "no {} plugin registered",
+            kind.name()
+        );
     }
-    // The check can fail: a name nobody registered is not in the catalog.
-    assert!(!catalog::names(PluginKind::Sensor).contains(&"no-such-driver"));
+    // The check can fail: a package that registered nothing has no entries.
+    assert!(catalog::registered_by("no-such-package").is_empty());
+    assert!(!catalog::registered_by("magtrack-dipole").is_empty());
 }
 
-/// Package names of the crates under `plugins/`, as Rust names (`_` for `-`).
+/// Package names of the crates under `plugins/`.
 fn plugin_crates_in_the_tree() -> Vec<String> {
     let plugins_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("plugins");
     let mut names: Vec<String> = std::fs::read_dir(plugins_dir)
@@ -55,10 +47,7 @@ fn plugin_crates_in_the_tree() -> Vec<String> {
             let manifest = entry.unwrap().path().join("Cargo.toml");
             let text = std::fs::read_to_string(&manifest).unwrap();
             let manifest: toml::Table = toml::from_str(&text).unwrap();
-            manifest["package"]["name"]
-                .as_str()
-                .unwrap()
-                .replace('-', "_")
+            manifest["package"]["name"].as_str().unwrap().to_string()
         })
         .collect();
     names.sort();
@@ -75,46 +64,62 @@ fn every_plugin_crate_in_the_tree_is_linked() {
     let in_tree = plugin_crates_in_the_tree();
     assert_eq!(
         in_tree, linked,
-        "the crates under plugins/ and magtrack::plugins' list differ"
+        "the crates under plugins/ and the plugin dependencies of crates/magtrack differ"
     );
-    // The comparison can fail: a crate missing from the list is seen.
-    assert!(in_tree.contains(&"magtrack_dipole".to_string()));
+    // The comparison can fail: a crate missing from the linked ones is seen.
+    assert!(in_tree.contains(&"magtrack-dipole".to_string()));
     assert_ne!(in_tree, linked[1..].to_vec());
+}
+
+/// The names typetag knows for one kind: those its error for an unknown name lists ("unknown
+/// variant `x`, expected one of `a`, `b`").
+fn typetag_names(kind: PluginKind) -> Vec<String> {
+    let text = "type = \"no-such-plugin\"";
+    let error = match kind {
+        PluginKind::Solver => toml::from_str::<Box<dyn magtrack_core::Solver>>(text).err(),
+        PluginKind::Sensor => toml::from_str::<Box<dyn magtrack_core::Sensor>>(text).err(),
+        PluginKind::FieldModel => toml::from_str::<Box<dyn magtrack_core::FieldModel>>(text).err(),
+        PluginKind::Calibrator => toml::from_str::<Box<dyn magtrack_core::Calibrator>>(text).err(),
+        PluginKind::Estimator => {
+            toml::from_str::<Box<dyn magtrack_tracker::EstimatorConfig>>(text).err()
+        }
+    }
+    .expect("an unknown name is an error")
+    .to_string();
+    let (_, expected) = error
+        .split_once("expected")
+        .unwrap_or_else(|| panic!("no list of names in `{error}`"));
+    let mut names: Vec<String> = expected
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .map(str::to_string)
+        .collect();
+    names.sort();
+    names
 }
 
 #[test]
 fn catalog_names_match_typetag_names() {
-    // A catalog entry whose name typetag does not know would list a plugin users cannot load.
+    // A catalog entry typetag does not know lists a plugin users cannot load; a typetag name
+    // without an entry is a plugin `magtrack plugins` and the kits do not see.
     magtrack::plugins::link();
-    for plugin in catalog::plugins() {
-        let text = format!("type = \"{}\"", plugin.name);
-        // Most plugins need keys besides `type`: an error is fine, as long as the name is known.
-        let error = match plugin.kind {
-            magtrack_core::PluginKind::Solver => {
-                toml::from_str::<Box<dyn magtrack_core::Solver>>(&text).err()
-            }
-            magtrack_core::PluginKind::Sensor => {
-                toml::from_str::<Box<dyn magtrack_core::Sensor>>(&text).err()
-            }
-            magtrack_core::PluginKind::FieldModel => {
-                toml::from_str::<Box<dyn magtrack_core::FieldModel>>(&text).err()
-            }
-            magtrack_core::PluginKind::Calibrator => {
-                toml::from_str::<Box<dyn magtrack_core::Calibrator>>(&text).err()
-            }
-            magtrack_core::PluginKind::Estimator => {
-                toml::from_str::<Box<dyn magtrack_tracker::EstimatorConfig>>(&text).err()
-            }
-        };
-        let known = !error.is_some_and(|e| e.to_string().contains("unknown variant"));
-        assert!(
-            known,
-            "catalog lists `{}` but typetag does not know it",
-            plugin.name
+    for kind in KINDS {
+        let mut catalog_names: Vec<String> =
+            catalog::names(kind).iter().map(|n| n.to_string()).collect();
+        catalog_names.sort();
+        assert_eq!(
+            catalog_names,
+            typetag_names(kind),
+            "{}: the catalog's names and typetag's differ",
+            kind.name()
         );
     }
-    // The check itself can fail: a name nobody registered is unknown.
-    let error =
-        toml::from_str::<Box<dyn magtrack_core::Sensor>>("type = \"no-such-driver\"").unwrap_err();
-    assert!(error.to_string().contains("unknown variant"), "{error}");
+    // The check can fail: the list is read, and a name nobody registered is not on it.
+    let solvers = typetag_names(PluginKind::Solver);
+    assert!(
+        solvers.contains(&"levenberg-marquardt".to_string()),
+        "{solvers:?}"
+    );
+    assert!(!solvers.contains(&"no-such-plugin".to_string()));
 }

@@ -1,5 +1,6 @@
 //! The plugin catalog: every plugin registers its kind, name, summary and config keys here
-//! (with `inventory::submit!`), so the CLI can list them and error messages can name them.
+//! (with [`register_plugin!`](crate::register_plugin)), so the CLI can list them, error messages
+//! can name them and tests can see which package registered what.
 
 /// The kinds of plugin.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
@@ -38,6 +39,9 @@ pub struct KeyInfo {
 /// A catalog entry. `name` is the `type = "..."` users write, identical to the typetag name.
 #[derive(Debug, serde::Serialize)]
 pub struct PluginInfo {
+    /// The Cargo package that registered it ([`register_plugin!`](crate::register_plugin) fills
+    /// it in), so that a test can tell a linked plugin crate that registers nothing.
+    pub package: &'static str,
     pub kind: PluginKind,
     pub name: &'static str,
     pub summary: &'static str,
@@ -61,6 +65,37 @@ impl PluginInfo {
 }
 
 inventory::collect!(PluginInfo);
+
+/// Registers a [`PluginInfo`] in the catalog, its `package` the calling crate's:
+///
+/// ```ignore
+/// magtrack_core::register_plugin! {
+///     kind: PluginKind::FieldModel,
+///     name: "ring",
+///     summary: "axially magnetised ring",
+///     keys: &[],
+///     example: "",
+/// }
+/// ```
+#[macro_export]
+macro_rules! register_plugin {
+    ($($field:ident: $value:expr),+ $(,)?) => {
+        $crate::inventory::submit! {
+            $crate::catalog::PluginInfo {
+                package: ::core::env!("CARGO_PKG_NAME"),
+                $($field: $value),+
+            }
+        }
+    };
+}
+
+/// The registered entries of one package (its Cargo name).
+pub fn registered_by(package: &str) -> Vec<&'static PluginInfo> {
+    plugins()
+        .into_iter()
+        .filter(|p| p.package == package)
+        .collect()
+}
 
 /// Every registered plugin, sorted by kind then name.
 pub fn plugins() -> Vec<&'static PluginInfo> {

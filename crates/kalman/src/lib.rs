@@ -11,6 +11,7 @@ pub mod config;
 pub mod filter;
 pub mod gaussian;
 pub mod linear;
+pub mod plugin;
 
 pub use config::{Initialise, KalmanConfig, MotionModel, ProcessNoise, KEYS};
 pub use filter::KalmanFilter;

@@ -6,7 +6,7 @@
 //! correction of readings. Solvers stay stateless underneath.
 
 use crate::Tracker;
-use magtrack_core::catalog::{PluginInfo, PluginKind};
+use magtrack_core::catalog::PluginKind;
 use magtrack_core::rig::parse_section;
 use magtrack_core::{InputError, Invalid, Pose, Rig, SensorReading};
 use nalgebra::Vector3;
@@ -72,14 +72,12 @@ impl EstimatorConfig for FrameByFrame {
     }
 }
 
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::Estimator,
-        name: "frame-by-frame",
-        summary: "one gated least-squares solve per frame, warm-started from the last pose; acquisition over the workspace when the gate refuses it",
-        keys: &[],
-        example: "",
-    }
+magtrack_core::register_plugin! {
+    kind: PluginKind::Estimator,
+    name: "frame-by-frame",
+    summary: "one gated least-squares solve per frame, warm-started from the last pose; acquisition over the workspace when the gate refuses it",
+    keys: &[],
+    example: "",
 }
 
 /// The rig's estimator config: its `[estimator]` section, with `type` replaced by `name` when

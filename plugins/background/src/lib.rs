@@ -4,7 +4,7 @@
 //! `magtrack calibrate background`).
 
 use magtrack_core::average::WindowMean;
-use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::units::Time;
 use magtrack_core::{Calibrator, Invalid};
 use nalgebra::Vector3;
@@ -81,17 +81,15 @@ struct SensorState {
     learning: WindowMean,
 }
 
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::Calibrator,
-        name: "background",
-        summary: "background field per sensor, averaged over a stationary window at the start of the stream or stored, then subtracted",
-        keys: &[
-            KeyInfo { name: "window", kind: "time", default: "none", doc: "learn from the first window of each sensor's samples (the seed study: 10 s, magnet away)" },
-            KeyInfo { name: "file", kind: "path", default: "none", doc: "stored background from `magtrack calibrate background`" },
-        ],
-        example: "",
-    }
+magtrack_core::register_plugin! {
+    kind: PluginKind::Calibrator,
+    name: "background",
+    summary: "background field per sensor, averaged over a stationary window at the start of the stream or stored, then subtracted",
+    keys: &[
+        KeyInfo { name: "window", kind: "time", default: "none", doc: "learn from the first window of each sensor's samples (the seed study: 10 s, magnet away)" },
+        KeyInfo { name: "file", kind: "path", default: "none", doc: "stored background from `magtrack calibrate background`" },
+    ],
+    example: "",
 }
 
 #[typetag::serde(name = "background")]

@@ -29,7 +29,7 @@
 pub mod cel;
 
 use cel::{cel_lanes, CelState};
-use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::units::{FluxDensity, Length, Moment};
 use magtrack_core::{strength, FieldJacobian, FieldModel, Invalid, MagnetState, MU0};
 use nalgebra::{Matrix3, Vector3};
@@ -54,19 +54,17 @@ pub struct Cylinder {
     pub height: Length,
 }
 
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::FieldModel,
-        name: "cylinder",
-        summary: "exact field of an axially magnetised cylinder (Derby-Olbert), inside and outside, analytic Jacobian",
-        keys: &[
-            KeyInfo { name: "moment", kind: "magnetic moment", default: "from remanence", doc: "moment magnitude" },
-            KeyInfo { name: "remanence", kind: "flux density", default: "none", doc: "Br; gives m = Br V / mu0" },
-            KeyInfo { name: "diameter", kind: "length", default: "required", doc: "cylinder diameter" },
-            KeyInfo { name: "height", kind: "length", default: "required", doc: "cylinder height (along the moment)" },
-        ],
-        example: "remanence = \"1.45 T\", diameter = \"19.05 mm\", height = \"3.175 mm\"",
-    }
+magtrack_core::register_plugin! {
+    kind: PluginKind::FieldModel,
+    name: "cylinder",
+    summary: "exact field of an axially magnetised cylinder (Derby-Olbert), inside and outside, analytic Jacobian",
+    keys: &[
+        KeyInfo { name: "moment", kind: "magnetic moment", default: "from remanence", doc: "moment magnitude" },
+        KeyInfo { name: "remanence", kind: "flux density", default: "none", doc: "Br; gives m = Br V / mu0" },
+        KeyInfo { name: "diameter", kind: "length", default: "required", doc: "cylinder diameter" },
+        KeyInfo { name: "height", kind: "length", default: "required", doc: "cylinder height (along the moment)" },
+    ],
+    example: "remanence = \"1.45 T\", diameter = \"19.05 mm\", height = \"3.175 mm\"",
 }
 
 /// The field and the loop fields of one cylinder, in its frame (unit polarisation, lengths in R).

@@ -4,7 +4,7 @@
 //! The moment comes from the config directly, or from remanence and volume (m = Br V / mu0), or from
 //! remanence and a cylinder's diameter and height.
 
-use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::units::{FluxDensity, Length, Moment, Volume};
 use magtrack_core::{strength, FieldJacobian, FieldModel, Invalid, MagnetState, MU0};
 use nalgebra::{Matrix3, Vector3};
@@ -32,20 +32,18 @@ pub struct Dipole {
     pub height: Option<Length>,
 }
 
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::FieldModel,
-        name: "dipole",
-        summary: "point dipole (Eq. 1) with analytic Jacobian; moment given or from remanence and volume",
-        keys: &[
-            KeyInfo { name: "moment", kind: "magnetic moment", default: "from remanence", doc: "moment magnitude" },
-            KeyInfo { name: "remanence", kind: "flux density", default: "none", doc: "Br; with volume or diameter+height gives m = Br V / mu0" },
-            KeyInfo { name: "volume", kind: "volume", default: "none", doc: "magnet volume" },
-            KeyInfo { name: "diameter", kind: "length", default: "none", doc: "cylinder diameter" },
-            KeyInfo { name: "height", kind: "length", default: "none", doc: "cylinder height (along the moment)" },
-        ],
-        example: "moment = \"1.04 A m^2\"",
-    }
+magtrack_core::register_plugin! {
+    kind: PluginKind::FieldModel,
+    name: "dipole",
+    summary: "point dipole (Eq. 1) with analytic Jacobian; moment given or from remanence and volume",
+    keys: &[
+        KeyInfo { name: "moment", kind: "magnetic moment", default: "from remanence", doc: "moment magnitude" },
+        KeyInfo { name: "remanence", kind: "flux density", default: "none", doc: "Br; with volume or diameter+height gives m = Br V / mu0" },
+        KeyInfo { name: "volume", kind: "volume", default: "none", doc: "magnet volume" },
+        KeyInfo { name: "diameter", kind: "length", default: "none", doc: "cylinder diameter" },
+        KeyInfo { name: "height", kind: "length", default: "none", doc: "cylinder height (along the moment)" },
+    ],
+    example: "moment = \"1.04 A m^2\"",
 }
 
 impl Dipole {

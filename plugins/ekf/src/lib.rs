@@ -5,43 +5,15 @@
 //! P+ = (P^-1 + H^T H)^-1, delta = P+ H^T nu, and by the matrix inversion lemma
 //! nu^T S^-1 nu = nu^T nu - (H^T nu)^T delta, S = H P H^T + I (Simon 2006, Sec. 6.2).
 
-use magtrack_core::catalog::{PluginInfo, PluginKind};
 use magtrack_core::linalg::{cholesky_in_place, cholesky_inverse};
-use magtrack_core::{Invalid, Rig};
-use magtrack_kalman::{KalmanConfig, KalmanFilter, Observation, Update};
-use magtrack_tracker::{Estimator, EstimatorConfig, Tracker};
-use serde::{Deserialize, Serialize};
+use magtrack_kalman::{Observation, Update};
 
 /// Link anchor: `magtrack::plugins::link` references it so that a binary keeps this crate and its
 /// plugin registrations. Never inlined, so the reference reaches this crate.
 #[inline(never)]
 pub fn link() {}
 
-/// `[estimator] type = "ekf"`: the engine's keys ([`KalmanConfig`]).
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-#[serde(transparent)]
-pub struct Ekf(pub KalmanConfig);
-
-#[typetag::serde(name = "ekf")]
-impl EstimatorConfig for Ekf {
-    fn validate(&self, rig: &Rig) -> Result<(), Invalid> {
-        self.0.validate(rig)
-    }
-
-    fn build<'r>(&self, tracker: Tracker<'r>) -> Box<dyn Estimator + 'r> {
-        KalmanFilter::boxed(tracker, &self.0, |n, m| Box::new(EkfUpdate::new(n, m)))
-    }
-}
-
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::Estimator,
-        name: "ekf",
-        summary: "extended Kalman filter: error state on the sphere, update linearised at the prediction, innovation gate, re-acquisition",
-        keys: magtrack_kalman::KEYS,
-        example: "motion = \"constant-velocity\", process_noise = { position = \"0.5 m/s^1.5\" }",
-    }
-}
+magtrack_kalman::filter_plugin!(Ekf, "ekf", EkfUpdate, "extended Kalman filter: error state on the sphere, update linearised at the prediction, innovation gate, re-acquisition");
 
 /// The EKF's update and its buffers (sized for N states and up to M residuals).
 pub struct EkfUpdate {

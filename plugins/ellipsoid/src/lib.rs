@@ -47,7 +47,7 @@ pub use fit::{
 };
 pub use wmm::wmm_magnitude;
 
-use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::{Calibrator, Invalid};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -89,16 +89,14 @@ impl Ellipsoid {
     }
 }
 
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::Calibrator,
-        name: "ellipsoid",
-        summary: "hard- and soft-iron correction per sensor, A (raw - b), from an ellipsoid fit of rotation data (Li & Griffiths 2004) stored in a file",
-        keys: &[
-            KeyInfo { name: "file", kind: "path", default: "required", doc: "calibration file ([[sensors]] with id, bias, matrix, ...), relative to the rig file; rig sensors it does not name stay uncorrected" },
-        ],
-        example: "",
-    }
+magtrack_core::register_plugin! {
+    kind: PluginKind::Calibrator,
+    name: "ellipsoid",
+    summary: "hard- and soft-iron correction per sensor, A (raw - b), from an ellipsoid fit of rotation data (Li & Griffiths 2004) stored in a file",
+    keys: &[
+        KeyInfo { name: "file", kind: "path", default: "required", doc: "calibration file ([[sensors]] with id, bias, matrix, ...), relative to the rig file; rig sensors it does not name stay uncorrected" },
+    ],
+    example: "",
 }
 
 #[typetag::serde(name = "ellipsoid")]

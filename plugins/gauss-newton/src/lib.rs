@@ -2,7 +2,7 @@
 //! minimum, unreliable from a poor start; it reports divergence (the cost rising on `patience`
 //! consecutive steps) rather than carrying on. All work happens in the caller's [`Workspace`].
 
-use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::error::positive;
 use magtrack_core::linalg::{normal_equations, spd_solve};
 use magtrack_core::solver::{
@@ -63,20 +63,18 @@ impl Default for GaussNewton {
     }
 }
 
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::Solver,
-        name: "gauss-newton",
-        summary: "undamped Gauss-Newton: fastest near the minimum, reports divergence from a poor start",
-        keys: &[
-            KeyInfo { name: "max_iterations", kind: "integer", default: "50", doc: "iteration limit" },
-            KeyInfo { name: "ftol", kind: "number", default: "1e-12", doc: "relative cost change test" },
-            KeyInfo { name: "xtol", kind: "number", default: "1e-10", doc: "relative step test" },
-            KeyInfo { name: "gtol", kind: "number", default: "1e-10", doc: "gradient (cosine) test" },
-            KeyInfo { name: "patience", kind: "integer", default: "3", doc: "consecutive cost increases reported as divergence" },
-        ],
-        example: "max_iterations = 50",
-    }
+magtrack_core::register_plugin! {
+    kind: PluginKind::Solver,
+    name: "gauss-newton",
+    summary: "undamped Gauss-Newton: fastest near the minimum, reports divergence from a poor start",
+    keys: &[
+        KeyInfo { name: "max_iterations", kind: "integer", default: "50", doc: "iteration limit" },
+        KeyInfo { name: "ftol", kind: "number", default: "1e-12", doc: "relative cost change test" },
+        KeyInfo { name: "xtol", kind: "number", default: "1e-10", doc: "relative step test" },
+        KeyInfo { name: "gtol", kind: "number", default: "1e-10", doc: "gradient (cosine) test" },
+        KeyInfo { name: "patience", kind: "integer", default: "3", doc: "consecutive cost increases reported as divergence" },
+    ],
+    example: "max_iterations = 50",
 }
 
 #[typetag::serde(name = "gauss-newton")]

@@ -4,7 +4,7 @@
 //! by the gain ratio of actual to predicted cost reduction (Nielsen's rule, floored at 1/10). All work happens in the
 //! caller's [`Workspace`]: a solve allocates nothing.
 
-use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::error::positive;
 use magtrack_core::linalg::{dim, normal_equations, spd_solve};
 use magtrack_core::solver::{
@@ -68,20 +68,18 @@ impl Default for LevenbergMarquardt {
     }
 }
 
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::Solver,
-        name: "levenberg-marquardt",
-        summary: "Levenberg-Marquardt after More (1978): scaled adaptive damping, allocation-free",
-        keys: &[
-            KeyInfo { name: "lambda0", kind: "number", default: "0.01", doc: "initial damping, relative to diag(J^T J)" },
-            KeyInfo { name: "max_iterations", kind: "integer", default: "100", doc: "iteration limit" },
-            KeyInfo { name: "ftol", kind: "number", default: "1e-12", doc: "relative cost reduction test" },
-            KeyInfo { name: "xtol", kind: "number", default: "1e-10", doc: "relative step test" },
-            KeyInfo { name: "gtol", kind: "number", default: "1e-10", doc: "gradient (cosine) test" },
-        ],
-        example: "lambda0 = 0.01",
-    }
+magtrack_core::register_plugin! {
+    kind: PluginKind::Solver,
+    name: "levenberg-marquardt",
+    summary: "Levenberg-Marquardt after More (1978): scaled adaptive damping, allocation-free",
+    keys: &[
+        KeyInfo { name: "lambda0", kind: "number", default: "0.01", doc: "initial damping, relative to diag(J^T J)" },
+        KeyInfo { name: "max_iterations", kind: "integer", default: "100", doc: "iteration limit" },
+        KeyInfo { name: "ftol", kind: "number", default: "1e-12", doc: "relative cost reduction test" },
+        KeyInfo { name: "xtol", kind: "number", default: "1e-10", doc: "relative step test" },
+        KeyInfo { name: "gtol", kind: "number", default: "1e-10", doc: "gradient (cosine) test" },
+    ],
+    example: "lambda0 = 0.01",
 }
 
 /// Damping beyond which no descent step exists at machine precision.

@@ -18,7 +18,7 @@
 mod ffi;
 mod source;
 
-use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::units::Time;
 use magtrack_core::{DriverError, Invalid, OpenContext, SampleSource, Sensor};
 use serde::{Deserialize, Serialize};
@@ -99,22 +99,20 @@ impl Default for Phidget {
     }
 }
 
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::Sensor,
-        name: "phidget",
-        summary: "PhidgetSpatial Precision 3/3/3 (1044) magnetometer through the vendor's phidget22 library, loaded at run time",
-        keys: &[
-            KeyInfo { name: "serial_number", kind: "integer", default: "any device", doc: "the device's serial number" },
-            KeyInfo { name: "channel", kind: "integer", default: "0", doc: "magnetometer channel of the device" },
-            KeyInfo { name: "hub_port", kind: "integer", default: "any", doc: "VINT hub port (MOT0109/MOT0110 on a hub)" },
-            KeyInfo { name: "data_interval", kind: "time", default: "8 ms", doc: "time between readings, whole ms, within the device's limits (8 ms = 125 Hz)" },
-            KeyInfo { name: "reset_correction", kind: "bool", default: "false", doc: "reset the device's own correction parameters after attaching" },
-            KeyInfo { name: "library", kind: "path", default: "libphidget22.so.0, libphidget22.so", doc: "the phidget22 library, searched for or a path (relative to the rig file)" },
-            KeyInfo { name: "attach_timeout", kind: "time", default: "5 s", doc: "how long opening waits for the device" },
-        ],
-        example: "",
-    }
+magtrack_core::register_plugin! {
+    kind: PluginKind::Sensor,
+    name: "phidget",
+    summary: "PhidgetSpatial Precision 3/3/3 (1044) magnetometer through the vendor's phidget22 library, loaded at run time",
+    keys: &[
+        KeyInfo { name: "serial_number", kind: "integer", default: "any device", doc: "the device's serial number" },
+        KeyInfo { name: "channel", kind: "integer", default: "0", doc: "magnetometer channel of the device" },
+        KeyInfo { name: "hub_port", kind: "integer", default: "any", doc: "VINT hub port (MOT0109/MOT0110 on a hub)" },
+        KeyInfo { name: "data_interval", kind: "time", default: "8 ms", doc: "time between readings, whole ms, within the device's limits (8 ms = 125 Hz)" },
+        KeyInfo { name: "reset_correction", kind: "bool", default: "false", doc: "reset the device's own correction parameters after attaching" },
+        KeyInfo { name: "library", kind: "path", default: "libphidget22.so.0, libphidget22.so", doc: "the phidget22 library, searched for or a path (relative to the rig file)" },
+        KeyInfo { name: "attach_timeout", kind: "time", default: "5 s", doc: "how long opening waits for the device" },
+    ],
+    example: "",
 }
 
 /// Whole milliseconds of a time, if it is one.

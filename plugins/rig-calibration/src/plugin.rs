@@ -2,7 +2,7 @@
 //! the readings.
 
 use crate::report::{RigCalibration, SensorCalibration};
-use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::{Calibrator, Geometry, Invalid};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -27,16 +27,14 @@ struct Prepared {
     rig_to_calibration: Vec<usize>,
 }
 
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::Calibrator,
-        name: "rig",
-        summary: "joint peg-board rig calibration (seed Eq. 7-8): sensor offsets, rotations and per-axis scales, magnet moment and offset, from a calibration file",
-        keys: &[
-            KeyInfo { name: "file", kind: "path", default: "required", doc: "calibration TOML written by magtrack-rig-calibration, relative to the rig file" },
-        ],
-        example: "",
-    }
+magtrack_core::register_plugin! {
+    kind: PluginKind::Calibrator,
+    name: "rig",
+    summary: "joint peg-board rig calibration (seed Eq. 7-8): sensor offsets, rotations and per-axis scales, magnet moment and offset, from a calibration file",
+    keys: &[
+        KeyInfo { name: "file", kind: "path", default: "required", doc: "calibration TOML written by magtrack-rig-calibration, relative to the rig file" },
+    ],
+    example: "",
 }
 
 impl RigCalibrationStage {

@@ -16,7 +16,7 @@
 //! other one its field there), on a mantle the mean of the two sides. magpylib's `CylinderSegment`
 //! returns the same.
 
-use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::units::{FluxDensity, Length, Moment};
 use magtrack_core::{strength, FieldJacobian, FieldModel, Invalid, MagnetState};
 use magtrack_cylinder::Cylinder;
@@ -43,20 +43,18 @@ pub struct Ring {
     pub height: Length,
 }
 
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::FieldModel,
-        name: "ring",
-        summary: "axially magnetised ring: exact cylinder outer minus inner, inside and outside, analytic Jacobian",
-        keys: &[
-            KeyInfo { name: "moment", kind: "magnetic moment", default: "from remanence", doc: "moment magnitude" },
-            KeyInfo { name: "remanence", kind: "flux density", default: "none", doc: "Br; gives m = Br V / mu0 (V the ring's volume)" },
-            KeyInfo { name: "outer_diameter", kind: "length", default: "required", doc: "outer diameter" },
-            KeyInfo { name: "inner_diameter", kind: "length", default: "required", doc: "diameter of the hole, less than outer_diameter" },
-            KeyInfo { name: "height", kind: "length", default: "required", doc: "ring height (along the moment)" },
-        ],
-        example: "remanence = \"1.3 T\", outer_diameter = \"10 mm\", inner_diameter = \"5 mm\", height = \"3 mm\"",
-    }
+magtrack_core::register_plugin! {
+    kind: PluginKind::FieldModel,
+    name: "ring",
+    summary: "axially magnetised ring: exact cylinder outer minus inner, inside and outside, analytic Jacobian",
+    keys: &[
+        KeyInfo { name: "moment", kind: "magnetic moment", default: "from remanence", doc: "moment magnitude" },
+        KeyInfo { name: "remanence", kind: "flux density", default: "none", doc: "Br; gives m = Br V / mu0 (V the ring's volume)" },
+        KeyInfo { name: "outer_diameter", kind: "length", default: "required", doc: "outer diameter" },
+        KeyInfo { name: "inner_diameter", kind: "length", default: "required", doc: "diameter of the hole, less than outer_diameter" },
+        KeyInfo { name: "height", kind: "length", default: "required", doc: "ring height (along the moment)" },
+    ],
+    example: "remanence = \"1.3 T\", outer_diameter = \"10 mm\", inner_diameter = \"5 mm\", height = \"3 mm\"",
 }
 
 impl Ring {

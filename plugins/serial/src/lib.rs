@@ -45,7 +45,7 @@ pub use format::{
 };
 pub use source::{SerialSource, Stats, StatsHandle, QUEUE_CAPACITY, READ_TIMEOUT};
 
-use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::units::{parse_quantity, Dimension, Time};
 use magtrack_core::{DriverError, Invalid, OpenContext, SampleSource, Sensor};
 use serde::{Deserialize, Serialize};
@@ -127,24 +127,22 @@ fn default_max() -> Time {
     Time::new(5.0)
 }
 
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::Sensor,
-        name: "serial",
-        summary: "line-oriented serial magnetometer (a board printing `t,bx,by,bz` or `bx by bz`): drops and counts bad lines, reconnects with backoff",
-        keys: &[
-            KeyInfo { name: "port", kind: "path", default: "required", doc: "serial device, e.g. /dev/ttyACM0 or /dev/serial/by-id/...; relative to the rig file" },
-            KeyInfo { name: "baud", kind: "integer", default: "115200", doc: "baud rate" },
-            KeyInfo { name: "fields", kind: "string", default: "\"bx,by,bz\"", doc: "columns in order: bx, by, bz once each, t (device time) optional, _ to skip a column" },
-            KeyInfo { name: "separator", kind: "string", default: "comma or whitespace", doc: "between columns; only spaces/tabs means any run of whitespace" },
-            KeyInfo { name: "unit", kind: "flux density unit", default: "required", doc: "unit of the field columns: mG, G, uT, nT, mT, T, or one count, e.g. \"0.15 uT\"" },
-            KeyInfo { name: "time_unit", kind: "time unit", default: "\"ms\"", doc: "unit of the t column: ms, us, ns, s, or a tick, e.g. \"10 us\"" },
-            KeyInfo { name: "range", kind: "flux density", default: "none", doc: "readings with a component beyond it are dropped as out of range" },
-            KeyInfo { name: "reconnect.initial", kind: "time", default: "\"100 ms\"", doc: "first wait before reopening a lost port; doubles after each failure" },
-            KeyInfo { name: "reconnect.max", kind: "time", default: "\"5 s\"", doc: "longest wait between reopen attempts" },
-        ],
-        example: "",
-    }
+magtrack_core::register_plugin! {
+    kind: PluginKind::Sensor,
+    name: "serial",
+    summary: "line-oriented serial magnetometer (a board printing `t,bx,by,bz` or `bx by bz`): drops and counts bad lines, reconnects with backoff",
+    keys: &[
+        KeyInfo { name: "port", kind: "path", default: "required", doc: "serial device, e.g. /dev/ttyACM0 or /dev/serial/by-id/...; relative to the rig file" },
+        KeyInfo { name: "baud", kind: "integer", default: "115200", doc: "baud rate" },
+        KeyInfo { name: "fields", kind: "string", default: "\"bx,by,bz\"", doc: "columns in order: bx, by, bz once each, t (device time) optional, _ to skip a column" },
+        KeyInfo { name: "separator", kind: "string", default: "comma or whitespace", doc: "between columns; only spaces/tabs means any run of whitespace" },
+        KeyInfo { name: "unit", kind: "flux density unit", default: "required", doc: "unit of the field columns: mG, G, uT, nT, mT, T, or one count, e.g. \"0.15 uT\"" },
+        KeyInfo { name: "time_unit", kind: "time unit", default: "\"ms\"", doc: "unit of the t column: ms, us, ns, s, or a tick, e.g. \"10 us\"" },
+        KeyInfo { name: "range", kind: "flux density", default: "none", doc: "readings with a component beyond it are dropped as out of range" },
+        KeyInfo { name: "reconnect.initial", kind: "time", default: "\"100 ms\"", doc: "first wait before reopening a lost port; doubles after each failure" },
+        KeyInfo { name: "reconnect.max", kind: "time", default: "\"5 s\"", doc: "longest wait between reopen attempts" },
+    ],
+    example: "",
 }
 
 impl Serial {

@@ -4,7 +4,7 @@
 //! the sensor's `noise` table, which the tracker also uses; these keys are what the tracker does
 //! not know.
 
-use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
+use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::units::{vector3, Angle, FluxDensity, Length};
 use magtrack_core::{DriverError, Invalid, OpenContext, SampleSource, Sensor, SensorErrors};
 use magtrack_sim::{SimulatedDriver, World};
@@ -54,20 +54,18 @@ impl Default for Simulated {
     }
 }
 
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::Sensor,
-        name: "simulated",
-        summary: "simulated magnetometer: scale, non-orthogonality, bias (Eq. 4) and mount errors (Eq. 6) on top of the sensor's noise and resolution",
-        keys: &[
-            KeyInfo { name: "scale", kind: "3 numbers", default: "[1, 1, 1]", doc: "per-axis gain" },
-            KeyInfo { name: "non_orthogonality", kind: "3 numbers", default: "[0, 0, 0]", doc: "symmetric cross-axis gains xy, xz, yz" },
-            KeyInfo { name: "bias", kind: "3 flux densities", default: "0", doc: "per-axis bias, sensor frame" },
-            KeyInfo { name: "position_error", kind: "3 lengths", default: "0", doc: "true minus nominal sensor position, rig frame" },
-            KeyInfo { name: "rotation_error", kind: "3 angles", default: "0", doc: "roll, pitch, yaw of the true sensor frame against the nominal one" },
-        ],
-        example: "",
-    }
+magtrack_core::register_plugin! {
+    kind: PluginKind::Sensor,
+    name: "simulated",
+    summary: "simulated magnetometer: scale, non-orthogonality, bias (Eq. 4) and mount errors (Eq. 6) on top of the sensor's noise and resolution",
+    keys: &[
+        KeyInfo { name: "scale", kind: "3 numbers", default: "[1, 1, 1]", doc: "per-axis gain" },
+        KeyInfo { name: "non_orthogonality", kind: "3 numbers", default: "[0, 0, 0]", doc: "symmetric cross-axis gains xy, xz, yz" },
+        KeyInfo { name: "bias", kind: "3 flux densities", default: "0", doc: "per-axis bias, sensor frame" },
+        KeyInfo { name: "position_error", kind: "3 lengths", default: "0", doc: "true minus nominal sensor position, rig frame" },
+        KeyInfo { name: "rotation_error", kind: "3 angles", default: "0", doc: "roll, pitch, yaw of the true sensor frame against the nominal one" },
+    ],
+    example: "",
 }
 
 impl Simulated {

@@ -8,43 +8,15 @@
 //! are weighted, not evaluated. The gain is computed through S's Cholesky factor C: W = C^-1 P_xy^T, u = C^-1 nu,
 //! delta = W^T u, P+ = P - W^T W, nu^T S^-1 nu = |u|^2 (forward substitution only).
 
-use magtrack_core::catalog::{PluginInfo, PluginKind};
 use magtrack_core::linalg::cholesky_in_place;
-use magtrack_core::{Invalid, Rig};
-use magtrack_kalman::{KalmanConfig, KalmanFilter, Observation, Update};
-use magtrack_tracker::{Estimator, EstimatorConfig, Tracker};
-use serde::{Deserialize, Serialize};
+use magtrack_kalman::{Observation, Update};
 
 /// Link anchor: `magtrack::plugins::link` references it so that a binary keeps this crate and its
 /// plugin registrations. Never inlined, so the reference reaches this crate.
 #[inline(never)]
 pub fn link() {}
 
-/// `[estimator] type = "ukf"`: the engine's keys ([`KalmanConfig`]).
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-#[serde(transparent)]
-pub struct Ukf(pub KalmanConfig);
-
-#[typetag::serde(name = "ukf")]
-impl EstimatorConfig for Ukf {
-    fn validate(&self, rig: &Rig) -> Result<(), Invalid> {
-        self.0.validate(rig)
-    }
-
-    fn build<'r>(&self, tracker: Tracker<'r>) -> Box<dyn Estimator + 'r> {
-        KalmanFilter::boxed(tracker, &self.0, |n, m| Box::new(UkfUpdate::new(n, m)))
-    }
-}
-
-inventory::submit! {
-    PluginInfo {
-        kind: PluginKind::Estimator,
-        name: "ukf",
-        summary: "unscented Kalman filter: error-state sigma points through the pose problem, innovation gate, re-acquisition",
-        keys: magtrack_kalman::KEYS,
-        example: "motion = \"constant-velocity\", process_noise = { position = \"0.5 m/s^1.5\" }",
-    }
-}
+magtrack_kalman::filter_plugin!(Ukf, "ukf", UkfUpdate, "unscented Kalman filter: error-state sigma points through the pose problem, innovation gate, re-acquisition");
 
 /// Solves C X = B in place for a lower-triangular C as [`cholesky_in_place`] leaves it (the
 /// reciprocal of its diagonal on the diagonal); B is `m` x `columns`, row-major.
