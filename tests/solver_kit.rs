@@ -1,15 +1,15 @@
-//! What every registered solver must do, checked on each one built from its catalog example (so
-//! a new solver is tested by registering): on the cube's 3-DOF problems (1 and 8 sensors) and its
-//! full-state ones (5, 6 and 9 parameters, 8 sensors) it converges from the warm start to the
-//! estimate of the `levenberg-marquardt` crate on the identical problem, allocates nothing in a
-//! solve, and with white noise its position errors reach the Cramér-Rao bound.
+//! The solver kit (`magtrack_fixtures::kit::solver`) on every registered solver, each built from
+//! its catalog example (so a new solver is tested by registering): on the cube's 3-DOF problems
+//! (1 and 8 sensors) and its full-state ones (5, 6 and 9 parameters, 8 sensors) it converges from
+//! the warm start to the estimate of the `levenberg-marquardt` crate on the identical problem,
+//! allocates nothing in a solve, and with white noise its position errors reach the Cramér-Rao
+//! bound.
 
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt as CrateLm};
 use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver, Workspace};
 use magtrack_dipole::Dipole;
 use magtrack_fixtures::alloc::{assert_no_allocation, CountingAllocator};
-use magtrack_fixtures::baseline::CrateAdapter;
 use magtrack_fixtures::cube::{moment, sensors, sigma, truth, MOMENT, PERTURBATION, WARM_OFFSET};
+use magtrack_fixtures::kit::solver as kit;
 use magtrack_fixtures::registered;
 use magtrack_tracker::pose_problem::{crlb, MagnetTerm, PoseProblem};
 use magtrack_tracker::state::{Layout, MagnetStates};
@@ -131,38 +131,17 @@ fn every_solver_converges_where_the_baseline_does_without_allocating() {
             readings: &readings,
         };
         let start = warm_start(&problem);
-        let (solved, report) = CrateLm::new().minimize(CrateAdapter::new(&mut problem, &start));
-        assert!(
-            report.termination.was_successful(),
-            "{}: {report:?}",
-            setup.name
-        );
-        let baseline = solved.params();
-        let position = |x: &[f64]| Vector3::new(x[0], x[1], x[2]);
+        let baseline = kit::baseline(setup.name, &mut problem, &start);
         for (name, solver) in solvers() {
             let mut ws = Workspace::new(problem.num_params(), problem.num_residuals());
             let mut x = start.clone();
             let report = solver.solve(&mut problem, &mut x, &mut ws);
-            assert!(
-                report.termination.is_success(),
-                "{name}, {}: {report:?}",
-                setup.name
+            kit::check_agrees_with_baseline(
+                &format!("{name}, {}", setup.name),
+                &report,
+                &x,
+                &baseline,
             );
-            assert!(report.has_covariance, "{name}, {}", setup.name);
-            // Each stops within about 3e-6 standard deviations of the minimum (ftol 1e-12).
-            let gap = (position(&x) - position(baseline.as_slice())).norm();
-            assert!(
-                gap <= 1e-8,
-                "{name}, {}: {gap:e} m from the baseline",
-                setup.name
-            );
-            for (i, (ours, theirs)) in x.iter().zip(baseline.iter()).enumerate().skip(3) {
-                assert!(
-                    (ours - theirs).abs() <= 1e-7,
-                    "{name}, {}: parameter {i}: {ours} vs {theirs}",
-                    setup.name
-                );
-            }
             assert_no_allocation(&format!("{name}, {}", setup.name), || {
                 x.copy_from_slice(&start);
                 solver.solve(&mut problem, &mut x, &mut ws)
@@ -173,9 +152,8 @@ fn every_solver_converges_where_the_baseline_does_without_allocating() {
 
 #[test]
 fn every_solver_reaches_the_bound_with_white_noise() {
-    // The 8-sensor cube, 3-DOF, 1000 trials of white noise at the fixture's sigma. E|e|^2 =
-    // trace(C); its Monte-Carlo estimate has a relative standard deviation of at most
-    // sqrt(2 / 1000) = 4.5 %, so the ratio must lie within 1 +- 4 x 4.5 %.
+    // The 8-sensor cube, 3-DOF, 1000 trials of white noise at the fixture's sigma: the ratio
+    // within 1 +- 4 x 4.5 %.
     const TRIALS: usize = 1000;
     let model = Dipole::with_moment(MOMENT);
     let sensors = sensors(8);
@@ -206,11 +184,7 @@ fn every_solver_reaches_the_bound_with_white_noise() {
             assert!(report.termination.is_success(), "{name}: {report:?}");
             sum += (Vector3::new(x[0], x[1], x[2]) - truth()).norm_squared();
         }
-        let ratio = sum / TRIALS as f64 / expected;
+        let ratio = kit::check_error_at_the_bound(name, sum, TRIALS, expected);
         eprintln!("{name}: mean squared error / trace of the bound = {ratio:.3}");
-        assert!(
-            (ratio - 1.0).abs() <= 4.0 * (2.0 / TRIALS as f64).sqrt(),
-            "{name}: {ratio}"
-        );
     }
 }

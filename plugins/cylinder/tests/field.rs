@@ -4,6 +4,7 @@
 use magtrack_core::field::central_difference_jacobian;
 use magtrack_core::{FieldModel, MagnetState, MU0};
 use magtrack_cylinder::Cylinder;
+use magtrack_fixtures::random::{near_or_far, random_unit};
 use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 
@@ -14,15 +15,6 @@ const SHAPES: [(f64, f64); 4] = [
     (0.004, 0.03),
     (0.01, 0.005 * 1.732_050_807_568_877_2),
 ];
-
-fn random_unit(rng: &mut impl Rng) -> Vector3<f64> {
-    loop {
-        let v = Vector3::<f64>::from_fn(|_, _| rng.random_range(-1.0..1.0));
-        if v.norm() > 0.1 && v.norm() < 1.0 {
-            return v.normalize();
-        }
-    }
-}
 
 #[test]
 fn on_axis_matches_the_closed_form() {
@@ -174,22 +166,8 @@ fn analytic_jacobian_matches_central_differences() {
     for (d, h) in SHAPES {
         let model = Cylinder::with_moment(1.0, d, h);
         for i in 0..400 {
-            let magnet = MagnetState {
-                position: Vector3::from_fn(|_, _| rng.random_range(-0.1..0.1)),
-                moment: random_unit(&mut rng) * rng.random_range(0.2..2.0),
-            };
             // Near (inside too, from 0.1 R) and far (to 40 cm); every tenth point on the axis.
-            let distance = if i % 2 == 0 {
-                d * rng.random_range(0.05..3.0)
-            } else {
-                rng.random_range(0.02..0.4)
-            };
-            let dir = if i % 10 == 0 {
-                magnet.moment.normalize()
-            } else {
-                random_unit(&mut rng)
-            };
-            let point = magnet.position + dir * distance;
+            let (magnet, point, distance) = near_or_far(&mut rng, i, d);
             let (b, analytic) = model.field_and_jacobian(&magnet, &point);
             let (b_fd, numeric) = central_difference_jacobian(&model, &magnet, &point);
             assert!((b - b_fd).norm() <= 1e-14 * b.norm());

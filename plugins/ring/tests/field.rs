@@ -4,6 +4,7 @@
 use magtrack_core::field::central_difference_jacobian;
 use magtrack_core::{FieldJacobian, FieldModel, MagnetState, MU0};
 use magtrack_cylinder::Cylinder;
+use magtrack_fixtures::random::{near_or_far, random_unit};
 use magtrack_ring::Ring;
 use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -14,15 +15,6 @@ const SHAPES: [(f64, f64, f64); 3] = [
     (0.02, 0.018, 0.002),
     (0.01, 0.002, 0.02),
 ];
-
-fn random_unit(rng: &mut impl Rng) -> Vector3<f64> {
-    loop {
-        let v = Vector3::<f64>::from_fn(|_, _| rng.random_range(-1.0..1.0));
-        if v.norm() > 0.1 && v.norm() < 1.0 {
-            return v.normalize();
-        }
-    }
-}
 
 #[test]
 fn on_axis_matches_the_closed_form() {
@@ -189,23 +181,9 @@ fn analytic_jacobian_matches_central_differences() {
     for (od, id, h) in SHAPES {
         let model = Ring::with_moment(1.0, od, id, h);
         for i in 0..400 {
-            let magnet = MagnetState {
-                position: Vector3::from_fn(|_, _| rng.random_range(-0.1..0.1)),
-                moment: random_unit(&mut rng) * rng.random_range(0.2..2.0),
-            };
             // Near (in the hole and the material too) and far (to 40 cm); every tenth point on
             // the axis.
-            let distance = if i % 2 == 0 {
-                od * rng.random_range(0.05..3.0)
-            } else {
-                rng.random_range(0.02..0.4)
-            };
-            let dir = if i % 10 == 0 {
-                magnet.moment.normalize()
-            } else {
-                random_unit(&mut rng)
-            };
-            let point = magnet.position + dir * distance;
+            let (magnet, point, distance) = near_or_far(&mut rng, i, od);
             // The differences must not step across a surface (B jumps on the mantles).
             if to_surface(&model, &magnet, &point) < 5e-3 * distance {
                 continue;
