@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::exact_models::{cases, compare_with_magpylib};
+use common::exact_models::{cases, compare_with_magpylib, in_magnet_frame, AROUND_A_RIM};
 use magtrack_core::MagnetState;
 use magtrack_cylinder::Cylinder;
 use nalgebra::Vector3;
@@ -12,12 +12,7 @@ use rand::SeedableRng;
 
 /// Points in the cylinder's own frame (rho along a unit vector across the axis, z along it).
 fn hard_points(magnet: &MagnetState, radius: f64, half: f64) -> Vec<Vector3<f64>> {
-    let u = magnet.moment.normalize();
-    let across = u.cross(&Vector3::new(0.3, -0.5, 0.8)).normalize();
-    let other = u.cross(&across);
-    let at = |rho: f64, phi: f64, z: f64| {
-        magnet.position + (across * phi.cos() + other * phi.sin()) * rho + u * z
-    };
+    let at = in_magnet_frame(magnet);
     let mut points = Vec::new();
     for (i, phi) in [0.0, 1.0, 2.5, 4.0].into_iter().enumerate() {
         // On the axis, inside and out, and at the centre.
@@ -31,14 +26,7 @@ fn hard_points(magnet: &MagnetState, radius: f64, half: f64) -> Vec<Vector3<f64>
             }
         }
         // Near the rim, all four quadrants around it.
-        for (dr, dz) in [
-            (1e-6, 1e-6),
-            (-1e-6, 1e-6),
-            (1e-6, -1e-6),
-            (-1e-4, -1e-4),
-            (1e-3, 0.0),
-            (0.0, 1e-3),
-        ] {
+        for (dr, dz) in AROUND_A_RIM {
             points.push(at(radius * (1.0 + dr), phi, half * (1.0 + dz)));
         }
         // Just outside (and just inside) the mantle and the faces.
@@ -74,5 +62,5 @@ fn cylinder_field_matches_magpylib() {
             hard_points(magnet, diameter / 2.0, height / 2.0)
         }));
     }
-    compare_with_magpylib("magpylib_cylinder.py", &all, 1e-8);
+    compare_with_magpylib("magpylib_axial.py", &all, 1e-8);
 }

@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::exact_models::{cases, compare_with_magpylib};
+use common::exact_models::{cases, compare_with_magpylib, in_magnet_frame, AROUND_A_RIM};
 use magtrack_core::MagnetState;
 use magtrack_ring::Ring;
 use nalgebra::Vector3;
@@ -15,12 +15,7 @@ use rand::SeedableRng;
 /// Points in the ring's own frame (rho along a unit vector across the axis, z along it), around
 /// both rims and mantles, in the hole and in the material.
 fn hard_points(magnet: &MagnetState, outer: f64, inner: f64, half: f64) -> Vec<Vector3<f64>> {
-    let u = magnet.moment.normalize();
-    let across = u.cross(&Vector3::new(0.3, -0.5, 0.8)).normalize();
-    let other = u.cross(&across);
-    let at = |rho: f64, phi: f64, z: f64| {
-        magnet.position + (across * phi.cos() + other * phi.sin()) * rho + u * z
-    };
+    let at = in_magnet_frame(magnet);
     let mut points = Vec::new();
     for (i, phi) in [0.0, 1.0, 2.5, 4.0].into_iter().enumerate() {
         // On the axis (through the hole) and at the centre.
@@ -46,14 +41,7 @@ fn hard_points(magnet: &MagnetState, outer: f64, inner: f64, half: f64) -> Vec<V
         }
         // Near both rims, all four quadrants around them.
         for radius in [inner, outer] {
-            for (dr, dz) in [
-                (1e-6, 1e-6),
-                (-1e-6, 1e-6),
-                (1e-6, -1e-6),
-                (-1e-4, -1e-4),
-                (1e-3, 0.0),
-                (0.0, 1e-3),
-            ] {
+            for (dr, dz) in AROUND_A_RIM {
                 points.push(at(radius * (1.0 + dr), phi, half * (1.0 + dz)));
             }
         }
@@ -105,5 +93,5 @@ fn ring_field_matches_magpylib() {
             hard_points(magnet, outer / 2.0, inner / 2.0, height / 2.0)
         }));
     }
-    compare_with_magpylib("magpylib_ring.py", &all, 1e-8);
+    compare_with_magpylib("magpylib_axial.py", &all, 1e-8);
 }

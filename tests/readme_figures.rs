@@ -19,6 +19,7 @@ mod common;
 
 use magtrack::commands::print_table;
 use magtrack_core::{Rig, SensorReading, Solver, Workspace};
+use magtrack_fixtures::readme::{table, text as readme};
 use magtrack_sim::report::Bound;
 use magtrack_sim::{compare, default_sweep, simulate, ErrorModel, PointResult, Report};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
@@ -30,29 +31,6 @@ use std::collections::HashSet;
 const SIGMAS: f64 = 4.0;
 /// One milligauss, T.
 const MILLIGAUSS: f64 = 1e-7;
-
-fn readme() -> String {
-    std::fs::read_to_string(common::root().join("README.md")).unwrap()
-}
-
-/// The rows of the README table whose header row starts with `header` (cells trimmed, the
-/// header row first, the separator row left out).
-fn table(readme: &str, header: &str) -> Vec<Vec<String>> {
-    let start = readme
-        .find(&format!("\n{header}"))
-        .unwrap_or_else(|| panic!("no README table starting {header:?}"));
-    readme[start + 1..]
-        .lines()
-        .take_while(|line| line.starts_with('|'))
-        .filter(|line| !line.starts_with("|---"))
-        .map(|line| {
-            line.trim_matches('|')
-                .split('|')
-                .map(|cell| cell.trim().to_string())
-                .collect()
-        })
-        .collect()
-}
 
 /// Whether `printed` (a number, as the README prints it) is `value` rounded to as many decimals.
 fn pinned(printed: &str, value: f64) -> bool {

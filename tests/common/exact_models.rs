@@ -3,17 +3,29 @@
 //! request to the reference script for every case, and the check of every point.
 
 use magtrack_core::{FieldModel, MagnetState, MU0};
+use magtrack_fixtures::random::random_unit;
 use nalgebra::Vector3;
 use rand::Rng;
 
-pub fn random_unit(rng: &mut impl Rng) -> Vector3<f64> {
-    loop {
-        let v = Vector3::<f64>::from_fn(|_, _| rng.random_range(-1.0..1.0));
-        if v.norm() > 0.1 && v.norm() < 1.0 {
-            return v.normalize();
-        }
-    }
+/// `at(rho, phi, z)`: the point in `magnet`'s own frame, `rho` across its axis at angle `phi`
+/// (from a fixed direction across it), `z` along it.
+pub fn in_magnet_frame(magnet: &MagnetState) -> impl Fn(f64, f64, f64) -> Vector3<f64> {
+    let u = magnet.moment.normalize();
+    let across = u.cross(&Vector3::new(0.3, -0.5, 0.8)).normalize();
+    let other = u.cross(&across);
+    let centre = magnet.position;
+    move |rho, phi, z| centre + (across * phi.cos() + other * phi.sin()) * rho + u * z
 }
+
+/// Relative (radial, axial) offsets around a rim: all four quadrants close to it, and farther.
+pub const AROUND_A_RIM: [(f64, f64); 6] = [
+    (1e-6, 1e-6),
+    (-1e-6, 1e-6),
+    (1e-6, -1e-6),
+    (-1e-4, -1e-4),
+    (1e-3, 0.0),
+    (0.0, 1e-3),
+];
 
 /// One magnet of one model and the points its field is compared at.
 pub struct Case<'m> {

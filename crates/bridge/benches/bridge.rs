@@ -41,11 +41,7 @@ fn percentile(sorted: &[u64], p: f64) -> f64 {
 fn main() {
     let pid = std::process::id();
     let (a, b) = (format!("bench{pid}a"), format!("bench{pid}b"));
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = magtrack_fixtures::net::free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let stop = AtomicBool::new(false);
     let (said_tx, said) = mpsc::channel::<String>();

@@ -26,11 +26,7 @@ fn repeated_and_older_messages_are_dropped_gaps_counted_strangers_refused() {
     let pid = std::process::id();
     let rig = format!("bridge-dup-{pid}");
     let domain = format!("btdup{pid}");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = magtrack_fixtures::net::free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let options = Options {
         rig: rig.clone(),

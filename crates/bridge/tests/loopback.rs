@@ -5,10 +5,10 @@
 //! Every step waits for an event (a line a process prints, a CSV reaching a size, a process
 //! exiting), never for a fixed delay: PATIENCE bounds each wait only so that a hang fails.
 
-use std::io::{BufRead, BufReader};
+use magtrack_fixtures::net::free_port;
+use magtrack_fixtures::process::Watched;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Condvar, Mutex};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const PATIENCE: Duration = Duration::from_secs(60);
@@ -62,132 +62,38 @@ fn rig(dir: &Path, name: &str, live: &str) -> PathBuf {
     path
 }
 
-/// A loopback port nobody listens on now.
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 /// Domains of this test run only.
 fn domain(test: &str, side: &str) -> String {
     format!("bt{}{test}{side}", std::process::id())
 }
 
-/// A process whose stderr lines are collected as they come, so a test can wait for one.
-struct Process {
-    child: Child,
-    name: String,
-    log: Arc<(Mutex<Vec<String>>, Condvar)>,
-    reader: Option<std::thread::JoinHandle<()>>,
-}
+/// The test's processes, each in its iceoryx2 domain, standard error watched.
+struct Process;
 
 impl Process {
-    fn start(exe: &Path, args: &[&str], dir: &Path, domain: &str) -> Process {
-        let mut child = Command::new(exe)
+    fn start(exe: &Path, args: &[&str], dir: &Path, domain: &str) -> Watched {
+        let mut command = Command::new(exe);
+        command
             .args(args)
             .current_dir(dir)
             .env("MAGTRACK_IPC_DOMAIN", domain)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let log = Arc::new((Mutex::new(Vec::new()), Condvar::new()));
-        let stderr = BufReader::new(child.stderr.take().unwrap());
-        let sink = Arc::clone(&log);
-        let reader = std::thread::spawn(move || {
-            for line in stderr.lines() {
-                let Ok(line) = line else { break };
-                sink.0.lock().unwrap().push(line);
-                sink.1.notify_all();
-            }
-        });
-        Process {
-            child,
-            name: format!(
-                "{} {} ({domain})",
-                exe.file_name().unwrap().to_string_lossy(),
-                args.first().unwrap_or(&"")
-            ),
-            log,
-            reader: Some(reader),
-        }
+            .stdout(Stdio::null());
+        let name = format!(
+            "{} {} ({domain})",
+            exe.file_name().unwrap().to_string_lossy(),
+            args.first().unwrap_or(&"")
+        );
+        Watched::spawn(command, name, PATIENCE)
     }
 
-    fn magtrack(args: &[&str], dir: &Path, domain: &str) -> Process {
+    fn magtrack(args: &[&str], dir: &Path, domain: &str) -> Watched {
         Process::start(&magtrack_exe(), args, dir, domain)
     }
 
-    fn bridge(config: &Path, link: &[&str], dir: &Path, domain: &str) -> Process {
+    fn bridge(config: &Path, link: &[&str], dir: &Path, domain: &str) -> Watched {
         let mut args = vec!["--config", config.to_str().unwrap(), "--clock-every", "1"];
         args.extend_from_slice(link);
         Process::start(&bridge_exe(), &args, dir, domain)
-    }
-
-    /// Waits for a stderr line containing every one of `texts`; returns it.
-    fn wait_for_all(&self, texts: &[&str]) -> String {
-        let deadline = Instant::now() + PATIENCE;
-        let (lines, changed) = &*self.log;
-        let mut lines = lines.lock().unwrap();
-        loop {
-            if let Some(line) = lines.iter().find(|l| texts.iter().all(|t| l.contains(t))) {
-                return line.clone();
-            }
-            let left = deadline.saturating_duration_since(Instant::now());
-            assert!(
-                !left.is_zero(),
-                "`{}` never said {texts:?}; it said:\n{}",
-                self.name,
-                lines.join("\n")
-            );
-            lines = changed.wait_timeout(lines, left).unwrap().0;
-        }
-    }
-
-    fn wait_for(&self, text: &str) -> String {
-        self.wait_for_all(&[text])
-    }
-
-    fn log(&self) -> String {
-        self.log.0.lock().unwrap().join("\n")
-    }
-
-    /// Waits for it to exit by itself; returns its stderr.
-    fn wait_exit(mut self) -> String {
-        let deadline = Instant::now() + PATIENCE;
-        while self.child.try_wait().unwrap().is_none() {
-            assert!(Instant::now() < deadline, "`{}` did not exit", self.name);
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        if let Some(reader) = self.reader.take() {
-            reader.join().unwrap();
-        }
-        self.log()
-    }
-
-    /// SIGTERM, then waits for it to stop; returns its stderr.
-    fn terminate(self) -> String {
-        // SAFETY: kill(2) on our own child, not yet reaped.
-        unsafe {
-            libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM);
-        }
-        self.wait_exit()
-    }
-
-    /// SIGKILL: no goodbye, no clean close of its Zenoh session or iceoryx2 ports.
-    fn kill(mut self) {
-        self.child.kill().unwrap();
-        self.child.wait().unwrap();
-    }
-}
-
-impl Drop for Process {
-    fn drop(&mut self) {
-        // A test that failed midway leaves no process behind.
-        let _ = self.child.kill();
-        let _ = self.child.wait();
     }
 }
 
@@ -271,7 +177,7 @@ fn a_replay_in_domain_a_is_tracked_in_domain_b_bit_identical_to_domain_a() {
         d,
         &a,
     );
-    let log = recorder.wait_exit();
+    let (_, log) = recorder.wait_exit();
     left.terminate();
     right.terminate();
     assert!(log.contains("samples into run.mtrec"), "{log}");
@@ -309,7 +215,7 @@ fn a_replay_in_domain_a_is_tracked_in_domain_b_bit_identical_to_domain_a() {
     remote.wait_for("listening on");
 
     let replay = Process::magtrack(&["replay", "run.mtrec"], d, &a);
-    let replay_log = replay.wait_exit();
+    let (_, replay_log) = replay.wait_exit();
     assert!(replay_log.contains("replay"), "{replay_log}");
 
     // The offline run of the same recording: what one domain gives (the live tests show a
@@ -328,10 +234,10 @@ fn a_replay_in_domain_a_is_tracked_in_domain_b_bit_identical_to_domain_a() {
     assert!(offline.len() > 150, "{} poses offline", offline.len());
     let local_lines = wait_for_lines(&d.join("local.csv"), offline.len() - 1);
     let remote_lines = wait_for_lines(&d.join("remote-.csv"), offline.len() - 1);
-    let local_log = local.terminate();
-    let remote_log = remote.terminate();
-    let log_a = bridge_a.terminate();
-    let log_b = bridge_b.terminate();
+    let (_, local_log) = local.terminate();
+    let (_, remote_log) = remote.terminate();
+    let (_, log_a) = bridge_a.terminate();
+    let (_, log_b) = bridge_b.terminate();
 
     assert_eq!(
         remote_lines.len(),
@@ -427,7 +333,7 @@ fn a_bridge_killed_mid_stream_is_reported_and_recovers_without_duplicates() {
 
     // Now the listening end dies and comes back on its port: bridge A, still running, connects
     // again by itself (Zenoh retries its `connect` endpoint).
-    let log_b = bridge_b.terminate();
+    let (_, log_b) = bridge_b.terminate();
     let b_link = [
         "--listen",
         endpoint.as_str(),
@@ -441,11 +347,11 @@ fn a_bridge_killed_mid_stream_is_reported_and_recovers_without_duplicates() {
     let resumed = lines_in(&csv).len();
     wait_for_lines(&csv, resumed + 100);
 
-    let log_a = bridge_a.terminate();
-    let tracker_log = tracker.terminate();
+    let (_, log_a) = bridge_a.terminate();
+    let (_, tracker_log) = tracker.terminate();
     left.terminate();
     right.terminate();
-    let log_b2 = bridge_b2.terminate();
+    let (_, log_b2) = bridge_b2.terminate();
     assert!(log_a.matches("link to bridge").count() >= 3, "{log_a}");
     assert_eq!(counted(&log_b2, "duplicates dropped"), 0, "{log_b2}");
 

@@ -214,28 +214,9 @@ impl Residuals {
 /// The bound at `point` for one magnet of `model` and moment magnitude `strength` (A m^2),
 /// estimating `layout` (one magnet), the worst over `directions` (unit vectors): each sigma is
 /// its own worst over the directions (the position's and the direction's may come from
-/// different axes). Singular for any direction: infinite.
+/// different axes), with the calibration `residuals` folded into the sensors' noise
+/// (`Residuals::default()` for none). Singular for any direction: infinite.
 pub fn bound_at(
-    model: &dyn FieldModel,
-    layout: Layout,
-    strength: f64,
-    directions: &[Vector3<f64>],
-    point: &Vector3<f64>,
-    sensors: &[SensorGeometry],
-) -> PointBound {
-    bound_with_residuals(
-        model,
-        layout,
-        strength,
-        directions,
-        point,
-        sensors,
-        &Residuals::default(),
-    )
-}
-
-/// [`bound_at`] with calibration residuals folded into the sensors' noise.
-pub fn bound_with_residuals(
     model: &dyn FieldModel,
     layout: Layout,
     strength: f64,
@@ -341,7 +322,7 @@ pub fn map_with_residuals(
     let points = points
         .par_iter()
         .map(|p| {
-            bound_with_residuals(
+            bound_at(
                 model,
                 layout,
                 magnet.strength,

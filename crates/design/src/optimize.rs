@@ -12,7 +12,7 @@
 //! so turning one rotates its residuals and leaves its Fisher information, and the bound,
 //! unchanged. The written rig has them unrotated.
 
-use crate::{bound_with_residuals, directions_for, grid, mapped_layout, MapOptions, Residuals};
+use crate::{bound_at, directions_for, grid, mapped_layout, MapOptions, Residuals};
 use magtrack_core::{FieldModel, Invalid, Rig};
 use magtrack_tracker::state::Layout;
 use magtrack_tracker::SensorGeometry;
@@ -289,7 +289,7 @@ impl Objective {
             .points
             .par_iter()
             .map(|p| {
-                let b = bound_with_residuals(
+                let b = bound_at(
                     model,
                     self.layout,
                     self.strength,

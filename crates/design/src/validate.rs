@@ -9,7 +9,7 @@
 //! within its own sigma (near-singular geometry, where the linearised bound is no guide), or
 //! readings whose quantisation is coarser than their noise (the bound counts it as noise).
 
-use crate::{bound_at, grid, mapped_layout, optimize::Space};
+use crate::{bound_at, grid, mapped_layout, optimize::Space, Residuals};
 use magtrack_core::{FieldModel, Invalid, MagnetState, Rig, SensorReading};
 use magtrack_sim::run::measure;
 use magtrack_sim::ErrorModel;
@@ -119,7 +119,16 @@ pub fn validate(rig: &Rig, options: &ValidateOptions) -> Result<Vec<PointCheck>,
     let model = magnet.model.as_ref();
     let axis = [magnet.direction];
     let bound = |p: &Vector3<f64>| {
-        bound_at(model, layout, magnet.strength, &axis, p, &sensors).sigma_position
+        bound_at(
+            model,
+            layout,
+            magnet.strength,
+            &axis,
+            p,
+            &sensors,
+            &Residuals::default(),
+        )
+        .sigma_position
     };
     let mut eligible: Vec<Vector3<f64>> = candidates
         .into_par_iter()

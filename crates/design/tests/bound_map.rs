@@ -2,22 +2,13 @@
 //! position is estimated, the worst over directions is no better than the nominal direction, the
 //! covered share grows with the target, and one sensor covers less of the 30 cm cube than eight.
 
+mod common;
+
+use common::rig;
 use magtrack_core::rig::EstimatedState;
-use magtrack_core::Rig;
-use magtrack_design::{bound_at, fibonacci_sphere, map, mapped_layout, MapOptions};
+use magtrack_design::{bound_at, fibonacci_sphere, map, mapped_layout, MapOptions, Residuals};
 use magtrack_tracker::Tracker;
 use nalgebra::Vector3;
-use std::path::Path;
-
-fn rig(name: &str) -> Rig {
-    magtrack_dipole::link();
-    magtrack_simulated::link();
-    magtrack_lm::link();
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../configs")
-        .join(name);
-    Rig::load(&path).unwrap_or_else(|e| panic!("{e}"))
-}
 
 fn coarse() -> MapOptions {
     MapOptions {
@@ -78,6 +69,7 @@ fn the_worst_over_directions_is_no_better_than_the_nominal_direction() {
             &[magnet.direction],
             &at,
             tracker.sensors(),
+            &Residuals::default(),
         );
         let worst = bound_at(
             model,
@@ -86,6 +78,7 @@ fn the_worst_over_directions_is_no_better_than_the_nominal_direction() {
             &directions,
             &at,
             tracker.sensors(),
+            &Residuals::default(),
         );
         assert!(nominal.determined(), "{at}");
         assert!(worst.sigma_position >= nominal.sigma_position, "{at}");
@@ -105,6 +98,7 @@ fn the_worst_over_directions_is_no_better_than_the_nominal_direction() {
             &fibonacci_sphere(12)[..1],
             &at,
             tracker.sensors(),
+            &Residuals::default(),
         );
         assert!(p.sigma_position >= one.sigma_position);
         // Estimating the direction can only widen the position bound.
@@ -175,7 +169,7 @@ fn one_sensor_cannot_reach_5_mm_in_the_cube_and_eight_reach_more() {
 
 #[test]
 fn calibration_residuals_have_their_closed_forms_and_only_widen_the_bound() {
-    use magtrack_design::{bound_with_residuals, map_with_residuals, Residuals};
+    use magtrack_design::map_with_residuals;
     use nalgebra::Matrix3;
     // The residuals' variance alone: a rotation's is sr^2 |B|^2 (|B|^2 I - B B^T has eigenvalues
     // |B|^2, |B|^2, 0), a scale's ss^2 max B_i^2, an offset's sp^2 times G's largest singular
@@ -237,7 +231,7 @@ fn calibration_residuals_have_their_closed_forms_and_only_widen_the_bound() {
         .unwrap()
         .trace()
         .sqrt();
-    let folded = bound_with_residuals(
+    let folded = bound_at(
         model,
         layout,
         magnet.strength,

@@ -5,14 +5,13 @@
 //! the worst of the nominal axis and 26 more). A row's figures printed in the README must read
 //! as the computed ones rounded to the README's decimals.
 
+mod common;
+
+use common::{config, link_plugins};
 use magtrack_core::rig::EstimatedState;
 use magtrack_core::Rig;
 use magtrack_design::{map, MapOptions};
-use std::path::{Path, PathBuf};
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+use magtrack_fixtures::readme::{self, table};
 
 /// The README's grid for the table.
 const OPTIONS: MapOptions = MapOptions {
@@ -20,34 +19,14 @@ const OPTIONS: MapOptions = MapOptions {
     directions: 26,
 };
 
-/// The rows of the README table whose header starts with `header`, cells trimmed.
-fn table(readme: &str, header: &str) -> Vec<Vec<String>> {
-    let start = readme
-        .find(&format!("\n{header}"))
-        .unwrap_or_else(|| panic!("no README table starting {header:?}"));
-    readme[start + 1..]
-        .lines()
-        .take_while(|line| line.starts_with('|'))
-        .filter(|line| !line.starts_with("|---"))
-        .map(|line| {
-            line.trim_matches('|')
-                .split('|')
-                .map(|cell| cell.trim().to_string())
-                .collect()
-        })
-        .collect()
-}
-
 fn percent(value: f64) -> String {
     format!("{:.1} %", value * 100.0)
 }
 
 #[test]
 fn the_readme_table_of_designed_rigs_is_what_their_maps_cover() {
-    magtrack_dipole::link();
-    magtrack_simulated::link();
-    magtrack_lm::link();
-    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    link_plugins();
+    let readme = readme::text();
     let rows = table(&readme, "| rig (5-DOF)");
     assert_eq!(rows[0][4], "covered at 5 mm");
     assert_eq!(rows[0][5], "covered at 2 mm");
@@ -56,7 +35,7 @@ fn the_readme_table_of_designed_rigs_is_what_their_maps_cover() {
     let mut designed = 0;
     for row in &rows[1..] {
         let name = row[0].trim_matches('`');
-        let path = root().join("configs").join(format!("{name}.toml"));
+        let path = config(&format!("{name}.toml"));
         let mut rig = Rig::load(&path).unwrap_or_else(|e| panic!("{e}"));
         let text = std::fs::read_to_string(&path).unwrap();
         if name.starts_with("design-") {
@@ -95,7 +74,7 @@ fn the_readme_table_of_designed_rigs_is_what_their_maps_cover() {
     );
     assert!(designed >= 12, "{designed} designed rigs in the table");
     // Every designed rig in configs/ is in the table.
-    for entry in std::fs::read_dir(root().join("configs")).unwrap() {
+    for entry in std::fs::read_dir(config("")).unwrap() {
         let name = entry.unwrap().file_name().into_string().unwrap();
         if let Some(stem) = name
             .strip_prefix("design-")
@@ -118,10 +97,8 @@ const RESIDUALS: magtrack_design::Residuals = magtrack_design::Residuals {
 
 #[test]
 fn the_readme_table_with_calibration_residuals_is_what_the_maps_cover() {
-    magtrack_dipole::link();
-    magtrack_simulated::link();
-    magtrack_lm::link();
-    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    link_plugins();
+    let readme = readme::text();
     let rows = table(&readme, "| rig (5-DOF, residuals folded in)");
     assert_eq!(rows[0][1], "covered at 5 mm");
     assert_eq!(rows[0][3], "covered at 2 mm");
@@ -129,7 +106,7 @@ fn the_readme_table_with_calibration_residuals_is_what_the_maps_cover() {
     let mut wrong = Vec::new();
     for row in &rows[1..] {
         let name = row[0].trim_matches('`');
-        let rig = Rig::load(&root().join("configs").join(format!("{name}.toml"))).unwrap();
+        let rig = Rig::load(&config(&format!("{name}.toml"))).unwrap();
         let tracker = magtrack_tracker::Tracker::new(&rig);
         let plain = map(&rig, &OPTIONS).unwrap();
         let folded =
@@ -157,16 +134,14 @@ fn the_readme_table_with_calibration_residuals_is_what_the_maps_cover() {
 #[test]
 fn the_readme_validation_table_is_what_the_tracker_does() {
     use magtrack_design::validate::{validate, Reason, ValidateOptions};
-    magtrack_dipole::link();
-    magtrack_simulated::link();
-    magtrack_lm::link();
-    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    link_plugins();
+    let readme = readme::text();
     let rows = table(&readme, "| rig (validation)");
     let mut computed = String::new();
     let mut wrong = Vec::new();
     for row in &rows[1..] {
         let name = row[0].trim_matches('`');
-        let rig = Rig::load(&root().join("configs").join(format!("{name}.toml"))).unwrap();
+        let rig = Rig::load(&config(&format!("{name}.toml"))).unwrap();
         let checks = validate(&rig, &ValidateOptions::default()).unwrap();
         let departing: Vec<_> = checks.iter().filter(|c| c.departs).collect();
         let (lo, hi) = checks.iter().fold((f64::INFINITY, 0f64), |(lo, hi), c| {

@@ -2,20 +2,11 @@
 //! starting layout, on its sample of the grid and on the whole grid with more directions,
 //! and the same seed gives the same rig.
 
-use magtrack_core::Rig;
+mod common;
+
+use common::rig;
 use magtrack_design::optimize::{search, Mount, Objective, SearchOptions, Space};
 use magtrack_design::{map_with, MapOptions};
-use std::path::Path;
-
-fn rig(name: &str) -> Rig {
-    magtrack_dipole::link();
-    magtrack_simulated::link();
-    magtrack_lm::link();
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../configs")
-        .join(name);
-    Rig::load(&path).unwrap_or_else(|e| panic!("{e}"))
-}
 
 fn settings(mount: Mount) -> SearchOptions {
     SearchOptions {

@@ -2,27 +2,21 @@
 //! the readings carry white noise, and the departures explained where the rig's truth is not the
 //! tracker's model (a magnet mounted off its point) or the readings are quantised, not noisy.
 
+mod common;
+
+use common::{config, link_plugins};
 use magtrack_core::Rig;
 use magtrack_design::validate::{validate, Reason, ValidateOptions};
-use std::path::{Path, PathBuf};
-
-fn path(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../configs")
-        .join(name)
-}
 
 fn rig(name: &str, extra_simulation: &str) -> Rig {
-    magtrack_dipole::link();
-    magtrack_simulated::link();
-    magtrack_lm::link();
-    let text = std::fs::read_to_string(path(name)).unwrap();
+    link_plugins();
+    let text = std::fs::read_to_string(config(name)).unwrap();
     let text = text.replacen(
         "[simulation]\n",
         &format!("[simulation]\n{extra_simulation}"),
         1,
     );
-    Rig::parse(&text, &path(name)).unwrap_or_else(|e| panic!("{e}"))
+    Rig::parse(&text, &config(name)).unwrap_or_else(|e| panic!("{e}"))
 }
 
 const TRIALS: usize = 400;

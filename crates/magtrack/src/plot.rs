@@ -5,6 +5,7 @@
 
 use crate::error::{CliError, Result};
 use magtrack_sim::{PointResult, Report};
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use resvg::tiny_skia;
@@ -77,6 +78,35 @@ fn render(
     let png_path = path.with_extension("png");
     let png = rasterise(&svg, fonts()).map_err(|e| fail(&png_path, "render", &e))?;
     std::fs::write(&png_path, png).map_err(|e| fail(&png_path, "write", &e))
+}
+
+/// The error plots' axes: distance (cm) against RMS error (mm, logarithmic).
+type ErrorChart<'a, 'b> =
+    ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, LogCoord<f64>>>;
+
+/// The 5 mm goal across an error plot, from 0 to `x_max` cm.
+fn goal_line(chart: &mut ErrorChart, x_max: f64, colour: RGBColor) -> DrawResult {
+    chart
+        .draw_series(LineSeries::new(
+            vec![(0.0, 5.0), (x_max, 5.0)],
+            colour.stroke_width(1),
+        ))?
+        .label("5 mm goal")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+    Ok(())
+}
+
+/// The legend, as every plot here shows it: upper left on a translucent white box.
+fn legend<'a, 'b: 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, SVGBackend<'b>, CT>,
+) -> DrawResult {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
+    Ok(())
 }
 
 /// Most points drawn in a scatter; beyond that every k-th is drawn (the file stays small).
@@ -170,20 +200,8 @@ pub fn error_vs_distance(
             .draw_series(LineSeries::new(bound, BLACK.stroke_width(2)))?
             .label(report.bound.legend())
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-        chart
-            .draw_series(LineSeries::new(
-                vec![(0.0, 5.0), (x_max, 5.0)],
-                GREEN.stroke_width(1),
-            ))?
-            .label("5 mm goal")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], GREEN));
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
-        Ok(())
+        goal_line(&mut chart, x_max, GREEN)?;
+        legend(&mut chart)
     })
 }
 
@@ -225,20 +243,8 @@ pub fn sweep(path: &Path, title: &str, cases: &[(String, Report)]) -> Result<()>
                 });
             chart.draw_series(line.into_iter().map(|p| Circle::new(p, 3, colour.filled())))?;
         }
-        chart
-            .draw_series(LineSeries::new(
-                vec![(0.0, 5.0), (32.0, 5.0)],
-                BLACK.stroke_width(1),
-            ))?
-            .label("5 mm goal")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
-        Ok(())
+        goal_line(&mut chart, 32.0, BLACK)?;
+        legend(&mut chart)
     })
 }
 
@@ -357,12 +363,7 @@ pub fn measured_vs_modelled(
                     .legend(move |(x, y)| Circle::new((x + 10, y), 3, colour.filled()));
             }
             chart.draw_series(LineSeries::new(vec![(lo, lo), (hi, hi)], BLACK))?;
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperLeft)
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()?;
+            legend(&mut chart)?;
         }
         Ok(())
     })

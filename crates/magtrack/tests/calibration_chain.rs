@@ -3,20 +3,11 @@
 
 mod common;
 
-use common::{configs, magtrack, text};
+use common::{calibrate_rig, configs, json_file, magtrack, ok, text, INJECTED_DRIVER};
 use std::path::Path;
 
-fn ok(args: &[&str], dir: &Path) -> String {
-    let out = magtrack(args, dir);
-    assert!(out.status.success(), "{args:?}: {}", text(&out.stderr));
-    text(&out.stdout)
-}
-
 fn total(dir: &Path, out: &str) -> serde_json::Value {
-    let path = dir.join(out).join("summary.json");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    summary["total"].clone()
+    json_file(&dir.join(out).join("summary.json"))["total"].clone()
 }
 
 /// The seed's two-sensor rig with 1 mG white noise (so the bound is a Cramér-Rao bound), 3
@@ -42,10 +33,7 @@ fn ellipsoid_background_and_rig_stages_reach_the_error_free_bound() {
     let clean = noisy_two_sensors();
     std::fs::write(d.join("clean.toml"), &clean).unwrap();
     let injected = clean
-        .replace(
-            "driver = { type = \"simulated\" }",
-            "driver = { type = \"simulated\", scale = [1.01, 0.99, 1.02], non_orthogonality = [0.01, -0.005, 0.008], bias = [\"20 mG\", \"-10 mG\", \"5 mG\"], position_error = [\"-0.47 mm\", \"-0.08 mm\", \"0.56 mm\"], rotation_error = [\"-0.08 deg\", \"0.33 deg\", \"-0.07 deg\"] }",
-        )
+        .replace("driver = { type = \"simulated\" }", INJECTED_DRIVER)
         .replace(
             "[simulation]\n",
             "[simulation]\nbackground_field = [\"0.15 G\", \"-0.05 G\", \"-0.475 G\"]\n",
@@ -87,19 +75,7 @@ fn ellipsoid_background_and_rig_stages_reach_the_error_free_bound() {
         format!("{injected}{ellipsoid}{background}"),
     )
     .unwrap();
-    ok(
-        &[
-            "calibrate",
-            "rig",
-            "--config",
-            "with-sensor.toml",
-            "--measurements",
-            "data/pegboard.csv",
-            "--out",
-            "rig.toml",
-        ],
-        d,
-    );
+    calibrate_rig(d, "with-sensor.toml", "rig.toml");
     let rig = "\n[[calibration]]\ntype = \"rig\"\nfile = \"rig.toml\"\n";
     std::fs::write(
         d.join("calibrated.toml"),

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{configs, magtrack, text};
+use common::{calibrate_rig, configs, json_file, magtrack, ok, text, INJECTED_DRIVER};
 use std::path::Path;
 
 /// Runs magtrack on a config and expects exit 2 with every `needle` in the message.
@@ -159,9 +159,7 @@ fn plugins_lists_every_kind_with_keys() {
 #[test]
 fn rig_prints_the_resolved_rig_in_si() {
     let dir = tempfile::tempdir().unwrap();
-    let out = magtrack(&["rig"], dir.path());
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let rig: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rig: serde_json::Value = serde_json::from_str(&ok(&["rig"], dir.path())).unwrap();
     let moment = rig["magnets"][0]["moment"].as_array().unwrap();
     let m = moment[2].as_f64().unwrap();
     assert!((m - 1.04).abs() < 0.01, "seed magnet moment {m}");
@@ -200,8 +198,7 @@ fn field_matches_the_on_axis_closed_form() {
     let d = dir.path();
     // The embedded rig's magnet sits at (0, 0, 0.2) with m along z.
     std::fs::write(d.join("points.csv"), "x,y,z\n0,0,0.3\n0.1,0,0.2\n").unwrap();
-    let out = magtrack(&["field", "--points", "points.csv", "--out", "b.csv"], d);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    ok(&["field", "--points", "points.csv", "--out", "b.csv"], d);
     let mut reader = csv::Reader::from_path(d.join("b.csv")).unwrap();
     assert_eq!(
         reader.headers().unwrap(),
@@ -257,7 +254,7 @@ fn track_recovers_poses_from_samples_and_survives_bad_rows() {
             1,
         );
     std::fs::write(d.join("origin.toml"), origin_rig).unwrap();
-    let out = magtrack(
+    ok(
         &[
             "field",
             "--config",
@@ -269,7 +266,6 @@ fn track_recovers_poses_from_samples_and_survives_bad_rows() {
         ],
         d,
     );
-    assert!(out.status.success(), "{}", text(&out.stderr));
     let b: Vec<Vec<String>> = csv::Reader::from_path(d.join("b.csv"))
         .unwrap()
         .records()
@@ -374,9 +370,7 @@ fn simulate_writes_its_outputs_and_is_reproducible() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let run = |out: &str| {
-        let o = magtrack(&["simulate", "--trials", "2", "--out", out], d);
-        assert!(o.status.success(), "{}", text(&o.stderr));
-        let stdout = text(&o.stdout);
+        let stdout = ok(&["simulate", "--trials", "2", "--out", out], d);
         for bin in [
             "5-10 cm",
             "10-15 cm",
@@ -387,10 +381,7 @@ fn simulate_writes_its_outputs_and_is_reproducible() {
         ] {
             assert!(stdout.contains(bin), "{bin} missing:\n{stdout}");
         }
-        let summary: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(d.join(out).join("summary.json")).unwrap(),
-        )
-        .unwrap();
+        let summary = json_file(&d.join(out).join("summary.json"));
         let mut points = csv::Reader::from_path(d.join(out).join("points.csv")).unwrap();
         let headers: Vec<String> = points.headers().unwrap().iter().map(String::from).collect();
         // The truth and errors, then the pose in the poses CSV's columns.
@@ -422,11 +413,10 @@ fn simulate_writes_its_outputs_and_is_reproducible() {
         .join("magtrack-simulate-seed-one-sensor-001/summary.json")
         .exists());
 
-    let o = magtrack(
+    ok(
         &["simulate", "--sweep", "--trials", "1", "--out", "sweep"],
         d,
     );
-    assert!(o.status.success(), "{}", text(&o.stderr));
     let table = std::fs::read_to_string(d.join("sweep/sweep.csv")).unwrap();
     for case in [
         "resolution 3 mG",
@@ -493,9 +483,7 @@ fn simulate_names_the_bound_by_the_noise() {
             "cramer_rao",
         ),
     ] {
-        let o = magtrack(&args, d);
-        assert!(o.status.success(), "{}", text(&o.stderr));
-        let stdout = text(&o.stdout);
+        let stdout = ok(&args, d);
         let other = if column == "CRLB mm" {
             "res-equiv"
         } else {
@@ -505,10 +493,7 @@ fn simulate_names_the_bound_by_the_noise() {
             stdout.contains(column) && !stdout.contains(other),
             "{stdout}"
         );
-        let summary: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(d.join(args[4]).join("summary.json")).unwrap(),
-        )
-        .unwrap();
+        let summary = json_file(&d.join(args[4]).join("summary.json"));
         assert_eq!(summary["bound"], kind);
         for bin in summary["bins"]
             .as_array()
@@ -525,11 +510,10 @@ fn simulate_names_the_bound_by_the_noise() {
             assert!(bin.get(other).is_none(), "{other} in {bin}");
         }
     }
-    let o = magtrack(
+    ok(
         &["simulate", "--sweep", "--trials", "1", "--out", "sweep"],
         d,
     );
-    assert!(o.status.success(), "{}", text(&o.stderr));
     let mut reader = csv::Reader::from_path(d.join("sweep/sweep.csv")).unwrap();
     let headers = reader.headers().unwrap().clone();
     let (case, bound) = (
@@ -545,9 +529,7 @@ fn simulate_names_the_bound_by_the_noise() {
         };
         assert_eq!(&row[bound], want, "{row:?}");
     }
-    let sweep: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("sweep/sweep.json")).unwrap())
-            .unwrap();
+    let sweep = json_file(&d.join("sweep/sweep.json"));
     for case in sweep["cases"].as_array().unwrap() {
         let white = case["name"].as_str().unwrap().starts_with("white noise");
         assert_eq!(
@@ -573,17 +555,9 @@ fn calibration_flow_recovers_the_injected_errors() {
     let injected = std::fs::read_to_string(configs().join("seed-two-sensors.toml"))
         .unwrap()
         .replace("white = \"0 mG\"", "white = \"1 mG\"")
-        .replacen(
-            "driver = { type = \"simulated\" }",
-            "driver = { type = \"simulated\", scale = [1.01, 0.99, 1.02], non_orthogonality = [0.01, -0.005, 0.008], bias = [\"20 mG\", \"-10 mG\", \"5 mG\"], position_error = [\"-0.47 mm\", \"-0.08 mm\", \"0.56 mm\"], rotation_error = [\"-0.08 deg\", \"0.33 deg\", \"-0.07 deg\"] }",
-            1,
-        );
+        .replacen("driver = { type = \"simulated\" }", INJECTED_DRIVER, 1);
     std::fs::write(d.join("injected.toml"), &injected).unwrap();
-    let ok = |args: &[&str]| {
-        let out = magtrack(args, d);
-        assert!(out.status.success(), "{args:?}: {}", text(&out.stderr));
-        text(&out.stdout)
-    };
+    let ok = |args: &[&str]| ok(args, d);
     ok(&[
         "simulate",
         "--config",
@@ -613,16 +587,7 @@ fn calibration_flow_recovers_the_injected_errors() {
         format!("{injected}\n[[calibration]]\ntype = \"ellipsoid\"\nfile = \"sensor.toml\"\n"),
     )
     .unwrap();
-    let table_text = ok(&[
-        "calibrate",
-        "rig",
-        "--config",
-        "with-sensor.toml",
-        "--measurements",
-        "data/pegboard.csv",
-        "--out",
-        "rig.toml",
-    ]);
+    let table_text = calibrate_rig(d, "with-sensor.toml", "rig.toml");
     assert!(
         table_text.contains("sensor left") && table_text.contains("magnet strength"),
         "{table_text}"
@@ -746,9 +711,7 @@ fn calibration_flow_recovers_the_injected_errors() {
             "{quoted:?}: {printed:?} not printed:\n{sensor}\n{table_text}"
         );
     }
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("after/summary.json")).unwrap())
-            .unwrap();
+    let summary = json_file(&d.join("after/summary.json"));
     let total = &summary["total"];
     let (after, before, bound) = (
         total["rms_error"].as_f64().unwrap(),
@@ -955,7 +918,7 @@ fn a_bad_estimator_is_an_input_error_listing_the_registered_ones() {
 fn simulate_compares_estimators_on_the_same_readings() {
     let dir = tempfile::tempdir().unwrap();
     let seed = configs().join("seed-two-sensors.toml");
-    let out = magtrack(
+    let stdout = ok(
         &[
             "simulate",
             "--config",
@@ -971,8 +934,6 @@ fn simulate_compares_estimators_on_the_same_readings() {
         ],
         dir.path(),
     );
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let stdout = text(&out.stdout);
     for needle in [
         "RMS error mm",
         "lag ms",
@@ -983,10 +944,7 @@ fn simulate_compares_estimators_on_the_same_readings() {
     ] {
         assert!(stdout.contains(needle), "{needle} missing from:\n{stdout}");
     }
-    let summary: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.path().join("cmp/comparison.json")).unwrap(),
-    )
-    .unwrap();
+    let summary = json_file(&dir.path().join("cmp/comparison.json"));
     let names: Vec<&str> = summary["estimators"]
         .as_array()
         .unwrap()

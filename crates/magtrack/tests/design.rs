@@ -3,7 +3,24 @@
 
 mod common;
 
-use common::{configs, magtrack, text};
+use common::{configs, json_file, magtrack, ok, text};
+use std::path::{Path, PathBuf};
+
+/// Runs `magtrack design --config configs/CONFIG --out DIR/NAME ARGS` and asserts it succeeds:
+/// its standard output and the output folder.
+fn design(dir: &Path, config: &str, name: &str, args: &[&str]) -> (String, PathBuf) {
+    let config = configs().join(config);
+    let out = dir.join(name);
+    let mut all = vec![
+        "design",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    all.extend_from_slice(args);
+    (ok(&all, dir), out)
+}
 
 #[test]
 fn design_writes_the_summary_and_the_grid() {
@@ -12,33 +29,17 @@ fn design_writes_the_summary_and_the_grid() {
         ("seed-one-sensor.toml", false),
         ("cube-eight-sensors-turning.toml", true),
     ] {
-        let config = configs().join(config);
-        let out = dir.path().join(config.file_stem().unwrap());
-        let run = magtrack(
-            &[
-                "design",
-                "--config",
-                config.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--grid",
-                "5 cm",
-                "--directions",
-                "6",
-                "--target",
-                "5 mm",
-            ],
+        let (stdout, out) = design(
             dir.path(),
+            config,
+            config.trim_end_matches(".toml"),
+            &["--grid", "5 cm", "--directions", "6", "--target", "5 mm"],
         );
-        let stdout = text(&run.stdout);
-        assert!(run.status.success(), "{stdout}{}", text(&run.stderr));
         assert!(stdout.contains("6 x 6 x 6 = 216 points"), "{stdout}");
         assert!(stdout.contains("of the workspace"), "{stdout}");
         assert_eq!(stdout.contains("direction sigma"), direction, "{stdout}");
 
-        let summary: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
-                .unwrap();
+        let summary = json_file(&out.join("summary.json"));
         let s = &summary["summary"];
         assert_eq!(s["points"], 216);
         assert_eq!(s["target"], 0.005);
@@ -171,24 +172,14 @@ const QUICK: &[&str] = &[
 #[test]
 fn design_optimize_writes_a_rig_that_loads_and_simulates() {
     let dir = tempfile::tempdir().unwrap();
-    let config = configs().join("cube-eight-sensors-turning.toml");
-    let out = dir.path().join("frame");
-    let mut args = vec![
-        "design",
-        "--optimize",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--sensors",
-        "4",
-        "--mount",
-        "frame",
-    ];
+    let mut args = vec!["--optimize", "--sensors", "4", "--mount", "frame"];
     args.extend_from_slice(QUICK);
-    let run = magtrack(&args, dir.path());
-    let stdout = text(&run.stdout);
-    assert!(run.status.success(), "{stdout}{}", text(&run.stderr));
+    let (stdout, out) = design(
+        dir.path(),
+        "cube-eight-sensors-turning.toml",
+        "frame",
+        &args,
+    );
     assert!(
         stdout.contains("4 sensors: the search's points"),
         "{stdout}"
@@ -208,8 +199,7 @@ fn design_optimize_writes_a_rig_that_loads_and_simulates() {
     assert!(comment.contains("--seed 1`"), "{comment}");
     assert_eq!(rig.matches("[[sensors]]").count(), 4, "{rig}");
     // The summary is the written rig's map.
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary = json_file(&out.join("summary.json"));
     assert_eq!(summary["rig"], "cube-eight-sensors-turning-frame-4");
     assert_eq!(summary["optimize"]["sensors"], 4);
     assert_eq!(summary["summary"]["points"], 216);
@@ -260,15 +250,8 @@ fn design_optimize_writes_a_rig_that_loads_and_simulates() {
 #[test]
 fn design_optimize_auto_stops_at_the_fewest_sensors_that_cover_the_workspace() {
     let dir = tempfile::tempdir().unwrap();
-    let config = configs().join("cube-eight-sensors-turning.toml");
-    let out = dir.path().join("auto");
     let mut args = vec![
-        "design",
         "--optimize",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
         "--sensors",
         "auto",
         "--mount",
@@ -277,11 +260,8 @@ fn design_optimize_auto_stops_at_the_fewest_sensors_that_cover_the_workspace() {
         "2 cm",
     ];
     args.extend_from_slice(QUICK);
-    let run = magtrack(&args, dir.path());
-    let stdout = text(&run.stdout);
-    assert!(run.status.success(), "{stdout}{}", text(&run.stderr));
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let (stdout, out) = design(dir.path(), "cube-eight-sensors-turning.toml", "auto", &args);
+    let summary = json_file(&out.join("summary.json"));
     let n = summary["optimize"]["sensors"].as_u64().unwrap() as usize;
     assert_eq!(summary["summary"]["covered_fraction"], 1.0, "{stdout}");
     // Every count below it was tried and fell short; one sensor cannot fix five states.
@@ -311,16 +291,12 @@ fn design_validate_reports_the_tracker_against_the_bound() {
         ("cube-eight-sensors.toml", false),
         ("seed-one-sensor.toml", true),
     ] {
-        let out = dir.path().join(config);
-        let config = configs().join(config);
-        let run = magtrack(
+        let (stdout, out) = design(
+            dir.path(),
+            config,
+            config,
             &[
-                "design",
                 "--validate",
-                "--config",
-                config.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
                 "--grid",
                 "3 cm",
                 "--points",
@@ -328,18 +304,13 @@ fn design_validate_reports_the_tracker_against_the_bound() {
                 "--trials",
                 "300",
             ],
-            dir.path(),
         );
-        let stdout = text(&run.stdout);
-        assert!(run.status.success(), "{stdout}{}", text(&run.stderr));
         assert!(
             stdout.contains("validation: 5 points with a bound under 5.00 mm"),
             "{stdout}"
         );
-        let json: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("validation.json")).unwrap())
-                .unwrap();
-        let points = json["points"].as_array().unwrap();
+        let validation = json_file(&out.join("validation.json"));
+        let points = validation["points"].as_array().unwrap();
         assert_eq!(points.len(), 5);
         let departing = points.iter().filter(|p| p["departs"] == true).count();
         assert_eq!(departing > 0, departs, "{stdout}");
@@ -355,29 +326,14 @@ fn design_validate_reports_the_tracker_against_the_bound() {
 #[test]
 fn design_folds_calibration_residuals_into_the_map() {
     let dir = tempfile::tempdir().unwrap();
-    let config = configs().join("cube-eight-sensors.toml");
     let covered = |extra: &[&str], name: &str| -> (f64, serde_json::Value) {
-        let out = dir.path().join(name);
-        let mut args = vec![
-            "design",
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--grid",
-            "3 cm",
-            "--target",
-            "2 mm",
-        ];
+        let mut args = vec!["--grid", "3 cm", "--target", "2 mm"];
         args.extend_from_slice(extra);
-        let run = magtrack(&args, dir.path());
-        assert!(run.status.success(), "{}", text(&run.stderr));
-        let json: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
-                .unwrap();
+        let (_, out) = design(dir.path(), "cube-eight-sensors.toml", name, &args);
+        let summary = json_file(&out.join("summary.json"));
         (
-            json["summary"]["covered_fraction"].as_f64().unwrap(),
-            json["calibration_residuals"].clone(),
+            summary["summary"]["covered_fraction"].as_f64().unwrap(),
+            summary["calibration_residuals"].clone(),
         )
     };
     let (plain, none) = covered(&[], "plain");

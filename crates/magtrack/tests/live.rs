@@ -4,10 +4,9 @@
 //! Every step waits for an event (a line a process prints, a file reaching a size, a process
 //! exiting), never for a fixed delay: PATIENCE bounds each wait only so that a hang fails.
 
-use std::io::{BufRead, BufReader, Read};
+use magtrack_fixtures::process::Watched;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Condvar, Mutex};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// How long any one event may take on a slow, busy machine before the test fails.
@@ -50,105 +49,12 @@ fn python_with(module: &str) -> Option<String> {
         })
 }
 
-/// A magtrack process whose stderr lines are collected as they come, so a test can wait for one.
-struct Process {
-    child: Child,
-    name: String,
-    log: Arc<(Mutex<Vec<String>>, Condvar)>,
-    reader: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Process {
-    fn start(args: &[&str], dir: &Path) -> Process {
-        let mut child = Command::new(exe())
-            .args(args)
-            .current_dir(dir)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let log = Arc::new((Mutex::new(Vec::new()), Condvar::new()));
-        let stderr = BufReader::new(child.stderr.take().unwrap());
-        let sink = Arc::clone(&log);
-        let reader = std::thread::spawn(move || {
-            for line in stderr.lines() {
-                let Ok(line) = line else { break };
-                sink.0.lock().unwrap().push(line);
-                sink.1.notify_all();
-            }
-        });
-        Process {
-            child,
-            name: args[..args.len().min(3)].join(" "),
-            log,
-            reader: Some(reader),
-        }
-    }
-
-    /// Waits for a stderr line containing `text` and returns it.
-    fn wait_for(&self, text: &str) -> String {
-        let deadline = Instant::now() + PATIENCE;
-        let (lines, changed) = &*self.log;
-        let mut lines = lines.lock().unwrap();
-        loop {
-            if let Some(line) = lines.iter().find(|l| l.contains(text)) {
-                return line.clone();
-            }
-            let left = deadline.saturating_duration_since(Instant::now());
-            assert!(
-                !left.is_zero(),
-                "`magtrack {}` never said {text:?}; it said:\n{}",
-                self.name,
-                lines.join("\n")
-            );
-            lines = changed.wait_timeout(lines, left).unwrap().0;
-        }
-    }
-
-    /// Waits for it to exit by itself; returns its stdout and stderr.
-    fn wait_exit(mut self) -> (String, String) {
-        let deadline = Instant::now() + PATIENCE;
-        while self.child.try_wait().unwrap().is_none() {
-            assert!(
-                Instant::now() < deadline,
-                "`magtrack {}` did not exit",
-                self.name
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        self.output()
-    }
-
-    /// SIGTERM, then waits for it to stop; returns its stdout and stderr.
-    fn terminate(self) -> (String, String) {
-        // SAFETY: kill(2) on our own child, not yet reaped.
-        unsafe {
-            libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM);
-        }
-        self.wait_exit()
-    }
-
-    fn output(&mut self) -> (String, String) {
-        if let Some(reader) = self.reader.take() {
-            reader.join().unwrap();
-        }
-        let mut out = String::new();
-        self.child
-            .stdout
-            .take()
-            .unwrap()
-            .read_to_string(&mut out)
-            .unwrap();
-        (out, self.log.0.lock().unwrap().join("\n"))
-    }
-}
-
-impl Drop for Process {
-    fn drop(&mut self) {
-        // A test that failed midway leaves no process behind.
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+/// `magtrack args` in `dir`, its standard output piped, its standard error watched.
+fn start(args: &[&str], dir: &Path) -> Watched {
+    let mut command = Command::new(exe());
+    command.args(args).current_dir(dir).stdout(Stdio::piped());
+    let name = format!("magtrack {}", args[..args.len().min(3)].join(" "));
+    Watched::spawn(command, name, PATIENCE)
 }
 
 /// The poses in a CSV sink so far (header excluded; a partly written last line ignored).
@@ -211,7 +117,7 @@ fn run_streams_poses_to_pyigtl() {
         "e2e-igtl",
         "sinks = [{ type = \"openigtlink\", port = 0 }]",
     );
-    let run = Process::start(&["run", "--config", config.to_str().unwrap()], dir.path());
+    let run = start(&["run", "--config", config.to_str().unwrap()], dir.path());
     let line = run.wait_for("OpenIGTLink server on");
     let port = line
         .split("server on ")
@@ -271,10 +177,10 @@ fn a_killed_sensor_is_reported_the_others_carry_on_and_it_rejoins() {
     );
     let csv_path = dir.path().join("poses.csv");
     let c = config.to_str().unwrap();
-    let tracker = Process::start(&["tracker", "--config", c], dir.path());
+    let tracker = start(&["tracker", "--config", c], dir.path());
     tracker.wait_for("listening on");
-    let left = Process::start(&["sensor", "--config", c, "--id", "left"], dir.path());
-    let mut right = Process::start(&["sensor", "--config", c, "--id", "right"], dir.path());
+    let left = start(&["sensor", "--config", c, "--id", "left"], dir.path());
+    let mut right = start(&["sensor", "--config", c, "--id", "right"], dir.path());
     tracker.wait_for("sensor left joined");
     tracker.wait_for("sensor right joined");
     let before = wait_for_poses(&csv_path, 100).len();
@@ -283,7 +189,7 @@ fn a_killed_sensor_is_reported_the_others_carry_on_and_it_rejoins() {
     drop(right);
     tracker.wait_for("sensor right lost");
     let lost = wait_for_poses(&csv_path, before + 100).len();
-    let right = Process::start(&["sensor", "--config", c, "--id", "right"], dir.path());
+    let right = start(&["sensor", "--config", c, "--id", "right"], dir.path());
     tracker.wait_for("sensor right rejoined");
     wait_for_poses(&csv_path, lost + 100);
     let (_, tracker_log) = tracker.terminate();
@@ -324,11 +230,11 @@ fn a_restarted_tracker_picks_up_the_running_sensors() {
         "sinks = [{ type = \"csv\", path = \"first.csv\" }]",
     );
     let c = config.to_str().unwrap();
-    let left = Process::start(&["sensor", "--config", c, "--id", "left"], dir.path());
-    let right = Process::start(&["sensor", "--config", c, "--id", "right"], dir.path());
+    let left = start(&["sensor", "--config", c, "--id", "left"], dir.path());
+    let right = start(&["sensor", "--config", c, "--id", "right"], dir.path());
     left.wait_for("connected");
     right.wait_for("connected");
-    let first = Process::start(&["tracker", "--config", c], dir.path());
+    let first = start(&["tracker", "--config", c], dir.path());
     first.wait_for("sensor left joined");
     first.wait_for("sensor right joined");
     wait_for_poses(&dir.path().join("first.csv"), 50);
@@ -338,7 +244,7 @@ fn a_restarted_tracker_picks_up_the_running_sensors() {
         "e2e-restart",
         "sinks = [{ type = \"csv\", path = \"second.csv\" }]",
     );
-    let second = Process::start(
+    let second = start(
         &["tracker", "--config", second_config.to_str().unwrap()],
         dir.path(),
     );
@@ -358,11 +264,11 @@ fn a_recording_replays_into_bit_identical_poses() {
     let d = dir.path();
     let config = rig(d, "e2e-record", "");
     let c = config.to_str().unwrap();
-    let left = Process::start(&["sensor", "--config", c, "--id", "left"], d);
-    let right = Process::start(&["sensor", "--config", c, "--id", "right"], d);
+    let left = start(&["sensor", "--config", c, "--id", "left"], d);
+    let right = start(&["sensor", "--config", c, "--id", "right"], d);
     left.wait_for("connected");
     right.wait_for("connected");
-    let recorder = Process::start(
+    let recorder = start(
         &[
             "record",
             "--config",
@@ -404,7 +310,7 @@ fn a_recording_replays_into_bit_identical_poses() {
         "e2e-record",
         "sinks = [{ type = \"csv\", path = \"live.csv\" }]",
     );
-    let tracker = Process::start(&["tracker", "--config", with_sink.to_str().unwrap()], d);
+    let tracker = start(&["tracker", "--config", with_sink.to_str().unwrap()], d);
     tracker.wait_for("listening on");
     let replay = Command::new(exe())
         .args(["replay", "run.mtrec"])
@@ -438,7 +344,7 @@ fn monitor_shows_poses_rates_and_silent_sensors() {
     let dir = tempfile::tempdir().unwrap();
     let config = rig(dir.path(), "e2e-monitor", "");
     let c = config.to_str().unwrap();
-    let run = Process::start(&["run", "--config", c], dir.path());
+    let run = start(&["run", "--config", c], dir.path());
     run.wait_for("sensor left joined");
     run.wait_for("sensor right joined");
     let out = Command::new(exe())

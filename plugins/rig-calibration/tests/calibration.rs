@@ -119,32 +119,29 @@ fn two_layers() -> Vec<Vector3<f64>> {
     grid(&[8.0 * CM, 14.0 * CM])
 }
 
-/// Readings b = diag(1 / s) R_true^T B(true sensor position) + noise, R_true = R0 Rcorr.
-fn simulate(
+/// Readings b = diag(1 / s) R_true^T B + noise, R_true = R0 Rcorr, B = `field(magnet centre,
+/// true sensor position)`.
+fn simulate_field(
     truth: &Truth,
     nominal: &Geometry,
     positions: &[Vector3<f64>],
     noise: f64,
     seed: u64,
+    field: impl Fn(&Vector3<f64>, &Vector3<f64>) -> Vector3<f64>,
 ) -> Vec<PegMeasurement> {
-    let model = Dipole::with_moment(truth.strength);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let normal = Normal::new(0.0, 1.0).unwrap();
     positions
         .iter()
         .map(|p| {
-            let state = MagnetState {
-                position: p + truth.magnet_offset,
-                moment: truth.direction * truth.strength,
-            };
+            let centre = p + truth.magnet_offset;
             let readings = nominal
                 .sensors
                 .iter()
                 .zip(&truth.sensors)
                 .map(|(pose, t)| {
-                    let b = model.field(&state, &(pose.position + t.offset));
-                    let rotation = pose.rotation * t.rotation;
-                    let sensor_frame = rotation.transpose() * b;
+                    let b = field(&centre, &(pose.position + t.offset));
+                    let sensor_frame = (pose.rotation * t.rotation).transpose() * b;
                     Vector3::from_fn(|a, _| {
                         sensor_frame[a] / t.scale[a] + noise * normal.sample(&mut rng)
                     })
@@ -156,6 +153,25 @@ fn simulate(
             }
         })
         .collect()
+}
+
+/// [`simulate_field`] of the dipole of the truth's moment.
+fn simulate(
+    truth: &Truth,
+    nominal: &Geometry,
+    positions: &[Vector3<f64>],
+    noise: f64,
+    seed: u64,
+) -> Vec<PegMeasurement> {
+    let model = Dipole::with_moment(truth.strength);
+    let moment = truth.direction * truth.strength;
+    simulate_field(truth, nominal, positions, noise, seed, |centre, point| {
+        let state = MagnetState {
+            position: *centre,
+            moment,
+        };
+        model.field(&state, point)
+    })
 }
 
 /// As [`simulate`], but the magnet is the seed study's cylinder (diameter 19.05 mm, height
@@ -186,34 +202,12 @@ fn simulate_cylinder(
         }
     }
     let part = truth.direction * (truth.strength / offsets.len() as f64);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let normal = Normal::new(0.0, 1.0).unwrap();
-    positions
-        .iter()
-        .map(|p| {
-            let centre = p + truth.magnet_offset;
-            let readings = nominal
-                .sensors
-                .iter()
-                .zip(&truth.sensors)
-                .map(|(pose, t)| {
-                    let point = pose.position + t.offset;
-                    let b: Vector3<f64> = offsets
-                        .iter()
-                        .map(|o| magtrack_dipole::dipole_field(&part, &(point - centre - o)))
-                        .sum();
-                    let sensor_frame = (pose.rotation * t.rotation).transpose() * b;
-                    Vector3::from_fn(|a, _| {
-                        sensor_frame[a] / t.scale[a] + noise * normal.sample(&mut rng)
-                    })
-                })
-                .collect();
-            PegMeasurement {
-                magnet_position: *p,
-                readings,
-            }
-        })
-        .collect()
+    simulate_field(truth, nominal, positions, noise, seed, |centre, point| {
+        offsets
+            .iter()
+            .map(|o| magtrack_dipole::dipole_field(&part, &(point - centre - o)))
+            .sum()
+    })
 }
 
 /// Largest recovery errors in the reported gauge (see the file comment).
@@ -473,6 +467,16 @@ fn right_jacobian_matches_differences_of_the_rotation() {
     }
 }
 
+/// The calibration of `data` on the two-sensor `geometry` with the test's noise.
+fn calibrate(
+    model: &Dipole,
+    geometry: &Geometry,
+    data: &[PegMeasurement],
+    options: &CalibrationOptions,
+) -> RigCalibration {
+    calibrate_rig_with(model, geometry, &ids(), &[NOISE; 2], data, options).unwrap()
+}
+
 // ---------------------------------------------------------------------------------------------
 // Recovery
 
@@ -483,15 +487,7 @@ fn noise_free_data_recovers_the_injected_errors() {
     let data = simulate(&truth, &geometry, &two_layers(), 0.0, 1);
     let model = Dipole::with_moment(1.04);
     for schedule in [Schedule::Staged, Schedule::Joint] {
-        let c = calibrate_rig_with(
-            &model,
-            &geometry,
-            &ids(),
-            &[NOISE; 2],
-            &data,
-            &options(schedule),
-        )
-        .unwrap();
+        let c = calibrate(&model, &geometry, &data, &options(schedule));
         let e = recovery_errors(&c, &truth);
         println!("noise-free, {schedule:?}: {e:?}, cost {:e}", c.cost);
         assert!(c.converged, "{}", c.table());
@@ -580,18 +576,15 @@ fn nominal_strength_gauge_reports_absolute_scales() {
     let truth = table1_truth(1.0);
     let data = simulate(&truth, &geometry, &two_layers(), 0.0, 1);
     let model = Dipole::with_moment(1.04);
-    let c = calibrate_rig_with(
+    let c = calibrate(
         &model,
         &geometry,
-        &ids(),
-        &[NOISE; 2],
         &data,
         &CalibrationOptions {
             scale_gauge: ScaleGauge::NominalStrength,
             ..CalibrationOptions::default()
         },
-    )
-    .unwrap();
+    );
     // The nominal strength is the true one here, so the scales are the true ones.
     assert_eq!(c.strength, 1.04);
     assert_eq!(c.strength_sigma, 0.0);
@@ -688,15 +681,7 @@ fn staged_against_joint_from_zero() {
         let data = simulate(truth, &geometry, &positions, NOISE, 7);
         let mut outcome = Vec::new();
         for schedule in [Schedule::Staged, Schedule::Joint] {
-            let c = calibrate_rig_with(
-                &model,
-                &geometry,
-                &ids(),
-                &[NOISE; 2],
-                &data,
-                &options(schedule),
-            )
-            .unwrap();
+            let c = calibrate(&model, &geometry, &data, &options(schedule));
             let e = recovery_errors(&c, truth);
             let iterations: u32 = c.stages.iter().map(|s| s.iterations).sum();
             let ok = e.acceptable() && c.converged;
@@ -757,15 +742,7 @@ fn staged_against_joint_from_zero() {
         data.clone_from(&cylinder);
         let mut costs = Vec::new();
         for schedule in [Schedule::Staged, Schedule::Joint] {
-            let c = calibrate_rig_with(
-                &model,
-                &geometry,
-                &ids(),
-                &[NOISE; 2],
-                &data,
-                &options(schedule),
-            )
-            .unwrap();
+            let c = calibrate(&model, &geometry, &data, &options(schedule));
             let e = recovery_errors(&c, &truth);
             println!(
                 "cylinder data, Table 1 x {f}, {schedule:?}: cost {:.1}, {} warning(s), {e:?}",
@@ -959,18 +936,15 @@ fn collinear_positions_name_the_undetermined_rotation() {
 fn without_the_gauge_the_analysis_names_the_gauge_freedoms() {
     let (geometry, data) = table1_data(&two_layers(), 0.0);
     let model = Dipole::with_moment(1.04);
-    let c = calibrate_rig_with(
+    let c = calibrate(
         &model,
         &geometry,
-        &ids(),
-        &[NOISE; 2],
         &data,
         &CalibrationOptions {
             apply_gauge: false,
             ..CalibrationOptions::default()
         },
-    )
-    .unwrap();
+    );
     println!("{}", c.table());
     let null: Vec<&String> = c
         .warnings

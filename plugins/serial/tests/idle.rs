@@ -1,9 +1,11 @@
 //! The reader blocks instead of spinning: connected and silent, or disconnected and backing off,
 //! it uses next to no CPU. Its own test binary, so no other test's work is counted.
 
+mod common;
+
+use common::Pty;
 use magtrack_core::{DriverEvent, SampleSource};
 use magtrack_serial::Serial;
-use std::os::fd::{FromRawFd, OwnedFd};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -20,35 +22,12 @@ fn cpu_time() -> Duration {
 
 #[test]
 fn idle_and_backing_off_use_no_cpu() {
-    let (mut master, mut slave) = (-1, -1);
-    let mut name = [0 as libc::c_char; 128];
-    // SAFETY: valid out-pointers.
-    let rc = unsafe {
-        libc::openpty(
-            &mut master,
-            &mut slave,
-            name.as_mut_ptr(),
-            std::ptr::null(),
-            std::ptr::null(),
-        )
-    };
-    assert_eq!(rc, 0);
-    // SAFETY: openpty returned open descriptors and a NUL-terminated name.
-    let (master, slave, path) = unsafe {
-        (
-            OwnedFd::from_raw_fd(master),
-            OwnedFd::from_raw_fd(slave),
-            std::ffi::CStr::from_ptr(name.as_ptr())
-                .to_str()
-                .unwrap()
-                .to_string(),
-        )
-    };
+    let pty = Pty::new();
     // Through a symlink that dangles once the pty is gone, so reconnect attempts cannot reach a
     // pty someone else opens with the same number.
     let dir = tempfile::tempdir().unwrap();
     let link = dir.path().join("tty");
-    std::os::unix::fs::symlink(&path, &link).unwrap();
+    std::os::unix::fs::symlink(&pty.path, &link).unwrap();
     let mut serial = Serial::new(&link, "uT");
     serial.reconnect.initial = magtrack_core::units::Time::new(0.01);
     serial.reconnect.max = magtrack_core::units::Time::new(0.05);
@@ -72,8 +51,7 @@ fn idle_and_backing_off_use_no_cpu() {
     );
 
     std::fs::remove_file(&link).unwrap(); // every reconnect attempt fails
-    drop(master);
-    drop(slave);
+    drop(pty);
     let event = source.next_event(Duration::from_secs(30)).unwrap();
     assert!(
         matches!(event, Some(DriverEvent::Disconnected { .. })),

@@ -2,6 +2,9 @@
 //! (or a symlink to it) as it would open /dev/ttyACM0, the test writes to the master side as the
 //! board would. Every wait is bounded; every source is dropped (its thread joined) at the end.
 
+mod common;
+
+use common::Pty;
 use magtrack_core::clock::host_ns;
 use magtrack_core::{DriverEvent, Reading, SampleSource};
 use magtrack_serial::{DropReason, Serial, SerialSource, MAX_LINE, QUEUE_CAPACITY};
@@ -9,58 +12,8 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::Write;
-use std::os::fd::{FromRawFd, OwnedFd};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
-
-/// A pty pair; the master is the board's end.
-struct Pty {
-    master: File,
-    _slave: OwnedFd,
-    path: PathBuf,
-}
-
-impl Pty {
-    fn new() -> Pty {
-        let (mut master, mut slave) = (-1, -1);
-        let mut name = [0 as libc::c_char; 128];
-        // SAFETY: valid out-pointers; no termios or window size.
-        let rc = unsafe {
-            libc::openpty(
-                &mut master,
-                &mut slave,
-                name.as_mut_ptr(),
-                std::ptr::null(),
-                std::ptr::null(),
-            )
-        };
-        assert_eq!(rc, 0, "openpty: {}", std::io::Error::last_os_error());
-        // SAFETY: openpty returned two open descriptors we now own.
-        let (master, slave) = unsafe { (File::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
-        // Raw from the start, so bytes are never cooked (CR to LF) before the driver opens it.
-        unsafe {
-            use std::os::fd::AsRawFd;
-            let mut t: libc::termios = std::mem::zeroed();
-            assert_eq!(libc::tcgetattr(slave.as_raw_fd(), &mut t), 0);
-            libc::cfmakeraw(&mut t);
-            assert_eq!(libc::tcsetattr(slave.as_raw_fd(), libc::TCSANOW, &t), 0);
-        }
-        // SAFETY: openpty wrote a NUL-terminated name.
-        let path = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) };
-        let path = PathBuf::from(path.to_str().unwrap());
-        Pty {
-            master,
-            _slave: slave,
-            path,
-        }
-    }
-
-    fn write(&mut self, bytes: &[u8]) {
-        self.master.write_all(bytes).unwrap();
-    }
-}
 
 fn driver(port: &Path, extra: &str) -> Serial {
     let text = format!("port = {:?}\n{extra}", port.to_str().unwrap());

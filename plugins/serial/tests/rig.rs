@@ -1,10 +1,11 @@
 //! The driver as a rig uses it: `type = "serial"` in a rig file, checked by `Rig::parse`, listed in
 //! the catalog, opened through `Sensor::open` with a port path relative to the rig file.
 
+mod common;
+
+use common::Pty;
 use magtrack_core::catalog::{self, PluginKind};
 use magtrack_core::{DriverEvent, OpenContext, Rig};
-use std::io::Write;
-use std::os::fd::FromRawFd;
 use std::time::{Duration, Instant};
 
 fn link_plugins() {
@@ -116,32 +117,9 @@ fn a_rig_checks_the_driver_and_names_the_key() {
 #[test]
 fn opened_through_the_rig_with_a_relative_port() {
     link_plugins();
-    let (mut master, mut slave) = (-1, -1);
-    let mut name = [0 as libc::c_char; 128];
-    // SAFETY: valid out-pointers.
-    let rc = unsafe {
-        libc::openpty(
-            &mut master,
-            &mut slave,
-            name.as_mut_ptr(),
-            std::ptr::null(),
-            std::ptr::null(),
-        )
-    };
-    assert_eq!(rc, 0);
-    // SAFETY: openpty returned open descriptors and a NUL-terminated name.
-    let (mut master, _slave, path) = unsafe {
-        (
-            std::fs::File::from_raw_fd(master),
-            std::os::fd::OwnedFd::from_raw_fd(slave),
-            std::ffi::CStr::from_ptr(name.as_ptr())
-                .to_str()
-                .unwrap()
-                .to_string(),
-        )
-    };
+    let mut pty = Pty::new();
     let dir = tempfile::tempdir().unwrap();
-    std::os::unix::fs::symlink(&path, dir.path().join("board-tty")).unwrap();
+    std::os::unix::fs::symlink(&pty.path, dir.path().join("board-tty")).unwrap();
     let rig_file = dir.path().join("rig.toml");
     let text = rig_text(r#"{ type = "serial", port = "board-tty", unit = "G" }"#);
     let rig = Rig::parse(&text, &rig_file).unwrap();
@@ -156,7 +134,7 @@ fn opened_through_the_rig_with_a_relative_port() {
         if let Some(event) = source.next_event(Duration::from_millis(50)).unwrap() {
             if let DriverEvent::Connected { description } = &event {
                 assert!(description.contains("board-tty"), "{description}");
-                master.write_all(b"\n0.25 0.5 -1\n").unwrap();
+                pty.write(b"\n0.25 0.5 -1\n");
             }
             events.push(event);
         }

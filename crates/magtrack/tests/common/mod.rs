@@ -21,3 +21,38 @@ pub fn configs() -> PathBuf {
 pub fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
 }
+
+/// Runs `magtrack args` in `dir`, asserts it succeeds, and returns its standard output.
+pub fn ok(args: &[&str], dir: &Path) -> String {
+    let out = magtrack(args, dir);
+    assert!(out.status.success(), "{args:?}: {}", text(&out.stderr));
+    text(&out.stdout)
+}
+
+/// A JSON file a run wrote.
+pub fn json_file(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// The simulated driver with sensor errors injected: scale, non-orthogonality, hard iron and
+/// mount errors, as the calibration tests recover them.
+pub const INJECTED_DRIVER: &str = "driver = { type = \"simulated\", scale = [1.01, 0.99, 1.02], non_orthogonality = [0.01, -0.005, 0.008], bias = [\"20 mG\", \"-10 mG\", \"5 mG\"], position_error = [\"-0.47 mm\", \"-0.08 mm\", \"0.56 mm\"], rotation_error = [\"-0.08 deg\", \"0.33 deg\", \"-0.07 deg\"] }";
+
+/// `magtrack calibrate rig --config CONFIG --measurements data/pegboard.csv --out OUT` in `dir`
+/// (the peg-board data `simulate --emit-calibration-data data` writes): its standard output.
+pub fn calibrate_rig(dir: &Path, config: &str, out: &str) -> String {
+    ok(
+        &[
+            "calibrate",
+            "rig",
+            "--config",
+            config,
+            "--measurements",
+            "data/pegboard.csv",
+            "--out",
+            out,
+        ],
+        dir,
+    )
+}

@@ -285,32 +285,20 @@ PhidgetReturnCode PhidgetMagnetometer_create(PhidgetMagnetometerHandle *ch) {
 	return EPHIDGET_OK;
 }
 
-PhidgetReturnCode Phidget_setDeviceSerialNumber(PhidgetHandle ch, int32_t serial) {
-	struct channel *c = cast(ch);
-	if (!c)
-		return EPHIDGET_INVALIDARG;
-	c->serial = serial;
-	rec_serial = serial;
-	return EPHIDGET_OK;
-}
+/* A setter of the addressing: kept in the channel and recorded for the test. */
+#define ADDRESS_SETTER(name, type, field, record)                   \
+	PhidgetReturnCode name(PhidgetHandle ch, type value) {      \
+		struct channel *c = cast(ch);                       \
+		if (!c)                                             \
+			return EPHIDGET_INVALIDARG;                 \
+		c->field = value;                                   \
+		record = value;                                     \
+		return EPHIDGET_OK;                                 \
+	}
 
-PhidgetReturnCode Phidget_setChannel(PhidgetHandle ch, int channel) {
-	struct channel *c = cast(ch);
-	if (!c)
-		return EPHIDGET_INVALIDARG;
-	c->channel = channel;
-	rec_channel = channel;
-	return EPHIDGET_OK;
-}
-
-PhidgetReturnCode Phidget_setHubPort(PhidgetHandle ch, int port) {
-	struct channel *c = cast(ch);
-	if (!c)
-		return EPHIDGET_INVALIDARG;
-	c->hub_port = port;
-	rec_hub_port = port;
-	return EPHIDGET_OK;
-}
+ADDRESS_SETTER(Phidget_setDeviceSerialNumber, int32_t, serial, rec_serial)
+ADDRESS_SETTER(Phidget_setChannel, int, channel, rec_channel)
+ADDRESS_SETTER(Phidget_setHubPort, int, hub_port, rec_hub_port)
 
 PhidgetReturnCode Phidget_getDeviceSerialNumber(PhidgetHandle ch, int32_t *serial) {
 	struct channel *c = cast(ch);
@@ -430,27 +418,20 @@ PhidgetReturnCode PhidgetMagnetometer_delete(PhidgetMagnetometerHandle *ch) {
 	return EPHIDGET_OK;
 }
 
-PhidgetReturnCode PhidgetMagnetometer_getMinDataInterval(PhidgetMagnetometerHandle ch,
-                                                         uint32_t *v) {
-	struct channel *c = cast(ch);
-	if (!c || !v)
-		return EPHIDGET_INVALIDARG;
-	if (!c->attached)
-		return EPHIDGET_NOTATTACHED;
-	*v = script_min_interval;
-	return EPHIDGET_OK;
-}
+/* A getter of a scripted device limit: known only while attached. */
+#define LIMIT_GETTER(name, scripted)                                      \
+	PhidgetReturnCode name(PhidgetMagnetometerHandle ch, uint32_t *v) { \
+		struct channel *c = cast(ch);                               \
+		if (!c || !v)                                               \
+			return EPHIDGET_INVALIDARG;                         \
+		if (!c->attached)                                           \
+			return EPHIDGET_NOTATTACHED;                        \
+		*v = scripted;                                              \
+		return EPHIDGET_OK;                                         \
+	}
 
-PhidgetReturnCode PhidgetMagnetometer_getMaxDataInterval(PhidgetMagnetometerHandle ch,
-                                                         uint32_t *v) {
-	struct channel *c = cast(ch);
-	if (!c || !v)
-		return EPHIDGET_INVALIDARG;
-	if (!c->attached)
-		return EPHIDGET_NOTATTACHED;
-	*v = script_max_interval;
-	return EPHIDGET_OK;
-}
+LIMIT_GETTER(PhidgetMagnetometer_getMinDataInterval, script_min_interval)
+LIMIT_GETTER(PhidgetMagnetometer_getMaxDataInterval, script_max_interval)
 
 PhidgetReturnCode PhidgetMagnetometer_setDataInterval(PhidgetMagnetometerHandle ch, uint32_t v) {
 	struct channel *c = cast(ch);
