@@ -6,10 +6,10 @@
 //! exiting), never for a fixed delay: PATIENCE bounds each wait only so that a hang fails.
 
 use magtrack_fixtures::net::free_port;
-use magtrack_fixtures::process::Watched;
+use magtrack_fixtures::process::{complete_text, wait_for_items, Watched};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 const PATIENCE: Duration = Duration::from_secs(60);
 
@@ -99,28 +99,11 @@ impl Process {
 
 /// The lines of a CSV sink so far, header included, a partly written last line left out.
 fn lines_in(path: &Path) -> Vec<String> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Vec::new();
-    };
-    let complete = text.rfind('\n').map_or("", |end| &text[..end + 1]);
-    complete.lines().map(str::to_string).collect()
+    complete_text(path).lines().map(str::to_string).collect()
 }
 
 fn wait_for_lines(path: &Path, count: usize) -> Vec<String> {
-    let deadline = Instant::now() + PATIENCE;
-    loop {
-        let lines = lines_in(path);
-        if lines.len() >= count {
-            return lines;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "{}: {} lines, waited for {count}",
-            path.display(),
-            lines.len()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_items(path, count, PATIENCE, lines_in)
 }
 
 /// A number in the bridge's closing summary, by the words that follow it.

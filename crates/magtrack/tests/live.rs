@@ -4,10 +4,10 @@
 //! Every step waits for an event (a line a process prints, a file reaching a size, a process
 //! exiting), never for a fixed delay: PATIENCE bounds each wait only so that a hang fails.
 
-use magtrack_fixtures::process::Watched;
+use magtrack_fixtures::process::{complete_text, wait_for_items, Watched};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// How long any one event may take on a slow, busy machine before the test fails.
 const PATIENCE: Duration = Duration::from_secs(60);
@@ -57,16 +57,12 @@ fn start(args: &[&str], dir: &Path) -> Watched {
     Watched::spawn(command, name, PATIENCE)
 }
 
-/// The poses in a CSV sink so far (header excluded; a partly written last line ignored).
 /// The `status` column of the poses CSV.
 const STATUS: usize = 15;
 
+/// The poses in a CSV sink so far (header excluded; a partly written last line ignored).
 fn poses_in(path: &Path) -> Vec<csv::StringRecord> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Vec::new();
-    };
-    let complete = text.rfind('\n').map_or("", |end| &text[..end + 1]);
-    csv::Reader::from_reader(complete.as_bytes())
+    csv::Reader::from_reader(complete_text(path).as_bytes())
         .records()
         .filter_map(Result::ok)
         .collect()
@@ -74,20 +70,7 @@ fn poses_in(path: &Path) -> Vec<csv::StringRecord> {
 
 /// Waits until the CSV sink at `path` holds at least `count` poses; returns them.
 fn wait_for_poses(path: &Path, count: usize) -> Vec<csv::StringRecord> {
-    let deadline = Instant::now() + PATIENCE;
-    loop {
-        let poses = poses_in(path);
-        if poses.len() >= count {
-            return poses;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "{}: {} poses, waited for {count}",
-            path.display(),
-            poses.len()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_items(path, count, PATIENCE, poses_in)
 }
 
 /// The truth of the simulated drivers at a frame time: the rig's path at that time slot.
