@@ -5,9 +5,10 @@
 //! exiting), never for a fixed delay: PATIENCE bounds each wait only so that a hang fails.
 
 use magtrack_fixtures::process::{complete_text, wait_for_items, Watched};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// How long any one event may take on a slow, busy machine before the test fails.
 const PATIENCE: Duration = Duration::from_secs(60);
@@ -213,7 +214,7 @@ fn frame_timestamps_reach_the_pose_channel_and_openigtlink_unchanged() {
     }
     recording.finish().unwrap();
 
-    let tracker = Process::start(&["tracker", "--config", config.to_str().unwrap()], d);
+    let tracker = start(&["tracker", "--config", config.to_str().unwrap()], d);
     let line = tracker.wait_for("OpenIGTLink server on");
     tracker.wait_for("listening on");
     let port = igtl_port(&line);
