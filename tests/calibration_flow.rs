@@ -18,14 +18,19 @@ fn two_sensor_rig(extra: &str) -> magtrack_core::Rig {
 #[test]
 fn background_window_recovers_tracking_in_the_earths_field() {
     let mut clean = two_sensor_rig("");
-    clean.simulation.trajectory.points = 1000;
+    clean
+        .section_mut::<magtrack_sim::SimulationConfig>()
+        .trajectory
+        .points = 1000;
     let reference =
         Report::from_points(&simulate(&clean, &ErrorModel::from_rig(&clean), &|| {}).unwrap());
 
     let mut rig = two_sensor_rig("\n[[calibration]]\ntype = \"background\"\nwindow = \"10 s\"\n");
-    rig.simulation.trajectory.points = 1000;
-    rig.simulation.background_field =
-        [150e-7, -40e-7, -526e-7].map(magtrack_core::units::FluxDensity::new);
+    rig.section_mut::<magtrack_sim::SimulationConfig>()
+        .trajectory
+        .points = 1000;
+    rig.section_mut::<magtrack_sim::SimulationConfig>()
+        .background_field = [150e-7, -40e-7, -526e-7].map(magtrack_core::units::FluxDensity::new);
     let report = Report::from_points(&simulate(&rig, &ErrorModel::from_rig(&rig), &|| {}).unwrap());
     let (calibrated, uncalibrated) = (
         report.total.rms_error,

@@ -154,11 +154,7 @@ fn random_poses_with_random_axes_are_found_or_refused() {
     let rig = cube("\"position\", \"direction\"");
     let mut tracker = Tracker::new(&rig);
     let sensors = tracker.sensors().to_vec();
-    let w = &rig.simulation.workspace;
-    let (min, max) = (
-        magtrack_core::units::vector3(&w.min),
-        magtrack_core::units::vector3(&w.max),
-    );
+    let (min, max) = (rig.tracking.volume.lo(), rig.tracking.volume.hi());
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let (frames, mut right, mut wrong_but_converged) = (1000, 0, 0);
     for frame in 0..frames {
@@ -281,7 +277,10 @@ fn a_turning_magnet_is_tracked_at_the_bound_along_the_path() {
     let path =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors-turning.toml");
     let rig = Rig::load(&path).unwrap();
-    assert!(rig.simulation.trajectory.swing.si > 1.0, "a large swing");
+    assert!(
+        magtrack_sim::simulation(&rig).trajectory.swing.si > 1.0,
+        "a large swing"
+    );
     let errors = magtrack_sim::ErrorModel::from_rig(&rig);
     let points = magtrack_sim::simulate(&rig, &errors, &|| {}).unwrap();
     let rms = |f: &dyn Fn(&magtrack_sim::PointResult) -> f64| {

@@ -281,7 +281,7 @@ fn every_layout_is_filtered_several_magnets_included() {
         ("two magnets", Rig::load(&two).unwrap()),
     ] {
         let mut rig = rig;
-        rig.simulation.trials = 3;
+        rig.section_mut::<magtrack_sim::SimulationConfig>().trials = 3;
         let errors = magtrack_sim::ErrorModel::from_rig(&rig);
         let results =
             magtrack_sim::compare(&rig, &errors, &["frame-by-frame", "ekf", "ukf"], &|| {})

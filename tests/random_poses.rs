@@ -31,11 +31,7 @@ fn random_frame(
     errors: &ErrorModel,
     rng: &mut ChaCha8Rng,
 ) -> (MagnetState, Vec<SensorReading>) {
-    let w = &rig.simulation.workspace;
-    let (min, max) = (
-        magtrack_core::units::vector3(&w.min),
-        magtrack_core::units::vector3(&w.max),
-    );
+    let (min, max) = (rig.tracking.volume.lo(), rig.tracking.volume.hi());
     let u = Vector3::from_fn(|_, _| rng.random::<f64>());
     let magnet = MagnetState {
         position: min + (max - min).component_mul(&u),

@@ -152,7 +152,7 @@ fn every_trial_tracks_its_own_poses_and_the_seed_reproduces_them() {
     let (points, _) = simulate_rig(&rig);
     assert_eq!(
         points.len(),
-        rig.simulation.trials * rig.simulation.trajectory.points
+        magtrack_sim::simulation(&rig).trials * magtrack_sim::simulation(&rig).trajectory.points
     );
     let truths: HashSet<[u64; 3]> = points
         .iter()
@@ -166,7 +166,7 @@ fn every_trial_tracks_its_own_poses_and_the_seed_reproduces_them() {
         "one seed, one result"
     );
     let mut other = magtrack::load_rig(None).unwrap();
-    other.simulation.seed += 1000;
+    other.section_mut::<magtrack_sim::SimulationConfig>().seed += 1000;
     let (moved, _) = simulate_rig(&other);
     assert!(points.iter().zip(&moved).all(|(a, b)| a.truth != b.truth));
 }

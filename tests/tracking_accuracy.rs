@@ -20,8 +20,10 @@ fn noise_free_data_is_tracked_to_better_than_a_micrometre() {
     ] {
         let mut rig =
             magtrack_core::Rig::load(&common::root().join("configs").join(config)).unwrap();
-        rig.simulation.trials = 1;
-        rig.simulation.trajectory.points = 1500;
+        rig.section_mut::<magtrack_sim::SimulationConfig>().trials = 1;
+        rig.section_mut::<magtrack_sim::SimulationConfig>()
+            .trajectory
+            .points = 1500;
         let errors = ErrorModel::none(rig.sensors.len());
         let points = simulate(&rig, &errors, &|| {}).unwrap();
         let worst = points.iter().map(|p| p.error).fold(0.0, f64::max);

@@ -20,8 +20,8 @@ fn run(config: &str, truth: bool) -> Vec<PointResult> {
         text = text.replacen("[simulation]\n", &format!("[simulation]\n{SEED_DISC}"), 1);
     }
     let mut rig = Rig::parse(&text, &path).unwrap();
-    assert_eq!(rig.simulation.truth_model.is_some(), truth);
-    rig.simulation.trials = 3;
+    assert_eq!(magtrack_sim::simulation(&rig).truth_model.is_some(), truth);
+    rig.section_mut::<magtrack_sim::SimulationConfig>().trials = 3;
     simulate(&rig, &ErrorModel::from_rig(&rig), &|| {}).unwrap()
 }
 

@@ -157,11 +157,7 @@ fn both_magnets_reach_the_bound_of_the_joint_problem() {
 fn a_probe_put_down_anywhere_is_found_or_refused() {
     let rig = rig(false);
     let mut tracker = Tracker::new(&rig);
-    let w = &rig.simulation.workspace;
-    let (min, max) = (
-        magtrack_core::units::vector3(&w.min),
-        magtrack_core::units::vector3(&w.max),
-    );
+    let (min, max) = (rig.tracking.volume.lo(), rig.tracking.volume.hi());
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     let (frames, mut right, mut wrong, mut too_close) = (600, 0, 0, 0);
     for k in 0..frames {

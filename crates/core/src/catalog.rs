@@ -80,7 +80,12 @@ pub fn names(kind: PluginKind) -> Vec<&'static str> {
 
 /// The registered name closest to `wanted`, if any is reasonably close.
 pub fn nearest(kind: PluginKind, wanted: &str) -> Option<&'static str> {
-    names(kind)
+    nearest_name(names(kind), wanted)
+}
+
+/// The name among `names` closest to `wanted`, if any is close.
+pub fn nearest_name<'a>(names: impl IntoIterator<Item = &'a str>, wanted: &str) -> Option<&'a str> {
+    names
         .into_iter()
         .map(|name| (strsim::jaro_winkler(name, wanted), name))
         .filter(|(score, _)| *score > 0.7)

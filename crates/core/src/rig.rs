@@ -1,22 +1,49 @@
-//! A rig: one TOML file naming the magnet and its field model, N sensors with their poses and
-//! drivers, the solver, what is estimated, and the simulation set-up. `RigConfig` is the file as
-//! written; [`Rig`] is the resolved, checked form everything else uses.
+//! A rig: one TOML file naming the magnets and their field models, N sensors with their poses and
+//! drivers, the solver, what is estimated over which tracked volume, and the calibration stages.
+//! `RigConfig` is the core of the file as written; [`Rig`] is the resolved, checked form
+//! everything else uses. Other top-level sections (`[simulation]`, `[live]`) belong to the crates
+//! that use them and reach the rig through the [`section`](crate::section) registry: the core
+//! knows their keys only as registered.
 
 use crate::calibrator::Calibrator;
-use crate::catalog::{self, PluginKind};
+use crate::catalog;
 use crate::error::{InputError, Invalid};
 use crate::field::{FieldModel, MagnetState};
+use crate::section::{self, MovedKey, RigSection, SectionInfo, Sections};
 use crate::sensor::{NoiseModel, Sensor};
 use crate::solver::Solver;
-use crate::units::{vector3, Angle, FluxDensity, Frequency, Length};
+use crate::units::{vector3, Angle, FluxDensity, Length};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::Deserialize;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
-/// The rig file as written.
+pub use crate::parse::{parse_section, parse_toml};
+use crate::tracking::{check_estimate, check_gate, check_state_list, check_volume};
+pub use crate::tracking::{
+    DistanceMetric, EstimatedState, GateConfig, TrackedVolume, TrackingConfig,
+};
+
+/// The top-level keys the core reads; every other one belongs to a registered section.
+pub const CORE_KEYS: &[&str] = &[
+    "name",
+    "description",
+    "magnets",
+    "sensors",
+    "solver",
+    "tracking",
+    "calibration",
+];
+
+/// Core keys that moved.
+const MOVED_KEYS: &[MovedKey] = &[MovedKey {
+    from: "tracking.gate.workspace_margin",
+    to: "tracking.gate.volume_margin",
+}];
+
+/// The core of the rig file as written. Its top level takes unknown keys (the registered
+/// sections' ones, which [`Rig::parse`] checks); every table below it refuses them.
 #[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct RigConfig {
     pub name: String,
     #[serde(default)]
@@ -28,104 +55,9 @@ pub struct RigConfig {
     pub solver: Option<Box<dyn Solver>>,
     #[serde(default)]
     pub tracking: TrackingConfig,
-    /// The estimator (`type = "frame-by-frame"`, the default, or a registered filter), kept as
-    /// written: the tracker crate resolves it ([`parse_section`]).
-    #[serde(default)]
-    pub estimator: Option<toml::Table>,
     /// Calibration stages, applied in order.
     #[serde(default)]
     pub calibration: Vec<Box<dyn Calibrator>>,
-    #[serde(default)]
-    pub simulation: SimulationConfig,
-    #[serde(default)]
-    pub live: LiveConfig,
-}
-
-/// The live pipeline: how samples become frames, and where poses go.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LiveConfig {
-    #[serde(default)]
-    pub frames: FramePolicy,
-    #[serde(default)]
-    pub sinks: Vec<SinkConfig>,
-    /// A sensor silent for this long is reported lost and frames go on without it.
-    #[serde(default = "default_sensor_timeout")]
-    pub sensor_timeout: crate::units::Time,
-    /// How far the clocks of the hosts whose sensors meet in one frame may disagree (samples
-    /// relayed from other hosts carry their host's time): a window frame takes a sample this much
-    /// beyond its window. 0 (default) for sensors on one host.
-    #[serde(default = "default_skew")]
-    pub skew: crate::units::Time,
-}
-
-fn default_skew() -> crate::units::Time {
-    crate::units::Time::new(0.0)
-}
-
-fn default_sensor_timeout() -> crate::units::Time {
-    crate::units::Time::new(0.5)
-}
-
-impl Default for LiveConfig {
-    fn default() -> Self {
-        LiveConfig {
-            frames: FramePolicy::default(),
-            sinks: Vec::new(),
-            sensor_timeout: default_sensor_timeout(),
-            skew: default_skew(),
-        }
-    }
-}
-
-/// How the tracker assembles frames from the sample stream.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(tag = "policy", rename_all = "snake_case", deny_unknown_fields)]
-pub enum FramePolicy {
-    /// One sample of every live sensor within `window` of the frame's first sample; a frame is
-    /// solved when complete, or with what it has once a later sample or the window has passed.
-    Window { window: crate::units::Time },
-    /// At a fixed `rate`, the latest sample of every live sensor.
-    Latest { rate: Frequency },
-}
-
-impl Default for FramePolicy {
-    fn default() -> Self {
-        FramePolicy::Window {
-            window: crate::units::Time::new(0.004),
-        }
-    }
-}
-
-/// Where poses go, besides the pose channel.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
-pub enum SinkConfig {
-    /// The poses CSV format of `magtrack track`.
-    Csv { path: PathBuf },
-    /// The same on standard output.
-    Stdout,
-    /// An OpenIGTLink server streaming TRANSFORM messages (3D Slicer, PLUS).
-    Openigtlink {
-        /// Address to listen on; "0.0.0.0" to serve other machines.
-        #[serde(default = "default_igtl_host")]
-        host: String,
-        #[serde(default = "default_igtl_port")]
-        port: u16,
-        /// Transform name in Slicer; PLUS expects `<From>To<To>`.
-        #[serde(default = "default_igtl_device")]
-        device: String,
-    },
-}
-
-fn default_igtl_host() -> String {
-    "127.0.0.1".into()
-}
-fn default_igtl_port() -> u16 {
-    18944
-}
-fn default_igtl_device() -> String {
-    "MagnetToTracker".into()
 }
 
 #[derive(Debug, Deserialize)]
@@ -138,7 +70,7 @@ pub struct MagnetConfig {
     /// (shared by every magnet, so listed there only).
     #[serde(default)]
     pub estimate: Option<Vec<EstimatedState>>,
-    /// Nominal position (rig frame); the simulator's trajectory moves it, the tracker estimates it.
+    /// Nominal position (rig frame); a simulation moves it, the tracker estimates it.
     #[serde(default)]
     pub position: [Length; 3],
     /// Direction of the moment (rig frame); normalised on load.
@@ -179,231 +111,6 @@ pub struct NoiseConfig {
     /// Resolution: the quantisation step of the readings.
     #[serde(default)]
     pub resolution: FluxDensity,
-}
-
-/// The states a tracker can estimate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum EstimatedState {
-    Position,
-    /// The moment's direction (2 degrees of freedom: an axially symmetric magnet's axis).
-    Direction,
-    /// The moment's magnitude, A m^2.
-    Strength,
-    /// A uniform field in the rig frame, the same at every sensor, T.
-    Background,
-}
-
-/// How a pose's sensor-to-magnet distance is measured for the report bins.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DistanceMetric {
-    /// Mean distance to all sensors (the seed study's two-sensor figure).
-    #[default]
-    Mean,
-    /// Distance to the nearest sensor.
-    Nearest,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TrackingConfig {
-    #[serde(default = "position_only")]
-    pub estimate: Vec<EstimatedState>,
-    /// Where the first solve starts, and where a failed solve restarts. Default: workspace centre.
-    #[serde(default)]
-    pub initial_guess: Option<[Length; 3]>,
-    #[serde(default)]
-    pub distance: DistanceMetric,
-    /// When a solved pose counts as supported by the data; otherwise the tracker re-acquires.
-    #[serde(default)]
-    pub gate: GateConfig,
-}
-
-/// The tests a converged pose must pass to be reported as converged.
-#[derive(Debug, Clone, Copy, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GateConfig {
-    /// Chi-square test: a pose whose cost exceeds the (1 - p) quantile for its degrees of
-    /// freedom is rejected. The chance of rejecting a right pose is p.
-    #[serde(default = "default_gate_p")]
-    pub p: f64,
-    /// How far outside the workspace (`[simulation.workspace]`, the tracked volume) a pose may lie.
-    #[serde(default = "default_workspace_margin")]
-    pub workspace_margin: Length,
-    /// How close to a sensor a pose may come (the part itself, where no reading is valid).
-    #[serde(default = "default_keep_out")]
-    pub keep_out: Length,
-    /// Starts per axis of the workspace grid acquisition solves from (n^3 starts).
-    #[serde(default = "default_acquisition_grid")]
-    pub acquisition_grid: usize,
-}
-
-fn default_gate_p() -> f64 {
-    1e-6
-}
-
-fn default_workspace_margin() -> Length {
-    Length::new(0.02)
-}
-
-fn default_keep_out() -> Length {
-    Length::new(0.01)
-}
-
-fn default_acquisition_grid() -> usize {
-    3
-}
-
-impl Default for GateConfig {
-    fn default() -> Self {
-        GateConfig {
-            p: default_gate_p(),
-            workspace_margin: default_workspace_margin(),
-            keep_out: default_keep_out(),
-            acquisition_grid: default_acquisition_grid(),
-        }
-    }
-}
-
-fn position_only() -> Vec<EstimatedState> {
-    vec![EstimatedState::Position]
-}
-
-impl Default for TrackingConfig {
-    fn default() -> Self {
-        TrackingConfig {
-            estimate: position_only(),
-            initial_guess: None,
-            distance: DistanceMetric::Mean,
-            gate: GateConfig::default(),
-        }
-    }
-}
-
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SimulationConfig {
-    /// Monte-Carlo trials of the whole trajectory (each with its own noise draw).
-    #[serde(default = "default_trials")]
-    pub trials: usize,
-    /// Seed of the first trial; trial k uses seed + k.
-    #[serde(default = "default_seed")]
-    pub seed: u64,
-    #[serde(default)]
-    pub workspace: WorkspaceConfig,
-    #[serde(default)]
-    pub trajectory: TrajectoryConfig,
-    /// True magnet position minus the nominal (mount) position (e_mag, Eq. 6).
-    #[serde(default)]
-    pub magnet_position_error: [Length; 3],
-    /// Rotation of the true magnet direction away from the nominal one (roll, pitch, yaw).
-    #[serde(default)]
-    pub magnet_rotation_error: [Angle; 3],
-    /// A uniform background field (the Earth's), rig frame, seen by every sensor.
-    #[serde(default)]
-    pub background_field: [FluxDensity; 3],
-    /// Sample rate of the simulated sensors (frames are 1/rate apart).
-    #[serde(default = "default_rate")]
-    pub rate: Frequency,
-    /// The field model the simulated readings of the first magnet come from, when it is not the
-    /// one the tracker fits (the exact cylinder behind a dipole fit, say): `simulate` then
-    /// shows the model's error beside the noise. Default: the magnet's own model.
-    #[serde(default, deserialize_with = "shared_model")]
-    pub truth_model: Option<std::sync::Arc<dyn FieldModel>>,
-}
-
-fn shared_model<'de, D: serde::Deserializer<'de>>(
-    d: D,
-) -> Result<Option<std::sync::Arc<dyn FieldModel>>, D::Error> {
-    Ok(Option::<Box<dyn FieldModel>>::deserialize(d)?.map(std::sync::Arc::from))
-}
-
-fn default_rate() -> Frequency {
-    Frequency::new(125.0)
-}
-
-fn default_trials() -> usize {
-    10
-}
-fn default_seed() -> u64 {
-    1
-}
-
-impl Default for SimulationConfig {
-    fn default() -> Self {
-        SimulationConfig {
-            trials: default_trials(),
-            seed: default_seed(),
-            workspace: WorkspaceConfig::default(),
-            trajectory: TrajectoryConfig::default(),
-            magnet_position_error: Default::default(),
-            magnet_rotation_error: Default::default(),
-            background_field: Default::default(),
-            rate: default_rate(),
-            truth_model: None,
-        }
-    }
-}
-
-/// An axis-aligned box in the rig frame.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct WorkspaceConfig {
-    pub min: [Length; 3],
-    pub max: [Length; 3],
-}
-
-impl Default for WorkspaceConfig {
-    /// The seed study's 30 cm cube, above a sensor at the origin: 5 cm to 35 cm up.
-    fn default() -> Self {
-        WorkspaceConfig {
-            min: [Length::new(-0.15), Length::new(-0.15), Length::new(0.05)],
-            max: [Length::new(0.15), Length::new(0.15), Length::new(0.35)],
-        }
-    }
-}
-
-/// A continuous Lissajous path through the workspace:
-/// p_i(t) = centre_i + half_size_i sin(2 pi cycles_i t + phase_i), t in [0, 1).
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TrajectoryConfig {
-    #[serde(default = "default_points")]
-    pub points: usize,
-    #[serde(default = "default_cycles")]
-    pub cycles: [f64; 3],
-    #[serde(default = "default_phase")]
-    pub phase: [Angle; 3],
-    /// How far the magnet's axis swings from its nominal direction along the path: tilted by
-    /// swing sin(2 pi 2 t), the tilt's azimuth turning 3 times (0: the axis stays nominal).
-    #[serde(default)]
-    pub swing: Angle,
-}
-
-fn default_points() -> usize {
-    3000
-}
-fn default_cycles() -> [f64; 3] {
-    [3.0, 5.0, 7.0]
-}
-fn default_phase() -> [Angle; 3] {
-    [
-        Angle::new(0.0),
-        Angle::new(std::f64::consts::FRAC_PI_2),
-        Angle::new(0.3),
-    ]
-}
-
-impl Default for TrajectoryConfig {
-    fn default() -> Self {
-        TrajectoryConfig {
-            points: default_points(),
-            cycles: default_cycles(),
-            phase: default_phase(),
-            swing: Angle::new(0.0),
-        }
-    }
 }
 
 /// The resolved magnet.
@@ -458,12 +165,11 @@ pub struct Rig {
     pub sensors: Vec<SensorSpec>,
     pub solver: Box<dyn Solver>,
     pub tracking: TrackingConfig,
-    /// The `[estimator]` section as written (None: frame-by-frame), resolved by the tracker crate.
-    pub estimator: Option<toml::Table>,
     /// Calibration stages, prepared, in the order they apply.
     pub calibration: Vec<Box<dyn Calibrator>>,
-    pub simulation: SimulationConfig,
-    pub live: LiveConfig,
+    /// The registered sections (`[simulation]`, `[live]`, ...), each read by its owner through
+    /// [`Rig::section`].
+    pub sections: Sections,
 }
 
 impl Rig {
@@ -475,14 +181,46 @@ impl Rig {
 
     /// Parses and checks rig text; `source` names it in messages.
     pub fn parse(text: &str, source: &Path) -> Result<Rig, InputError> {
+        let table: toml::Table = parse_toml(text, source)?;
+        let registered = section::registered();
+        check_keys(&table, &registered, source)?;
         let config: RigConfig = parse_toml(text, source)?;
-        Rig::resolve(config, source).map_err(|invalid| InputError::Value {
+        let sections = registered
+            .iter()
+            .map(|info| (info.parse)(text, source))
+            .collect::<Result<Vec<_>, _>>()?;
+        let invalid = |invalid| InputError::Value {
             file: source.to_path_buf(),
             invalid,
-        })
+        };
+        let rig = Rig::resolve(config, Sections::new(sections), source).map_err(invalid)?;
+        for section in rig.sections.iter() {
+            section.check(&rig).map_err(invalid)?;
+        }
+        Ok(rig)
     }
 
-    fn resolve(config: RigConfig, source: &Path) -> Result<Rig, Invalid> {
+    /// The registered section `S`, as parsed (its default when the file has none).
+    ///
+    /// # Panics
+    /// When `S` is not registered (`register_section!`), a program error rather than bad input.
+    pub fn section<S: RigSection>(&self) -> &S {
+        self.sections
+            .get::<S>()
+            .unwrap_or_else(|| panic!("[{}] is not a registered rig section", S::KEY))
+    }
+
+    /// The registered section `S`, to change (a command-line override).
+    ///
+    /// # Panics
+    /// As [`Rig::section`].
+    pub fn section_mut<S: RigSection>(&mut self) -> &mut S {
+        self.sections
+            .get_mut::<S>()
+            .unwrap_or_else(|| panic!("[{}] is not a registered rig section", S::KEY))
+    }
+
+    fn resolve(config: RigConfig, sections: Sections, source: &Path) -> Result<Rig, Invalid> {
         if config.name.trim().is_empty() {
             return Err(Invalid::new("name", "\"\"", "the rig needs a name"));
         }
@@ -555,7 +293,7 @@ impl Rig {
             }
         };
         solver.validate().map_err(|e| e.within("solver"))?;
-        check_simulation(&config.simulation)?;
+        check_volume(&config.tracking.volume)?;
         check_gate(&config.tracking.gate)?;
         check_estimate(&config.tracking.estimate, &magnets, sensors.len())?;
         let ids: Vec<String> = sensors.iter().map(|s| s.id.clone()).collect();
@@ -575,10 +313,8 @@ impl Rig {
             sensors,
             solver,
             tracking: config.tracking,
-            estimator: config.estimator,
             calibration,
-            simulation: config.simulation,
-            live: config.live,
+            sections,
         })
     }
 
@@ -588,7 +324,7 @@ impl Rig {
     }
 
     /// Where magnet `m`'s first solve starts: for the first magnet the configured guess, else
-    /// the workspace centre; for the others their nominal position.
+    /// the tracked volume's centre; for the others their nominal position.
     pub fn start(&self, m: usize) -> Vector3<f64> {
         match m {
             0 => self.initial_guess(),
@@ -596,24 +332,12 @@ impl Rig {
         }
     }
 
-    /// The field model the first magnet's simulated readings come from: the simulation's truth
-    /// model, else the magnet's own.
-    pub fn truth_model(&self) -> &std::sync::Arc<dyn FieldModel> {
-        self.simulation
-            .truth_model
-            .as_ref()
-            .unwrap_or(&self.magnets[0].model)
-    }
-
-    /// Where the first magnet's first solve starts: the configured guess, else the workspace
-    /// centre.
+    /// Where the first magnet's first solve starts: the configured guess, else the tracked
+    /// volume's centre.
     pub fn initial_guess(&self) -> Vector3<f64> {
         match &self.tracking.initial_guess {
             Some(guess) => vector3(guess),
-            None => {
-                let w = &self.simulation.workspace;
-                (vector3(&w.min) + vector3(&w.max)) / 2.0
-            }
+            None => self.tracking.volume.centre(),
         }
     }
 
@@ -633,7 +357,7 @@ impl Rig {
                 .flat_map(|i| (0..3).map(move |j| r[(i, j)]))
                 .collect()
         };
-        serde_json::json!({
+        let mut json = serde_json::json!({
             "name": self.name,
             "source": self.source.display().to_string(),
             "magnets": self.magnets.iter().map(|m| serde_json::json!({
@@ -664,96 +388,18 @@ impl Rig {
             "tracking": {
                 "estimate": self.tracking.estimate,
                 "initial_guess": self.initial_guess().as_slice(),
+                "volume": {
+                    "min": self.tracking.volume.lo().as_slice(),
+                    "max": self.tracking.volume.hi().as_slice(),
+                },
                 "distance": self.tracking.distance,
             },
-            "estimator": self.estimator,
-            "simulation": {
-                "trials": self.simulation.trials,
-                "seed": self.simulation.seed,
-                "workspace": {
-                    "min": vector3(&self.simulation.workspace.min).as_slice(),
-                    "max": vector3(&self.simulation.workspace.max).as_slice(),
-                },
-                "trajectory": {
-                    "points": self.simulation.trajectory.points,
-                    "cycles": self.simulation.trajectory.cycles,
-                    "phase": self.simulation.trajectory.phase.map(|a| a.si),
-                },
-                "magnet_position_error": vector3(&self.simulation.magnet_position_error).as_slice(),
-                "magnet_rotation_error": self.simulation.magnet_rotation_error.map(|a| a.si),
-                "background_field": vector3(&self.simulation.background_field).as_slice(),
-                "rate": self.simulation.rate.si,
-                "truth_model": self.simulation.truth_model.as_ref().map(|m| serde_json::json!({
-                    "model": m.typetag_name(),
-                    "moment": m.moment(),
-                    "geometry": m.geometry(),
-                })),
-            },
-        })
-    }
-}
-
-/// The estimated states: each list with position, each state once, and no more unknowns than
-/// readings.
-fn check_estimate(
-    estimate: &[EstimatedState],
-    magnets: &[Magnet],
-    sensors: usize,
-) -> Result<(), Invalid> {
-    check_state_list("tracking.estimate", estimate)?;
-    let unknowns: usize = magnets
-        .iter()
-        .flat_map(|m| &m.estimate)
-        .chain(
-            estimate
-                .iter()
-                .filter(|s| **s == EstimatedState::Background),
-        )
-        .map(|s| match s {
-            EstimatedState::Position => 3,
-            EstimatedState::Direction => 2,
-            EstimatedState::Strength => 1,
-            EstimatedState::Background => 3,
-        })
-        .sum();
-    if unknowns > 3 * sensors {
-        let what = if magnets.len() == 1 {
-            format!("{estimate:?}")
-        } else {
-            let lists: Vec<String> = magnets
-                .iter()
-                .map(|m| format!("{}: {:?}", m.id, m.estimate))
-                .collect();
-            lists.join(", ")
-        };
-        return Err(Invalid::new(
-            "tracking.estimate",
-            what,
-            format!(
-                "{unknowns} unknowns but {sensors} sensor(s) give {} readings per frame: add sensors or estimate fewer states",
-                3 * sensors
-            ),
-        ));
-    }
-    Ok(())
-}
-
-/// One list of estimated states: position among them, each once.
-fn check_state_list(key: &str, estimate: &[EstimatedState]) -> Result<(), Invalid> {
-    let names = format!("{estimate:?}");
-    if !estimate.contains(&EstimatedState::Position) {
-        return Err(Invalid::new(key, names, "must contain \"position\""));
-    }
-    for (i, state) in estimate.iter().enumerate() {
-        if estimate[..i].contains(state) {
-            return Err(Invalid::new(
-                key,
-                names,
-                format!("{state:?} is listed twice"),
-            ));
+        });
+        for section in self.sections.iter() {
+            json[section.key()] = section.to_json(self);
         }
+        json
     }
-    Ok(())
 }
 
 /// The most magnets a rig tracks jointly.
@@ -845,84 +491,44 @@ fn resolve_magnets(
     Ok(magnets)
 }
 
-fn check_gate(gate: &GateConfig) -> Result<(), Invalid> {
-    if !(gate.p > 0.0 && gate.p < 1.0) {
-        return Err(Invalid::new(
-            "tracking.gate.p",
-            gate.p,
-            "must be between 0 and 1",
-        ));
-    }
-    for (key, value) in [
-        ("workspace_margin", gate.workspace_margin.si),
-        ("keep_out", gate.keep_out.si),
-    ] {
-        if !(value >= 0.0 && value.is_finite()) {
-            return Err(Invalid::new(
-                format!("tracking.gate.{key}"),
-                format!("{value} m"),
-                "must be zero or positive",
-            ));
+/// Every top-level key a core key or a registered section's, and no key that moved: else an
+/// error naming the file, the key and the known keys (or where the key went).
+fn check_keys(
+    table: &toml::Table,
+    registered: &[&SectionInfo],
+    source: &Path,
+) -> Result<(), InputError> {
+    let refuse = |message: String| InputError::Config {
+        file: source.to_path_buf(),
+        message,
+    };
+    let moved = MOVED_KEYS
+        .iter()
+        .chain(registered.iter().flat_map(|s| s.moved));
+    for key in moved {
+        if section::holds(table, key.from) {
+            return Err(refuse(format!(
+                "key `{}` has moved to `{}`",
+                key.from, key.to
+            )));
         }
     }
-    if !(1..=10).contains(&gate.acquisition_grid) {
-        return Err(Invalid::new(
-            "tracking.gate.acquisition_grid",
-            gate.acquisition_grid,
-            "must be 1 to 10 (starts per axis)",
-        ));
-    }
-    Ok(())
-}
-
-fn check_simulation(sim: &SimulationConfig) -> Result<(), Invalid> {
-    if let Some(model) = &sim.truth_model {
-        model
-            .validate()
-            .map_err(|e| e.within("simulation.truth_model"))?;
-        let moment = model.moment();
-        if !(moment.is_finite() && moment > 0.0) {
-            return Err(Invalid::new(
-                "simulation.truth_model",
-                moment,
-                "the model's moment must be positive and finite",
-            ));
+    let known: Vec<&str> = CORE_KEYS
+        .iter()
+        .copied()
+        .chain(registered.iter().map(|s| s.key))
+        .collect();
+    for key in table.keys() {
+        if !known.contains(&key.as_str()) {
+            let mut message = format!(
+                "key `{key}`: unknown top-level key; known keys: {}",
+                known.join(", ")
+            );
+            if let Some(nearest) = catalog::nearest_name(known.iter().copied(), key) {
+                message.push_str(&format!("; did you mean `{nearest}`?"));
+            }
+            return Err(refuse(message));
         }
-    }
-    if sim.trials == 0 {
-        return Err(Invalid::new("simulation.trials", 0, "must be at least 1"));
-    }
-    if sim.trajectory.points < 2 {
-        return Err(Invalid::new(
-            "simulation.trajectory.points",
-            sim.trajectory.points,
-            "must be at least 2",
-        ));
-    }
-    for axis in 0..3 {
-        let (lo, hi) = (sim.workspace.min[axis].si, sim.workspace.max[axis].si);
-        // A NaN bound fails too.
-        if lo.is_nan() || hi.is_nan() || lo >= hi {
-            return Err(Invalid::new(
-                format!("simulation.workspace.max[{axis}]"),
-                hi,
-                format!("must be greater than workspace.min[{axis}] = {lo}"),
-            ));
-        }
-    }
-    if !(sim.rate.si.is_finite() && sim.rate.si > 0.0) {
-        return Err(Invalid::new(
-            "simulation.rate",
-            format!("{} Hz", sim.rate.si),
-            "must be positive",
-        ));
-    }
-    if sim.trajectory.cycles.iter().any(|c| !c.is_finite()) {
-        return Err(Invalid::new(
-            "simulation.trajectory.cycles",
-            format!("{:?}", sim.trajectory.cycles),
-            "must be finite",
-        ));
     }
     Ok(())
 }
@@ -957,83 +563,4 @@ fn check_stage_order(stages: &[Box<dyn Calibrator>]) -> Result<(), Invalid> {
         }
     }
     Ok(())
-}
-
-/// Deserialises TOML text, reporting the key path and, for an unknown plugin, the registered names
-/// of that kind and the nearest one.
-pub fn parse_toml<T: serde::de::DeserializeOwned>(
-    text: &str,
-    source: &Path,
-) -> Result<T, InputError> {
-    let deserializer = toml::Deserializer::new(text);
-    serde_path_to_error::deserialize(deserializer).map_err(|error| {
-        let path = error.path().to_string();
-        let inner = error.into_inner();
-        let mut message = inner.message().trim().to_string();
-        if let Some(span) = inner.span() {
-            let line = text[..span.start.min(text.len())].matches('\n').count() + 1;
-            message = format!("line {line}: {message}");
-        }
-        if path != "." && !path.is_empty() {
-            message = format!("key `{path}`: {message}");
-        }
-        if let Some(hint) = plugin_hint(&path, inner.message()) {
-            message.push_str(&hint);
-        }
-        InputError::Config {
-            file: source.to_path_buf(),
-            message,
-        }
-    })
-}
-
-/// Deserialises one section of a rig file kept as written (`[estimator]`), reporting the file,
-/// the key path within `section` and, for an unknown plugin, the registered names of that kind.
-pub fn parse_section<T: serde::de::DeserializeOwned>(
-    section: &str,
-    table: &toml::Table,
-    source: &Path,
-) -> Result<T, InputError> {
-    serde_path_to_error::deserialize(toml::Value::Table(table.clone())).map_err(|error| {
-        let path = match error.path().to_string().as_str() {
-            "." | "" => section.to_string(),
-            inner => format!("{section}.{inner}"),
-        };
-        let inner = error.into_inner();
-        let mut message = format!("key `{path}`: {}", inner.message().trim());
-        if let Some(hint) = plugin_hint(&path, inner.message()) {
-            message.push_str(&hint);
-        }
-        InputError::Config {
-            file: source.to_path_buf(),
-            message,
-        }
-    })
-}
-
-/// For an unknown `type = "..."`, lists the registered plugins of the kind the key path points to.
-fn plugin_hint(path: &str, message: &str) -> Option<String> {
-    let wanted = message
-        .strip_prefix("unknown variant `")?
-        .split('`')
-        .next()?;
-    let kind = if path.contains("model") {
-        PluginKind::FieldModel
-    } else if path.contains("driver") {
-        PluginKind::Sensor
-    } else if path.contains("solver") {
-        PluginKind::Solver
-    } else if path.contains("calibrat") {
-        PluginKind::Calibrator
-    } else if path.contains("estimator") {
-        PluginKind::Estimator
-    } else {
-        return None;
-    };
-    let names = catalog::names(kind);
-    let mut hint = format!("; registered {} plugins: {}", kind.name(), names.join(", "));
-    if let Some(nearest) = catalog::nearest(kind, wanted) {
-        hint.push_str(&format!("; did you mean `{nearest}`?"));
-    }
-    Some(hint)
 }

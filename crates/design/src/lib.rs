@@ -1,7 +1,7 @@
 //! Rig design: where a rig can track its magnet to a target, by the Cramér-Rao bound.
 //!
 //! [`map`] evaluates the bound of the rig's estimated states (its [`Layout`]) over a 3-D grid of
-//! the rig's workspace (`[simulation.workspace]`), with the sensor geometry and noise weights the
+//! the rig's tracked volume (`[tracking.volume]`), with the sensor geometry and noise weights the
 //! tracker uses. The first magnet is mapped (its model and strength; the other magnets of a
 //! multi-magnet rig are not in the map's problem). Where the magnet's direction is estimated its
 //! axis is unknown in advance, so each point's bound is the worst over directions spread evenly
@@ -96,7 +96,7 @@ pub fn grid(min: &Vector3<f64>, max: &Vector3<f64>, spacing: f64) -> Result<Grid
         let extent = max[c] - min[c];
         if !(extent >= 0.0 && extent.is_finite()) {
             return Err(Invalid::new(
-                "simulation.workspace",
+                "tracking.volume",
                 format!("min {} m, max {} m on axis {c}", min[c], max[c]),
                 "max must not be below min",
             ));
@@ -333,9 +333,7 @@ pub fn map_with_residuals(
     let layout = mapped_layout(rig)?;
     let magnet = &rig.magnets[0];
     let directions = directions_for(rig, layout, options.directions)?;
-    let w = &rig.simulation.workspace;
-    let min = magtrack_core::units::vector3(&w.min);
-    let max = magtrack_core::units::vector3(&w.max);
+    let (min, max) = (rig.tracking.volume.lo(), rig.tracking.volume.hi());
     let (counts, steps, points) = grid(&min, &max, options.spacing)?;
     let model = magnet.model.as_ref();
     let points = points

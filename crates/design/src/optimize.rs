@@ -174,10 +174,9 @@ pub struct Space {
 
 impl Space {
     pub fn of_rig(rig: &Rig, clearance: f64) -> Space {
-        let w = &rig.simulation.workspace;
         Space {
-            min: magtrack_core::units::vector3(&w.min),
-            max: magtrack_core::units::vector3(&w.max),
+            min: rig.tracking.volume.lo(),
+            max: rig.tracking.volume.hi(),
             clearance,
         }
     }

@@ -132,7 +132,7 @@ pub fn validate(rig: &Rig, options: &ValidateOptions) -> Result<Vec<PointCheck>,
         eligible.swap(i, j);
     }
     eligible.truncate(n);
-    let truth_model: &dyn FieldModel = rig.truth_model().as_ref();
+    let truth_model: &dyn FieldModel = magtrack_sim::truth_model(rig).as_ref();
     let coarse = rig
         .sensors
         .iter()

@@ -1,6 +1,6 @@
 //! Frame assembly: which samples are solved together.
 
-use magtrack_core::rig::FramePolicy;
+use crate::config::FramePolicy;
 use magtrack_core::SensorReading;
 use nalgebra::Vector3;
 

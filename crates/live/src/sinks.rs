@@ -1,6 +1,6 @@
 //! Where the tracker's poses go besides the pose channel: CSV, stdout, OpenIGTLink.
 
-use magtrack_core::rig::SinkConfig;
+use crate::config::SinkConfig;
 use magtrack_core::{Pose, Rig};
 use magtrack_igtl::{DeviceName, TransformServer};
 use nalgebra::Matrix3;

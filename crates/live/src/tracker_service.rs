@@ -89,7 +89,8 @@ impl<'r> Pipeline<'r> {
         Ok(Pipeline {
             rig,
             tracker: build_estimator(rig, None, Tracker::new(rig))?,
-            frames: FrameAssembler::new(rig.live.frames, n).with_skew(rig.live.skew.si),
+            frames: FrameAssembler::new(crate::live(rig).frames, n)
+                .with_skew(crate::live(rig).skew.si),
             health: (0..n)
                 .map(|_| Health {
                     last_seen: None,
@@ -98,7 +99,7 @@ impl<'r> Pipeline<'r> {
                 })
                 .collect(),
             live: vec![false; n],
-            timeout_ns: (rig.live.sensor_timeout.si * 1e9) as u64,
+            timeout_ns: (crate::live(rig).sensor_timeout.si * 1e9) as u64,
             gap_reports: vec![0; n],
             summary: TrackerSummary {
                 gaps: vec![0; n],
@@ -195,7 +196,7 @@ impl<'r> Pipeline<'r> {
                 crate::say!(
                     "magtrack tracker: sensor {} lost (no samples for {:.2} s); {}",
                     self.rig.sensors[k].id,
-                    self.rig.live.sensor_timeout.si,
+                    crate::live(self.rig).sensor_timeout.si,
                     if others > 0 {
                         format!("tracking on with {others} sensor(s)")
                     } else {
@@ -250,8 +251,7 @@ pub fn run(
     let poses = node
         .publisher::<PosePayload>(&service_name(&rig.name, Topic::Poses))
         .map_err(|e| e.to_string())?;
-    let mut sinks = rig
-        .live
+    let mut sinks = crate::live(rig)
         .sinks
         .iter()
         .map(|config| Sink::open(config, rig))

@@ -28,7 +28,7 @@ pub fn load_rig(config: Option<&Path>) -> Result<Rig, magtrack_core::InputError>
     Ok(rig)
 }
 
-/// Prints the rig's geometry warnings (coincident sensors, a sensor inside the workspace, a
+/// Prints the rig's geometry warnings (coincident sensors, a sensor inside the tracked volume, a
 /// position the readings cannot determine) on stderr: the commands that track or simulate say
 /// them once when they load a rig.
 pub fn warn_about(rig: &Rig) {

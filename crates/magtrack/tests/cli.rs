@@ -3,28 +3,7 @@
 
 mod common;
 
-use common::{configs, magtrack, text};
-use std::path::Path;
-
-/// Runs magtrack on a config and expects exit 2 with every `needle` in the message.
-fn expect_input_error(args: &[&str], dir: &Path, needles: &[&str]) {
-    let out = magtrack(args, dir);
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "args {args:?}: stderr {stderr}");
-    assert!(!stderr.contains("panicked"), "{stderr}");
-    for needle in needles {
-        assert!(stderr.contains(needle), "expected {needle:?} in: {stderr}");
-    }
-}
-
-/// The two-sensor config with one substitution applied, written into `dir`.
-fn edited(dir: &Path, name: &str, from: &str, to: &str) -> String {
-    let original = std::fs::read_to_string(configs().join("seed-two-sensors.toml")).unwrap();
-    assert!(original.contains(from), "{from:?} not in the config");
-    let path = dir.join(name);
-    std::fs::write(&path, original.replacen(from, to, 1)).unwrap();
-    path.to_string_lossy().into_owned()
-}
+use common::{configs, edited, expect_input_error, magtrack, text};
 
 #[test]
 fn malformed_configs_name_file_key_and_value() {

@@ -188,8 +188,9 @@ fn wait_for_poses(path: &Path, count: usize) -> Vec<csv::StringRecord> {
 fn truth(rig_path: &Path, t_ns: f64) -> [f64; 3] {
     magtrack::plugins::link();
     let rig = magtrack_core::Rig::load(rig_path).unwrap();
-    let path = magtrack_sim::trajectory::lissajous(&rig.simulation);
-    let slot = (t_ns * rig.simulation.rate.si / 1e9).round() as u64;
+    let simulation = magtrack_sim::simulation(&rig);
+    let path = magtrack_sim::trajectory::lissajous(simulation, &rig.tracking.volume);
+    let slot = (t_ns * simulation.rate.si / 1e9).round() as u64;
     let p = path[(slot % path.len() as u64) as usize];
     [p.x, p.y, p.z]
 }

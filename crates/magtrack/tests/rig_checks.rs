@@ -75,7 +75,7 @@ fn coincident_sensors_and_a_sensor_in_the_workspace_are_warned_about() {
     let said = warnings(d, &["rig"], &inside);
     assert_eq!(said.len(), 1, "{said:?}");
     assert!(
-        said[0].contains("sensor right at (20.0, 0.0, 100.0) mm is inside the workspace"),
+        said[0].contains("sensor right at (20.0, 0.0, 100.0) mm is inside the tracked volume"),
         "{said:?}"
     );
 }

@@ -2,11 +2,11 @@
 //! hardware: rotation data for the sensor (ellipsoid) calibration, and peg-board data for the rig
 //! calibration, averaged per position and background-subtracted as the seed study does.
 
+use crate::config::{simulation, truth_model};
 use crate::errors::ErrorModel;
 use crate::run::measure;
 use magtrack_core::average::WindowMean;
 use magtrack_core::rig::Rig;
-use magtrack_core::units::vector3;
 use magtrack_core::{FieldModel, MagnetState};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -37,7 +37,7 @@ pub fn rotation_samples(
 ) -> Vec<RawSample> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let background = calibration_background(errors);
-    let dt = 1.0 / rig.simulation.rate.si;
+    let dt = 1.0 / simulation(rig).rate.si;
     let mut out = Vec::with_capacity(samples * rig.sensors.len());
     for (k, sensor) in rig.sensors.iter().enumerate() {
         for i in 0..samples {
@@ -98,10 +98,10 @@ pub fn pegboard(
     seed: u64,
 ) -> Vec<PegReading> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let rate = rig.simulation.rate.si;
+    let rate = simulation(rig).rate.si;
     let sensors = rig.sensors.len();
     // The first magnet goes on the pegs.
-    let model = rig.truth_model().as_ref();
+    let model = truth_model(rig).as_ref();
     let reading = |magnet: Option<&MagnetState>, k: usize, rng: &mut ChaCha8Rng| {
         let s = &rig.sensors[k];
         let magnets: &[(&dyn FieldModel, MagnetState)] = match magnet {
@@ -133,8 +133,7 @@ pub fn pegboard(
             .collect::<Vec<_>>()
     };
     let background = average(None, background_samples, &mut rng);
-    let lo = vector3(&rig.simulation.workspace.min);
-    let hi = vector3(&rig.simulation.workspace.max);
+    let (lo, hi) = (rig.tracking.volume.lo(), rig.tracking.volume.hi());
     let moment = errors.magnet_rotation * rig.magnets[0].direction * rig.magnets[0].strength;
     let mut out = Vec::with_capacity(n * n * layers);
     for layer in 0..layers {

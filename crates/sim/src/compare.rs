@@ -1,6 +1,7 @@
 //! Estimators side by side on the same trajectory and readings: RMS error per distance bin, the
 //! lag of the estimate behind the truth, and the fraction of frames gated.
 
+use crate::config::simulation;
 use crate::errors::ErrorModel;
 use crate::report::Report;
 use crate::run::{simulate_with, PointResult};
@@ -37,7 +38,7 @@ pub fn compare(
         .iter()
         .map(|name| estimator_config(rig, Some(name)))
         .collect::<Result<Vec<_>, _>>()?;
-    let dt = 1.0 / rig.simulation.rate.si;
+    let dt = 1.0 / simulation(rig).rate.si;
     Ok(names
         .iter()
         .zip(configs)

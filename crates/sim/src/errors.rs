@@ -1,5 +1,6 @@
 //! What separates simulated truth from the nominal rig the tracker believes in.
 
+use crate::config::simulation;
 use magtrack_core::rig::Rig;
 use magtrack_core::units::vector3;
 use magtrack_core::{NoiseModel, Sensor, SensorErrors};
@@ -42,7 +43,7 @@ pub struct ErrorModel {
 impl ErrorModel {
     /// The errors a rig file configures.
     pub fn from_rig(rig: &Rig) -> Self {
-        let [roll, pitch, yaw] = rig.simulation.magnet_rotation_error.map(|a| a.si);
+        let [roll, pitch, yaw] = simulation(rig).magnet_rotation_error.map(|a| a.si);
         ErrorModel {
             noise: rig.sensors.iter().map(|s| s.noise).collect(),
             sensors: rig
@@ -53,9 +54,9 @@ impl ErrorModel {
                     ..simulated_errors(s.driver.as_ref()).unwrap_or_default()
                 })
                 .collect(),
-            magnet_position: vector3(&rig.simulation.magnet_position_error),
+            magnet_position: vector3(&simulation(rig).magnet_position_error),
             magnet_rotation: Rotation3::from_euler_angles(roll, pitch, yaw).into_inner(),
-            background: vector3(&rig.simulation.background_field),
+            background: vector3(&simulation(rig).background_field),
         }
     }
 

@@ -1,9 +1,10 @@
 //! One simulation: Monte-Carlo trials of the whole trajectory, each tracked by the rig's estimator
 //! (or any other on the same readings).
 
+use crate::config::{simulation, truth_model, SimulationConfig};
 use crate::errors::ErrorModel;
 use crate::trajectory::lissajous_at;
-use magtrack_core::rig::{Rig, SimulationConfig};
+use magtrack_core::rig::{Rig, TrackedVolume};
 use magtrack_core::{
     FieldModel, InputError, MagnetState, NoiseModel, Pose, SensorErrors, SensorReading, Termination,
 };
@@ -74,8 +75,8 @@ pub fn trial_offset(sim: &SimulationConfig, trial: u32) -> f64 {
 /// The poses trial `trial` tracks: the configured Lissajous path sampled at the trial's own
 /// offset. Without it every trial would track the same poses, and with resolution but no white
 /// noise (readings a function of the pose alone) would repeat one trial exactly.
-pub fn trial_path(sim: &SimulationConfig, trial: u32) -> Vec<Vector3<f64>> {
-    lissajous_at(sim, trial_offset(sim, trial))
+pub fn trial_path(sim: &SimulationConfig, volume: &TrackedVolume, trial: u32) -> Vec<Vector3<f64>> {
+    lissajous_at(sim, volume, trial_offset(sim, trial))
 }
 
 /// The magnet's axis along trial `trial`'s path (the nominal one unless the path swings it).
@@ -126,7 +127,7 @@ pub fn simulate_with(
         .collect();
     // The bound is the tracker's model's; the readings come from the truth model.
     let tracked_scene = scene.clone();
-    scene[0].0 = rig.truth_model().as_ref();
+    scene[0].0 = truth_model(rig).as_ref();
     // The first magnet's block of the bound for every state the rig estimates.
     let layout = Layout::of_rig(rig).unwrap_or(Layout::POSITION);
     // (position, angle) bounds: no angle's when the axis is not estimated.
@@ -158,16 +159,16 @@ pub fn simulate_with(
     };
 
     let calibrated = !rig.calibration.is_empty();
-    let trials: Vec<Vec<PointResult>> = (0..rig.simulation.trials as u32)
+    let trials: Vec<Vec<PointResult>> = (0..simulation(rig).trials as u32)
         .into_par_iter()
         .map(|trial| {
-            let path = trial_path(&rig.simulation, trial);
-            let axes = trial_axes(&rig.simulation, &moving.direction, trial);
-            let mut rng = trial_rng(&rig.simulation, trial, 0);
+            let path = trial_path(simulation(rig), &rig.tracking.volume, trial);
+            let axes = trial_axes(simulation(rig), &moving.direction, trial);
+            let mut rng = trial_rng(simulation(rig), trial, 0);
             let mut tracker = estimator.build(Tracker::new(rig).with_noise(&errors.noise));
             let mut before =
                 calibrated.then(|| Tracker::uncalibrated(rig).with_noise(&errors.noise));
-            let dt = 1.0 / rig.simulation.rate.si;
+            let dt = 1.0 / simulation(rig).rate.si;
             let mut readings = vec![SensorReading::new(0, Vector3::zeros()); rig.sensors.len()];
             let mut truth = scene.clone();
             let sample =
@@ -187,7 +188,7 @@ pub fn simulate_with(
             // none wants more, at most a minute of samples.
             let mut t = 0.0;
             if calibrated {
-                for _ in 0..(60.0 * rig.simulation.rate.si) as usize {
+                for _ in 0..(60.0 * simulation(rig).rate.si) as usize {
                     let mut wanted = false;
                     for k in 0..rig.sensors.len() {
                         let field = sample(&[], k, &mut rng);
@@ -286,10 +287,11 @@ mod tests {
     #[test]
     fn every_trial_has_its_own_poses_on_the_configured_path() {
         let sim = SimulationConfig::default();
+        let volume = TrackedVolume::default();
         let trials = 10;
         let mut seen = std::collections::HashSet::new();
         for trial in 0..trials {
-            let path = trial_path(&sim, trial);
+            let path = trial_path(&sim, &volume, trial);
             assert_eq!(path.len(), sim.trajectory.points);
             seen.extend(path.iter().map(key));
         }
@@ -303,18 +305,25 @@ mod tests {
     #[test]
     fn trial_paths_are_the_configured_path_at_reproducible_offsets() {
         let sim = SimulationConfig::default();
+        let volume = TrackedVolume::default();
         for trial in 0..10 {
             let offset = trial_offset(&sim, trial);
             assert!((0.0..1.0).contains(&offset), "offset {offset}");
-            assert_eq!(trial_path(&sim, trial), lissajous_at(&sim, offset));
-            assert_eq!(trial_path(&sim, trial), trial_path(&sim, trial));
+            assert_eq!(
+                trial_path(&sim, &volume, trial),
+                lissajous_at(&sim, &volume, offset)
+            );
+            assert_eq!(
+                trial_path(&sim, &volume, trial),
+                trial_path(&sim, &volume, trial)
+            );
         }
         let mut other = sim.clone();
         other.seed += 100;
         assert_ne!(trial_offset(&sim, 3), trial_offset(&other, 3));
         // The offset is in steps: a whole step is the next grid point.
-        let grid = lissajous_at(&sim, 0.0);
-        let shifted = lissajous_at(&sim, 1.0);
+        let grid = lissajous_at(&sim, &volume, 0.0);
+        let shifted = lissajous_at(&sim, &volume, 1.0);
         for k in 0..grid.len() - 1 {
             assert!((shifted[k] - grid[k + 1]).norm() < 1e-12, "pose {k}");
         }

@@ -1,21 +1,24 @@
-//! The continuous path the magnet follows through the workspace.
+//! The continuous path the magnet follows through the tracked volume.
 
-use magtrack_core::rig::SimulationConfig;
-use magtrack_core::units::vector3;
+use crate::config::SimulationConfig;
+use magtrack_core::rig::TrackedVolume;
 use nalgebra::Vector3;
 
 /// Points of the Lissajous path p_i(t) = c_i + h_i sin(2 pi cycles_i t + phase_i), t = k / points.
-pub fn lissajous(sim: &SimulationConfig) -> Vec<Vector3<f64>> {
-    lissajous_at(sim, 0.0)
+pub fn lissajous(sim: &SimulationConfig, volume: &TrackedVolume) -> Vec<Vector3<f64>> {
+    lissajous_at(sim, volume, 0.0)
 }
 
 /// The same path sampled at t = (k + offset) / points: `offset` (in steps, [0, 1) keeps t in
 /// [0, 1)) moves every sample along the path by that fraction of one step. Monte-Carlo trials use
 /// their own offset so that no two trials see the same poses.
-pub fn lissajous_at(sim: &SimulationConfig, offset: f64) -> Vec<Vector3<f64>> {
-    let lo = vector3(&sim.workspace.min);
-    let hi = vector3(&sim.workspace.max);
-    let centre = (lo + hi) / 2.0;
+pub fn lissajous_at(
+    sim: &SimulationConfig,
+    volume: &TrackedVolume,
+    offset: f64,
+) -> Vec<Vector3<f64>> {
+    let (lo, hi) = (volume.lo(), volume.hi());
+    let centre = volume.centre();
     let half = (hi - lo) / 2.0;
     let n = sim.trajectory.points;
     (0..n)

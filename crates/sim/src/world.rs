@@ -1,6 +1,7 @@
 //! The simulated world a live simulated sensor draws its readings from, built once from the rig:
 //! the simulated driver is opened with a small context carrying this, not with the rig.
 
+use crate::config::{simulation, truth_model};
 use crate::trajectory::lissajous;
 use crate::ErrorModel;
 use magtrack_core::{FieldModel, Rig};
@@ -60,13 +61,13 @@ impl World {
             })
             .collect();
         World {
-            model: Arc::clone(rig.truth_model()),
-            path: lissajous(&rig.simulation),
+            model: Arc::clone(truth_model(rig)),
+            path: lissajous(simulation(rig), &rig.tracking.volume),
             errors,
             sensors,
             moment: rig.magnets[0].direction * rig.magnets[0].strength,
-            rate: rig.simulation.rate.si,
-            seed: rig.simulation.seed,
+            rate: simulation(rig).rate.si,
+            seed: simulation(rig).seed,
         }
     }
 }

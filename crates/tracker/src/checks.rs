@@ -5,13 +5,12 @@ use crate::pose_problem::fisher;
 use crate::problem::{SensorGeometry, SIGMA_FLOOR};
 use crate::state::{Layout, MagnetStates};
 use magtrack_core::rig::{EstimatedState, Rig};
-use magtrack_core::units::vector3;
 use magtrack_core::MagnetState;
 use nalgebra::{DMatrix, Matrix3, SymmetricEigen, Vector3};
 
 /// Sensors closer than this are at the same place: the second adds no geometry.
 const SAME_PLACE: f64 = 1e-3;
-/// Points per axis of the workspace grid the information is checked on.
+/// Points per axis of the grid over the tracked volume the information is checked on.
 const GRID: usize = 7;
 /// Smallest to largest eigenvalue of the Fisher information below which a direction of the
 /// position counts as undetermined (the bound along it is 1e5 times the best one).
@@ -36,15 +35,12 @@ pub fn rig_warnings(rig: &Rig) -> Vec<String> {
             }
         }
     }
-    let (min, max) = (
-        vector3(&rig.simulation.workspace.min),
-        vector3(&rig.simulation.workspace.max),
-    );
+    let (min, max) = (rig.tracking.volume.lo(), rig.tracking.volume.hi());
     let inside = |p: &Vector3<f64>| (0..3).all(|i| p[i] >= min[i] && p[i] <= max[i]);
     for s in &rig.sensors {
         if inside(&s.position) {
             warnings.push(format!(
-                "sensor {} at {} is inside the workspace {} to {}: the magnet can reach it, where the field model and the sensor's range fail",
+                "sensor {} at {} is inside the tracked volume {} to {}: the magnet can reach it, where the field model and the sensor's range fail",
                 s.id,
                 mm(&s.position),
                 mm(&min),
@@ -149,7 +145,7 @@ fn undetermined_states(
         }
     }
     Some(format!(
-        "the estimated states are not all determined at {weak} of {} workspace grid points: worst at ({:.1}, {:.1}, {:.1}) mm, where {} cannot be told apart (information ratio {smallest:.1e}); estimate fewer states or add sensors",
+        "the estimated states are not all determined at {weak} of {} grid points of the tracked volume: worst at ({:.1}, {:.1}, {:.1}) mm, where {} cannot be told apart (information ratio {smallest:.1e}); estimate fewer states or add sensors",
         GRID * GRID * GRID,
         p.x * 1e3,
         p.y * 1e3,
@@ -158,7 +154,7 @@ fn undetermined_states(
     ))
 }
 
-/// Whether somewhere on a grid over the workspace the readings leave a direction of the magnet's
+/// Whether somewhere on a grid over the tracked volume the readings leave a direction of the magnet's
 /// position undetermined (the Fisher information is singular there), and where it is worst.
 fn undetermined_position(
     rig: &Rig,
@@ -207,7 +203,7 @@ fn undetermined_position(
     }
     let (ratio, p, direction) = worst?;
     Some(format!(
-        "the magnet's position is undetermined at {weak} of {} workspace grid points: worst at ({:.1}, {:.1}, {:.1}) mm, along ({:.2}, {:.2}, {:.2}) (information ratio {ratio:.1e}); add or move sensors",
+        "the magnet's position is undetermined at {weak} of {} grid points of the tracked volume: worst at ({:.1}, {:.1}, {:.1}) mm, along ({:.2}, {:.2}, {:.2}) (information ratio {ratio:.1e}); add or move sensors",
         GRID * GRID * GRID,
         p.x * 1e3,
         p.y * 1e3,
@@ -225,8 +221,8 @@ pub fn rig_notes(rig: &Rig) -> Vec<String> {
     let unknowns = Layout::of_rig(rig).unwrap_or(Layout::POSITION).dim();
     if readings <= unknowns {
         notes.push(format!(
-            "{readings} readings per frame for {unknowns} unknowns leave no degrees of freedom: the chi-square test of a pose is impossible, and a wrong pose (the mirror image through the sensor) is refused only by the workspace (with its {} m margin) and the keep-out radius",
-            rig.tracking.gate.workspace_margin.si
+            "{readings} readings per frame for {unknowns} unknowns leave no degrees of freedom: the chi-square test of a pose is impossible, and a wrong pose (the mirror image through the sensor) is refused only by the tracked volume (with its {} m margin) and the keep-out radius",
+            rig.tracking.gate.volume_margin.si
         ));
     }
     notes

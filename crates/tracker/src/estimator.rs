@@ -90,7 +90,11 @@ pub fn estimator_config(
     rig: &Rig,
     name: Option<&str>,
 ) -> Result<Box<dyn EstimatorConfig>, InputError> {
-    let mut table = rig.estimator.clone().unwrap_or_default();
+    let mut table = rig
+        .section::<crate::EstimatorSection>()
+        .table
+        .clone()
+        .unwrap_or_default();
     let own = table
         .get("type")
         .and_then(|t| t.as_str())

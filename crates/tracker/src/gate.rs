@@ -1,11 +1,10 @@
 //! When a solved pose is right as far as the data can tell: the solve converged, its cost passes
 //! a chi-square test for its degrees of freedom, and it lies in the tracked volume (with a margin)
 //! and away from every sensor. A least-squares fit of a dipole has mirror solutions (through the
-//! sensors, below their plane) that converge with a large cost or outside the workspace: this is
+//! sensors, below their plane) that converge with a large cost or outside the tracked volume: this is
 //! what keeps them from being reported as good.
 
 use magtrack_core::rig::Rig;
-use magtrack_core::units::vector3;
 use nalgebra::Vector3;
 
 /// Why a pose fails the gate.
@@ -29,7 +28,7 @@ pub struct Gate {
     min: Vector3<f64>,
     max: Vector3<f64>,
     keep_out: f64,
-    /// Acquisition starts: a grid over the workspace.
+    /// Acquisition starts: a grid over the tracked volume.
     starts: Vec<Vector3<f64>>,
 }
 
@@ -45,11 +44,8 @@ impl Gate {
     /// The gate of `rig` for solves of `unknowns` parameters.
     pub fn of_rig(rig: &Rig, unknowns: usize) -> Gate {
         let config = &rig.tracking.gate;
-        let margin = Vector3::repeat(config.workspace_margin.si);
-        let (min, max) = (
-            vector3(&rig.simulation.workspace.min),
-            vector3(&rig.simulation.workspace.max),
-        );
+        let margin = Vector3::repeat(config.volume_margin.si);
+        let (min, max) = (rig.tracking.volume.lo(), rig.tracking.volume.hi());
         let n = config.acquisition_grid;
         // Cell centres of an n x n x n grid: spread over the volume, none on its faces.
         let mut starts = Vec::with_capacity(n * n * n);

@@ -1,10 +1,13 @@
 //! Tracking: the estimated states of one or more magnets, the joint least-squares problem over N
 //! sensors (seed study Eq. 3), the estimator seam and the gated tracker that warm-starts each
-//! solve from the previous pose, and the Cramér-Rao bound of the same problem.
+//! solve from the previous pose, and the Cramér-Rao bound of the same problem. It owns the rig's
+//! `[estimator]` section ([`EstimatorSection`]) and reads the core's `[tracking]` (the tracked
+//! volume among it); it must not know the simulation, the live pipeline or sinks.
 
 pub mod checks;
 pub mod crlb;
 pub mod estimator;
+pub mod estimator_section;
 pub mod gate;
 pub mod pose_problem;
 pub mod problem;
@@ -14,5 +17,6 @@ pub mod tracker;
 pub use checks::{rig_notes, rig_warnings};
 pub use crlb::position_crlb;
 pub use estimator::{build_estimator, estimator_config, Estimator, EstimatorConfig, FrameByFrame};
+pub use estimator_section::EstimatorSection;
 pub use problem::{PositionProblem, SensorGeometry};
 pub use tracker::Tracker;

@@ -154,7 +154,7 @@ magnet_position_error = ["0.003 mm", "0 mm", "0.003 mm"]
 magnet_rotation_error = ["-1.5 deg", "-0.17 deg", "0.008 deg"]
 background_field = ["150 mG", "-40 mG", "-526 mG"]
 
-[simulation.workspace]
+[tracking.volume]
 min = ["-15 cm", "-15 cm", "5 cm"]
 max = ["15 cm", "15 cm", "35 cm"]
 "#;

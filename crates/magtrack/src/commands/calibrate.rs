@@ -487,7 +487,7 @@ fn background(config: Option<&Path>, samples: &Path, window: &str, out: &Path) -
 pub fn emit_data(rig: &Rig, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| InputError::io(dir, e))?;
     let errors = ErrorModel::from_rig(rig);
-    let seed = rig.simulation.seed;
+    let seed = magtrack_sim::simulation(rig).seed;
 
     let rotation = dir.join("rotation.csv");
     let mut w = csv::Writer::from_path(&rotation).map_err(CliError::runtime)?;

@@ -5,7 +5,10 @@ use crate::output::output_dir;
 use crate::plot;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use magtrack_core::{Invalid, Pose, Rig};
-use magtrack_sim::{compare, default_sweep, simulate, Comparison, ErrorModel, PointResult, Report};
+use magtrack_sim::{
+    compare, default_sweep, simulate, simulation, Comparison, ErrorModel, PointResult, Report,
+    SimulationConfig,
+};
 use std::io::{IsTerminal, Write};
 use std::path::Path;
 use std::time::Instant;
@@ -25,9 +28,9 @@ pub fn run(
     let mut rig = crate::load_rig(config)?;
     crate::warn_about(&rig);
     if let Some(text) = truth_model {
-        rig.simulation.truth_model = Some(parse_truth_model(text)?);
+        rig.section_mut::<SimulationConfig>().truth_model = Some(parse_truth_model(text)?);
     }
-    if let Some(model) = &rig.simulation.truth_model {
+    if let Some(model) = &simulation(&rig).truth_model {
         println!(
             "readings from the {} model, tracked with the {} model",
             model.typetag_name(),
@@ -42,10 +45,10 @@ pub fn run(
             }
             .into());
         }
-        rig.simulation.trials = trials;
+        rig.section_mut::<SimulationConfig>().trials = trials;
     }
     if let Some(seed) = seed {
-        rig.simulation.seed = seed;
+        rig.section_mut::<SimulationConfig>().seed = seed;
     }
     let dir = output_dir(out, if sweep { "sweep" } else { "simulate" }, &rig.name)?;
     let estimator = magtrack_tracker::estimator_config(&rig, None)?;
@@ -55,9 +58,9 @@ pub fn run(
         rig.source.display(),
         rig.sensors.len(),
         if rig.sensors.len() == 1 { "" } else { "s" },
-        rig.simulation.trials,
-        rig.simulation.trajectory.points,
-        rig.simulation.seed,
+        simulation(&rig).trials,
+        simulation(&rig).trajectory.points,
+        simulation(&rig).seed,
         rig.solver.typetag_name(),
         estimator.typetag_name(),
     );
@@ -93,7 +96,7 @@ fn progress(total: u64, label: &str) -> ProgressBar {
 
 fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
     let start = Instant::now();
-    let bar = progress(rig.simulation.trials as u64, "simulating");
+    let bar = progress(simulation(rig).trials as u64, "simulating");
     for stage in &rig.calibration {
         println!("calibration: {}", stage.describe());
     }
@@ -103,7 +106,7 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
     let seconds = start.elapsed().as_secs_f64();
     let report = Report::for_noise(&points, &errors.noise);
     print_table(&mut std::io::stdout(), &report).map_err(CliError::runtime)?;
-    let lag = magtrack_sim::compare::mean_lag(&points, 1.0 / rig.simulation.rate.si);
+    let lag = magtrack_sim::compare::mean_lag(&points, 1.0 / simulation(rig).rate.si);
     let gated = points
         .iter()
         .filter(|p| p.pose.status == magtrack_core::Termination::Gated)
@@ -123,7 +126,7 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
         .tracking
         .estimate
         .contains(&magtrack_core::rig::EstimatedState::Direction);
-    let axis = (estimates_axis || rig.simulation.trajectory.swing.si != 0.0).then(|| {
+    let axis = (estimates_axis || simulation(rig).trajectory.swing.si != 0.0).then(|| {
         let rms = |f: &dyn Fn(&magtrack_sim::PointResult) -> f64| {
             (points.iter().map(|p| f(p).powi(2)).sum::<f64>() / points.len() as f64).sqrt()
         };
@@ -171,8 +174,8 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
     );
     let summary = serde_json::json!({
         "rig": rig.to_json(),
-        "trials": rig.simulation.trials,
-        "seed": rig.simulation.seed,
+        "trials": simulation(rig).trials,
+        "seed": simulation(rig).seed,
         "poses": points.len(),
         "wall_seconds": seconds,
         "goal_m": magtrack_sim::report::GOAL,
@@ -201,7 +204,7 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
 
 fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
     let cases = default_sweep(rig);
-    let bar = progress((cases.len() * rig.simulation.trials) as u64, "sweep");
+    let bar = progress((cases.len() * simulation(rig).trials) as u64, "sweep");
     let start = Instant::now();
     let mut results = Vec::new();
     for case in &cases {
@@ -268,7 +271,7 @@ fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
 fn run_comparison(rig: &Rig, dir: &Path, estimators: &[String]) -> Result<()> {
     let start = Instant::now();
     let names: Vec<&str> = estimators.iter().map(String::as_str).collect();
-    let bar = progress((names.len() * rig.simulation.trials) as u64, "comparing");
+    let bar = progress((names.len() * simulation(rig).trials) as u64, "comparing");
     let errors = ErrorModel::from_rig(rig);
     let results = compare(rig, &errors, &names, &|| bar.inc(1))?;
     bar.finish_and_clear();
@@ -276,8 +279,8 @@ fn run_comparison(rig: &Rig, dir: &Path, estimators: &[String]) -> Result<()> {
     print_comparison(&mut std::io::stdout(), &results).map_err(CliError::runtime)?;
     let summary = serde_json::json!({
         "rig": rig.to_json(),
-        "trials": rig.simulation.trials,
-        "seed": rig.simulation.seed,
+        "trials": simulation(rig).trials,
+        "seed": simulation(rig).seed,
         "wall_seconds": seconds,
         "estimators": results,
     });
