@@ -182,3 +182,45 @@ pub(crate) fn holds(table: &toml::Table, key: &str) -> bool {
     }
     true
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The core alone registers no section: `[simulation]` is its crate's, and unknown here.
+    #[test]
+    fn a_section_no_linked_crate_registered_is_an_unknown_key() {
+        let error = Rig::parse(
+            "name = \"x\"\n[simulation]\ntrials = 1\n",
+            Path::new("r.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            error.starts_with("r.toml: key `simulation`: unknown top-level key")
+                && error.contains("known keys: name, description, magnets"),
+            "{error}"
+        );
+    }
+
+    #[test]
+    fn a_moved_core_key_says_where_it_went() {
+        let text = "name = \"x\"\n[tracking.gate]\nworkspace_margin = \"2 cm\"\n";
+        let error = Rig::parse(text, Path::new("r.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains(
+                "`tracking.gate.workspace_margin` has moved to `tracking.gate.volume_margin`"
+            ),
+            "{error}"
+        );
+    }
+
+    #[test]
+    fn dotted_paths_are_found_in_a_table() {
+        let table: toml::Table = toml::from_str("[a.b]\nc = 1\n").unwrap();
+        assert!(holds(&table, "a") && holds(&table, "a.b.c"));
+        assert!(!holds(&table, "a.c") && !holds(&table, "b"));
+    }
+}

@@ -131,7 +131,7 @@ fn too_many(spacing: f64) -> Invalid {
     Invalid::new(
         "grid",
         format!("{spacing} m"),
-        format!("more than {MAX_POINTS} grid points in the workspace; use a coarser grid"),
+        format!("more than {MAX_POINTS} grid points in the tracked volume; use a coarser grid"),
     )
 }
 

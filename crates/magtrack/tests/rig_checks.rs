@@ -44,7 +44,7 @@ fn the_rigs_in_the_tree_load_without_warnings() {
 }
 
 #[test]
-fn coincident_sensors_and_a_sensor_in_the_workspace_are_warned_about() {
+fn coincident_sensors_and_a_sensor_in_the_tracked_volume_are_warned_about() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let same = edited(
