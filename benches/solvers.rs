@@ -31,7 +31,7 @@ use magtrack_fixtures::cube::{
 };
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
 use magtrack_tracker::state::{DirectionChart, Layout, MagnetStates};
-use magtrack_tracker::{PositionProblem, SensorGeometry};
+use magtrack_tracker::{PositionProblem, WeightedSensor};
 use nalgebra::{Dyn, OMatrix, OVector, Owned, Rotation3, Unit, Vector3, U3};
 use std::hint::black_box;
 
@@ -45,7 +45,7 @@ const AGREEMENT: f64 = 1e-8;
 #[derive(Clone)]
 struct CrateProblem<'a> {
     moment: Vector3<f64>,
-    sensors: &'a [SensorGeometry],
+    sensors: &'a [WeightedSensor],
     readings: &'a [SensorReading],
     p: Vector3<f64>,
 }
@@ -74,7 +74,7 @@ impl LeastSquaresProblem<f64, Dyn, U3> for CrateProblem<'_> {
         ) in self.readings.iter().enumerate()
         {
             let s = &self.sensors[*sensor];
-            let predicted = s.rig_to_sensor * dipole_field(&self.moment, &(s.position - self.p));
+            let predicted = s.to_sensor(&dipole_field(&self.moment, &(s.position() - self.p)));
             let residual = (predicted - reading) * s.weight;
             if !residual.iter().all(|v| v.is_finite()) {
                 return None;
@@ -88,8 +88,8 @@ impl LeastSquaresProblem<f64, Dyn, U3> for CrateProblem<'_> {
         let mut jac = OMatrix::<f64, Dyn, U3>::zeros(3 * self.readings.len());
         for (k, SensorReading { sensor, .. }) in self.readings.iter().enumerate() {
             let s = &self.sensors[*sensor];
-            let (_, j) = dipole_field_and_jacobian(&self.moment, &(s.position - self.p));
-            let block = s.rig_to_sensor * j.d_position * s.weight;
+            let (_, j) = dipole_field_and_jacobian(&self.moment, &(s.position() - self.p));
+            let block = s.rig_to_sensor() * j.d_position * s.weight;
             jac.fixed_view_mut::<3, 3>(3 * k, 0).copy_from(&block);
         }
         Some(jac)
@@ -224,7 +224,7 @@ fn with_pose_problem<R>(
     model: &dyn FieldModel,
     case: Case,
     warm: &Estimate,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
     readings: &[SensorReading],
     f: impl FnOnce(&mut PoseProblem<'_>, &[f64], ReadEstimate) -> R,
 ) -> R {
@@ -264,7 +264,7 @@ fn angle(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
 /// cube fixture's fixed perturbation (amplitude [`PERTURBATION`]).
 fn full_state_readings(
     model: &dyn FieldModel,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
     magnet: &MagnetState,
     background: &Vector3<f64>,
 ) -> Vec<SensorReading> {
@@ -272,7 +272,7 @@ fn full_state_readings(
         .iter()
         .enumerate()
         .map(|(k, s)| {
-            let exact = s.rig_to_sensor * (model.field(magnet, &s.position) + background);
+            let exact = s.to_sensor(&(model.field(magnet, s.position()) + background));
             let perturbation =
                 Vector3::from_fn(|i, _| PERTURBATION * (1.7 * (3 * k + i) as f64 + 0.3).sin());
             SensorReading::new(k, exact + perturbation)

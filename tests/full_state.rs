@@ -41,8 +41,7 @@ fn readings(rig: &Rig, magnet: &MagnetState, rng: &mut ChaCha8Rng) -> Vec<Sensor
             let b = measure(
                 &[(rig.magnets[0].model.as_ref(), *magnet)],
                 Vector3::zeros(),
-                &s.position,
-                &s.rotation,
+                &s.pose,
                 &SensorErrors::default(),
                 &s.noise,
                 rng,
@@ -241,8 +240,7 @@ fn a_turning_uniform_background_is_estimated_with_the_pose() {
                 let b = measure(
                     &[(rig.magnets[0].model.as_ref(), magnet)],
                     earth,
-                    &s.position,
-                    &s.rotation,
+                    &s.pose,
                     &SensorErrors::default(),
                     &s.noise,
                     &mut rng,

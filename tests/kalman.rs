@@ -39,7 +39,9 @@ fn frame(rig: &Rig, position: &Vector3<f64>, rng: &mut ChaCha8Rng) -> Vec<Sensor
         .iter()
         .enumerate()
         .map(|(k, s)| {
-            let field = s.rotation.transpose() * magnet.model.field(&state, &s.position);
+            let field = s
+                .pose
+                .to_sensor(&magnet.model.field(&state, &s.pose.position));
             let noise = Vector3::from_fn(|_, _| {
                 let e: f64 = StandardNormal.sample(rng);
                 e * s.noise.white

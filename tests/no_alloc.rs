@@ -221,9 +221,9 @@ fn a_two_magnet_frame_does_not_allocate_warm_or_by_acquisition() {
                 .magnets
                 .iter()
                 .zip(&truth)
-                .map(|(m, t)| m.model.field(t, &s.position))
+                .map(|(m, t)| m.model.field(t, &s.pose.position))
                 .sum();
-            SensorReading::new(k, s.rotation.transpose() * field)
+            SensorReading::new(k, s.pose.to_sensor(&field))
         })
         .collect();
     let mut tracker = magtrack_tracker::Tracker::new(&rig);

@@ -7,7 +7,7 @@ use magtrack_core::{MagnetState, Rig, SensorReading};
 use magtrack_sim::run::measure;
 use magtrack_sim::ErrorModel;
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
-use magtrack_tracker::{position_crlb, SensorGeometry, Tracker};
+use magtrack_tracker::{position_crlb, Tracker, WeightedSensor};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -47,8 +47,7 @@ fn random_frame(
             let b = measure(
                 &[(rig.magnets[0].model.as_ref(), magnet)],
                 errors.background,
-                &s.position,
-                &s.rotation,
+                &s.pose,
                 &errors.sensors[k],
                 &errors.noise[k],
                 rng,
@@ -62,7 +61,7 @@ fn random_frame(
 /// Right: within 5 sigma of the position bound at the truth, or 1 mm.
 fn is_right(
     rig: &Rig,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
     magnet: &MagnetState,
     estimate: &Vector3<f64>,
 ) -> bool {

@@ -354,7 +354,7 @@ fn one_sensor_crosses_five_millimetres_past_25_cm_and_its_bound_grows_as_r_to_th
     // The bound of one dipole seen by one sensor: J = dB/dp scales as r^-4 along a ray from the
     // sensor, so sqrt(trace(CRLB)) scales as r^4 exactly.
     let geometry = Tracker::uncalibrated(&rig).sensors().to_vec();
-    let sensor = rig.sensors[0].position;
+    let sensor = rig.sensors[0].pose.position;
     let bound = |p: Vector3<f64>| {
         position_crlb(
             rig.magnets[0].model.as_ref(),
@@ -405,7 +405,8 @@ fn the_gauss_newton_sentence_holds() {
         .map(|(k, s)| {
             SensorReading::new(
                 k,
-                s.rotation.transpose() * rig.magnets[0].model.field(&state, &s.position),
+                s.pose
+                    .to_sensor(&rig.magnets[0].model.field(&state, &s.pose.position)),
             )
         })
         .collect();

@@ -13,7 +13,7 @@ use magtrack_fixtures::cube::{moment, sensors, sigma, truth, MOMENT, PERTURBATIO
 use magtrack_fixtures::registered;
 use magtrack_tracker::pose_problem::{crlb, MagnetTerm, PoseProblem};
 use magtrack_tracker::state::{Layout, MagnetStates};
-use magtrack_tracker::SensorGeometry;
+use magtrack_tracker::WeightedSensor;
 use nalgebra::{Rotation3, Vector3};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -33,7 +33,7 @@ fn solvers() -> Vec<(&'static str, Box<dyn Solver>)> {
 /// One of the cube's problems: the sensors, which states are estimated, the truth.
 struct Setup {
     name: &'static str,
-    sensors: Vec<SensorGeometry>,
+    sensors: Vec<WeightedSensor>,
     layout: Layout,
     axis: Vector3<f64>,
     background: Vector3<f64>,
@@ -101,7 +101,7 @@ fn readings(setup: &Setup, model: &dyn FieldModel) -> Vec<SensorReading> {
         .iter()
         .enumerate()
         .map(|(k, s)| {
-            let exact = s.rig_to_sensor * (model.field(&magnet, &s.position) + setup.background);
+            let exact = s.to_sensor(&(model.field(&magnet, s.position()) + setup.background));
             let perturbation =
                 Vector3::from_fn(|i, _| PERTURBATION * (1.7 * (3 * k + i) as f64 + 0.3).sin());
             SensorReading::new(k, exact + perturbation)
@@ -196,7 +196,7 @@ fn every_solver_reaches_the_bound_with_white_noise() {
                 .iter()
                 .enumerate()
                 .map(|(k, s)| {
-                    let exact = s.rig_to_sensor * model.field(&magnet, &s.position);
+                    let exact = s.to_sensor(&model.field(&magnet, s.position()));
                     SensorReading::new(k, exact + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
                 })
                 .collect();

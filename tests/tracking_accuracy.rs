@@ -86,8 +86,7 @@ fn noisy_rms_error_matches_the_cramer_rao_bound_within_its_statistical_band() {
                 let b = measure(
                     &[(rig.magnets[0].model.as_ref(), state)],
                     Vector3::zeros(),
-                    &sensor.position,
-                    &sensor.rotation,
+                    &sensor.pose,
                     &SensorErrors::default(),
                     &noise,
                     &mut rng,
@@ -140,7 +139,9 @@ fn pose_covariance_is_the_inverse_fisher_matrix_the_bound_computes() {
     let truth = Vector3::new(0.05, 0.02, 0.15);
     let state = rig.magnets[0].state_at(truth);
     let geometry = Tracker::uncalibrated(&rig).sensors().to_vec();
-    let reading = rig.magnets[0].model.field(&state, &rig.sensors[0].position);
+    let reading = rig.magnets[0]
+        .model
+        .field(&state, &rig.sensors[0].pose.position);
     let mut tracker = Tracker::new(&rig);
     tracker.set_guess(truth + Vector3::repeat(1e-3));
     let pose = tracker.track(0.0, &[SensorReading::new(0, reading)]);
@@ -178,7 +179,8 @@ fn exact_readings(rig: &magtrack_core::Rig, truth: Vector3<f64>) -> Vec<SensorRe
         .map(|(k, s)| {
             SensorReading::new(
                 k,
-                s.rotation.transpose() * rig.magnets[0].model.field(&state, &s.position),
+                s.pose
+                    .to_sensor(&rig.magnets[0].model.field(&state, &s.pose.position)),
             )
         })
         .collect()

@@ -44,8 +44,7 @@ fn frame(rig: &Rig, truth: &[MagnetState; 2], rng: &mut ChaCha8Rng) -> Vec<Senso
             let b = measure(
                 &scene,
                 Vector3::zeros(),
-                &s.position,
-                &s.rotation,
+                &s.pose,
                 &Default::default(),
                 &s.noise,
                 rng,

@@ -84,8 +84,8 @@ pub(crate) fn readings(rig: &Rig, path: &[Vector3<f64>]) -> Vec<Vec<[f64; 3]>> {
             rig.sensors
                 .iter()
                 .map(|s| {
-                    let b = rig.magnets[0].model.field(&state, &s.position);
-                    (s.rotation.transpose() * b).into()
+                    let b = rig.magnets[0].model.field(&state, &s.pose.position);
+                    s.pose.to_sensor(&b).into()
                 })
                 .collect()
         })

@@ -4,24 +4,16 @@
 //! lists them under `[[calibration]]`; they apply in that order.
 
 use crate::error::Invalid;
-use nalgebra::{Matrix3, Vector3};
+use crate::sensor_pose::SensorPose;
+use nalgebra::Vector3;
 use std::fmt::Debug;
 use std::path::Path;
-
-/// A sensor's pose as the tracker assumes it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SensorPose {
-    /// m, rig frame.
-    pub position: Vector3<f64>,
-    /// Sensor frame to rig frame.
-    pub rotation: Matrix3<f64>,
-}
 
 /// The rig geometry the tracker assumes, which rig calibration refines (its magnet is the rig's
 /// first: the one on the peg board).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Geometry {
-    /// Rig order.
+    /// The sensors' poses as the tracker assumes them, rig order.
     pub sensors: Vec<SensorPose>,
     /// Magnet moment vector (direction times strength), A m^2, rig frame.
     pub moment: Vector3<f64>,
@@ -33,14 +25,7 @@ impl Geometry {
     /// The nominal geometry of a rig.
     pub fn of_rig(rig: &crate::Rig) -> Geometry {
         Geometry {
-            sensors: rig
-                .sensors
-                .iter()
-                .map(|s| SensorPose {
-                    position: s.position,
-                    rotation: s.rotation,
-                })
-                .collect(),
+            sensors: rig.sensors.iter().map(|s| s.pose).collect(),
             moment: rig.magnets[0].direction * rig.magnets[0].strength,
             magnet_offset: Vector3::zeros(),
         }

@@ -11,11 +11,12 @@ pub mod linalg;
 pub mod rig;
 pub mod sample;
 pub mod sensor;
+pub mod sensor_pose;
 pub mod solver;
 pub mod strength;
 pub mod units;
 
-pub use calibrator::{Calibrator, Geometry, SensorPose};
+pub use calibrator::{Calibrator, Geometry};
 pub use catalog::{KeyInfo, PluginInfo, PluginKind};
 pub use error::{InputError, Invalid};
 pub use field::{FieldJacobian, FieldModel, MagnetState, MU0};
@@ -25,6 +26,7 @@ pub use sensor::{
     DriverError, DriverEvent, DropCounts, NoiseModel, OpenContext, Reading, SampleSource, Sensor,
     SensorErrors, SensorReading,
 };
+pub use sensor_pose::SensorPose;
 pub use solver::{Problem, SolveReport, Solver, Termination, Workspace};
 
 // Re-exported so plugins register with the same versions the core collects.

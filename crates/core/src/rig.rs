@@ -7,9 +7,10 @@ use crate::catalog::{self, PluginKind};
 use crate::error::{InputError, Invalid};
 use crate::field::{FieldModel, MagnetState};
 use crate::sensor::{NoiseModel, Sensor};
+use crate::sensor_pose::SensorPose;
 use crate::solver::Solver;
 use crate::units::{vector3, Angle, FluxDensity, Frequency, Length};
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
@@ -436,10 +437,7 @@ impl Magnet {
 #[derive(Debug)]
 pub struct SensorSpec {
     pub id: String,
-    /// m, rig frame.
-    pub position: Vector3<f64>,
-    /// Sensor frame to rig frame.
-    pub rotation: Matrix3<f64>,
+    pub pose: SensorPose,
     pub noise: NoiseModel,
     /// Full scale, T: readings with a component at or beyond it are dropped.
     pub range: Option<f64>,
@@ -537,8 +535,7 @@ impl Rig {
             let [roll, pitch, yaw] = sensor.rotation.map(|a| a.si);
             sensors.push(SensorSpec {
                 id: sensor.id,
-                position: vector3(&sensor.position),
-                rotation: Rotation3::from_euler_angles(roll, pitch, yaw).into_inner(),
+                pose: SensorPose::from_euler(vector3(&sensor.position), roll, pitch, yaw),
                 noise: NoiseModel {
                     white: sensor.noise.white.si,
                     resolution: sensor.noise.resolution.si,
@@ -619,7 +616,10 @@ impl Rig {
 
     /// The distance used to bin a magnet position in reports.
     pub fn distance(&self, position: &Vector3<f64>) -> f64 {
-        let distances = self.sensors.iter().map(|s| (s.position - position).norm());
+        let distances = self
+            .sensors
+            .iter()
+            .map(|s| (s.pose.position - position).norm());
         match self.tracking.distance {
             DistanceMetric::Mean => distances.sum::<f64>() / self.sensors.len() as f64,
             DistanceMetric::Nearest => distances.fold(f64::INFINITY, f64::min),
@@ -647,8 +647,8 @@ impl Rig {
             "sensors": self.sensors.iter().map(|s| serde_json::json!({
                 "id": s.id,
                 "driver": s.driver.typetag_name(),
-                "position": s.position.as_slice(),
-                "rotation": row_major(&s.rotation),
+                "position": s.pose.position.as_slice(),
+                "rotation": row_major(&s.pose.rotation),
                 "noise": {
                     "white": s.noise.white,
                     "resolution": s.noise.resolution,

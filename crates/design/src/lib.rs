@@ -12,7 +12,7 @@
 use magtrack_core::{FieldModel, Invalid, MagnetState, Rig};
 use magtrack_tracker::pose_problem::joint_crlb;
 use magtrack_tracker::state::Layout;
-use magtrack_tracker::SensorGeometry;
+use magtrack_tracker::WeightedSensor;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -192,20 +192,17 @@ impl Residuals {
         &self,
         model: &dyn FieldModel,
         state: &MagnetState,
-        sensors: &[SensorGeometry],
-    ) -> Vec<SensorGeometry> {
+        sensors: &[WeightedSensor],
+    ) -> Vec<WeightedSensor> {
         sensors
             .iter()
             .map(|s| {
-                let (b, j) = model.field_and_jacobian(state, &s.position);
+                let (b, j) = model.field_and_jacobian(state, s.position());
                 // The field depends on sensor minus magnet: dB/ds = -dB/dp.
-                let field = s.rig_to_sensor * b;
-                let gradient = -(s.rig_to_sensor * j.d_position);
+                let field = s.to_sensor(&b);
+                let gradient = -(s.rig_to_sensor() * j.d_position);
                 let sigma2 = 1.0 / (s.weight * s.weight) + self.variance(&field, &gradient);
-                SensorGeometry {
-                    weight: 1.0 / sigma2.sqrt(),
-                    ..*s
-                }
+                s.with_weight(1.0 / sigma2.sqrt())
             })
             .collect()
     }
@@ -221,7 +218,7 @@ pub fn bound_at(
     strength: f64,
     directions: &[Vector3<f64>],
     point: &Vector3<f64>,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
 ) -> PointBound {
     bound_with_residuals(
         model,
@@ -241,7 +238,7 @@ pub fn bound_with_residuals(
     strength: f64,
     directions: &[Vector3<f64>],
     point: &Vector3<f64>,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
     residuals: &Residuals,
 ) -> PointBound {
     let direction_index = layout.direction_index(0);
@@ -317,7 +314,7 @@ pub(crate) fn directions_for(
 /// `Tracker::new(rig).sensors()` returns), in parallel over the points.
 pub fn map_with(
     rig: &Rig,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
     options: &MapOptions,
 ) -> Result<BoundMap, Invalid> {
     map_with_residuals(rig, sensors, options, &Residuals::default())
@@ -326,7 +323,7 @@ pub fn map_with(
 /// [`map_with`], with calibration `residuals` folded into the sensors' noise at every point.
 pub fn map_with_residuals(
     rig: &Rig,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
     options: &MapOptions,
     residuals: &Residuals,
 ) -> Result<BoundMap, Invalid> {

@@ -13,10 +13,10 @@
 //! unchanged. The written rig has them unrotated.
 
 use crate::{bound_with_residuals, directions_for, grid, mapped_layout, MapOptions, Residuals};
-use magtrack_core::{FieldModel, Invalid, Rig};
+use magtrack_core::{FieldModel, Invalid, Rig, SensorPose};
 use magtrack_tracker::state::Layout;
-use magtrack_tracker::SensorGeometry;
-use nalgebra::{Matrix3, Vector3};
+use magtrack_tracker::WeightedSensor;
+use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -265,14 +265,10 @@ impl Objective {
     }
 
     /// Unrotated sensors of the objective's weight at `positions`.
-    pub fn sensors(&self, positions: &[Vector3<f64>]) -> Vec<SensorGeometry> {
+    pub fn sensors(&self, positions: &[Vector3<f64>]) -> Vec<WeightedSensor> {
         positions
             .iter()
-            .map(|p| SensorGeometry {
-                position: *p,
-                rig_to_sensor: Matrix3::identity(),
-                weight: self.weight,
-            })
+            .map(|p| WeightedSensor::new(SensorPose::at(*p), self.weight))
             .collect()
     }
 

@@ -220,17 +220,14 @@ fn calibration_residuals_have_their_closed_forms_and_only_widen_the_bound() {
             for j in 0..3 {
                 let mut d = Vector3::zeros();
                 d[j] = h;
-                let column = (model.field(&state, &(s.position + d))
-                    - model.field(&state, &(s.position - d)))
+                let column = (model.field(&state, &(s.position() + d))
+                    - model.field(&state, &(s.position() - d)))
                     / (2.0 * h);
-                grad.set_column(j, &(s.rig_to_sensor * column));
+                grad.set_column(j, &s.to_sensor(&column));
             }
-            let field = s.rig_to_sensor * model.field(&state, &s.position);
+            let field = s.to_sensor(&model.field(&state, s.position()));
             let variance = 1.0 / (s.weight * s.weight) + residuals.variance(&field, &grad);
-            magtrack_tracker::SensorGeometry {
-                weight: 1.0 / variance.sqrt(),
-                ..*s
-            }
+            s.with_weight(1.0 / variance.sqrt())
         })
         .collect();
     let by_hand = magtrack_tracker::position_crlb(model, &state, &weighted)

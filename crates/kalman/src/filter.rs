@@ -425,7 +425,7 @@ impl<'r> KalmanFilter<'r> {
                 self.tracker
                     .sensors()
                     .iter()
-                    .map(|s| s.position)
+                    .map(|s| *s.position())
                     .chain(others),
             ) == Verdict::Supported
         })

@@ -7,7 +7,7 @@ use crate::run::measure;
 use magtrack_core::average::WindowMean;
 use magtrack_core::rig::Rig;
 use magtrack_core::units::vector3;
-use magtrack_core::{FieldModel, MagnetState};
+use magtrack_core::{FieldModel, MagnetState, SensorPose};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -48,12 +48,12 @@ pub fn rotation_samples(
                 rng.sample(rand_distr::StandardNormal),
                 rng.sample(rand_distr::StandardNormal),
             ));
-            let rotation = q.to_rotation_matrix().into_inner();
+            let in_hand =
+                SensorPose::new(sensor.pose.position, q.to_rotation_matrix().into_inner());
             let field = measure(
                 &[],
                 background,
-                &sensor.position,
-                &rotation,
+                &in_hand,
                 &errors.sensors[k],
                 &errors.noise[k],
                 &mut rng,
@@ -111,8 +111,7 @@ pub fn pegboard(
         measure(
             magnets,
             errors.background,
-            &s.position,
-            &s.rotation,
+            &s.pose,
             &errors.sensors[k],
             &errors.noise[k],
             rng,

@@ -5,12 +5,13 @@ use crate::errors::ErrorModel;
 use crate::trajectory::lissajous_at;
 use magtrack_core::rig::{Rig, SimulationConfig};
 use magtrack_core::{
-    FieldModel, InputError, MagnetState, NoiseModel, Pose, SensorErrors, SensorReading, Termination,
+    FieldModel, InputError, MagnetState, NoiseModel, Pose, SensorErrors, SensorPose, SensorReading,
+    Termination,
 };
 use magtrack_tracker::pose_problem::{crlb, joint_crlb};
 use magtrack_tracker::state::Layout;
 use magtrack_tracker::{estimator_config, EstimatorConfig, Tracker};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -176,8 +177,7 @@ pub fn simulate_with(
                     measure(
                         magnets,
                         errors.background,
-                        &sensor.position,
-                        &sensor.rotation,
+                        &sensor.pose,
                         &errors.sensors[k],
                         &errors.noise[k],
                         rng,
@@ -241,25 +241,26 @@ pub fn simulate_with(
     trials.into_iter().flatten().collect()
 }
 
-/// One reading of a sensor nominally at `position` turned by `rotation` (sensor to rig), through
+/// One reading of a sensor nominally at `pose`, through
 /// its mount errors (Eq. 6) and error model (Eq. 4): S B + b + e (S: per-axis scale and cross-axis
 /// gains), then quantised to the resolution.
 /// B is the background plus the fields of `magnets` (each with its model; none: background only).
 pub fn measure(
     magnets: &[(&dyn FieldModel, MagnetState)],
     background: Vector3<f64>,
-    position: &Vector3<f64>,
-    rotation: &Matrix3<f64>,
+    pose: &SensorPose,
     errors: &SensorErrors,
     noise: &NoiseModel,
     rng: &mut ChaCha8Rng,
 ) -> Vector3<f64> {
-    let true_position = position + errors.position_offset;
-    let true_rotation = rotation * errors.rotation_offset;
+    let truly = SensorPose::new(
+        pose.position + errors.position_offset,
+        pose.rotation * errors.rotation_offset,
+    );
     let field_rig = magnets.iter().fold(background, |b, (model, m)| {
-        b + model.field(m, &true_position)
+        b + model.field(m, &truly.position)
     });
-    let field_sensor = errors.distortion() * (true_rotation.transpose() * field_rig);
+    let field_sensor = errors.distortion() * truly.to_sensor(&field_rig);
     Vector3::from_fn(|i, _| {
         let e: f64 = StandardNormal.sample(rng);
         let value = field_sensor[i] + errors.bias[i] + noise.white * e;

@@ -3,17 +3,15 @@
 
 use crate::trajectory::lissajous;
 use crate::ErrorModel;
-use magtrack_core::{FieldModel, Rig};
-use nalgebra::{Matrix3, Vector3};
+use magtrack_core::{FieldModel, Rig, SensorPose};
+use nalgebra::Vector3;
 use std::sync::Arc;
 
 /// Where a sensor nominally sits, and the field that does not move at its true place.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WorldSensor {
-    /// Nominal position, m, rig frame.
-    pub position: Vector3<f64>,
-    /// Nominal sensor-to-rig rotation.
-    pub rotation: Matrix3<f64>,
+    /// Nominal pose.
+    pub pose: SensorPose,
     /// The background and the still magnets' field at the sensor's true place, T, rig frame.
     pub background: Vector3<f64>,
 }
@@ -47,14 +45,13 @@ impl World {
             .iter()
             .zip(&errors.sensors)
             .map(|(spec, e)| {
-                let at = spec.position + e.position_offset;
+                let at = spec.pose.position + e.position_offset;
                 let still = rig.magnets[1..]
                     .iter()
                     .map(|m| m.model.field(&m.state_at(m.position), &at))
                     .sum::<Vector3<f64>>();
                 WorldSensor {
-                    position: spec.position,
-                    rotation: spec.rotation,
+                    pose: spec.pose,
                     background: errors.background + still,
                 }
             })

@@ -2,8 +2,8 @@
 //! meaningless or weak. They warn; the rig still loads, since a user may mean it.
 
 use crate::pose_problem::fisher;
-use crate::problem::{SensorGeometry, SIGMA_FLOOR};
 use crate::state::{Layout, MagnetStates};
+use crate::weighted_sensor::WeightedSensor;
 use magtrack_core::rig::{EstimatedState, Rig};
 use magtrack_core::units::vector3;
 use magtrack_core::MagnetState;
@@ -24,13 +24,13 @@ pub fn rig_warnings(rig: &Rig) -> Vec<String> {
         |v: &Vector3<f64>| format!("({:.1}, {:.1}, {:.1}) mm", v.x * 1e3, v.y * 1e3, v.z * 1e3);
     for (i, a) in rig.sensors.iter().enumerate() {
         for b in &rig.sensors[i + 1..] {
-            let apart = (a.position - b.position).norm();
+            let apart = (a.pose.position - b.pose.position).norm();
             if apart < SAME_PLACE {
                 warnings.push(format!(
                     "sensors {} and {} are at the same position {} ({:.3} mm apart): together they add no geometry",
                     a.id,
                     b.id,
-                    mm(&a.position),
+                    mm(&a.pose.position),
                     apart * 1e3
                 ));
             }
@@ -42,11 +42,11 @@ pub fn rig_warnings(rig: &Rig) -> Vec<String> {
     );
     let inside = |p: &Vector3<f64>| (0..3).all(|i| p[i] >= min[i] && p[i] <= max[i]);
     for s in &rig.sensors {
-        if inside(&s.position) {
+        if inside(&s.pose.position) {
             warnings.push(format!(
                 "sensor {} at {} is inside the workspace {} to {}: the magnet can reach it, where the field model and the sensor's range fail",
                 s.id,
-                mm(&s.position),
+                mm(&s.pose.position),
                 mm(&min),
                 mm(&max)
             ));
@@ -66,18 +66,6 @@ pub fn rig_warnings(rig: &Rig) -> Vec<String> {
         }
     }
     warnings
-}
-
-/// The sensors as the problems see them, weighted by the rig's noise.
-fn sensor_geometry(rig: &Rig) -> Vec<SensorGeometry> {
-    rig.sensors
-        .iter()
-        .map(|s| SensorGeometry {
-            position: s.position,
-            rig_to_sensor: s.rotation.transpose(),
-            weight: 1.0 / s.noise.sigma().max(SIGMA_FLOOR),
-        })
-        .collect()
 }
 
 /// With more than the position estimated: whether somewhere on the grid the readings cannot
@@ -109,7 +97,7 @@ fn undetermined_states(
     if layout.background {
         names.extend(["background x", "background y", "background z"]);
     }
-    let sensors = sensor_geometry(rig);
+    let sensors = WeightedSensor::of_rig(rig);
     let moment = magnet.direction * magnet.strength;
     // Points found weak, and the weakest: (information ratio, point, its eigenvector).
     type Weakest = Option<(f64, Vector3<f64>, Vec<f64>)>;
@@ -166,7 +154,7 @@ fn undetermined_position(
     min: &Vector3<f64>,
     max: &Vector3<f64>,
 ) -> Option<String> {
-    let sensors = sensor_geometry(rig);
+    let sensors = WeightedSensor::of_rig(rig);
     let moment = rig.magnets[m].direction * rig.magnets[m].strength;
     let model = rig.magnets[m].model.as_ref();
     // Points found weak, and the weakest: (information ratio, point, undetermined direction).
@@ -184,8 +172,8 @@ fn undetermined_position(
                 };
                 let mut fisher = Matrix3::zeros();
                 for s in &sensors {
-                    let (_, j) = model.field_and_jacobian(&state, &s.position);
-                    let jw = s.rig_to_sensor * j.d_position * s.weight;
+                    let (_, j) = model.field_and_jacobian(&state, s.position());
+                    let jw = s.rig_to_sensor() * j.d_position * s.weight;
                     fisher += jw.transpose() * jw;
                 }
                 let eigen = SymmetricEigen::new(fisher);

@@ -1,7 +1,7 @@
 //! The Cramér-Rao bound: for unbiased estimates from readings with Gaussian noise of covariance
 //! Sigma, cov(p) >= (J^T Sigma^-1 J)^-1 (the inverse Fisher information), J = dB/dp at the truth.
 
-use crate::problem::SensorGeometry;
+use crate::weighted_sensor::WeightedSensor;
 use magtrack_core::{FieldModel, MagnetState};
 use nalgebra::Matrix3;
 
@@ -10,12 +10,12 @@ use nalgebra::Matrix3;
 pub fn position_crlb(
     model: &dyn FieldModel,
     state: &MagnetState,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
 ) -> Option<Matrix3<f64>> {
     let mut fisher = Matrix3::zeros();
     for s in sensors {
-        let (_, j) = model.field_and_jacobian(state, &s.position);
-        let jw = s.rig_to_sensor * j.d_position * s.weight;
+        let (_, j) = model.field_and_jacobian(state, s.position());
+        let jw = s.rig_to_sensor() * j.d_position * s.weight;
         fisher += jw.transpose() * jw;
     }
     fisher.cholesky().map(|c| c.inverse())

@@ -10,9 +10,11 @@ pub mod pose_problem;
 pub mod problem;
 pub mod state;
 pub mod tracker;
+pub mod weighted_sensor;
 
 pub use checks::{rig_notes, rig_warnings};
 pub use crlb::position_crlb;
 pub use estimator::{build_estimator, estimator_config, Estimator, EstimatorConfig, FrameByFrame};
-pub use problem::{PositionProblem, SensorGeometry};
+pub use problem::PositionProblem;
 pub use tracker::Tracker;
+pub use weighted_sensor::WeightedSensor;

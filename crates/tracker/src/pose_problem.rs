@@ -5,8 +5,8 @@
 //! Jacobians chain through the direction chart analytically. The Cramér-Rao bound of any layout
 //! comes from this same Jacobian.
 
-use crate::problem::SensorGeometry;
 use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS};
+use crate::weighted_sensor::WeightedSensor;
 use magtrack_core::linalg::dim;
 use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading};
 use nalgebra::{DMatrix, Matrix3x2, Vector3};
@@ -40,7 +40,7 @@ pub struct PoseProblem<'a> {
     pub magnets: &'a [MagnetTerm<'a>],
     /// The fixed background (rig frame, T), when it is not estimated.
     pub background: Vector3<f64>,
-    pub sensors: &'a [SensorGeometry],
+    pub sensors: &'a [WeightedSensor],
     pub readings: &'a [SensorReading],
 }
 
@@ -49,7 +49,7 @@ impl<'a> PoseProblem<'a> {
     /// parameters are x, y, z, m), no background.
     pub fn position(
         magnet: &'a [MagnetTerm<'a>; 1],
-        sensors: &'a [SensorGeometry],
+        sensors: &'a [WeightedSensor],
         readings: &'a [SensorReading],
     ) -> PoseProblem<'a> {
         PoseProblem {
@@ -210,13 +210,13 @@ impl PoseProblem<'_> {
         ) in self.readings.iter().enumerate()
         {
             let s = &self.sensors[*sensor];
-            let to_sensor = s.rig_to_sensor * s.weight;
+            let to_sensor = s.rig_to_sensor() * s.weight;
             let mut predicted = background;
             for (m, magnet) in at.iter().enumerate().take(count) {
                 let model = self.magnets[m].model;
                 predicted += match jac.as_deref_mut() {
                     Some(jac) => {
-                        let (field, j) = model.field_and_jacobian(&magnet.state, &s.position);
+                        let (field, j) = model.field_and_jacobian(&magnet.state, s.position());
                         let rows = &mut jac[3 * n * k..3 * n * (k + 1)];
                         let position = to_sensor * j.d_position;
                         let p = magnet.position_column;
@@ -241,7 +241,7 @@ impl PoseProblem<'_> {
                         }
                         field
                     }
-                    None => model.field(&magnet.state, &s.position),
+                    None => model.field(&magnet.state, s.position()),
                 };
             }
             if let (Some(jac), Some(b)) = (jac.as_deref_mut(), background_column) {
@@ -252,7 +252,7 @@ impl PoseProblem<'_> {
                     }
                 }
             }
-            let residual = (s.rig_to_sensor * predicted - reading) * s.weight;
+            let residual = (s.rig_to_sensor() * predicted - reading) * s.weight;
             if !residual.iter().all(|v| v.is_finite()) {
                 return false;
             }
@@ -271,7 +271,7 @@ pub fn crlb(
     model: &dyn FieldModel,
     layout: Layout,
     state: &MagnetState,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
 ) -> Option<DMatrix<f64>> {
     if layout == Layout::POSITION {
         // The same Fisher matrix, without the general problem's buffers (simulate asks once
@@ -287,7 +287,7 @@ pub fn crlb(
 pub fn joint_crlb(
     magnets: &[(&dyn FieldModel, MagnetState)],
     layout: Layout,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
 ) -> Option<DMatrix<f64>> {
     fisher(magnets, layout, sensors)?
         .try_inverse()
@@ -300,7 +300,7 @@ pub fn joint_crlb(
 pub fn fisher(
     magnets: &[(&dyn FieldModel, MagnetState)],
     layout: Layout,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
 ) -> Option<DMatrix<f64>> {
     let readings: Vec<SensorReading> = (0..sensors.len())
         .map(|k| SensorReading::new(k, Vector3::zeros()))
@@ -339,6 +339,7 @@ mod tests {
     use super::*;
     use crate::state::MagnetStates;
     use magtrack_core::field::central_difference_jacobian;
+    use magtrack_core::SensorPose;
     use nalgebra::Matrix3;
 
     /// A point dipole written out here (Eq. 1), so the problem is tested without a plugin.
@@ -365,7 +366,7 @@ mod tests {
         }
     }
 
-    fn sensors() -> Vec<SensorGeometry> {
+    fn sensors() -> Vec<WeightedSensor> {
         [
             (-0.1, 0.0, 0.0),
             (0.1, 0.02, 0.0),
@@ -374,15 +375,12 @@ mod tests {
         ]
         .iter()
         .enumerate()
-        .map(|(k, &(x, y, z))| SensorGeometry {
-            position: Vector3::new(x, y, z),
-            rig_to_sensor: nalgebra::Rotation3::from_euler_angles(
-                0.1 * k as f64,
-                -0.2,
-                0.3 * k as f64,
-            )
-            .into_inner(),
-            weight: 1e7,
+        .map(|(k, &(x, y, z))| {
+            // Turned so that the problem's rig-to-sensor matrices are these rotations.
+            let rig_to_sensor =
+                nalgebra::Rotation3::from_euler_angles(0.1 * k as f64, -0.2, 0.3 * k as f64);
+            let pose = SensorPose::new(Vector3::new(x, y, z), rig_to_sensor.inverse().into_inner());
+            WeightedSensor::new(pose, 1e7)
         })
         .collect()
     }
@@ -496,10 +494,10 @@ mod tests {
             .iter()
             .enumerate()
             .map(|(k, s)| {
-                let field = TestDipole.field(&a, &s.position)
-                    + TestDipole.field(&b, &s.position)
+                let field = TestDipole.field(&a, s.position())
+                    + TestDipole.field(&b, s.position())
                     + background;
-                SensorReading::new(k, s.rig_to_sensor * field)
+                SensorReading::new(k, s.to_sensor(&field))
             })
             .collect();
         let terms: Vec<MagnetTerm> = [a, b]

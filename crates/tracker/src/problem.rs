@@ -1,29 +1,16 @@
 //! The position problem (Eq. 2-3): find the magnet position p minimising
 //! sum_k |(R_k^T B(p_k - p) - b_k) / sigma_k|^2 over the sensors k that reported in this frame.
 
+use crate::weighted_sensor::WeightedSensor;
 use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading};
-use nalgebra::{Matrix3, Vector3};
-
-/// Lowest sigma used for weighting, T: a rig with no noise at all still gets finite weights.
-pub const SIGMA_FLOOR: f64 = 1e-12;
-
-/// What the problem needs of one sensor: where it is, how it is turned, how much to trust it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SensorGeometry {
-    /// m, rig frame.
-    pub position: Vector3<f64>,
-    /// Rig frame to sensor frame (the transpose of the sensor's rotation).
-    pub rig_to_sensor: Matrix3<f64>,
-    /// 1 / sigma, 1/T.
-    pub weight: f64,
-}
+use nalgebra::Vector3;
 
 /// One frame's position problem. `readings` pairs a sensor index with its reading (T, sensor frame).
 pub struct PositionProblem<'a> {
     pub model: &'a dyn FieldModel,
     /// Known moment vector, A m^2.
     pub moment: Vector3<f64>,
-    pub sensors: &'a [SensorGeometry],
+    pub sensors: &'a [WeightedSensor],
     pub readings: &'a [SensorReading],
 }
 
@@ -59,8 +46,8 @@ impl Problem for PositionProblem<'_> {
             let s = &self.sensors[*sensor];
             let predicted = match jac.as_deref_mut() {
                 Some(jac) => {
-                    let (field, j) = self.model.field_and_jacobian(&state, &s.position);
-                    let block = s.rig_to_sensor * j.d_position * s.weight;
+                    let (field, j) = self.model.field_and_jacobian(&state, s.position());
+                    let block = s.rig_to_sensor() * j.d_position * s.weight;
                     let rows = &mut jac[9 * k..9 * k + 9];
                     for i in 0..3 {
                         for c in 0..3 {
@@ -69,9 +56,9 @@ impl Problem for PositionProblem<'_> {
                     }
                     field
                 }
-                None => self.model.field(&state, &s.position),
+                None => self.model.field(&state, s.position()),
             };
-            let residual = (s.rig_to_sensor * predicted - reading) * s.weight;
+            let residual = (s.rig_to_sensor() * predicted - reading) * s.weight;
             if !residual.iter().all(|v| v.is_finite()) {
                 return false;
             }

@@ -9,8 +9,8 @@
 use crate::estimator::Estimator;
 use crate::gate::{Gate, Verdict};
 use crate::pose_problem::{MagnetTerm, PoseProblem};
-use crate::problem::{SensorGeometry, SIGMA_FLOOR};
 use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS, MAX_PARAMETERS};
+use crate::weighted_sensor::{weight_of, WeightedSensor};
 use magtrack_core::rig::Rig;
 use magtrack_core::{
     Calibrator, Geometry, NoiseModel, Pose, SensorReading, StateCovariance, Termination, Workspace,
@@ -103,7 +103,7 @@ pub fn pose_covariance(
 pub struct Tracker<'r> {
     rig: &'r Rig,
     stages: Vec<Box<dyn Calibrator>>,
-    sensors: Vec<SensorGeometry>,
+    sensors: Vec<WeightedSensor>,
     layout: Layout,
     /// Per magnet: its model, the chart of the solve in progress, the scale of its strength.
     terms: Vec<MagnetTerm<'r>>,
@@ -159,11 +159,7 @@ impl<'r> Tracker<'r> {
             .sensors
             .iter()
             .zip(&rig.sensors)
-            .map(|(pose, spec)| SensorGeometry {
-                position: pose.position,
-                rig_to_sensor: pose.rotation.transpose(),
-                weight: 1.0 / spec.noise.sigma().max(SIGMA_FLOOR),
-            })
+            .map(|(pose, spec)| WeightedSensor::with_noise(*pose, &spec.noise))
             .collect::<Vec<_>>();
         // The rig checked its lists when it loaded; position alone if it could not say more.
         let layout = Layout::of_rig(rig).unwrap_or(Layout::POSITION);
@@ -235,12 +231,12 @@ impl<'r> Tracker<'r> {
     /// Weights the sensors by other noise models (rig order) than the rig's.
     pub fn with_noise(mut self, noise: &[NoiseModel]) -> Self {
         for (sensor, n) in self.sensors.iter_mut().zip(noise) {
-            sensor.weight = 1.0 / n.sigma().max(SIGMA_FLOOR);
+            sensor.weight = weight_of(n);
         }
         self
     }
 
-    pub fn sensors(&self) -> &[SensorGeometry] {
+    pub fn sensors(&self) -> &[WeightedSensor] {
         &self.sensors
     }
 
@@ -610,12 +606,12 @@ impl<'r> Tracker<'r> {
                         position: other.position,
                         moment: other.direction * other.strength,
                     };
-                    rest += self.terms[o].model.field(&state, &s.position);
+                    rest += self.terms[o].model.field(&state, s.position());
                 }
             }
-            let (_, j) = model.field_and_jacobian(&at, &s.position);
-            let g = s.rig_to_sensor * j.d_moment * s.weight;
-            let r = (reading - s.rig_to_sensor * rest) * s.weight;
+            let (_, j) = model.field_and_jacobian(&at, s.position());
+            let g = s.rig_to_sensor() * j.d_moment * s.weight;
+            let r = (reading - s.to_sensor(&rest)) * s.weight;
             normal += g.transpose() * g;
             rhs += g.transpose() * r;
         }
@@ -661,7 +657,7 @@ impl<'r> Tracker<'r> {
                 &c.magnets[m].position,
                 c.cost,
                 readings,
-                self.sensors.iter().map(|s| s.position).chain(others),
+                self.sensors.iter().map(|s| *s.position()).chain(others),
             );
             if verdict != Verdict::Supported {
                 return verdict;

@@ -142,9 +142,9 @@ fn simulate(
                 .iter()
                 .zip(&truth.sensors)
                 .map(|(pose, t)| {
-                    let b = model.field(&state, &(pose.position + t.offset));
-                    let rotation = pose.rotation * t.rotation;
-                    let sensor_frame = rotation.transpose() * b;
+                    let truly =
+                        SensorPose::new(pose.position + t.offset, pose.rotation * t.rotation);
+                    let sensor_frame = truly.to_sensor(&model.field(&state, &truly.position));
                     Vector3::from_fn(|a, _| {
                         sensor_frame[a] / t.scale[a] + noise * normal.sample(&mut rng)
                     })
@@ -202,7 +202,8 @@ fn simulate_cylinder(
                         .iter()
                         .map(|o| magtrack_dipole::dipole_field(&part, &(point - centre - o)))
                         .sum();
-                    let sensor_frame = (pose.rotation * t.rotation).transpose() * b;
+                    let sensor_frame =
+                        SensorPose::new(point, pose.rotation * t.rotation).to_sensor(&b);
                     Vector3::from_fn(|a, _| {
                         sensor_frame[a] / t.scale[a] + noise * normal.sample(&mut rng)
                     })
@@ -1153,7 +1154,7 @@ fn file_round_trip_and_calibrator_apply_the_calibration() {
         for (i, pose) in adjusted.sensors.iter().enumerate() {
             let mut reading = m.readings[i];
             stage.correct(i, &mut reading);
-            let predicted = pose.rotation.transpose() * model.field(&state, &pose.position);
+            let predicted = pose.to_sensor(&model.field(&state, &pose.position));
             worst = worst.max((predicted - reading).norm() / reading.norm());
         }
     }

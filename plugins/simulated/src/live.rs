@@ -4,10 +4,12 @@
 //! function of that slot, so separate sensor processes agree on where the magnet is.
 
 use magtrack_core::clock::host_ns;
-use magtrack_core::{DriverError, DriverEvent, FieldModel, MagnetState, Reading, SampleSource};
+use magtrack_core::{
+    DriverError, DriverEvent, FieldModel, MagnetState, Reading, SampleSource, SensorPose,
+};
 use magtrack_sim::run::measure;
 use magtrack_sim::{ErrorModel, World};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
@@ -20,8 +22,7 @@ pub struct LiveSimulation {
     /// The background and the still magnets' field at this sensor, T, rig frame.
     background: Vector3<f64>,
     sensor: usize,
-    position: Vector3<f64>,
-    rotation: Matrix3<f64>,
+    pose: SensorPose,
     moment: Vector3<f64>,
     period_ns: u64,
     next_slot: u64,
@@ -43,8 +44,7 @@ impl LiveSimulation {
             background: spec.background,
             errors: world.errors.clone(),
             sensor,
-            position: spec.position,
-            rotation: spec.rotation,
+            pose: spec.pose,
             moment: world.moment,
             period_ns,
             next_slot: host_ns() / period_ns + 1,
@@ -90,8 +90,7 @@ impl SampleSource for LiveSimulation {
         let field = measure(
             &[(self.model.as_ref(), magnet)],
             self.background,
-            &self.position,
-            &self.rotation,
+            &self.pose,
             &self.errors.sensors[self.sensor],
             &self.errors.noise[self.sensor],
             &mut self.rng,

@@ -328,7 +328,9 @@ fn rig(
         .iter()
         .map(|s| {
             let mut noise = ReadingNoise::averaged(&s.noise, averaged, background_averaged);
-            noise.position = noise.position.max(magtrack_tracker::problem::SIGMA_FLOOR);
+            noise.position = noise
+                .position
+                .max(magtrack_tracker::weighted_sensor::SIGMA_FLOOR);
             noise
         })
         .collect();
@@ -405,7 +407,7 @@ fn model_fit(
             moment: geometry.moment,
         };
         for (k, (pose, reading)) in geometry.sensors.iter().zip(&peg.readings).enumerate() {
-            let measured = pose.rotation * correct(k, *reading);
+            let measured = pose.to_rig(&correct(k, *reading));
             let modelled = rig.magnets[0].model.field(&magnet, &pose.position);
             out.push([0, 1, 2].map(|i| (measured[i], modelled[i])));
         }
