@@ -1,7 +1,6 @@
 //! One warm-started 3-DOF position solve, as the tracker does it every frame: every registered
 //! solver (Levenberg-Marquardt and Gauss-Newton in tree; a new solver plugin is benched by
-//! registering, built from its catalog example) through the `Solver` trait with a reused
-//! `Workspace`, against the `levenberg-marquardt` crate on the identical problem (same residuals, whitened by
+//! registering, built from its catalog example) through one reused `SolverInstance` each, against the `levenberg-marquardt` crate on the identical problem (same residuals, whitened by
 //! the same sigma, same analytic Jacobian).
 //!
 //! Set-up: the cube rig of `magtrack_fixtures::cube` (a 1.04 A m^2 moment along z at
@@ -23,7 +22,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt as CrateLm};
-use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver, Workspace};
+use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver};
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
 use magtrack_fixtures::baseline::CrateAdapter;
 use magtrack_fixtures::cube::{
@@ -118,13 +117,16 @@ fn solve_3dof(c: &mut Criterion) {
             readings: &readings,
             p: Vector3::from(warm),
         };
-        let mut ws = Workspace::new(problem.num_params(), problem.num_residuals());
+        let mut instances: Vec<_> = solvers
+            .iter()
+            .map(|(_, solver)| solver.instance(problem.num_params(), problem.num_residuals()))
+            .collect();
 
         // Outside the timed loops: all three must reach the same estimate.
         let mut estimates = Vec::new();
-        for &(name, ref solver) in &solvers {
+        for (&(name, _), instance) in solvers.iter().zip(&mut instances) {
             let mut x = warm;
-            let report = solver.solve(&mut problem, &mut x, &mut ws);
+            let report = instance.solve(&mut problem, &mut x);
             assert!(
                 report.termination.is_success(),
                 "{name}, {count} sensors: {report:?}"
@@ -162,13 +164,12 @@ fn solve_3dof(c: &mut Criterion) {
             (estimates[0].1 - truth()).as_slice()
         );
 
-        for &(name, ref solver) in &solvers {
+        for (&(name, _), instance) in solvers.iter().zip(&mut instances) {
             group.bench_function(BenchmarkId::new(name, count), |b| {
                 let mut x = warm;
                 b.iter(|| {
                     x = warm;
-                    let report =
-                        black_box(solver.as_ref()).solve(&mut problem, black_box(&mut x), &mut ws);
+                    let report = black_box(&mut *instance).solve(&mut problem, black_box(&mut x));
                     black_box(report)
                 })
             });
@@ -349,13 +350,18 @@ fn solve_full_state(c: &mut Criterion) {
             &sensors,
             &readings,
             |problem, warm_x, read| {
-                let mut ws = Workspace::new(problem.num_params(), problem.num_residuals());
+                let mut instances: Vec<_> = solvers
+                    .iter()
+                    .map(|(_, solver)| {
+                        solver.instance(problem.num_params(), problem.num_residuals())
+                    })
+                    .collect();
 
                 // Outside the timed loops: all three must reach the same estimate.
                 let mut estimates = Vec::new();
-                for &(solver_name, ref solver) in &solvers {
+                for (&(solver_name, _), instance) in solvers.iter().zip(&mut instances) {
                     let mut x = warm_x.to_vec();
-                    let report = solver.solve(problem, &mut x, &mut ws);
+                    let report = instance.solve(problem, &mut x);
                     assert!(
                         report.termination.is_success(),
                         "{solver_name}, {name}: {report:?}"
@@ -407,16 +413,13 @@ fn solve_full_state(c: &mut Criterion) {
                     (r.background - truth.background).as_slice()
                 );
 
-                for &(solver_name, ref solver) in &solvers {
+                for (&(solver_name, _), instance) in solvers.iter().zip(&mut instances) {
                     group.bench_function(BenchmarkId::new(solver_name, name), |b| {
                         let mut x = warm_x.to_vec();
                         b.iter(|| {
                             x.copy_from_slice(warm_x);
-                            let report = black_box(solver.as_ref()).solve(
-                                problem,
-                                black_box(&mut x),
-                                &mut ws,
-                            );
+                            let report =
+                                black_box(&mut *instance).solve(problem, black_box(&mut x));
                             black_box(report)
                         })
                     });

@@ -1,6 +1,6 @@
 //! The hot path allocates nothing: after one warm-up call, the dipole field and Jacobian, the
 //! position problem's residuals and Jacobian, a full Levenberg-Marquardt or Gauss-Newton solve
-//! through `Solver::solve` with a reused `Workspace`, and a whole tracker frame (warm, or by
+//! through a reused `SolverInstance`, and a whole tracker frame (warm, or by
 //! acquisition, for every layout of estimated states) make zero heap allocations.
 //!
 //! The counting global allocator of `magtrack_fixtures::alloc` wraps `System` and counts per
@@ -8,7 +8,7 @@
 //! measurement. Positive controls check that an allocation is in fact seen, so the tests cannot
 //! pass vacuously. The set-up is the solver benches' cube rig (`magtrack_fixtures::cube`).
 
-use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver, Workspace};
+use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver};
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
 use magtrack_fixtures::alloc::{
     allocations, allocations_on_all_threads, allocations_on_this_thread, assert_no_allocation,
@@ -46,21 +46,19 @@ fn positive_control_counts_a_vec_allocation() {
     assert!(allocations_on_all_threads() >= allocations_on_this_thread());
 }
 
-/// The counter also sees allocations made inside the library: a solve with an empty workspace
-/// has to size it.
+/// The counter also sees allocations made inside the library: an instance sized for one sensor
+/// has to grow for eight.
 #[test]
-fn positive_control_counts_a_workspace_being_sized() {
+fn positive_control_counts_a_solver_instance_growing() {
     let model = Dipole::with_moment(MOMENT);
     let sensors = sensors(8);
     let readings = readings(&sensors);
     let magnet = [MagnetTerm::at_moment(&model, &moment())];
     let mut problem = PoseProblem::position(&magnet, &sensors, &readings);
     let mut x = warm_start();
-    let (count, _) = allocations(|| {
-        let mut ws = Workspace::default();
-        LevenbergMarquardt::default().solve(&mut problem, &mut x, &mut ws)
-    });
-    assert!(count >= 1, "sizing a workspace was not counted");
+    let mut instance = LevenbergMarquardt::default().instance(3, 3);
+    let (count, _) = allocations(|| instance.solve(&mut problem, &mut x));
+    assert!(count >= 1, "growing a solver instance was not counted");
 }
 
 #[test]
@@ -119,11 +117,11 @@ fn assert_solve_does_not_allocate(name: &str, solver: &dyn Solver) {
         let readings = readings(&sensors);
         let magnet = [MagnetTerm::at_moment(&model, &moment())];
         let mut problem = PoseProblem::position(&magnet, &sensors, &readings);
-        let mut ws = Workspace::new(problem.num_params(), problem.num_residuals());
+        let mut instance = solver.instance(problem.num_params(), problem.num_residuals());
         let mut x = warm_start();
         let report = assert_no_allocation(&format!("{name} solve, {count} sensors"), || {
             x = warm_start();
-            solver.solve(&mut problem, black_box(&mut x), &mut ws)
+            instance.solve(&mut problem, black_box(&mut x))
         });
         // The measured solve did real work and converged (to within the perturbation's effect).
         assert!(

@@ -156,7 +156,7 @@ fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
         let tracker = Tracker::new(&rig).with_noise(&errors.noise);
         let sensors = tracker.sensors().to_vec();
         let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let mut workspace = magtrack_core::Workspace::new(3, 3 * sensors.len());
+        let mut solver = rig.solver.instance(3, 3 * sensors.len());
         let mut guess = rig.initial_guess();
         let (frames, mut wrong_but_converged) = (2000, 0);
         for _ in 0..frames {
@@ -167,7 +167,7 @@ fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
             )];
             let mut problem = PoseProblem::position(&term, &sensors, &readings);
             let mut x = [guess.x, guess.y, guess.z];
-            let report = rig.solver.solve(&mut problem, &mut x, &mut workspace);
+            let report = solver.solve(&mut problem, &mut x);
             let estimate = Vector3::from(x);
             let right = is_right(&rig, &sensors, &magnet, &estimate);
             if report.termination.is_success() {

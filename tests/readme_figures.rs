@@ -18,7 +18,7 @@
 mod common;
 
 use magtrack::commands::print_table;
-use magtrack_core::{Rig, SensorReading, Solver, Workspace};
+use magtrack_core::{Rig, SensorReading, Solver};
 use magtrack_sim::report::Bound;
 use magtrack_sim::{compare, default_sweep, simulate, ErrorModel, PointResult, Report};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
@@ -418,8 +418,9 @@ fn the_gauss_newton_sentence_holds() {
         )];
         let mut problem = PoseProblem::position(&magnet, &geometry, &readings);
         let mut x = [start.x, start.y, start.z];
-        let mut ws = Workspace::new(3, 3 * readings.len());
-        let report = solver.solve(&mut problem, &mut x, &mut ws);
+        let report = solver
+            .instance(3, 3 * readings.len())
+            .solve(&mut problem, &mut x);
         (Vector3::from(x), report.termination)
     };
     let (x_gn, gn) = solve(&magtrack_gauss_newton::GaussNewton::default());

@@ -4,11 +4,10 @@
 //! estimate of the `levenberg-marquardt` crate on the identical problem, allocates nothing in a
 //! solve, and with white noise its position errors reach the Cramér-Rao bound.
 
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt as CrateLm};
-use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver, Workspace};
+use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver, SolverInstance};
 use magtrack_dipole::Dipole;
 use magtrack_fixtures::alloc::{assert_no_allocation, CountingAllocator};
-use magtrack_fixtures::baseline::CrateAdapter;
+use magtrack_fixtures::baseline::CrateLm;
 use magtrack_fixtures::cube::{moment, sensors, sigma, truth, MOMENT, PERTURBATION, WARM_OFFSET};
 use magtrack_fixtures::registered;
 use magtrack_tracker::pose_problem::{crlb, MagnetTerm, PoseProblem};
@@ -131,18 +130,18 @@ fn every_solver_converges_where_the_baseline_does_without_allocating() {
             readings: &readings,
         };
         let start = warm_start(&problem);
-        let (solved, report) = CrateLm::new().minimize(CrateAdapter::new(&mut problem, &start));
+        let mut baseline = start.clone();
+        let report = CrateLm::new().solve(&mut problem, &mut baseline);
         assert!(
-            report.termination.was_successful(),
+            report.termination.is_success(),
             "{}: {report:?}",
             setup.name
         );
-        let baseline = solved.params();
         let position = |x: &[f64]| Vector3::new(x[0], x[1], x[2]);
         for (name, solver) in solvers() {
-            let mut ws = Workspace::new(problem.num_params(), problem.num_residuals());
+            let mut instance = solver.instance(problem.num_params(), problem.num_residuals());
             let mut x = start.clone();
-            let report = solver.solve(&mut problem, &mut x, &mut ws);
+            let report = instance.solve(&mut problem, &mut x);
             assert!(
                 report.termination.is_success(),
                 "{name}, {}: {report:?}",
@@ -150,7 +149,7 @@ fn every_solver_converges_where_the_baseline_does_without_allocating() {
             );
             assert!(report.has_covariance, "{name}, {}", setup.name);
             // Each stops within about 3e-6 standard deviations of the minimum (ftol 1e-12).
-            let gap = (position(&x) - position(baseline.as_slice())).norm();
+            let gap = (position(&x) - position(&baseline)).norm();
             assert!(
                 gap <= 1e-8,
                 "{name}, {}: {gap:e} m from the baseline",
@@ -165,7 +164,7 @@ fn every_solver_converges_where_the_baseline_does_without_allocating() {
             }
             assert_no_allocation(&format!("{name}, {}", setup.name), || {
                 x.copy_from_slice(&start);
-                solver.solve(&mut problem, &mut x, &mut ws)
+                instance.solve(&mut problem, &mut x)
             });
         }
     }
@@ -190,7 +189,7 @@ fn every_solver_reaches_the_bound_with_white_noise() {
     for (name, solver) in solvers() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
         let mut sum = 0.0;
-        let mut ws = Workspace::default();
+        let mut instance = solver.instance(3, 3 * sensors.len());
         for _ in 0..TRIALS {
             let readings: Vec<_> = sensors
                 .iter()
@@ -202,7 +201,7 @@ fn every_solver_reaches_the_bound_with_white_noise() {
                 .collect();
             let mut problem = PoseProblem::position(&terms, &sensors, &readings);
             let mut x = warm_start(&problem);
-            let report = solver.solve(&mut problem, &mut x, &mut ws);
+            let report = instance.solve(&mut problem, &mut x);
             assert!(report.termination.is_success(), "{name}: {report:?}");
             sum += (Vector3::new(x[0], x[1], x[2]) - truth()).norm_squared();
         }

@@ -3,7 +3,7 @@
 //! the minimum a much stricter solve finds from the same start. (A wrong decrement, stopping
 //! early, or late, shows here as a cost excess or as the stop never firing.)
 
-use magtrack_core::{Problem, Solver, Termination, Workspace};
+use magtrack_core::{Problem, Solver, Termination};
 use magtrack_dipole::Dipole;
 use magtrack_fixtures::cube::{moment, readings, sensors, truth, WARM_OFFSET};
 use magtrack_gauss_newton::GaussNewton;
@@ -45,8 +45,9 @@ fn solve(solver: &dyn Solver) -> (Vec<f64>, magtrack_core::SolveReport) {
         moment().norm(),
         &mut x,
     );
-    let mut ws = Workspace::new(problem.num_params(), problem.num_residuals());
-    let report = solver.solve(&mut problem, &mut x, &mut ws);
+    let report = solver
+        .instance(problem.num_params(), problem.num_residuals())
+        .solve(&mut problem, &mut x);
     (x, report)
 }
 

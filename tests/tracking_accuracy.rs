@@ -3,7 +3,7 @@
 
 mod common;
 
-use magtrack_core::{SensorErrors, SensorReading, Solver, Workspace};
+use magtrack_core::{SensorErrors, SensorReading, Solver};
 use magtrack_sim::run::measure;
 use magtrack_sim::{simulate, ErrorModel};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
@@ -162,8 +162,9 @@ fn solve_with(
     )];
     let mut problem = PoseProblem::position(&magnet, &geometry, readings);
     let mut x = [start.x, start.y, start.z];
-    let mut ws = Workspace::new(3, 3 * readings.len());
-    let report = solver.solve(&mut problem, &mut x, &mut ws);
+    let report = solver
+        .instance(3, 3 * readings.len())
+        .solve(&mut problem, &mut x);
     (Vector3::from(x), report)
 }
 

@@ -13,6 +13,7 @@ pub mod sample;
 pub mod sensor;
 pub mod sensor_pose;
 pub mod solver;
+pub mod solver_kit;
 pub mod strength;
 pub mod units;
 
@@ -27,7 +28,7 @@ pub use sensor::{
     SensorErrors, SensorReading,
 };
 pub use sensor_pose::SensorPose;
-pub use solver::{Problem, SolveReport, Solver, Termination, Workspace};
+pub use solver::{Problem, SolveReport, Solver, SolverInstance, Termination};
 
 // Re-exported so plugins register with the same versions the core collects.
 pub use inventory;

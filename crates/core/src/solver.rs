@@ -117,88 +117,17 @@ pub struct SolveReport {
     /// Residual evaluations, including rejected trial steps.
     pub evaluations: u32,
     pub termination: Termination,
-    /// Whether the covariance in the workspace is valid (J^T J was invertible at the estimate).
+    /// Whether the instance has the covariance at the estimate (J^T J was invertible there).
     pub has_covariance: bool,
 }
 
-/// Buffers a solver works in, sized once per problem shape, so solves do not allocate.
-#[derive(Debug, Default, Clone)]
-pub struct Workspace {
-    pub n: usize,
-    pub m: usize,
-    pub r: Vec<f64>,
-    pub r_trial: Vec<f64>,
-    pub jac: Vec<f64>,
-    pub jac_trial: Vec<f64>,
-    pub normal: Vec<f64>,
-    pub factor: Vec<f64>,
-    pub gradient: Vec<f64>,
-    pub step: Vec<f64>,
-    pub x_trial: Vec<f64>,
-    pub scale: Vec<f64>,
-    pub covariance: Vec<f64>,
-}
-
-impl Workspace {
-    pub fn new(n: usize, m: usize) -> Self {
-        let mut ws = Workspace::default();
-        ws.resize(n, m);
-        ws
-    }
-
-    /// Makes room for an `n`-parameter, `m`-residual problem (allocates only when it grows).
-    pub fn resize(&mut self, n: usize, m: usize) {
-        if self.n == n && self.m == m && self.r.len() == m {
-            return;
-        }
-        self.n = n;
-        self.m = m;
-        self.r.resize(m, 0.0);
-        self.r_trial.resize(m, 0.0);
-        self.jac.resize(m * n, 0.0);
-        self.jac_trial.resize(m * n, 0.0);
-        self.normal.resize(n * n, 0.0);
-        self.factor.resize(n * n, 0.0);
-        self.gradient.resize(n, 0.0);
-        self.step.resize(n, 0.0);
-        self.x_trial.resize(n, 0.0);
-        self.scale.resize(n, 0.0);
-        self.covariance.resize(n * n, 0.0);
-    }
-
-    /// Covariance (J^T J)^-1 at the estimate, row-major n x n; valid when the report says so.
-    pub fn covariance(&self) -> &[f64] {
-        &self.covariance[..self.n * self.n]
-    }
-
-    /// Computes the covariance from the Jacobian in `jac`. Returns false when it is singular.
-    pub fn compute_covariance(&mut self) -> bool {
-        let (n, m) = (self.n, self.m);
-        crate::linalg::normal_equations(
-            &self.jac[..m * n],
-            &self.r[..m],
-            n,
-            &mut self.normal,
-            &mut self.gradient,
-        );
-        self.covariance_from_normal()
-    }
-
-    /// Computes the covariance from `normal`, which must hold J^T J at the estimate.
-    pub fn covariance_from_normal(&mut self) -> bool {
-        let n = self.n;
-        if !crate::linalg::spd_inverse(&self.normal, n, &mut self.factor, &mut self.covariance) {
-            self.covariance[..n * n].fill(f64::NAN);
-            return false;
-        }
-        true
-    }
-}
-
-/// A least-squares solver plugin. `x` holds the initial guess on entry and the estimate on return.
+/// A least-squares solver plugin: its options, as a rig's `[solver]` gives them. Solves run in an
+/// instance built for a problem shape, which owns its scratch.
 #[typetag::serde(tag = "type")]
 pub trait Solver: Debug + Send + Sync {
-    fn solve(&self, problem: &mut dyn Problem, x: &mut [f64], ws: &mut Workspace) -> SolveReport;
+    /// A solver at work on problems of `n` parameters and up to `m_max` residuals, with every
+    /// buffer its solves need, so that they allocate nothing. (A larger problem may make it grow.)
+    fn instance(&self, n: usize, m_max: usize) -> Box<dyn SolverInstance>;
 
     /// Checks the options; the error names the key and the bad value.
     fn validate(&self) -> Result<(), crate::error::Invalid> {
@@ -206,65 +135,14 @@ pub trait Solver: Debug + Send + Sync {
     }
 }
 
-/// Sum of squares.
-#[inline]
-pub fn sum_of_squares(r: &[f64]) -> f64 {
-    r.iter().map(|v| v * v).sum()
-}
+/// A solver at work, owning its scratch: one per problem shape, reused from solve to solve.
+pub trait SolverInstance: Send {
+    /// Solves `problem` from the initial guess in `x`, leaving the estimate there.
+    fn solve(&mut self, problem: &mut dyn Problem, x: &mut [f64]) -> SolveReport;
 
-/// A cost this small is zero for any whitened problem.
-pub const ZERO_COST: f64 = 1e-28;
-
-/// The start every solver shares: sizes the workspace for the problem and evaluates residuals and
-/// Jacobian at `x`. Returns the cost, or the report of a solve that cannot start (the residuals at
-/// the initial guess are not finite).
-pub fn first_evaluation(
-    problem: &mut dyn Problem,
-    x: &[f64],
-    ws: &mut Workspace,
-) -> Result<f64, SolveReport> {
-    ws.resize(problem.num_params(), problem.num_residuals());
-    let failed = |cost| SolveReport {
-        cost,
-        iterations: 0,
-        evaluations: 1,
-        termination: Termination::NumericalFailure,
-        has_covariance: false,
-    };
-    if !problem.evaluate(x, &mut ws.r, Some(&mut ws.jac)) {
-        return Err(failed(f64::NAN));
-    }
-    let cost = sum_of_squares(&ws.r);
-    if cost.is_finite() {
-        Ok(cost)
-    } else {
-        Err(failed(cost))
-    }
-}
-
-/// MINPACK's cosine test, max_j |J_j . r| / (|J_j| |r|) <= gtol, in squares (no roots or divisions
-/// on the hot path); `a` = J^T J, `g` = J^T r.
-#[inline]
-pub fn gradient_converged(a: &[f64], g: &[f64], cost: f64, n: usize, gtol: f64) -> bool {
-    (0..n).all(|i| g[i] * g[i] <= gtol * gtol * a[i * n + i] * cost)
-}
-
-/// The Newton-decrement test (Boyd and Vandenberghe, 9.5.1): the Gauss-Newton step `gn_step` =
-/// -(J^T J)^-1 g would lower the cost, by the quadratic model, by g^T (J^T J)^-1 g = -g . dx; when
-/// that is at most `ftol` of the cost, no step can gain more and the solve stops without
-/// evaluating one. (For whitened residuals the decrement is a chi-square: the squared distance,
-/// in standard deviations, from the model's minimum.)
-#[inline]
-pub fn decrement_converged(g: &[f64], gn_step: &[f64], cost: f64, ftol: f64) -> bool {
-    let decrement: f64 = -g.iter().zip(gn_step).map(|(a, b)| a * b).sum::<f64>();
-    decrement <= ftol * cost
-}
-
-/// The step test, |dx| <= xtol sqrt(|x|^2 + xtol^2), in squares.
-#[inline]
-pub fn step_converged(step: &[f64], x: &[f64], xtol: f64) -> bool {
-    let square = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>();
-    square(step) <= xtol * xtol * (square(x) + xtol * xtol)
+    /// The covariance (J^T J)^-1 at the last solve's estimate, row-major n x n; None when that
+    /// solve had none.
+    fn covariance(&self) -> Option<&[f64]>;
 }
 
 #[cfg(test)]

@@ -13,7 +13,8 @@ use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS, MAX_PAR
 use crate::weighted_sensor::{weight_of, WeightedSensor};
 use magtrack_core::rig::Rig;
 use magtrack_core::{
-    Calibrator, Geometry, NoiseModel, Pose, SensorReading, StateCovariance, Termination, Workspace,
+    Calibrator, Geometry, NoiseModel, Pose, SensorReading, SolverInstance, StateCovariance,
+    Termination,
 };
 use nalgebra::{Matrix3, Vector3};
 
@@ -129,7 +130,8 @@ pub struct Tracker<'r> {
     ranges: Vec<Option<f64>>,
     /// Per sensor: readings dropped before the solve (not finite, or at or beyond full scale).
     dropped: Vec<u64>,
-    workspace: Workspace,
+    /// The rig's solver, sized for the layout and every sensor reporting.
+    solver: Box<dyn SolverInstance>,
     gate: Gate,
     /// The last frame's poses, one per magnet.
     poses: Vec<Pose>,
@@ -187,7 +189,7 @@ impl<'r> Tracker<'r> {
         let mut tracker = Tracker {
             rig,
             stages,
-            workspace: Workspace::new(n, 3 * sensors.len()),
+            solver: rig.solver.instance(n, 3 * sensors.len()),
             corrected: Vec::with_capacity(sensors.len()),
             ranges: rig.sensors.iter().map(|s| s.range).collect(),
             dropped: vec![0; sensors.len()],
@@ -547,7 +549,7 @@ impl<'r> Tracker<'r> {
             problem.set_magnet(m, &magnet.position, magnet.strength, x);
         }
         problem.set_background(&self.background, x);
-        let report = self.rig.solver.solve(&mut problem, x, &mut self.workspace);
+        let report = self.solver.solve(&mut problem, x);
         let finite = x.iter().all(|v| v.is_finite());
         let mut magnets = [NO_MAGNET; MAX_MAGNETS];
         for (m, magnet) in magnets.iter_mut().enumerate().take(count) {
@@ -623,8 +625,10 @@ impl<'r> Tracker<'r> {
     /// Keeps the last solve's covariance as the best candidate's.
     fn keep_covariance(&mut self) {
         let n = self.layout.dim();
-        self.best_covariance
-            .copy_from_slice(&self.workspace.covariance()[..n * n]);
+        match self.solver.covariance() {
+            Some(covariance) => self.best_covariance.copy_from_slice(&covariance[..n * n]),
+            None => self.best_covariance.fill(f64::NAN),
+        }
     }
 
     /// Magnet `m`'s block of the kept covariance, in [`Pose::STATES`] order and units.

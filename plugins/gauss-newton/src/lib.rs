@@ -1,15 +1,14 @@
 //! Gauss-Newton: full steps dx = -(J^T J)^-1 J^T r, no damping. Fast near a well-conditioned
 //! minimum, unreliable from a poor start; it reports divergence (the cost rising on `patience`
-//! consecutive steps) rather than carrying on. All work happens in the caller's [`Workspace`].
+//! consecutive steps) rather than carrying on. Each instance steps from its own
+//! [`NormalEquations`]: a solve allocates nothing.
 
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
 use magtrack_core::error::positive;
-use magtrack_core::linalg::{normal_equations, spd_solve};
-use magtrack_core::solver::{
-    decrement_converged, first_evaluation, gradient_converged, step_converged, sum_of_squares,
-    ZERO_COST,
+use magtrack_core::solver_kit::{
+    decrement_converged, step_converged, sum_of_squares, NormalEquations, ZERO_COST,
 };
-use magtrack_core::{Invalid, Problem, SolveReport, Solver, Termination, Workspace};
+use magtrack_core::{Invalid, Problem, SolveReport, Solver, SolverInstance, Termination};
 use serde::{Deserialize, Serialize};
 
 /// Link anchor: `magtrack::plugins::link` references it so that a binary keeps this crate and its
@@ -81,86 +80,11 @@ inventory::submit! {
 
 #[typetag::serde(name = "gauss-newton")]
 impl Solver for GaussNewton {
-    fn solve(&self, problem: &mut dyn Problem, x: &mut [f64], ws: &mut Workspace) -> SolveReport {
-        let n = problem.num_params();
-        let mut cost = match first_evaluation(problem, x, ws) {
-            Ok(cost) => cost,
-            Err(failed) => return failed,
-        };
-        let mut report = SolveReport {
-            cost,
-            iterations: 0,
-            evaluations: 1,
-            termination: Termination::MaxIterations,
-            has_covariance: false,
-        };
-        let initial_cost = cost;
-        let mut rising = 0;
-        let mut termination = Termination::MaxIterations;
-        while report.iterations < self.max_iterations {
-            report.iterations += 1;
-            normal_equations(&ws.jac, &ws.r, n, &mut ws.normal, &mut ws.gradient);
-            if cost <= ZERO_COST {
-                termination = Termination::ConvergedZeroResidual;
-                break;
-            }
-            if gradient_converged(&ws.normal, &ws.gradient, cost, n, self.gtol) {
-                termination = Termination::ConvergedGradient;
-                break;
-            }
-            for i in 0..n {
-                ws.step[i] = -ws.gradient[i];
-            }
-            if !spd_solve(&ws.normal, n, &mut ws.factor, &mut ws.step) {
-                termination = Termination::NumericalFailure;
-                break;
-            }
-            if decrement_converged(&ws.gradient[..n], &ws.step[..n], cost, self.ftol) {
-                termination = Termination::ConvergedCost;
-                break;
-            }
-            let small_step = step_converged(&ws.step, x, self.xtol);
-            for (xi, step) in x[..n].iter_mut().zip(&ws.step[..n]) {
-                *xi += step;
-            }
-            report.evaluations += 1;
-            if !problem.evaluate(x, &mut ws.r, Some(&mut ws.jac)) {
-                termination = Termination::Diverged;
-                break;
-            }
-            let new_cost = sum_of_squares(&ws.r);
-            if !new_cost.is_finite() {
-                termination = Termination::Diverged;
-                break;
-            }
-            let change = cost - new_cost;
-            rising = if change < 0.0 { rising + 1 } else { 0 };
-            cost = new_cost;
-            if rising >= self.patience {
-                termination = Termination::Diverged;
-                break;
-            }
-            if small_step {
-                termination = Termination::ConvergedStep;
-                break;
-            }
-            if change >= 0.0 && change <= self.ftol * (cost + change) {
-                termination = Termination::ConvergedCost;
-                break;
-            }
-        }
-        report.cost = cost;
-        report.has_covariance = ws.compute_covariance();
-        // Full steps can run off to where the field vanishes and the cost stops changing: an end
-        // worse than the start, or with undetermined parameters, is a failure whatever test fired.
-        report.termination = if termination.is_success() && cost > initial_cost {
-            Termination::Diverged
-        } else if termination.is_success() && !report.has_covariance {
-            Termination::NumericalFailure
-        } else {
-            termination
-        };
-        report
+    fn instance(&self, n: usize, m_max: usize) -> Box<dyn SolverInstance> {
+        Box::new(GaussNewtonInstance {
+            options: self.clone(),
+            at: NormalEquations::new(n, m_max),
+        })
     }
 
     fn validate(&self) -> Result<(), Invalid> {
@@ -178,5 +102,87 @@ impl Solver for GaussNewton {
             return Err(Invalid::new("patience", 0, "must be at least 1"));
         }
         Ok(())
+    }
+}
+
+/// A Gauss-Newton solver at work: its options and the linearisation it steps from.
+struct GaussNewtonInstance {
+    options: GaussNewton,
+    at: NormalEquations,
+}
+
+impl SolverInstance for GaussNewtonInstance {
+    fn solve(&mut self, problem: &mut dyn Problem, x: &mut [f64]) -> SolveReport {
+        let GaussNewtonInstance { options, at } = self;
+        let mut report = match at.start(problem, x) {
+            Ok(report) => report,
+            Err(failed) => return failed,
+        };
+        let n = at.n();
+        let mut cost = report.cost;
+        let initial_cost = cost;
+        let mut rising = 0;
+        let mut termination = Termination::MaxIterations;
+        while report.iterations < options.max_iterations {
+            report.iterations += 1;
+            at.form();
+            if cost <= ZERO_COST {
+                termination = Termination::ConvergedZeroResidual;
+                break;
+            }
+            if at.gradient_converged(cost, options.gtol) {
+                termination = Termination::ConvergedGradient;
+                break;
+            }
+            if !at.gauss_newton_step() {
+                termination = Termination::NumericalFailure;
+                break;
+            }
+            if decrement_converged(&at.gradient[..n], &at.step[..n], cost, options.ftol) {
+                termination = Termination::ConvergedCost;
+                break;
+            }
+            let small_step = step_converged(&at.step, x, options.xtol);
+            for (xi, step) in x[..n].iter_mut().zip(&at.step[..n]) {
+                *xi += step;
+            }
+            report.evaluations += 1;
+            if !problem.evaluate(x, &mut at.r, Some(&mut at.jac)) {
+                termination = Termination::Diverged;
+                break;
+            }
+            let new_cost = sum_of_squares(&at.r);
+            if !new_cost.is_finite() {
+                termination = Termination::Diverged;
+                break;
+            }
+            let change = cost - new_cost;
+            rising = if change < 0.0 { rising + 1 } else { 0 };
+            cost = new_cost;
+            if rising >= options.patience {
+                termination = Termination::Diverged;
+                break;
+            }
+            if small_step {
+                termination = Termination::ConvergedStep;
+                break;
+            }
+            if change >= 0.0 && change <= options.ftol * (cost + change) {
+                termination = Termination::ConvergedCost;
+                break;
+            }
+        }
+        // Full steps can run off to where the field vanishes and the cost stops changing: an end
+        // worse than the start is a failure whatever test fired (as is one with undetermined
+        // parameters, which `finish` reports).
+        if termination.is_success() && cost > initial_cost {
+            termination = Termination::Diverged;
+        }
+        at.finish(&mut report, cost, termination, false);
+        report
+    }
+
+    fn covariance(&self) -> Option<&[f64]> {
+        self.at.covariance()
     }
 }

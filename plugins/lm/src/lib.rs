@@ -1,17 +1,17 @@
 //! Levenberg-Marquardt after Moré, "The Levenberg-Marquardt algorithm: implementation and theory"
 //! (LNM 630, 1978): each step solves (J^T J + lambda D) dx = -J^T r, with D the running maximum of
 //! diag(J^T J) (Moré's scaling, which makes lambda independent of parameter units). lambda adapts
-//! by the gain ratio of actual to predicted cost reduction (Nielsen's rule, floored at 1/10). All work happens in the
-//! caller's [`Workspace`]: a solve allocates nothing.
+//! by the gain ratio of actual to predicted cost reduction (Nielsen's rule, floored at 1/10). Each
+//! instance owns its buffers (the core's [`NormalEquations`] and [`TrialPoint`], the damped system
+//! and the scaling): a solve allocates nothing.
 
 use magtrack_core::catalog::{KeyInfo, PluginInfo, PluginKind};
 use magtrack_core::error::positive;
 use magtrack_core::linalg::{dim, normal_equations, spd_solve};
-use magtrack_core::solver::{
-    decrement_converged, first_evaluation, gradient_converged, step_converged, sum_of_squares,
-    ZERO_COST,
+use magtrack_core::solver_kit::{
+    decrement_converged, gradient_converged, step_converged, NormalEquations, TrialPoint, ZERO_COST,
 };
-use magtrack_core::{Invalid, Problem, SolveReport, Solver, Termination, Workspace};
+use magtrack_core::{Invalid, Problem, SolveReport, Solver, SolverInstance, Termination};
 use serde::{Deserialize, Serialize};
 
 /// Link anchor: `magtrack::plugins::link` references it so that a binary keeps this crate and its
@@ -86,16 +86,17 @@ inventory::submit! {
 
 /// Damping beyond which no descent step exists at machine precision.
 const MAX_LAMBDA: f64 = 1e16;
+
 #[typetag::serde(name = "levenberg-marquardt")]
 impl Solver for LevenbergMarquardt {
-    fn solve(&self, problem: &mut dyn Problem, x: &mut [f64], ws: &mut Workspace) -> SolveReport {
-        // One body, specialised by the compiler for the common parameter counts.
-        match problem.num_params() {
-            3 => self.solve_n::<3>(problem, x, ws),
-            5 => self.solve_n::<5>(problem, x, ws),
-            6 => self.solve_n::<6>(problem, x, ws),
-            _ => self.solve_n::<0>(problem, x, ws),
-        }
+    fn instance(&self, n: usize, m_max: usize) -> Box<dyn SolverInstance> {
+        Box::new(LmInstance {
+            options: self.clone(),
+            at: NormalEquations::new(n, m_max),
+            trial: TrialPoint::new(n, m_max),
+            damped: vec![0.0; n * n],
+            scale: vec![0.0; n],
+        })
     }
 
     fn validate(&self) -> Result<(), Invalid> {
@@ -111,64 +112,91 @@ impl Solver for LevenbergMarquardt {
     }
 }
 
-impl LevenbergMarquardt {
+/// A Levenberg-Marquardt solver at work: its options and every buffer a solve needs.
+struct LmInstance {
+    options: LevenbergMarquardt,
+    /// The linearisation at the estimate.
+    at: NormalEquations,
+    trial: TrialPoint,
+    /// The damped system A + lambda D.
+    damped: Vec<f64>,
+    /// D: the running maximum of diag(J^T J).
+    scale: Vec<f64>,
+}
+
+impl SolverInstance for LmInstance {
+    fn solve(&mut self, problem: &mut dyn Problem, x: &mut [f64]) -> SolveReport {
+        // One body, specialised by the compiler for the common parameter counts.
+        match problem.num_params() {
+            3 => self.solve_n::<3>(problem, x),
+            5 => self.solve_n::<5>(problem, x),
+            6 => self.solve_n::<6>(problem, x),
+            _ => self.solve_n::<0>(problem, x),
+        }
+    }
+
+    fn covariance(&self) -> Option<&[f64]> {
+        self.at.covariance()
+    }
+}
+
+impl LmInstance {
     #[inline(always)]
-    fn solve_n<const N: usize>(
-        &self,
-        problem: &mut dyn Problem,
-        x: &mut [f64],
-        ws: &mut Workspace,
-    ) -> SolveReport {
+    fn solve_n<const N: usize>(&mut self, problem: &mut dyn Problem, x: &mut [f64]) -> SolveReport {
         let n = dim::<N>(problem.num_params());
-        let mut cost = match first_evaluation(problem, x, ws) {
-            Ok(cost) => cost,
+        let LmInstance {
+            options,
+            at,
+            trial,
+            damped,
+            scale,
+        } = self;
+        let mut report = match at.start(problem, x) {
+            Ok(report) => report,
             Err(failed) => return failed,
         };
-        let mut report = SolveReport {
-            cost,
-            iterations: 0,
-            evaluations: 1,
-            termination: Termination::MaxIterations,
-            has_covariance: false,
-        };
-        ws.scale.fill(0.0);
-        let mut lambda = self.lambda0;
+        trial.fit(n, at.m());
+        damped.resize(n * n, 0.0);
+        scale.resize(n, 0.0);
+        scale.fill(0.0);
+        let mut cost = report.cost;
+        let mut lambda = options.lambda0;
         let mut nu = 2.0;
         let mut termination = Termination::MaxIterations;
-        // Whether ws.normal holds J^T J at the final x (it then serves the covariance).
+        // Whether at.normal holds J^T J at the final x (it then serves the covariance).
         let mut normal_current = false;
 
-        'outer: while report.iterations < self.max_iterations {
+        'outer: while report.iterations < options.max_iterations {
             report.iterations += 1;
-            normal_equations(&ws.jac, &ws.r, n, &mut ws.normal, &mut ws.gradient);
+            normal_equations(&at.jac, &at.r, n, &mut at.normal, &mut at.gradient);
             for i in 0..n {
-                let d = ws.normal[i * n + i];
+                let d = at.normal[i * n + i];
                 if !d.is_finite() {
                     termination = Termination::NumericalFailure;
                     break 'outer;
                 }
-                ws.scale[i] = ws.scale[i].max(d);
+                scale[i] = scale[i].max(d);
             }
             if cost <= ZERO_COST {
                 termination = Termination::ConvergedZeroResidual;
                 normal_current = true;
                 break;
             }
-            if gradient_converged(&ws.normal, &ws.gradient, cost, n, self.gtol) {
+            if gradient_converged(&at.normal, &at.gradient, cost, n, options.gtol) {
                 termination = Termination::ConvergedGradient;
                 normal_current = true;
                 break;
             }
             loop {
-                // The damped system (A + lambda D) dx = -g, A + lambda D formed in ws.factor.
-                ws.factor.copy_from_slice(&ws.normal);
+                // The damped system (A + lambda D) dx = -g.
+                damped.copy_from_slice(&at.normal[..n * n]);
                 for i in 0..n {
-                    ws.factor[i * n + i] += lambda * ws.scale[i].max(f64::MIN_POSITIVE);
+                    damped[i * n + i] += lambda * scale[i].max(f64::MIN_POSITIVE);
                 }
                 for i in 0..n {
-                    ws.step[i] = -ws.gradient[i];
+                    at.step[i] = -at.gradient[i];
                 }
-                if !spd_solve(&ws.factor, n, &mut ws.covariance, &mut ws.step) {
+                if !spd_solve(&damped[..], n, &mut at.factor, &mut at.step) {
                     lambda *= nu;
                     nu *= 2.0;
                     if lambda > MAX_LAMBDA {
@@ -177,7 +205,7 @@ impl LevenbergMarquardt {
                     }
                     continue;
                 }
-                if step_converged(&ws.step, x, self.xtol) {
+                if step_converged(&at.step, x, options.xtol) {
                     // No step this small can change the estimate: stop without evaluating it.
                     termination = Termination::ConvergedStep;
                     normal_current = true;
@@ -188,18 +216,18 @@ impl LevenbergMarquardt {
                 for i in 0..n {
                     let mut a_dx = 0.0;
                     for k in 0..n {
-                        a_dx += ws.normal[i * n + k] * ws.step[k];
+                        a_dx += at.normal[i * n + k] * at.step[k];
                     }
-                    predicted -= ws.step[i] * (2.0 * ws.gradient[i] + a_dx);
+                    predicted -= at.step[i] * (2.0 * at.gradient[i] + a_dx);
                 }
                 // A damped step predicts less than the undamped one: only when even it predicts
                 // almost nothing is the Gauss-Newton step worth solving for, to stop here.
-                if predicted <= self.ftol * cost {
+                if predicted <= options.ftol * cost {
                     for i in 0..n {
-                        ws.x_trial[i] = -ws.gradient[i];
+                        trial.x[i] = -at.gradient[i];
                     }
-                    if spd_solve(&ws.normal, n, &mut ws.covariance, &mut ws.x_trial)
-                        && decrement_converged(&ws.gradient[..n], &ws.x_trial[..n], cost, self.ftol)
+                    if spd_solve(&at.normal, n, &mut at.factor, &mut trial.x)
+                        && decrement_converged(&at.gradient[..n], &trial.x[..n], cost, options.ftol)
                     {
                         termination = Termination::ConvergedCost;
                         normal_current = true;
@@ -207,18 +235,8 @@ impl LevenbergMarquardt {
                     }
                 }
                 // Slices of length n keep the compile-time N of the specialised bodies.
-                for ((trial, xi), step) in
-                    ws.x_trial[..n].iter_mut().zip(&x[..n]).zip(&ws.step[..n])
-                {
-                    *trial = xi + step;
-                }
                 report.evaluations += 1;
-                let ok = problem.evaluate(&ws.x_trial, &mut ws.r_trial, Some(&mut ws.jac_trial));
-                let trial_cost = if ok {
-                    sum_of_squares(&ws.r_trial)
-                } else {
-                    f64::INFINITY
-                };
+                let trial_cost = trial.evaluate(problem, &x[..n], &at.step[..n]);
                 let actual = cost - trial_cost;
                 if trial_cost.is_finite() && actual > 0.0 {
                     let rho = if predicted > 0.0 {
@@ -226,16 +244,14 @@ impl LevenbergMarquardt {
                     } else {
                         1.0
                     };
-                    x.copy_from_slice(&ws.x_trial);
-                    std::mem::swap(&mut ws.r, &mut ws.r_trial);
-                    std::mem::swap(&mut ws.jac, &mut ws.jac_trial);
+                    trial.accept(&mut x[..n], at);
                     let previous = cost;
                     cost = trial_cost;
                     // Nielsen's rule, floored at Marquardt's factor 1/10 so that near-quadratic
                     // steps shed the damping quickly.
                     lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(0.1);
                     nu = 2.0;
-                    if actual <= self.ftol * previous {
+                    if actual <= options.ftol * previous {
                         termination = Termination::ConvergedCost;
                         break 'outer;
                     }
@@ -249,18 +265,7 @@ impl LevenbergMarquardt {
                 }
             }
         }
-        report.cost = cost;
-        report.has_covariance = if normal_current {
-            ws.covariance_from_normal()
-        } else {
-            ws.compute_covariance()
-        };
-        // A minimum where J^T J is singular does not determine the parameters.
-        report.termination = if termination.is_success() && !report.has_covariance {
-            Termination::NumericalFailure
-        } else {
-            termination
-        };
+        at.finish(&mut report, cost, termination, normal_current);
         report
     }
 }

@@ -16,8 +16,8 @@ use crate::params::{
 use crate::problem::RigProblem;
 use crate::report::{RigCalibration, StageCost};
 use crate::PegMeasurement;
-use magtrack_core::solver::sum_of_squares;
-use magtrack_core::{FieldModel, Geometry, Problem, SolveReport, Solver, Workspace};
+use magtrack_core::solver_kit::sum_of_squares;
+use magtrack_core::{FieldModel, Geometry, Problem, SolveReport, Solver, SolverInstance};
 use magtrack_lm::LevenbergMarquardt;
 use nalgebra::{DMatrix, Rotation3, Vector3};
 
@@ -173,7 +173,7 @@ struct Solution {
     /// Cost after each stage, from the initial one to the final joint solve.
     stages: Vec<StageCost>,
     /// The solver's covariance of the joint solve's variables, row-major, when it gives one.
-    workspace_covariance: Option<Vec<f64>>,
+    solver_covariance: Option<Vec<f64>>,
 }
 
 /// Runs the schedule from the nominal rig: the seed study's stages (if staged), then the joint
@@ -187,8 +187,10 @@ fn run_schedule(
     nominal_strength: f64,
     n: usize,
 ) -> Solution {
-    let mut ws = Workspace::default();
     let mut x = RigParams::nominal(nominal_strength, n).to_vec();
+    let columns = free_columns(n, &PAPER_ORDER, gauge);
+    // Sized for the joint solve, the largest of the schedule.
+    let mut solver = solver.instance(columns.len(), problem.num_residuals());
 
     let mut stages = vec![StageCost {
         stage: "initial".into(),
@@ -200,8 +202,7 @@ fn run_schedule(
         for group in PAPER_ORDER {
             let report = solve_stage(
                 problem,
-                solver,
-                &mut ws,
+                solver.as_mut(),
                 &mut x,
                 free_columns(n, &[group], None),
             );
@@ -211,8 +212,7 @@ fn run_schedule(
     if let Some(gauge) = gauge {
         to_gauge(&mut x, gauge, nominal_strength);
     }
-    let columns = free_columns(n, &PAPER_ORDER, gauge);
-    let mut report = solve_stage(problem, solver, &mut ws, &mut x, columns.clone());
+    let mut report = solve_stage(problem, solver.as_mut(), &mut x, columns.clone());
     stages.push(stage_cost("joint", &report));
     // R_i diag(s_i) is what the data determines: a half turn of a sensor about one axis is the
     // same as negating its other two scale factors. Prefer positive scales, then polish.
@@ -220,16 +220,16 @@ fn run_schedule(
         if let Some(gauge) = gauge {
             to_gauge(&mut x, gauge, nominal_strength);
         }
-        report = solve_stage(problem, solver, &mut ws, &mut x, columns.clone());
+        report = solve_stage(problem, solver.as_mut(), &mut x, columns.clone());
         stages.push(stage_cost("joint (positive scales)", &report));
     }
-    let workspace_covariance = report.has_covariance.then(|| ws.covariance().to_vec());
+    let solver_covariance = solver.covariance().map(<[f64]>::to_vec);
     Solution {
         x,
         report,
         columns,
         stages,
-        workspace_covariance,
+        solver_covariance,
     }
 }
 
@@ -290,7 +290,7 @@ fn analyse_fit(problem: &mut RigProblem, solution: &Solution, thresholds: &Thres
     } else {
         Analysis::undetermined(p)
     };
-    let covariance_y = match &solution.workspace_covariance {
+    let covariance_y = match &solution.solver_covariance {
         Some(c) if analysis.null.is_empty() && analysis.flat.is_empty() => {
             DMatrix::from_row_slice(p, p, c)
         }
@@ -466,15 +466,14 @@ fn cost_at(problem: &mut RigProblem, x: &[f64]) -> f64 {
 /// Solves over `columns` from `x`, leaving the estimate in `x`.
 fn solve_stage(
     problem: &mut RigProblem,
-    solver: &dyn Solver,
-    ws: &mut Workspace,
+    solver: &mut dyn SolverInstance,
     x: &mut Vec<f64>,
     columns: Vec<Column>,
 ) -> SolveReport {
     problem.set_base(x);
     problem.set_columns(columns);
     let mut y = vec![0.0; problem.num_params()];
-    let report = solver.solve(problem, &mut y, ws);
+    let report = solver.solve(problem, &mut y);
     *x = problem.full_params(&y);
     report
 }
