@@ -30,7 +30,7 @@ use magtrack_fixtures::cube::{
 };
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
 use magtrack_tracker::state::{DirectionChart, Layout, MagnetStates};
-use magtrack_tracker::{PositionProblem, WeightedSensor};
+use magtrack_tracker::WeightedSensor;
 use nalgebra::{Dyn, OMatrix, OVector, Owned, Rotation3, Unit, Vector3, U3};
 use std::hint::black_box;
 
@@ -40,7 +40,8 @@ use std::hint::black_box;
 /// weakest axis is a few nanometres.
 const AGREEMENT: f64 = 1e-8;
 
-/// The same problem as [`PositionProblem`] for the `levenberg-marquardt` crate.
+/// The 3-DOF [`PoseProblem`] written out for the `levenberg-marquardt` crate, fixed-size (3
+/// parameters) as the crate works best.
 #[derive(Clone)]
 struct CrateProblem<'a> {
     moment: Vector3<f64>,
@@ -64,21 +65,11 @@ impl LeastSquaresProblem<f64, Dyn, U3> for CrateProblem<'_> {
 
     fn residuals(&self) -> Option<OVector<f64, Dyn>> {
         let mut r = OVector::<f64, Dyn>::zeros(3 * self.readings.len());
-        for (
-            k,
-            SensorReading {
-                sensor,
-                field: reading,
-            },
-        ) in self.readings.iter().enumerate()
-        {
-            let s = &self.sensors[*sensor];
-            let predicted = s.to_sensor(&dipole_field(&self.moment, &(s.position() - self.p)));
-            let residual = (predicted - reading) * s.weight;
-            if !residual.iter().all(|v| v.is_finite()) {
-                return None;
-            }
-            r.fixed_rows_mut::<3>(3 * k).copy_from(&residual);
+        for (k, reading) in self.readings.iter().enumerate() {
+            let s = &self.sensors[reading.sensor];
+            let field = dipole_field(&self.moment, &(s.position() - self.p));
+            r.fixed_rows_mut::<3>(3 * k)
+                .copy_from(&s.residual(&field, &reading.field)?);
         }
         Some(r)
     }
@@ -105,12 +96,8 @@ fn solve_3dof(c: &mut Criterion) {
     for count in [1usize, 8] {
         let sensors = sensors(count);
         let readings = readings(&sensors);
-        let mut problem = PositionProblem {
-            model: &model as &dyn FieldModel,
-            moment: moment(),
-            sensors: &sensors,
-            readings: &readings,
-        };
+        let magnet = [MagnetTerm::at_moment(&model, &moment())];
+        let mut problem = PoseProblem::position(&magnet, &sensors, &readings);
         let crate_problem = CrateProblem {
             moment: moment(),
             sensors: &sensors,

@@ -252,10 +252,9 @@ impl PoseProblem<'_> {
                     }
                 }
             }
-            let residual = (s.rig_to_sensor() * predicted - reading) * s.weight;
-            if !residual.iter().all(|v| v.is_finite()) {
+            let Some(residual) = s.residual(&predicted, reading) else {
                 return false;
-            }
+            };
             r[3 * k..3 * k + 3].copy_from_slice(residual.as_slice());
         }
         true

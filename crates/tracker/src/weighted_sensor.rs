@@ -62,6 +62,18 @@ impl WeightedSensor {
         &self.rig_to_sensor
     }
 
+    /// The whitened residual (R^T B - b) / sigma of a reading `b` (T, sensor frame) against the
+    /// field `B` predicted at the sensor (T, rig frame); None when it is not finite.
+    #[inline]
+    pub fn residual(
+        &self,
+        predicted: &Vector3<f64>,
+        reading: &Vector3<f64>,
+    ) -> Option<Vector3<f64>> {
+        let residual = (self.rig_to_sensor * predicted - reading) * self.weight;
+        residual.iter().all(|v| v.is_finite()).then_some(residual)
+    }
+
     /// A rig-frame vector in the sensor's frame.
     #[inline]
     pub fn to_sensor(&self, v_rig: &Vector3<f64>) -> Vector3<f64> {
