@@ -1,5 +1,7 @@
-//! magtrack core: the plugin traits (field models, sensors, solvers, calibrators), the types that
-//! flow between them (samples, poses), units, rig configuration and the plugin catalog.
+//! magtrack core: the plugin traits (field models, sensors, solvers and their instances,
+//! calibrators), the types that flow between them (samples, poses, the sensor pose), units, rig
+//! configuration, the plugin catalog, and the pieces solvers are built from (`linalg`,
+//! `solver_kit`). It knows no plugin, engine or application.
 
 pub mod average;
 pub mod calibrator;

@@ -1,4 +1,5 @@
-//! Solvers: nonlinear least squares over a stacked residual vector (3 per sensor).
+//! Solvers: nonlinear least squares over a stacked residual vector (3 per sensor). A `Solver` is
+//! the plugin's options; a `SolverInstance` it builds does the solving in buffers it owns.
 
 use std::fmt::Debug;
 

@@ -1,6 +1,7 @@
 //! Tracking: the estimated states of one or more magnets, the joint least-squares problem over N
-//! sensors (seed study Eq. 3), the estimator seam and the gated tracker that warm-starts each
-//! solve from the previous pose, and the Cramér-Rao bound of the same problem.
+//! weighted sensors (seed study Eq. 3), the estimator seam and the gated tracker that warm-starts
+//! each solve from the previous pose with one reused solver instance, and the Cramér-Rao bound of
+//! the same problem. It knows the core's traits, not any plugin.
 
 pub mod checks;
 pub mod crlb;
