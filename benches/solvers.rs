@@ -1,7 +1,6 @@
 //! One warm-started 3-DOF position solve, as the tracker does it every frame: every registered
 //! solver (Levenberg-Marquardt and Gauss-Newton in tree; a new solver plugin is benched by
-//! registering, built from its catalog example) through the `Solver` trait with a reused
-//! `Workspace`, against the `levenberg-marquardt` crate on the identical problem (same residuals, whitened by
+//! registering, built from its catalog example) through one reused `SolverInstance` each, against the `levenberg-marquardt` crate on the identical problem (same residuals, whitened by
 //! the same sigma, same analytic Jacobian).
 //!
 //! Set-up: the cube rig of `magtrack_fixtures::cube` (a 1.04 A m^2 moment along z at
@@ -23,7 +22,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt as CrateLm};
-use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver, Workspace};
+use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver};
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
 use magtrack_fixtures::baseline::CrateAdapter;
 use magtrack_fixtures::cube::{
@@ -31,7 +30,7 @@ use magtrack_fixtures::cube::{
 };
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
 use magtrack_tracker::state::{DirectionChart, Layout, MagnetStates};
-use magtrack_tracker::{PositionProblem, SensorGeometry};
+use magtrack_tracker::WeightedSensor;
 use nalgebra::{Dyn, OMatrix, OVector, Owned, Rotation3, Unit, Vector3, U3};
 use std::hint::black_box;
 
@@ -41,11 +40,12 @@ use std::hint::black_box;
 /// weakest axis is a few nanometres.
 const AGREEMENT: f64 = 1e-8;
 
-/// The same problem as [`PositionProblem`] for the `levenberg-marquardt` crate.
+/// The 3-DOF [`PoseProblem`] written out for the `levenberg-marquardt` crate, fixed-size (3
+/// parameters) as the crate works best.
 #[derive(Clone)]
 struct CrateProblem<'a> {
     moment: Vector3<f64>,
-    sensors: &'a [SensorGeometry],
+    sensors: &'a [WeightedSensor],
     readings: &'a [SensorReading],
     p: Vector3<f64>,
 }
@@ -65,21 +65,11 @@ impl LeastSquaresProblem<f64, Dyn, U3> for CrateProblem<'_> {
 
     fn residuals(&self) -> Option<OVector<f64, Dyn>> {
         let mut r = OVector::<f64, Dyn>::zeros(3 * self.readings.len());
-        for (
-            k,
-            SensorReading {
-                sensor,
-                field: reading,
-            },
-        ) in self.readings.iter().enumerate()
-        {
-            let s = &self.sensors[*sensor];
-            let predicted = s.rig_to_sensor * dipole_field(&self.moment, &(s.position - self.p));
-            let residual = (predicted - reading) * s.weight;
-            if !residual.iter().all(|v| v.is_finite()) {
-                return None;
-            }
-            r.fixed_rows_mut::<3>(3 * k).copy_from(&residual);
+        for (k, reading) in self.readings.iter().enumerate() {
+            let s = &self.sensors[reading.sensor];
+            let field = dipole_field(&self.moment, &(s.position() - self.p));
+            r.fixed_rows_mut::<3>(3 * k)
+                .copy_from(&s.residual(&field, &reading.field)?);
         }
         Some(r)
     }
@@ -88,8 +78,8 @@ impl LeastSquaresProblem<f64, Dyn, U3> for CrateProblem<'_> {
         let mut jac = OMatrix::<f64, Dyn, U3>::zeros(3 * self.readings.len());
         for (k, SensorReading { sensor, .. }) in self.readings.iter().enumerate() {
             let s = &self.sensors[*sensor];
-            let (_, j) = dipole_field_and_jacobian(&self.moment, &(s.position - self.p));
-            let block = s.rig_to_sensor * j.d_position * s.weight;
+            let (_, j) = dipole_field_and_jacobian(&self.moment, &(s.position() - self.p));
+            let block = s.rig_to_sensor() * j.d_position * s.weight;
             jac.fixed_view_mut::<3, 3>(3 * k, 0).copy_from(&block);
         }
         Some(jac)
@@ -106,25 +96,24 @@ fn solve_3dof(c: &mut Criterion) {
     for count in [1usize, 8] {
         let sensors = sensors(count);
         let readings = readings(&sensors);
-        let mut problem = PositionProblem {
-            model: &model as &dyn FieldModel,
-            moment: moment(),
-            sensors: &sensors,
-            readings: &readings,
-        };
+        let magnet = [MagnetTerm::at_moment(&model, &moment())];
+        let mut problem = PoseProblem::position(&magnet, &sensors, &readings);
         let crate_problem = CrateProblem {
             moment: moment(),
             sensors: &sensors,
             readings: &readings,
             p: Vector3::from(warm),
         };
-        let mut ws = Workspace::new(problem.num_params(), problem.num_residuals());
+        let mut instances: Vec<_> = solvers
+            .iter()
+            .map(|(_, solver)| solver.instance(problem.num_params(), problem.num_residuals()))
+            .collect();
 
         // Outside the timed loops: all three must reach the same estimate.
         let mut estimates = Vec::new();
-        for &(name, ref solver) in &solvers {
+        for (&(name, _), instance) in solvers.iter().zip(&mut instances) {
             let mut x = warm;
-            let report = solver.solve(&mut problem, &mut x, &mut ws);
+            let report = instance.solve(&mut problem, &mut x);
             assert!(
                 report.termination.is_success(),
                 "{name}, {count} sensors: {report:?}"
@@ -162,13 +151,12 @@ fn solve_3dof(c: &mut Criterion) {
             (estimates[0].1 - truth()).as_slice()
         );
 
-        for &(name, ref solver) in &solvers {
+        for (&(name, _), instance) in solvers.iter().zip(&mut instances) {
             group.bench_function(BenchmarkId::new(name, count), |b| {
                 let mut x = warm;
                 b.iter(|| {
                     x = warm;
-                    let report =
-                        black_box(solver.as_ref()).solve(&mut problem, black_box(&mut x), &mut ws);
+                    let report = black_box(&mut *instance).solve(&mut problem, black_box(&mut x));
                     black_box(report)
                 })
             });
@@ -224,7 +212,7 @@ fn with_pose_problem<R>(
     model: &dyn FieldModel,
     case: Case,
     warm: &Estimate,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
     readings: &[SensorReading],
     f: impl FnOnce(&mut PoseProblem<'_>, &[f64], ReadEstimate) -> R,
 ) -> R {
@@ -264,7 +252,7 @@ fn angle(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
 /// cube fixture's fixed perturbation (amplitude [`PERTURBATION`]).
 fn full_state_readings(
     model: &dyn FieldModel,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
     magnet: &MagnetState,
     background: &Vector3<f64>,
 ) -> Vec<SensorReading> {
@@ -272,7 +260,7 @@ fn full_state_readings(
         .iter()
         .enumerate()
         .map(|(k, s)| {
-            let exact = s.rig_to_sensor * (model.field(magnet, &s.position) + background);
+            let exact = s.to_sensor(&(model.field(magnet, s.position()) + background));
             let perturbation =
                 Vector3::from_fn(|i, _| PERTURBATION * (1.7 * (3 * k + i) as f64 + 0.3).sin());
             SensorReading::new(k, exact + perturbation)
@@ -349,13 +337,18 @@ fn solve_full_state(c: &mut Criterion) {
             &sensors,
             &readings,
             |problem, warm_x, read| {
-                let mut ws = Workspace::new(problem.num_params(), problem.num_residuals());
+                let mut instances: Vec<_> = solvers
+                    .iter()
+                    .map(|(_, solver)| {
+                        solver.instance(problem.num_params(), problem.num_residuals())
+                    })
+                    .collect();
 
                 // Outside the timed loops: all three must reach the same estimate.
                 let mut estimates = Vec::new();
-                for &(solver_name, ref solver) in &solvers {
+                for (&(solver_name, _), instance) in solvers.iter().zip(&mut instances) {
                     let mut x = warm_x.to_vec();
-                    let report = solver.solve(problem, &mut x, &mut ws);
+                    let report = instance.solve(problem, &mut x);
                     assert!(
                         report.termination.is_success(),
                         "{solver_name}, {name}: {report:?}"
@@ -407,16 +400,13 @@ fn solve_full_state(c: &mut Criterion) {
                     (r.background - truth.background).as_slice()
                 );
 
-                for &(solver_name, ref solver) in &solvers {
+                for (&(solver_name, _), instance) in solvers.iter().zip(&mut instances) {
                     group.bench_function(BenchmarkId::new(solver_name, name), |b| {
                         let mut x = warm_x.to_vec();
                         b.iter(|| {
                             x.copy_from_slice(warm_x);
-                            let report = black_box(solver.as_ref()).solve(
-                                problem,
-                                black_box(&mut x),
-                                &mut ws,
-                            );
+                            let report =
+                                black_box(&mut *instance).solve(problem, black_box(&mut x));
                             black_box(report)
                         })
                     });

@@ -7,7 +7,7 @@ use magtrack_core::{MagnetState, Rig, SensorReading};
 use magtrack_sim::run::measure;
 use magtrack_sim::ErrorModel;
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
-use magtrack_tracker::{position_crlb, SensorGeometry, Tracker};
+use magtrack_tracker::{position_crlb, Tracker, WeightedSensor};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -43,8 +43,7 @@ fn random_frame(
             let b = measure(
                 &[(rig.magnets[0].model.as_ref(), magnet)],
                 errors.background,
-                &s.position,
-                &s.rotation,
+                &s.pose,
                 &errors.sensors[k],
                 &errors.noise[k],
                 rng,
@@ -58,7 +57,7 @@ fn random_frame(
 /// Right: within 5 sigma of the position bound at the truth, or 1 mm.
 fn is_right(
     rig: &Rig,
-    sensors: &[SensorGeometry],
+    sensors: &[WeightedSensor],
     magnet: &MagnetState,
     estimate: &Vector3<f64>,
 ) -> bool {
@@ -153,7 +152,7 @@ fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
         let tracker = Tracker::new(&rig).with_noise(&errors.noise);
         let sensors = tracker.sensors().to_vec();
         let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let mut workspace = magtrack_core::Workspace::new(3, 3 * sensors.len());
+        let mut solver = rig.solver.instance(3, 3 * sensors.len());
         let mut guess = rig.initial_guess();
         let (frames, mut wrong_but_converged) = (2000, 0);
         for _ in 0..frames {
@@ -164,7 +163,7 @@ fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
             )];
             let mut problem = PoseProblem::position(&term, &sensors, &readings);
             let mut x = [guess.x, guess.y, guess.z];
-            let report = rig.solver.solve(&mut problem, &mut x, &mut workspace);
+            let report = solver.solve(&mut problem, &mut x);
             let estimate = Vector3::from(x);
             let right = is_right(&rig, &sensors, &magnet, &estimate);
             if report.termination.is_success() {

@@ -18,7 +18,7 @@
 mod common;
 
 use magtrack::commands::print_table;
-use magtrack_core::{Rig, SensorReading, Solver, Workspace};
+use magtrack_core::{Rig, SensorReading, Solver};
 use magtrack_fixtures::readme::{table, text as readme};
 use magtrack_sim::report::Bound;
 use magtrack_sim::{compare, default_sweep, simulate, ErrorModel, PointResult, Report};
@@ -332,7 +332,7 @@ fn one_sensor_crosses_five_millimetres_past_25_cm_and_its_bound_grows_as_r_to_th
     // The bound of one dipole seen by one sensor: J = dB/dp scales as r^-4 along a ray from the
     // sensor, so sqrt(trace(CRLB)) scales as r^4 exactly.
     let geometry = Tracker::uncalibrated(&rig).sensors().to_vec();
-    let sensor = rig.sensors[0].position;
+    let sensor = rig.sensors[0].pose.position;
     let bound = |p: Vector3<f64>| {
         position_crlb(
             rig.magnets[0].model.as_ref(),
@@ -383,7 +383,8 @@ fn the_gauss_newton_sentence_holds() {
         .map(|(k, s)| {
             SensorReading::new(
                 k,
-                s.rotation.transpose() * rig.magnets[0].model.field(&state, &s.position),
+                s.pose
+                    .to_sensor(&rig.magnets[0].model.field(&state, &s.pose.position)),
             )
         })
         .collect();
@@ -395,8 +396,9 @@ fn the_gauss_newton_sentence_holds() {
         )];
         let mut problem = PoseProblem::position(&magnet, &geometry, &readings);
         let mut x = [start.x, start.y, start.z];
-        let mut ws = Workspace::new(3, 3 * readings.len());
-        let report = solver.solve(&mut problem, &mut x, &mut ws);
+        let report = solver
+            .instance(3, 3 * readings.len())
+            .solve(&mut problem, &mut x);
         (Vector3::from(x), report.termination)
     };
     let (x_gn, gn) = solve(&magtrack_gauss_newton::GaussNewton::default());

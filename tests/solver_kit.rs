@@ -5,7 +5,7 @@
 //! allocates nothing in a solve, and with white noise its position errors reach the Cramér-Rao
 //! bound.
 
-use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver, Workspace};
+use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver};
 use magtrack_dipole::Dipole;
 use magtrack_fixtures::alloc::{assert_no_allocation, CountingAllocator};
 use magtrack_fixtures::cube::{moment, sensors, sigma, truth, MOMENT, PERTURBATION, WARM_OFFSET};
@@ -13,7 +13,7 @@ use magtrack_fixtures::kit::solver as kit;
 use magtrack_fixtures::registered;
 use magtrack_tracker::pose_problem::{crlb, MagnetTerm, PoseProblem};
 use magtrack_tracker::state::{Layout, MagnetStates};
-use magtrack_tracker::SensorGeometry;
+use magtrack_tracker::WeightedSensor;
 use nalgebra::{Rotation3, Vector3};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -33,7 +33,7 @@ fn solvers() -> Vec<(&'static str, Box<dyn Solver>)> {
 /// One of the cube's problems: the sensors, which states are estimated, the truth.
 struct Setup {
     name: &'static str,
-    sensors: Vec<SensorGeometry>,
+    sensors: Vec<WeightedSensor>,
     layout: Layout,
     axis: Vector3<f64>,
     background: Vector3<f64>,
@@ -101,7 +101,7 @@ fn readings(setup: &Setup, model: &dyn FieldModel) -> Vec<SensorReading> {
         .iter()
         .enumerate()
         .map(|(k, s)| {
-            let exact = s.rig_to_sensor * (model.field(&magnet, &s.position) + setup.background);
+            let exact = s.to_sensor(&(model.field(&magnet, s.position()) + setup.background));
             let perturbation =
                 Vector3::from_fn(|i, _| PERTURBATION * (1.7 * (3 * k + i) as f64 + 0.3).sin());
             SensorReading::new(k, exact + perturbation)
@@ -133,9 +133,9 @@ fn every_solver_converges_where_the_baseline_does_without_allocating() {
         let start = warm_start(&problem);
         let baseline = kit::baseline(setup.name, &mut problem, &start);
         for (name, solver) in solvers() {
-            let mut ws = Workspace::new(problem.num_params(), problem.num_residuals());
+            let mut instance = solver.instance(problem.num_params(), problem.num_residuals());
             let mut x = start.clone();
-            let report = solver.solve(&mut problem, &mut x, &mut ws);
+            let report = instance.solve(&mut problem, &mut x);
             kit::check_agrees_with_baseline(
                 &format!("{name}, {}", setup.name),
                 &report,
@@ -144,7 +144,7 @@ fn every_solver_converges_where_the_baseline_does_without_allocating() {
             );
             assert_no_allocation(&format!("{name}, {}", setup.name), || {
                 x.copy_from_slice(&start);
-                solver.solve(&mut problem, &mut x, &mut ws)
+                instance.solve(&mut problem, &mut x)
             });
         }
     }
@@ -168,19 +168,19 @@ fn every_solver_reaches_the_bound_with_white_noise() {
     for (name, solver) in solvers() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
         let mut sum = 0.0;
-        let mut ws = Workspace::default();
+        let mut instance = solver.instance(3, 3 * sensors.len());
         for _ in 0..TRIALS {
             let readings: Vec<_> = sensors
                 .iter()
                 .enumerate()
                 .map(|(k, s)| {
-                    let exact = s.rig_to_sensor * model.field(&magnet, &s.position);
+                    let exact = s.to_sensor(&model.field(&magnet, s.position()));
                     SensorReading::new(k, exact + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
                 })
                 .collect();
             let mut problem = PoseProblem::position(&terms, &sensors, &readings);
             let mut x = warm_start(&problem);
-            let report = solver.solve(&mut problem, &mut x, &mut ws);
+            let report = instance.solve(&mut problem, &mut x);
             assert!(report.termination.is_success(), "{name}: {report:?}");
             sum += (Vector3::new(x[0], x[1], x[2]) - truth()).norm_squared();
         }

@@ -3,7 +3,7 @@
 
 mod common;
 
-use magtrack_core::{SensorErrors, SensorReading, Solver, Workspace};
+use magtrack_core::{SensorErrors, SensorReading, Solver};
 use magtrack_sim::run::measure;
 use magtrack_sim::{simulate, ErrorModel};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
@@ -88,8 +88,7 @@ fn noisy_rms_error_matches_the_cramer_rao_bound_within_its_statistical_band() {
                 let b = measure(
                     &[(rig.magnets[0].model.as_ref(), state)],
                     Vector3::zeros(),
-                    &sensor.position,
-                    &sensor.rotation,
+                    &sensor.pose,
                     &SensorErrors::default(),
                     &noise,
                     &mut rng,
@@ -142,7 +141,9 @@ fn pose_covariance_is_the_inverse_fisher_matrix_the_bound_computes() {
     let truth = Vector3::new(0.05, 0.02, 0.15);
     let state = rig.magnets[0].state_at(truth);
     let geometry = Tracker::uncalibrated(&rig).sensors().to_vec();
-    let reading = rig.magnets[0].model.field(&state, &rig.sensors[0].position);
+    let reading = rig.magnets[0]
+        .model
+        .field(&state, &rig.sensors[0].pose.position);
     let mut tracker = Tracker::new(&rig);
     tracker.set_guess(truth + Vector3::repeat(1e-3));
     let pose = tracker.track(0, &[SensorReading::new(0, reading)]);
@@ -163,8 +164,9 @@ fn solve_with(
     )];
     let mut problem = PoseProblem::position(&magnet, &geometry, readings);
     let mut x = [start.x, start.y, start.z];
-    let mut ws = Workspace::new(3, 3 * readings.len());
-    let report = solver.solve(&mut problem, &mut x, &mut ws);
+    let report = solver
+        .instance(3, 3 * readings.len())
+        .solve(&mut problem, &mut x);
     (Vector3::from(x), report)
 }
 
@@ -180,7 +182,8 @@ fn exact_readings(rig: &magtrack_core::Rig, truth: Vector3<f64>) -> Vec<SensorRe
         .map(|(k, s)| {
             SensorReading::new(
                 k,
-                s.rotation.transpose() * rig.magnets[0].model.field(&state, &s.position),
+                s.pose
+                    .to_sensor(&rig.magnets[0].model.field(&state, &s.pose.position)),
             )
         })
         .collect()

@@ -201,7 +201,9 @@ fn frame_timestamps_reach_the_pose_channel_and_openigtlink_unchanged() {
     .unwrap();
     for (k, &t_ns) in frames.iter().enumerate() {
         for (index, sensor) in rig.sensors.iter().enumerate() {
-            let field = sensor.rotation.transpose() * magnet.model.field(&truth, &sensor.position);
+            let field = sensor
+                .pose
+                .to_sensor(&magnet.model.field(&truth, &sensor.pose.position));
             recording
                 .write(&magtrack_payload::SamplePayload {
                     sensor: index as u32,

@@ -9,11 +9,12 @@
 use crate::estimator::Estimator;
 use crate::gate::{Gate, Verdict};
 use crate::pose_problem::{MagnetTerm, PoseProblem};
-use crate::problem::{SensorGeometry, SIGMA_FLOOR};
 use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS, MAX_PARAMETERS};
+use crate::weighted_sensor::{weight_of, WeightedSensor};
 use magtrack_core::rig::Rig;
 use magtrack_core::{
-    Calibrator, Geometry, NoiseModel, Pose, SensorReading, StateCovariance, Termination, Workspace,
+    Calibrator, Geometry, NoiseModel, Pose, SensorReading, SolverInstance, StateCovariance,
+    Termination,
 };
 use nalgebra::{Matrix3, Vector3};
 
@@ -103,7 +104,7 @@ pub fn pose_covariance(
 pub struct Tracker<'r> {
     rig: &'r Rig,
     stages: Vec<Box<dyn Calibrator>>,
-    sensors: Vec<SensorGeometry>,
+    sensors: Vec<WeightedSensor>,
     layout: Layout,
     /// Per magnet: its model, the chart of the solve in progress, the scale of its strength.
     terms: Vec<MagnetTerm<'r>>,
@@ -129,7 +130,8 @@ pub struct Tracker<'r> {
     ranges: Vec<Option<f64>>,
     /// Per sensor: readings dropped before the solve (not finite, or at or beyond full scale).
     dropped: Vec<u64>,
-    workspace: Workspace,
+    /// The rig's solver, sized for the layout and every sensor reporting.
+    solver: Box<dyn SolverInstance>,
     gate: Gate,
     /// The last frame's poses, one per magnet.
     poses: Vec<Pose>,
@@ -159,11 +161,7 @@ impl<'r> Tracker<'r> {
             .sensors
             .iter()
             .zip(&rig.sensors)
-            .map(|(pose, spec)| SensorGeometry {
-                position: pose.position,
-                rig_to_sensor: pose.rotation.transpose(),
-                weight: 1.0 / spec.noise.sigma().max(SIGMA_FLOOR),
-            })
+            .map(|(pose, spec)| WeightedSensor::with_noise(*pose, &spec.noise))
             .collect::<Vec<_>>();
         // The rig checked its lists when it loaded; position alone if it could not say more.
         let layout = Layout::of_rig(rig).unwrap_or(Layout::POSITION);
@@ -191,7 +189,7 @@ impl<'r> Tracker<'r> {
         let mut tracker = Tracker {
             rig,
             stages,
-            workspace: Workspace::new(n, 3 * sensors.len()),
+            solver: rig.solver.instance(n, 3 * sensors.len()),
             corrected: Vec::with_capacity(sensors.len()),
             ranges: rig.sensors.iter().map(|s| s.range).collect(),
             dropped: vec![0; sensors.len()],
@@ -235,12 +233,12 @@ impl<'r> Tracker<'r> {
     /// Weights the sensors by other noise models (rig order) than the rig's.
     pub fn with_noise(mut self, noise: &[NoiseModel]) -> Self {
         for (sensor, n) in self.sensors.iter_mut().zip(noise) {
-            sensor.weight = 1.0 / n.sigma().max(SIGMA_FLOOR);
+            sensor.weight = weight_of(n);
         }
         self
     }
 
-    pub fn sensors(&self) -> &[SensorGeometry] {
+    pub fn sensors(&self) -> &[WeightedSensor] {
         &self.sensors
     }
 
@@ -551,7 +549,7 @@ impl<'r> Tracker<'r> {
             problem.set_magnet(m, &magnet.position, magnet.strength, x);
         }
         problem.set_background(&self.background, x);
-        let report = self.rig.solver.solve(&mut problem, x, &mut self.workspace);
+        let report = self.solver.solve(&mut problem, x);
         let finite = x.iter().all(|v| v.is_finite());
         let mut magnets = [NO_MAGNET; MAX_MAGNETS];
         for (m, magnet) in magnets.iter_mut().enumerate().take(count) {
@@ -610,12 +608,12 @@ impl<'r> Tracker<'r> {
                         position: other.position,
                         moment: other.direction * other.strength,
                     };
-                    rest += self.terms[o].model.field(&state, &s.position);
+                    rest += self.terms[o].model.field(&state, s.position());
                 }
             }
-            let (_, j) = model.field_and_jacobian(&at, &s.position);
-            let g = s.rig_to_sensor * j.d_moment * s.weight;
-            let r = (reading - s.rig_to_sensor * rest) * s.weight;
+            let (_, j) = model.field_and_jacobian(&at, s.position());
+            let g = s.rig_to_sensor() * j.d_moment * s.weight;
+            let r = (reading - s.to_sensor(&rest)) * s.weight;
             normal += g.transpose() * g;
             rhs += g.transpose() * r;
         }
@@ -627,8 +625,10 @@ impl<'r> Tracker<'r> {
     /// Keeps the last solve's covariance as the best candidate's.
     fn keep_covariance(&mut self) {
         let n = self.layout.dim();
-        self.best_covariance
-            .copy_from_slice(&self.workspace.covariance()[..n * n]);
+        match self.solver.covariance() {
+            Some(covariance) => self.best_covariance.copy_from_slice(&covariance[..n * n]),
+            None => self.best_covariance.fill(f64::NAN),
+        }
     }
 
     /// Magnet `m`'s block of the kept covariance, in [`Pose::STATES`] order and units.
@@ -661,7 +661,7 @@ impl<'r> Tracker<'r> {
                 &c.magnets[m].position,
                 c.cost,
                 readings,
-                self.sensors.iter().map(|s| s.position).chain(others),
+                self.sensors.iter().map(|s| *s.position()).chain(others),
             );
             if verdict != Verdict::Supported {
                 return verdict;

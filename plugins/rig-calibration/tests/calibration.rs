@@ -140,8 +140,9 @@ fn simulate_field(
                 .iter()
                 .zip(&truth.sensors)
                 .map(|(pose, t)| {
-                    let b = field(&centre, &(pose.position + t.offset));
-                    let sensor_frame = (pose.rotation * t.rotation).transpose() * b;
+                    let truly =
+                        SensorPose::new(pose.position + t.offset, pose.rotation * t.rotation);
+                    let sensor_frame = truly.to_sensor(&field(&centre, &truly.position));
                     Vector3::from_fn(|a, _| {
                         sensor_frame[a] / t.scale[a] + noise * normal.sample(&mut rng)
                     })
@@ -1127,7 +1128,7 @@ fn file_round_trip_and_calibrator_apply_the_calibration() {
         for (i, pose) in adjusted.sensors.iter().enumerate() {
             let mut reading = m.readings[i];
             stage.correct(i, &mut reading);
-            let predicted = pose.rotation.transpose() * model.field(&state, &pose.position);
+            let predicted = pose.to_sensor(&model.field(&state, &pose.position));
             worst = worst.max((predicted - reading).norm() / reading.norm());
         }
     }
