@@ -56,7 +56,7 @@ fn tracking(c: &mut Criterion) {
                 black_box(tracker.track(0, black_box(&readings)))
             })
         });
-        // A start below the sensors: the solve lands outside the workspace, the gate refuses
+        // A start below the sensors: the solve lands outside the tracked volume, the gate refuses
         // it and the tracker searches, along the last axis (here the true one) first.
         group.bench_function(BenchmarkId::new("acquisition", layout), |b| {
             b.iter(|| {

@@ -147,20 +147,26 @@ fn gauss_newton_solve_does_not_allocate() {
     assert_solve_does_not_allocate("gauss-newton", &GaussNewton::default());
 }
 
-/// A frame through the tracker, as live tracking and `simulate` run it: readings corrected,
-/// the warm-started pose problem solved, the gate, and, when the warm start is refused, the
-/// search of the workspace; for every layout of estimated states on the eight-sensor cube.
-#[test]
-fn a_tracker_frame_does_not_allocate_warm_or_by_acquisition() {
+/// The eight-sensor cube estimating position; position and axis; and every state with the
+/// background: each rig with the magnet's true position and its exact frame there.
+fn cube_layouts() -> Vec<(
+    &'static str,
+    magtrack_core::Rig,
+    Vector3<f64>,
+    Vec<SensorReading>,
+)> {
     magtrack::plugins::link();
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors.toml");
     let text = std::fs::read_to_string(&path).unwrap();
-    for estimate in [
+    let truth = Vector3::new(0.03, -0.02, 0.17);
+    [
         "\"position\"",
         "\"position\", \"direction\"",
         "\"position\", \"direction\", \"strength\", \"background\"",
-    ] {
+    ]
+    .into_iter()
+    .map(|estimate| {
         let rig = magtrack_core::Rig::parse(
             &text.replacen(
                 "[tracking]\n",
@@ -170,12 +176,22 @@ fn a_tracker_frame_does_not_allocate_warm_or_by_acquisition() {
             &path,
         )
         .unwrap();
-        let truth = Vector3::new(0.03, -0.02, 0.17);
         let magnet = MagnetState {
             position: truth,
             moment: rig.magnets[0].direction * rig.magnets[0].strength,
         };
         let frame = exact_frame(&rig, &magnet);
+        (estimate, rig, truth, frame)
+    })
+    .collect()
+}
+
+/// A frame through the tracker, as live tracking and `simulate` run it: readings corrected,
+/// the warm-started pose problem solved, the gate, and, when the warm start is refused, the
+/// search of the workspace; for every layout of estimated states on the eight-sensor cube.
+#[test]
+fn a_tracker_frame_does_not_allocate_warm_or_by_acquisition() {
+    for (estimate, rig, truth, frame) in cube_layouts() {
         let mut tracker = magtrack_tracker::Tracker::new(&rig);
         tracker.set_guess(truth);
         assert!(tracker.track(0, &frame).status.is_success());
@@ -244,30 +260,7 @@ fn a_two_magnet_frame_does_not_allocate_warm_or_by_acquisition() {
 /// for every layout on the eight-sensor cube.
 #[test]
 fn a_kalman_filter_frame_does_not_allocate() {
-    magtrack::plugins::link();
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors.toml");
-    let text = std::fs::read_to_string(&path).unwrap();
-    for estimate in [
-        "\"position\"",
-        "\"position\", \"direction\"",
-        "\"position\", \"direction\", \"strength\", \"background\"",
-    ] {
-        let rig = magtrack_core::Rig::parse(
-            &text.replacen(
-                "[tracking]\n",
-                &format!("[tracking]\nestimate = [{estimate}]\n"),
-                1,
-            ),
-            &path,
-        )
-        .unwrap();
-        let truth = Vector3::new(0.03, -0.02, 0.17);
-        let magnet = MagnetState {
-            position: truth,
-            moment: rig.magnets[0].direction * rig.magnets[0].strength,
-        };
-        let frame = exact_frame(&rig, &magnet);
+    for (estimate, rig, truth, frame) in cube_layouts() {
         for name in ["ekf", "ukf"] {
             let mut tracker = magtrack_tracker::Tracker::new(&rig);
             tracker.set_guess(truth);

@@ -266,7 +266,7 @@ fn a_failed_solve_is_acquired_afresh_and_what_no_pose_explains_is_refused() {
     let pose = tracker.track(1_000_000_000, &exact_readings(&rig, truth));
     assert!(pose.status.is_success() && !pose.acquired, "{pose:?}");
     assert!((pose.position - truth).norm() < 1e-6);
-    // 500 G on both sensors: only a magnet within about 2 cm of them, outside the workspace and
+    // 500 G on both sensors: only a magnet within about 2 cm of them, outside the tracked volume and
     // its margin, could make that. Refused, never converged.
     let strong = [
         SensorReading::new(0, Vector3::new(0.0, 0.0, 0.05)),

@@ -7,7 +7,7 @@
 //! axis is unknown in advance, so each point's bound is the worst over directions spread evenly
 //! over the sphere ([`fibonacci_sphere`]) and the nominal direction; where it is not, the
 //! nominal direction. [`Summary`]
-//! says how much of the workspace meets a target.
+//! says how much of the tracked volume meets a target.
 
 use magtrack_core::{FieldModel, Invalid, MagnetState, Rig};
 use magtrack_tracker::pose_problem::joint_crlb;
@@ -26,7 +26,7 @@ pub const MAX_POINTS: usize = 2_000_000;
 /// How a map is taken.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MapOptions {
-    /// Grid spacing, m: the workspace is cut into cells of (at most) this size, one point at the
+    /// Grid spacing, m: the tracked volume is cut into cells of (at most) this size, one point at the
     /// centre of each.
     pub spacing: f64,
     /// Directions spread over the sphere the worst case is taken over, when the direction is
@@ -62,14 +62,14 @@ impl PointBound {
     }
 }
 
-/// The bound over the workspace grid.
+/// The bound over the tracked volume grid.
 #[derive(Debug, Clone)]
 pub struct BoundMap {
     /// The layout mapped: the first magnet's states and the background if estimated.
     pub layout: Layout,
     /// Points per axis.
     pub counts: [usize; 3],
-    /// The grid's step per axis, m (the workspace's extent over the count: at most the spacing).
+    /// The grid's step per axis, m (the tracked volume's extent over the count: at most the spacing).
     pub steps: [f64; 3],
     /// Directions the worst case is over, the nominal one among them (1: the nominal alone).
     pub directions: usize,
@@ -291,7 +291,7 @@ pub(crate) fn directions_for(
     Ok(all)
 }
 
-/// The bound over the rig's workspace grid, with the sensor geometry and weights `sensors` (what
+/// The bound over the rig's tracked volume grid, with the sensor geometry and weights `sensors` (what
 /// `Tracker::new(rig).sensors()` returns), in parallel over the points.
 pub fn map_with(
     rig: &Rig,
@@ -337,7 +337,7 @@ pub fn map_with_residuals(
     })
 }
 
-/// The bound over the rig's workspace grid, with the tracker's sensor geometry and weights.
+/// The bound over the rig's tracked volume grid, with the tracker's sensor geometry and weights.
 pub fn map(rig: &Rig, options: &MapOptions) -> Result<BoundMap, Invalid> {
     let tracker = magtrack_tracker::Tracker::new(rig);
     map_with(rig, tracker.sensors(), options)
@@ -375,7 +375,7 @@ impl Percentiles {
     }
 }
 
-/// How much of the workspace meets the targets.
+/// How much of the tracked volume meets the targets.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Summary {
     /// The position target, m.

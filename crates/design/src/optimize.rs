@@ -1,7 +1,7 @@
 //! Sensor placement: where N sensors go on a mounting so that the bound map covers the most of
-//! the workspace.
+//! the tracked volume.
 //!
-//! Every [`Mount`] is a surface (or line) around the workspace box grown by a clearance, and each
+//! Every [`Mount`] is a surface (or line) around the tracked volume box grown by a clearance, and each
 //! sensor's place on it is one or two numbers in [0, 1] ([`Mount::place`]). The search climbs
 //! [`Objective::score`], the covered fraction on a sample of the grid plus a small term in the mean log
 //! bound (smooth where the fraction is flat), from the best of a regular layout and a few random
@@ -25,12 +25,12 @@ use std::sync::Arc;
 /// Where sensors may go.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mount {
-    /// The plane under the workspace (one-sided, as an ultrasound bed needs): the bottom face of
+    /// The plane under the tracked volume (one-sided, as an ultrasound bed needs): the bottom face of
     /// the grown box.
     Plane,
-    /// A horizontal ring around the workspace's vertical axis, its radius the workspace's
+    /// A horizontal ring around the tracked volume's vertical axis, its radius the tracked volume's
     /// footprint's circumscribed radius plus the clearance; each sensor at its own angle and at
-    /// its own height within the workspace's height.
+    /// its own height within the tracked volume's height.
     Ring,
     /// The twelve edges of the grown box.
     Frame,
@@ -163,12 +163,12 @@ impl Mount {
     }
 }
 
-/// The workspace box and how far the mount keeps from it.
+/// The tracked volume box and how far the mount keeps from it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Space {
     pub min: Vector3<f64>,
     pub max: Vector3<f64>,
-    /// m, the mount's distance from the workspace box.
+    /// m, the mount's distance from the tracked volume box.
     pub clearance: f64,
 }
 
@@ -221,11 +221,11 @@ pub struct Score {
 }
 
 impl Objective {
-    /// On `sample` points drawn (with `seed`, without repeats) from the rig's workspace grid of
+    /// On `sample` points drawn (with `seed`, without repeats) from the rig's tracked volume grid of
     /// `options` (all of them when it has no more), the worst over `options.directions`; the
     /// rig's magnet, states and first sensor's noise; against `target` (m). A sample of the
     /// full grid estimates the full grid's covered fraction without bias, where a coarser grid
-    /// of cell centres misses the workspace's rim, where the bound is worst.
+    /// of cell centres misses the tracked volume's rim, where the bound is worst.
     pub fn new(
         rig: &Rig,
         options: &MapOptions,
@@ -485,7 +485,7 @@ pub fn positions(mount: Mount, space: &Space, parameters: &[f64]) -> Vec<Vector3
         .collect()
 }
 
-/// The best layout of `n` sensors the search finds on `options.mount` around the rig's workspace,
+/// The best layout of `n` sensors the search finds on `options.mount` around the rig's tracked volume,
 /// scored by `objective`: the regular layout and `restarts` random ones scored, then a climb
 /// from the regular one and from each of the best `climbs - 1` random ones, the evaluation
 /// budget shared among the climbs; `progress` is told after every score.
@@ -589,7 +589,7 @@ mod tests {
             for _ in 0..500 {
                 let p: Vec<f64> = (0..mount.parameters()).map(|_| rng.random()).collect();
                 let v = mount.place(&s, &p);
-                // At least the clearance from the workspace box.
+                // At least the clearance from the tracked volume box.
                 let out =
                     Vector3::from_fn(|i, _| (s.min[i] - v[i]).max(v[i] - s.max[i]).max(0.0)).norm();
                 assert!(out >= s.clearance - 1e-9, "{mount:?} {v}");

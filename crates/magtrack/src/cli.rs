@@ -134,7 +134,7 @@ pub enum Command {
         fast: bool,
     },
     /// Where the rig can track its (first) magnet to a target, by the Cramér-Rao bound over a
-    /// grid of its workspace: writes summary.json and grid.csv, prints the covered fractions;
+    /// grid of its tracked volume: writes summary.json and grid.csv, prints the covered fractions;
     /// with --optimize, searches sensor places on a mounting and writes the best rig.
     Design(Box<crate::commands::design::DesignArgs>),
     /// Print the fully resolved rig as JSON (defaults filled in, SI units).

@@ -76,7 +76,7 @@ impl EstimatorConfig for FrameByFrame {
 magtrack_core::register_plugin! {
     kind: PluginKind::Estimator,
     name: "frame-by-frame",
-    summary: "one gated least-squares solve per frame, warm-started from the last pose; acquisition over the workspace when the gate refuses it",
+    summary: "one gated least-squares solve per frame, warm-started from the last pose; acquisition over the tracked volume when the gate refuses it",
     keys: &[],
     example: "",
 }

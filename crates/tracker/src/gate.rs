@@ -13,7 +13,8 @@ pub enum Verdict {
     Supported,
     /// Cost above the chi-square limit for the frame's degrees of freedom.
     Misfit,
-    OutsideWorkspace,
+    /// Outside the tracked volume grown by its margin.
+    OutsideVolume,
     /// Closer to a sensor than the keep-out radius.
     AtASensor,
 }
@@ -91,7 +92,7 @@ impl Gate {
         }
         let inside = |i: usize| (self.min[i]..=self.max[i]).contains(&position[i]);
         if !(0..3).all(inside) {
-            return Verdict::OutsideWorkspace;
+            return Verdict::OutsideVolume;
         }
         let keep_out = self.keep_out;
         if sensors

@@ -1,7 +1,7 @@
 //! The tracker: one joint solve of every magnet per frame, warm-started from the last good pose
 //! as in the seed study. A pose is reported converged only when the gate says the data support
-//! it (chi-square, workspace, keep-out); otherwise the tracker acquires afresh from a grid over
-//! the workspace, one magnet at a time, and if nothing there passes either, the poses are
+//! it (chi-square, tracked volume, keep-out); otherwise the tracker acquires afresh from a grid over
+//! the tracked volume, one magnet at a time, and if nothing there passes either, the poses are
 //! reported `rejected`. A solve that failed outright does not carry its estimate forward: the
 //! next one starts from the initial guesses. The rig's calibration stages correct each reading
 //! and refine the geometry the tracker assumes.
@@ -339,7 +339,7 @@ impl<'r> Tracker<'r> {
         }
         if acquired {
             // The warm start failed, landed where the data do not support it, or jumped:
-            // search the workspace for one magnet at a time (the others where they were), and
+            // search the tracked volume for one magnet at a time (the others where they were), and
             // keep the supported solution that fits best.
             self.acquisitions += 1;
             'search: for m in 0..count {
@@ -439,7 +439,7 @@ impl<'r> Tracker<'r> {
             }
         };
         // A converged solve is where the next frame starts, even one the gate refused (a
-        // misfit, or at the workspace's edge): the gate checks the next frame's result again.
+        // misfit, or at the tracked volume's edge): the gate checks the next frame's result again.
         // A solve that failed outright starts the next frame afresh.
         if chosen.termination.is_success() {
             self.now = chosen.magnets;
@@ -645,7 +645,7 @@ impl<'r> Tracker<'r> {
     }
 
     /// Whether a solve converged to poses the data support: the joint cost passes the
-    /// chi-square test, and every magnet is in the workspace, away from the sensors and from
+    /// chi-square test, and every magnet is in the tracked volume, away from the sensors and from
     /// the other magnets.
     fn verdict(&self, c: &Candidate) -> Verdict {
         if !c.termination.is_success() {
@@ -676,7 +676,7 @@ impl<'r> Tracker<'r> {
         (self.acquisitions, self.recovered)
     }
 
-    /// The gate poses pass (chi-square, workspace, keep-out).
+    /// The gate poses pass (chi-square, tracked volume, keep-out).
     pub fn gate(&self) -> &Gate {
         &self.gate
     }

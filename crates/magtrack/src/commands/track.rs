@@ -99,7 +99,7 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
     );
     let (acquisitions, recovered) = frames.tracker.acquisitions();
     eprintln!(
-        "magtrack: acquisition (the warm-started solve refused by the gate, the workspace searched) ran on {acquisitions} frames, recovered {recovered}"
+        "magtrack: acquisition (the warm-started solve refused by the gate, the tracked volume searched) ran on {acquisitions} frames, recovered {recovered}"
     );
     for (sensor, dropped) in rig.sensors.iter().zip(frames.tracker.dropped()) {
         if *dropped > 0 {
