@@ -1,12 +1,13 @@
 //! Checks of a rig's geometry when it is loaded: layouts that raise no error but make poses
 //! meaningless or weak. They warn; the rig still loads, since a user may mean it.
 
+use crate::crlb::position_fisher;
 use crate::pose_problem::fisher;
 use crate::state::{Layout, MagnetStates};
 use crate::weighted_sensor::WeightedSensor;
 use magtrack_core::rig::{EstimatedState, Rig};
 use magtrack_core::MagnetState;
-use nalgebra::{DMatrix, Matrix3, SymmetricEigen, Vector3};
+use nalgebra::{DMatrix, SymmetricEigen, Vector3};
 
 /// Sensors closer than this are at the same place: the second adds no geometry.
 const SAME_PLACE: f64 = 1e-3;
@@ -142,8 +143,8 @@ fn undetermined_states(
     ))
 }
 
-/// Whether somewhere on a grid over the tracked volume the readings leave a direction of the magnet's
-/// position undetermined (the Fisher information is singular there), and where it is worst.
+/// Whether somewhere on a grid over the tracked volume the readings leave a direction of the
+/// magnet's position undetermined (the Fisher information is singular there), and where it is worst.
 fn undetermined_position(
     rig: &Rig,
     m: usize,
@@ -166,13 +167,7 @@ fn undetermined_position(
                     position: p,
                     moment,
                 };
-                let mut fisher = Matrix3::zeros();
-                for s in &sensors {
-                    let (_, j) = model.field_and_jacobian(&state, s.position());
-                    let jw = s.rig_to_sensor() * j.d_position * s.weight;
-                    fisher += jw.transpose() * jw;
-                }
-                let eigen = SymmetricEigen::new(fisher);
+                let eigen = SymmetricEigen::new(position_fisher(model, &state, &sensors));
                 let (k, smallest) = eigen.eigenvalues.argmin();
                 let largest = eigen.eigenvalues.max();
                 let ratio = if largest > 0.0 {

@@ -12,11 +12,23 @@ pub fn position_crlb(
     state: &MagnetState,
     sensors: &[WeightedSensor],
 ) -> Option<Matrix3<f64>> {
+    position_fisher(model, state, sensors)
+        .cholesky()
+        .map(|c| c.inverse())
+}
+
+/// The Fisher information of the magnet's position, J^T Sigma^-1 J (1/m^2), J = dB/dp at
+/// `state`, each sensor's rows whitened by its weight.
+pub fn position_fisher(
+    model: &dyn FieldModel,
+    state: &MagnetState,
+    sensors: &[WeightedSensor],
+) -> Matrix3<f64> {
     let mut fisher = Matrix3::zeros();
     for s in sensors {
         let (_, j) = model.field_and_jacobian(state, s.position());
         let jw = s.rig_to_sensor() * j.d_position * s.weight;
         fisher += jw.transpose() * jw;
     }
-    fisher.cholesky().map(|c| c.inverse())
+    fisher
 }
