@@ -1,6 +1,6 @@
 //! One frame through the tracker on the eight-sensor cube, for each layout of estimated states:
 //! the warm-started solve (the frame after a good one, gate included), and acquisition (the
-//! warm start refused, the workspace searched: 27 starts, times 7 axis directions when the axis
+//! warm start refused, the tracked volume searched: 27 starts, times 7 axis directions when the axis
 //! is estimated). Readings are exact, the magnet at (0.03, -0.02, 0.17) m with its axis tilted
 //! 40 degrees.
 

@@ -169,7 +169,7 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
     let recovered = acquired.clone().filter(|p| p.status().is_success()).count();
     let acquisition = serde_json::json!({ "frames": acquired.count(), "recovered": recovered });
     println!(
-        "acquisition (the warm-started solve refused by the gate, the workspace searched): {} frames, {} recovered",
+        "acquisition (the warm-started solve refused by the gate, the tracked volume searched): {} frames, {} recovered",
         acquisition["frames"], acquisition["recovered"]
     );
     let summary = serde_json::json!({
