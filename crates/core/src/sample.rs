@@ -31,6 +31,9 @@ pub struct Pose {
     pub cost: f64,
     /// Its degrees of freedom: readings minus unknowns (0: the chi-square test is impossible).
     pub dof: u32,
+    /// How many sensors' readings the frame's solve used (fewer than the rig has when some
+    /// did not report in time or were dropped).
+    pub sensors: u32,
     pub iterations: u32,
     pub status: Termination,
     /// Whether the pose came from acquisition (a search of the workspace) rather than the solve
@@ -54,6 +57,7 @@ impl Pose {
             covariance: StateCovariance::from_element(f64::NAN),
             cost: f64::NAN,
             dof: 0,
+            sensors: 0,
             iterations: 0,
             status,
             acquired: false,
@@ -90,7 +94,7 @@ impl Pose {
 impl Pose {
     /// The columns of the poses CSV (`magtrack track`, the live CSV sink): a public interface.
     /// One row per magnet per frame; `t` in decimal seconds, every nanosecond digit kept.
-    pub const CSV_COLUMNS: [&'static str; 24] = [
+    pub const CSV_COLUMNS: [&'static str; 25] = [
         "t",
         "magnet",
         "x",
@@ -105,6 +109,7 @@ impl Pose {
         "bgz",
         "cost",
         "dof",
+        "sensors",
         "iterations",
         "status",
         "sigma_x",
@@ -119,7 +124,7 @@ impl Pose {
 
     /// This pose as a record in [`Pose::CSV_COLUMNS`] order, the magnet named `magnet`; a sigma
     /// of a state not estimated is empty.
-    pub fn csv_record(&self, magnet: &str) -> [String; 24] {
+    pub fn csv_record(&self, magnet: &str) -> [String; 25] {
         let value = |v: f64| format!("{v:e}");
         let sigma = |v: f64| {
             if v.is_nan() {
@@ -144,6 +149,7 @@ impl Pose {
             value(self.background.z),
             value(self.cost),
             self.dof.to_string(),
+            self.sensors.to_string(),
             self.iterations.to_string(),
             self.status.as_str().to_string(),
             value(s.x),

@@ -48,6 +48,14 @@ pub enum Termination {
     /// or the magnet jumped). The pose is the filter's prediction; a run of such frames
     /// re-acquires.
     Gated,
+    /// The frame has fewer readings than the states have unknowns (one sensor's three for a
+    /// position and an axis): it cannot determine them, so it is not solved.
+    Underdetermined,
+    /// The solve converged inside the tracked volume, but the frame left no degree of freedom
+    /// for the chi-square test (readings dropped, or a frame of fewer sensors than the rig has)
+    /// while the rig's full frame has some: the fit could not be tested, so it is not reported
+    /// as good.
+    Untested,
 }
 
 impl Termination {
@@ -90,11 +98,13 @@ impl Termination {
             Termination::Rejected => "rejected",
             Termination::Filtered => "filtered",
             Termination::Gated => "gated",
+            Termination::Underdetermined => "underdetermined",
+            Termination::Untested => "untested",
         }
     }
 
     /// Every termination, in the order the pose payload numbers them.
-    pub const ALL: [Termination; 11] = [
+    pub const ALL: [Termination; 13] = [
         Termination::ConvergedGradient,
         Termination::ConvergedStep,
         Termination::ConvergedCost,
@@ -106,6 +116,8 @@ impl Termination {
         Termination::Rejected,
         Termination::Filtered,
         Termination::Gated,
+        Termination::Underdetermined,
+        Termination::Untested,
     ];
 }
 

@@ -13,10 +13,12 @@ use magtrack_core::time::secs_since;
 use magtrack_core::{Pose, Problem, SensorReading, Termination};
 use magtrack_tracker::gate::{chi_square_quantile, Verdict};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
-use magtrack_tracker::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS};
+use magtrack_tracker::state::{
+    transport_covariance, DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS,
+};
 use magtrack_tracker::tracker::pose_covariance;
 use magtrack_tracker::{Estimator, Tracker};
-use nalgebra::{Matrix2, Vector3};
+use nalgebra::Vector3;
 
 /// Where each magnet's states sit in the error state.
 #[derive(Debug, Clone, Default)]
@@ -324,26 +326,18 @@ impl<'r> KalmanFilter<'r> {
             let (Some(d), Some(f)) = (self.layout.direction_index(m), self.map.direction[m]) else {
                 continue;
             };
+            // A strength gone negative is the positive one along the opposite axis: reported
+            // so, as the tracker does.
+            let strength = self.layout.strength_index(m);
+            let flip = strength.is_some_and(|s| self.params[s] < 0.0);
             let (a, b) = (self.params[d], self.params[d + 1]);
-            let old = self.terms[m].chart;
-            let new = DirectionChart::at(&old.direction(a, b));
-            // d (new coordinates) / d (old ones) at the estimate: [e1'; e2'] J_old(a, b).
-            let j = old.jacobian(a, b);
-            let g = Matrix2::new(
-                new.e1.dot(&j.column(0)),
-                new.e1.dot(&j.column(1)),
-                new.e2.dot(&j.column(0)),
-                new.e2.dot(&j.column(1)),
-            );
-            for c in 0..n {
-                let (x, y) = (self.p[f * n + c], self.p[(f + 1) * n + c]);
-                self.p[f * n + c] = g[(0, 0)] * x + g[(0, 1)] * y;
-                self.p[(f + 1) * n + c] = g[(1, 0)] * x + g[(1, 1)] * y;
-            }
-            for r in 0..n {
-                let (x, y) = (self.p[r * n + f], self.p[r * n + f + 1]);
-                self.p[r * n + f] = g[(0, 0)] * x + g[(0, 1)] * y;
-                self.p[r * n + f + 1] = g[(1, 0)] * x + g[(1, 1)] * y;
+            let (new, g) = self.terms[m].chart.recentre(a, b, flip);
+            let negate = strength
+                .filter(|_| flip)
+                .and_then(|s| self.map.param_of.iter().position(|p| *p == Some(s)));
+            transport_covariance(&mut self.p, n, f, &g, negate);
+            if let Some(s) = strength.filter(|_| flip) {
+                self.params[s] = -self.params[s];
             }
             self.terms[m].chart = new;
             self.params[d] = 0.0;
@@ -409,6 +403,7 @@ impl<'r> KalmanFilter<'r> {
                 ),
                 cost,
                 dof: 3 * readings as u32,
+                sensors: readings as u32,
                 iterations: 1,
                 status,
                 acquired: false,

@@ -6,7 +6,8 @@
 use magtrack_core::error::Invalid;
 use magtrack_core::rig::Rig;
 use magtrack_core::section::RigSection;
-use magtrack_core::units::{Frequency, Time};
+use magtrack_core::units::Time;
+use magtrack_tracker::frames::{FramePolicy, DEFAULT_LATENCY};
 use serde::Deserialize;
 use std::path::PathBuf;
 
@@ -26,6 +27,14 @@ pub struct LiveConfig {
     /// beyond its window. 0 (default) for sensors on one host.
     #[serde(default = "default_skew")]
     pub skew: Time,
+    /// How long a frame waits for a live sensor that has not reported in it before it is
+    /// solved without it (on the host clock); a sample that comes later is dropped and counted.
+    #[serde(default = "default_latency")]
+    pub latency: Time,
+}
+
+fn default_latency() -> Time {
+    Time::new(DEFAULT_LATENCY)
 }
 
 fn default_skew() -> Time {
@@ -43,25 +52,7 @@ impl Default for LiveConfig {
             sinks: Vec::new(),
             sensor_timeout: default_sensor_timeout(),
             skew: default_skew(),
-        }
-    }
-}
-
-/// How the tracker assembles frames from the sample stream.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(tag = "policy", rename_all = "snake_case", deny_unknown_fields)]
-pub enum FramePolicy {
-    /// One sample of every live sensor within `window` of the frame's first sample; a frame is
-    /// solved when complete, or with what it has once a later sample or the window has passed.
-    Window { window: Time },
-    /// At a fixed `rate`, the latest sample of every live sensor.
-    Latest { rate: Frequency },
-}
-
-impl Default for FramePolicy {
-    fn default() -> Self {
-        FramePolicy::Window {
-            window: Time::new(0.004),
+            latency: default_latency(),
         }
     }
 }
@@ -105,6 +96,7 @@ impl RigSection for LiveConfig {
         for (key, value) in [
             ("live.sensor_timeout", self.sensor_timeout.si),
             ("live.skew", self.skew.si),
+            ("live.latency", self.latency.si),
         ] {
             if !(value >= 0.0 && value.is_finite()) {
                 return Err(Invalid::new(
@@ -138,6 +130,7 @@ impl RigSection for LiveConfig {
             FramePolicy::Window { window } => {
                 serde_json::json!({ "policy": "window", "window": window.si })
             }
+            FramePolicy::SameTime => serde_json::json!({ "policy": "same_time" }),
             FramePolicy::Latest { rate } => {
                 serde_json::json!({ "policy": "latest", "rate": rate.si })
             }
@@ -160,6 +153,7 @@ impl RigSection for LiveConfig {
             "sinks": sinks,
             "sensor_timeout": self.sensor_timeout.si,
             "skew": self.skew.si,
+            "latency": self.latency.si,
         })
     }
 }

@@ -1,18 +1,18 @@
 //! The live pipeline: sensor services publish every driver's readings on the rig's sample channel;
-//! the tracker service assembles frames, applies calibration, solves, and publishes poses on the
+//! the tracker service assembles frames (the tracker crate's `FrameAssembler`, on the host clock), applies calibration, solves, and publishes poses on the
 //! pose channel and to the configured sinks. Processes meet through iceoryx2 shared memory. It owns
 //! the rig's `[live]` section ([`LiveConfig`]: frame policy, timeouts, skew, sinks); the simulation
 //! it only runs (the sim crate's `World` for a simulated driver), never configures.
 
 pub mod config;
-pub mod frames;
 pub mod recording;
 pub mod say;
 pub mod sensor_service;
 pub mod sinks;
 pub mod tracker_service;
 
-pub use config::{live, FramePolicy, LiveConfig, SinkConfig};
+pub use config::{live, LiveConfig, SinkConfig};
+pub use magtrack_tracker::frames::{Frame, FramePolicy};
 
 use std::time::Instant;
 

@@ -2,11 +2,11 @@
 //! the sinks. Reports sensors that go silent (frames go on with the others) and rejoin, sequence
 //! gaps, and driver restarts.
 
-use crate::frames::{Frame, FrameAssembler};
 use crate::monotonic_ns;
 use crate::sinks::Sink;
 use magtrack_core::{InputError, Pose, Rig};
 use magtrack_ipc::{service_name, Node, PosePayload, SamplePayload, Topic};
+use magtrack_tracker::frames::{Arrival, Frame, FrameAssembler};
 use magtrack_tracker::{build_estimator, Estimator, Tracker};
 use nalgebra::Vector3;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -32,6 +32,13 @@ pub struct TrackerSummary {
     pub lost: Vec<u64>,
     /// Per sensor: readings dropped before the solve (not finite, or at or beyond its range).
     pub dropped: Vec<u64>,
+    /// Per sensor: samples that arrived after their frame had been solved (later than the
+    /// latency budget), dropped.
+    pub late: Vec<u64>,
+    /// Per sensor: samples for a frame that already had one of that sensor, dropped.
+    pub duplicate: Vec<u64>,
+    /// Frames solved with fewer sensors than the rig has.
+    pub partial: u64,
     pub seconds: f64,
 }
 
@@ -39,11 +46,12 @@ impl TrackerSummary {
     pub fn describe(&self, rig: &Rig) -> String {
         let rate = |n: u64| n as f64 / self.seconds.max(1e-9);
         let mut text = format!(
-            "{} samples ({:.1}/s), {} frames ({:.1}/s), {} failed or rejected, {} gated, acquisition on {} frames ({} recovered), {} calibration samples, {:.1} s",
+            "{} samples ({:.1}/s), {} frames ({:.1}/s; {} without every sensor), {} failed or rejected, {} gated, acquisition on {} frames ({} recovered), {} calibration samples, {:.1} s",
             self.samples,
             rate(self.samples),
             self.frames,
             rate(self.frames),
+            self.partial,
             self.failed,
             self.gated,
             self.acquisitions,
@@ -53,8 +61,8 @@ impl TrackerSummary {
         );
         for (k, s) in rig.sensors.iter().enumerate() {
             text.push_str(&format!(
-                "\n  {}: {} samples missing by sequence, lost {} times, {} readings dropped as out of range or not finite",
-                s.id, self.gaps[k], self.lost[k], self.dropped[k]
+                "\n  {}: {} samples missing by sequence, lost {} times, {} readings dropped as out of range or not finite, {} samples later than their frame and {} duplicates dropped",
+                s.id, self.gaps[k], self.lost[k], self.dropped[k], self.late[k], self.duplicate[k]
             ));
         }
         text
@@ -90,7 +98,8 @@ impl<'r> Pipeline<'r> {
             rig,
             tracker: build_estimator(rig, None, Tracker::new(rig))?,
             frames: FrameAssembler::new(crate::live(rig).frames, n)
-                .with_skew(crate::live(rig).skew.si),
+                .with_skew(crate::live(rig).skew.si)
+                .with_latency(crate::live(rig).latency.si),
             health: (0..n)
                 .map(|_| Health {
                     last_seen: None,
@@ -105,6 +114,8 @@ impl<'r> Pipeline<'r> {
                 gaps: vec![0; n],
                 lost: vec![0; n],
                 dropped: vec![0; n],
+                late: vec![0; n],
+                duplicate: vec![0; n],
                 ..Default::default()
             },
         })
@@ -175,13 +186,16 @@ impl<'r> Pipeline<'r> {
             self.summary.calibration_samples += 1;
             return;
         }
-        if let Some(frame) = self.frames.push(k, s.t_ns, field, &self.live) {
-            self.solve(frame, out);
+        match self.frames.push(k, s.t_ns, field, now_ns, &self.live) {
+            Arrival::Accepted => {}
+            Arrival::Late => self.summary.late[k] += 1,
+            Arrival::Duplicate => self.summary.duplicate[k] += 1,
         }
+        self.solve_ready(out);
     }
 
-    /// Time passes: sensors silent past the timeout are declared lost (their pending frame is
-    /// solved without them), and the latest-of-each policy emits its frames.
+    /// Time passes: sensors silent past the timeout are declared lost (frames no longer wait for
+    /// them), slots past their latency budget are solved, and the latest policy emits its frames.
     pub fn on_tick(&mut self, now_ns: u64, out: &mut impl FnMut(&Pose, &Frame)) {
         for k in 0..self.health.len() {
             let h = &mut self.health[k];
@@ -204,19 +218,20 @@ impl<'r> Pipeline<'r> {
                     }
                 );
                 self.frames.forget(k);
-                if let Some(frame) = self.frames.flush() {
-                    self.solve(frame, out);
-                }
             }
         }
-        if let Some(frame) = self.frames.poll(now_ns) {
-            self.solve(frame, out);
-        }
+        self.frames.tick(now_ns, &self.live);
+        self.solve_ready(out);
     }
 
-    /// The frame still being filled, solved as it is (end of a recording).
+    /// The frames still being filled, solved as they are (end of a recording).
     pub fn finish(&mut self, out: &mut impl FnMut(&Pose, &Frame)) {
-        if let Some(frame) = self.frames.flush() {
+        self.frames.flush();
+        self.solve_ready(out);
+    }
+
+    fn solve_ready(&mut self, out: &mut impl FnMut(&Pose, &Frame)) {
+        while let Some(frame) = self.frames.pop() {
             self.solve(frame, out);
         }
     }
@@ -225,6 +240,7 @@ impl<'r> Pipeline<'r> {
         let poses = self.tracker.update(frame.t_ns, &frame.readings);
         // One joint solve: every magnet's pose carries the frame's status.
         self.summary.frames += 1;
+        self.summary.partial += (frame.readings.len() < self.rig.sensors.len()) as u64;
         self.summary.failed += (!poses[0].status.is_success()) as u64;
         for pose in poses {
             out(pose, &frame);

@@ -301,7 +301,7 @@ fn track_recovers_poses_from_samples_and_survives_bad_rows() {
     // The published layout: one row per magnet per frame.
     assert_eq!(
         headers.iter().collect::<Vec<_>>(),
-        "t,magnet,x,y,z,hx,hy,hz,moment,bgx,bgy,bgz,cost,dof,iterations,status,sigma_x,sigma_y,sigma_z,sigma_direction,sigma_moment,sigma_bgx,sigma_bgy,sigma_bgz"
+        "t,magnet,x,y,z,hx,hy,hz,moment,bgx,bgy,bgz,cost,dof,sensors,iterations,status,sigma_x,sigma_y,sigma_z,sigma_direction,sigma_moment,sigma_bgx,sigma_bgy,sigma_bgz"
             .split(',')
             .collect::<Vec<_>>()
     );
@@ -321,6 +321,7 @@ fn track_recovers_poses_from_samples_and_survives_bad_rows() {
         );
         // Two sensors, 3 unknowns: 3 degrees of freedom.
         assert_eq!(get("dof"), 3.0, "{pose:?}");
+        assert_eq!(get("sensors"), 2.0, "{pose:?}");
         assert!(get("sigma_x") > 0.0 && get("sigma_x").is_finite());
         // Position only: the direction and strength are the rig's, with no sigma.
         assert_eq!(

@@ -59,7 +59,10 @@ fn start(args: &[&str], dir: &Path) -> Watched {
 }
 
 /// The `status` column of the poses CSV.
-const STATUS: usize = 15;
+const STATUS: usize = 16;
+/// The `dof` and `sensors` columns.
+const DOF: usize = 13;
+const SENSORS: usize = 14;
 
 /// The poses in a CSV sink so far (header excluded; a partly written last line ignored).
 fn poses_in(path: &Path) -> Vec<csv::StringRecord> {
@@ -107,6 +110,55 @@ fn truth(rig_path: &Path, t_ns: f64) -> [f64; 3] {
     let slot = (t_ns * simulation.rate.si / 1e9).round() as u64;
     let p = path[(slot % path.len() as u64) as usize];
     [p.x, p.y, p.z]
+}
+
+/// Eight driver processes start one after another and their samples reach the tracker in no
+/// particular order, on a busy machine: every frame time still gets exactly one pose, from the
+/// first frame on, and no pose of a frame that cannot determine the pose, or leaves nothing to
+/// test its fit on, is reported good.
+#[test]
+fn run_on_eight_sensors_gives_one_pose_per_frame_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let name = format!("eight-{}", std::process::id());
+    let text = std::fs::read_to_string(configs().join("cube-eight-sensors-turning.toml"))
+        .unwrap()
+        .replace(
+            "name = \"cube-eight-sensors-turning\"",
+            &format!("name = \"{name}\""),
+        );
+    let config = d.join(format!("{name}.toml"));
+    std::fs::write(
+        &config,
+        format!("{text}\n[live]\nsinks = [{{ type = \"csv\", path = \"poses.csv\" }}]\n"),
+    )
+    .unwrap();
+    let run = start(&["run", "--config", config.to_str().unwrap()], d);
+    let poses = wait_for_poses(&d.join("poses.csv"), 400);
+    let (_, stderr) = run.terminate();
+    let mut times: Vec<&str> = poses.iter().map(|p| &p[0]).collect();
+    let count = times.len();
+    times.sort_unstable();
+    times.dedup();
+    assert_eq!(times.len(), count, "a frame time with two poses\n{stderr}");
+    for pose in &poses {
+        let (dof, sensors): (u32, u32) =
+            (pose[DOF].parse().unwrap(), pose[SENSORS].parse().unwrap());
+        if pose[STATUS].starts_with("converged") {
+            assert!(
+                dof > 0 && sensors >= 2,
+                "a good pose from {sensors} sensors: {pose:?}"
+            );
+        }
+        if sensors == 1 {
+            assert_eq!(&pose[STATUS], "underdetermined", "{pose:?}");
+        }
+    }
+    let good = poses
+        .iter()
+        .filter(|p| p[STATUS].starts_with("converged"))
+        .count();
+    assert!(good * 10 >= count * 9, "{good} of {count} good\n{stderr}");
 }
 
 #[test]
@@ -330,15 +382,25 @@ fn a_killed_sensor_is_reported_the_others_carry_on_and_it_rejoins() {
     let times: Vec<f64> = poses.iter().map(|p| p[0].parse().unwrap()).collect();
     let longest_gap = times.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
     assert!(longest_gap < 0.5, "poses stopped for {longest_gap} s");
-    let converged = poses
+    // Two sensors, position only: the frames of both are tested and good; those of the one
+    // left during the outage fit exactly, leave nothing to test, and are not reported good.
+    let (both, alone): (Vec<_>, Vec<_>) = poses.iter().partition(|p| &p[SENSORS] == "2");
+    let converged = both
         .iter()
         .filter(|p| p[STATUS].starts_with("converged"))
         .count();
     assert!(
-        converged as f64 > 0.98 * poses.len() as f64,
+        converged as f64 > 0.98 * both.len() as f64,
         "{converged} of {} converged",
-        poses.len()
+        both.len()
     );
+    assert!(alone.len() > 50, "{} poses of the outage", alone.len());
+    for pose in alone {
+        assert!(
+            ["untested", "rejected"].contains(&&pose[STATUS]),
+            "{pose:?}"
+        );
+    }
 }
 
 #[test]
@@ -374,8 +436,16 @@ fn a_restarted_tracker_picks_up_the_running_sensors() {
     second.terminate();
     left.terminate();
     right.terminate();
-    let converged = poses.iter().filter(|p| p[STATUS].starts_with("converged"));
-    assert!(converged.count() as f64 > 0.98 * poses.len() as f64);
+    // Until both sensors have been heard, a frame has one sensor's readings: not tested, not
+    // good. From then on every frame has both.
+    let first_full = poses.iter().position(|p| &p[SENSORS] == "2").unwrap();
+    assert!(poses[..first_full].iter().all(|p| &p[STATUS] == "untested"));
+    let full = &poses[first_full..];
+    let converged = full.iter().filter(|p| p[STATUS].starts_with("converged"));
+    assert!(
+        converged.count() as f64 > 0.98 * full.len() as f64,
+        "{full:?}"
+    );
 }
 
 #[test]

@@ -148,7 +148,7 @@ fn readings_beyond_a_sensors_range_are_dropped_and_counted() {
     let status: Vec<&str> = poses
         .lines()
         .skip(1)
-        .map(|l| l.split(',').nth(15).unwrap()) // status
+        .map(|l| l.split(',').nth(16).unwrap()) // status
         .collect();
     assert_eq!(status.len(), 3, "{poses}");
     assert_eq!(status[1], "no_readings", "{poses}");

@@ -7,7 +7,7 @@
 
 use magtrack_core::rig::EstimatedState;
 use magtrack_core::Invalid;
-use nalgebra::{Matrix3x2, UnitQuaternion, Vector3};
+use nalgebra::{Matrix2, Matrix3x2, UnitQuaternion, Vector3};
 
 /// The orientation reported for a magnet whose axis is `direction`: the rotation taking the
 /// magnet's own z axis (its moment) to `direction` by the shortest arc. The roll about the axis
@@ -232,6 +232,53 @@ impl DirectionChart {
         let w = direction / direction.dot(&self.centre);
         (w.dot(&self.e1), w.dot(&self.e2))
     }
+
+    /// The chart centred on the direction at (a, b), or on its opposite when `flip` (a moment
+    /// reported with its strength made positive), and the Jacobian of the new chart's
+    /// coordinates with respect to this one's there: [e1'; e2'] (+-J(a, b)). A covariance in
+    /// this chart is carried into the new one by it (the reset step of an error-state filter).
+    pub fn recentre(&self, a: f64, b: f64, flip: bool) -> (DirectionChart, Matrix2<f64>) {
+        let sign = if flip { -1.0 } else { 1.0 };
+        let new = DirectionChart::at(&(self.direction(a, b) * sign));
+        let j = self.jacobian(a, b) * sign;
+        let g = Matrix2::new(
+            new.e1.dot(&j.column(0)),
+            new.e1.dot(&j.column(1)),
+            new.e2.dot(&j.column(0)),
+            new.e2.dot(&j.column(1)),
+        );
+        (new, g)
+    }
+}
+
+/// C <- T C T^T (n x n, row-major) for a change of coordinates T that is the identity except for
+/// the 2 x 2 block `g` on coordinates `d`, `d` + 1 and, if given, a sign change of coordinate
+/// `negate`.
+pub fn transport_covariance(
+    c: &mut [f64],
+    n: usize,
+    d: usize,
+    g: &Matrix2<f64>,
+    negate: Option<usize>,
+) {
+    for k in 0..n {
+        let (x, y) = (c[d * n + k], c[(d + 1) * n + k]);
+        c[d * n + k] = g[(0, 0)] * x + g[(0, 1)] * y;
+        c[(d + 1) * n + k] = g[(1, 0)] * x + g[(1, 1)] * y;
+    }
+    for r in 0..n {
+        let (x, y) = (c[r * n + d], c[r * n + d + 1]);
+        c[r * n + d] = g[(0, 0)] * x + g[(0, 1)] * y;
+        c[r * n + d + 1] = g[(1, 0)] * x + g[(1, 1)] * y;
+    }
+    if let Some(s) = negate {
+        for k in 0..n {
+            if k != s {
+                c[s * n + k] = -c[s * n + k];
+                c[k * n + s] = -c[k * n + s];
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -293,6 +340,56 @@ mod tests {
                 assert!((j.column(1) - db).norm() < 1e-9, "{d} at ({a}, {b})");
             }
         }
+    }
+
+    #[test]
+    fn recentring_carries_coordinates_by_its_jacobian() {
+        // Against central differences of the map (a, b) -> the new chart's coordinates of the
+        // direction there (or of its opposite).
+        let h = 1e-6;
+        for d in directions() {
+            let c = DirectionChart::at(&d);
+            for flip in [false, true] {
+                let (a, b) = (0.4, -0.7);
+                let (new, g) = c.recentre(a, b, flip);
+                let sign = if flip { -1.0 } else { 1.0 };
+                assert!((new.centre - c.direction(a, b) * sign).norm() < 1e-14);
+                let at = |a: f64, b: f64| new.coordinates(&(c.direction(a, b) * sign));
+                let (pa, pb) = (at(a + h, b), at(a - h, b));
+                let (qa, qb) = (at(a, b + h), at(a, b - h));
+                let fd = Matrix2::new(
+                    (pa.0 - pb.0) / (2.0 * h),
+                    (qa.0 - qb.0) / (2.0 * h),
+                    (pa.1 - pb.1) / (2.0 * h),
+                    (qa.1 - qb.1) / (2.0 * h),
+                );
+                assert!((g - fd).norm() < 1e-8, "{d} flip {flip}: {g} != {fd}");
+            }
+        }
+    }
+
+    #[test]
+    fn transport_is_t_c_t_transposed() {
+        let n = 4;
+        let c: Vec<f64> = (0..n * n)
+            .map(|k| {
+                let (i, j) = (k / n, k % n);
+                if i == j {
+                    2.0 + i as f64
+                } else {
+                    0.1 * (i + j) as f64
+                }
+            })
+            .collect();
+        let g = Matrix2::new(0.9, 0.2, -0.3, 1.1);
+        let mut t = nalgebra::DMatrix::<f64>::identity(n, n);
+        t.view_mut((1, 1), (2, 2)).copy_from(&g);
+        t[(3, 3)] = -1.0;
+        let want = &t * nalgebra::DMatrix::from_row_slice(n, n, &c) * t.transpose();
+        let mut got = c.clone();
+        transport_covariance(&mut got, n, 1, &g, Some(3));
+        let got = nalgebra::DMatrix::from_row_slice(n, n, &got);
+        assert!((got - want).norm() < 1e-14);
     }
 
     #[test]

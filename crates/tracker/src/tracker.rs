@@ -9,7 +9,9 @@
 use crate::estimator::Estimator;
 use crate::gate::{Gate, Verdict};
 use crate::pose_problem::{MagnetTerm, PoseProblem};
-use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS, MAX_PARAMETERS};
+use crate::state::{
+    transport_covariance, DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS, MAX_PARAMETERS,
+};
 use crate::weighted_sensor::{weight_of, WeightedSensor};
 use magtrack_core::rig::Rig;
 use magtrack_core::{
@@ -59,9 +61,9 @@ struct Candidate {
 
 /// Magnet `m`'s block of a covariance of a layout's parameters (`covariance`, n x n row-major,
 /// parameter units: m, chart coordinates, strength in units of `strength_scale`, background in
-/// [`BACKGROUND_UNIT`]), in [`Pose::STATES`] order and units. At the estimate the chart's
-/// coordinates are small angles along its tangent vectors (exactly so at its centre). States not
-/// estimated are NaN.
+/// [`BACKGROUND_UNIT`]), in [`Pose::STATES`] order and units. The direction's coordinates are
+/// those of the chart centred on the estimate (`DirectionChart::at(direction)`): small angles
+/// along its tangent vectors e1, e2. States not estimated are NaN.
 pub fn pose_covariance(
     layout: Layout,
     strength_scale: f64,
@@ -99,6 +101,13 @@ pub fn pose_covariance(
         }
     }
     out
+}
+
+/// Whether magnet `m`'s solved moment, with its axis and strength both estimated, is reported the
+/// other way round: a negative strength along u is the positive one along -u.
+fn flips(layout: Layout, m: usize, strength: f64) -> bool {
+    let states = layout.magnet(m);
+    states.direction && states.strength && strength < 0.0
 }
 
 pub struct Tracker<'r> {
@@ -296,7 +305,8 @@ impl<'r> Tracker<'r> {
     /// returns the first magnet's pose ([`poses`](Self::poses) has every magnet's). Each reading
     /// is corrected by the calibration stages first. A reading that is not finite, or has a
     /// component at or beyond its sensor's range (saturated), is dropped and counted; a frame
-    /// left with none is not solved and says so (`no_readings`).
+    /// left with none is not solved and says so (`no_readings`), as is one with fewer readings than
+    /// the states have unknowns (`underdetermined`).
     pub fn track(&mut self, t_ns: u64, readings: &[SensorReading]) -> Pose {
         self.update(t_ns, readings)[0]
     }
@@ -425,7 +435,11 @@ impl<'r> Tracker<'r> {
         if acquired {
             self.recovered += best.is_some() as u64;
         }
+        let dof = (3 * self.corrected.len()).saturating_sub(self.layout.dim()) as u32;
         let (chosen, status) = match best {
+            // Supported, but with nothing left to test the fit on though the rig's full frame
+            // has: not a good pose.
+            Some(c) if dof == 0 && self.full_frame_testable() => (c, Termination::Untested),
             Some(c) => (c, c.termination),
             // Nothing the data support: say so, with the warm solve's numbers for inspection.
             None => {
@@ -447,7 +461,6 @@ impl<'r> Tracker<'r> {
         } else {
             self.restart();
         }
-        let dof = (3 * self.corrected.len()).saturating_sub(self.layout.dim()) as u32;
         for m in 0..count {
             let magnet = chosen.magnets[m];
             let offset = if m == 0 {
@@ -465,6 +478,7 @@ impl<'r> Tracker<'r> {
                 covariance: self.state_covariance(m, chosen.has_covariance),
                 cost: chosen.cost,
                 dof,
+                sensors: self.corrected.len() as u32,
                 iterations: chosen.iterations,
                 status,
                 acquired,
@@ -554,10 +568,17 @@ impl<'r> Tracker<'r> {
         let mut magnets = [NO_MAGNET; MAX_MAGNETS];
         for (m, magnet) in magnets.iter_mut().enumerate().take(count) {
             let state = problem.state(x, m);
+            let (direction, strength) = (problem.direction(x, m), problem.strength_at(x, m));
+            // (u, s) and (-u, -s) are one moment: reported with the strength positive.
+            let sign = if flips(self.layout, m, strength) {
+                -1.0
+            } else {
+                1.0
+            };
             *magnet = MagnetNow {
                 position: state.position,
-                direction: problem.direction(x, m),
-                strength: problem.strength_at(x, m),
+                direction: direction * sign,
+                strength: strength * sign,
             };
         }
         Candidate {
@@ -622,12 +643,24 @@ impl<'r> Tracker<'r> {
         (norm.is_finite() && norm > 0.0).then(|| moment / norm)
     }
 
-    /// Keeps the last solve's covariance as the best candidate's.
+    /// Keeps the last solve's covariance as the best candidate's, carried from the chart the
+    /// solve started in into the one centred on its estimate (as reported: the strength made
+    /// positive), so that the axis's sigmas are angles about the reported axis.
     fn keep_covariance(&mut self) {
         let n = self.layout.dim();
-        match self.solver.covariance() {
-            Some(covariance) => self.best_covariance.copy_from_slice(&covariance[..n * n]),
-            None => self.best_covariance.fill(f64::NAN),
+        let Some(covariance) = self.solver.covariance() else {
+            self.best_covariance.fill(f64::NAN);
+            return;
+        };
+        self.best_covariance.copy_from_slice(&covariance[..n * n]);
+        for m in 0..self.layout.count() {
+            let Some(d) = self.layout.direction_index(m) else {
+                continue;
+            };
+            let s = self.layout.strength_index(m);
+            let flip = s.is_some_and(|s| flips(self.layout, m, self.x[s]));
+            let (_, g) = self.terms[m].chart.recentre(self.x[d], self.x[d + 1], flip);
+            transport_covariance(&mut self.best_covariance, n, d, &g, s.filter(|_| flip));
         }
     }
 
@@ -712,11 +745,19 @@ impl<'r> Tracker<'r> {
     /// when the gate refuses), as [`Estimator::update`] does.
     pub fn solve_corrected(&mut self, t_ns: u64) -> &[Pose] {
         if self.corrected.is_empty() {
-            self.no_readings(t_ns);
+            self.unsolved(t_ns, Termination::NoReadings);
+        } else if 3 * self.corrected.len() < self.layout.dim() {
+            self.unsolved(t_ns, Termination::Underdetermined);
         } else {
             self.solve_frame(t_ns);
         }
         &self.poses
+    }
+
+    /// Whether a frame of every sensor of the rig leaves the chi-square test degrees of freedom
+    /// (else no frame can be tested, and a pose that passes the rest of the gate is good).
+    pub fn full_frame_testable(&self) -> bool {
+        3 * self.sensors.len() > self.layout.dim()
     }
 
     /// The covariance of the last frame's poses: every parameter of the layout (n x n,
@@ -747,9 +788,12 @@ impl<'r> Tracker<'r> {
         self.background = background;
     }
 
-    fn no_readings(&mut self, t_ns: u64) {
+    /// A frame not solved (no readings, or too few to determine the states): the poses say why.
+    fn unsolved(&mut self, t_ns: u64, status: Termination) {
+        let sensors = self.corrected.len() as u32;
         for (m, pose) in self.poses.iter_mut().enumerate() {
-            *pose = Pose::unsolved(t_ns, m, Termination::NoReadings);
+            *pose = Pose::unsolved(t_ns, m, status);
+            pose.sensors = sensors;
             // The states held between frames, though none was solved.
             pose.direction = self.now[m].direction;
             pose.strength = self.now[m].strength;

@@ -1,11 +1,14 @@
-//! `magtrack track`: offline tracking of recorded samples. Rows with the same `t` (consecutive,
-//! compared to the nanosecond) form one frame; each frame is solved warm-started from the previous pose and written at once,
-//! so nothing solved is lost if a later row is bad.
+//! `magtrack track`: offline tracking of recorded samples. Rows with the same `t` (compared to
+//! the nanosecond) form one frame, assembled by the tracker crate's `FrameAssembler` on the rows'
+//! own time (a frame waits for every sensor of the rig, or the default latency budget of sample
+//! time); each frame is solved warm-started from the previous pose and written at once, so
+//! nothing solved is lost if a later row is bad.
 
 use crate::csv_io::{finite, seconds_ns, BadRows, Table};
 use crate::error::{CliError, InputError, Result};
 use crate::output::csv_writer;
-use magtrack_core::{Pose, Rig, SensorReading};
+use magtrack_core::{Pose, Rig};
+use magtrack_tracker::frames::{Arrival, FrameAssembler, FramePolicy};
 use magtrack_tracker::{build_estimator, Estimator, Tracker};
 use nalgebra::Vector3;
 use std::path::Path;
@@ -15,29 +18,26 @@ struct Frames<'r, W: std::io::Write> {
     /// The magnets' ids, rig order: the CSV's `magnet` column.
     tracker_magnets: Vec<String>,
     writer: csv::Writer<W>,
-    /// The frame being filled: its time, ns.
-    t_ns: Option<u64>,
-    readings: Vec<SensorReading>,
+    assembler: FrameAssembler,
     poses: usize,
     failed: usize,
     error: Option<csv::Error>,
 }
 
 impl<W: std::io::Write> Frames<'_, W> {
-    fn flush_frame(&mut self) {
-        if let Some(t_ns) = self.t_ns.take() {
-            if !self.readings.is_empty() {
-                let poses = self.tracker.update(t_ns, &self.readings);
-                self.poses += 1;
-                self.failed += (!poses[0].status.is_success()) as usize;
-                for pose in poses {
-                    let id = &self.tracker_magnets[pose.magnet];
-                    if let Err(e) = self.writer.write_record(pose.csv_record(id)) {
-                        self.error.get_or_insert(e);
-                    }
+    /// Solves and writes every frame the assembler has closed.
+    fn solve_ready(&mut self) {
+        while let Some(frame) = self.assembler.pop() {
+            let poses = self.tracker.update(frame.t_ns, &frame.readings);
+            self.poses += 1;
+            self.failed += (!poses[0].status.is_success()) as usize;
+            for pose in poses {
+                let id = &self.tracker_magnets[pose.magnet];
+                if let Err(e) = self.writer.write_record(pose.csv_record(id)) {
+                    self.error.get_or_insert(e);
                 }
             }
-            self.readings.clear();
+            self.assembler.recycle(frame);
         }
     }
 }
@@ -57,8 +57,7 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
         tracker: build_estimator(&rig, None, Tracker::new(&rig))?,
         tracker_magnets: rig.magnets.iter().map(|m| m.id.clone()).collect(),
         writer,
-        t_ns: None,
-        readings: Vec::with_capacity(rig.sensors.len()),
+        assembler: FrameAssembler::new(FramePolicy::SameTime, rig.sensors.len()),
         poses: 0,
         failed: 0,
         error: None,
@@ -67,23 +66,28 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
         eprintln!("magtrack: calibration: {}", stage.describe());
     }
     let mut consumed = 0usize;
+    // Offline every sensor of the rig is expected in every frame; the rows' time is the clock.
+    let every = vec![true; rig.sensors.len()];
     let bad = table.for_each(|_, fields| {
         let (t_ns, sensor, field) = parse_sample(&rig, fields)?;
         if frames.tracker.observe(sensor, t_ns, &field) {
             consumed += 1;
             return Ok(());
         }
-        if frames.t_ns != Some(t_ns) {
-            frames.flush_frame();
-            frames.t_ns = Some(t_ns);
+        let arrival = frames.assembler.push(sensor, t_ns, field, t_ns, &every);
+        frames.assembler.tick(t_ns, &every);
+        frames.solve_ready();
+        match arrival {
+            Arrival::Accepted => Ok(()),
+            Arrival::Duplicate => Err("sensor already has a reading in this frame".into()),
+            Arrival::Late => Err(
+                "older than a frame already solved (rows more than the latency budget out of time order)"
+                    .into(),
+            ),
         }
-        if frames.readings.iter().any(|r| r.sensor == sensor) {
-            return Err("sensor already has a reading in this frame".into());
-        }
-        frames.readings.push(SensorReading::new(sensor, field));
-        Ok(())
     });
-    frames.flush_frame();
+    frames.assembler.flush();
+    frames.solve_ready();
     frames.writer.flush().map_err(CliError::runtime)?;
     if let Some(e) = frames.error {
         return Err(CliError::runtime(e));
@@ -172,7 +176,7 @@ fn track_recording(config: Option<&Path>, path: &Path, out: Option<&Path>) -> Re
     let mut pipeline = magtrack_live::tracker_service::Pipeline::new(&rig)?;
     let mut error = None;
     let ids: Vec<String> = rig.magnets.iter().map(|m| m.id.clone()).collect();
-    let mut write = |pose: &Pose, _: &magtrack_live::frames::Frame| {
+    let mut write = |pose: &Pose, _: &magtrack_live::Frame| {
         if let Err(e) = writer.write_record(pose.csv_record(&ids[pose.magnet])) {
             error.get_or_insert(e);
         }
