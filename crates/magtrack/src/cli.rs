@@ -125,6 +125,9 @@ pub enum Command {
         /// Stop by itself after this many seconds (else on Ctrl-C or SIGTERM).
         #[arg(long)]
         seconds: Option<f64>,
+        /// Replace `--out` when it exists (else an existing recording is refused).
+        #[arg(long)]
+        force: bool,
     },
     /// Publish a recording on its rig's sample channel, at recorded speed or as fast as possible.
     Replay {

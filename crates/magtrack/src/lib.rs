@@ -5,6 +5,7 @@ pub mod commands;
 pub mod csv_io;
 pub mod error;
 pub mod output;
+pub mod paths;
 pub mod plot;
 pub mod plugins;
 

@@ -153,6 +153,7 @@ fn sensor(
     saturation: Option<&str>,
     out: &Path,
 ) -> Result<()> {
+    crate::paths::refuse_output_over_input(Some(out), &[("--samples", Some(samples))])?;
     let expected = match (magnitude, wmm) {
         (Some(m), _) => argument("field-magnitude", m, Dimension::FluxDensity)?,
         (None, Some(w)) => wmm_argument(w)?,
@@ -269,6 +270,10 @@ fn rig(
     solver: Option<&str>,
     out: &Path,
 ) -> Result<()> {
+    crate::paths::refuse_output_over_input(
+        Some(out),
+        &[("--measurements", Some(measurements)), ("--config", config)],
+    )?;
     let rig = crate::load_rig(config)?;
     let options = CalibrationOptions::default();
     let solver = match solver {
@@ -416,6 +421,10 @@ fn model_fit(
 }
 
 fn background(config: Option<&Path>, samples: &Path, window: &str, out: &Path) -> Result<()> {
+    crate::paths::refuse_output_over_input(
+        Some(out),
+        &[("--samples", Some(samples)), ("--config", config)],
+    )?;
     let rig = crate::load_rig(config)?;
     let window = argument("window", window, Dimension::Time)?;
     // The background is learned where it will apply: after the rig's stages that come before a

@@ -7,6 +7,10 @@ use nalgebra::Vector3;
 use std::path::Path;
 
 pub fn run(config: Option<&Path>, points: &Path, out: Option<&Path>) -> Result<()> {
+    crate::paths::refuse_output_over_input(
+        out,
+        &[("--points", Some(points)), ("--config", config)],
+    )?;
     let rig = crate::load_rig(config)?;
     let mut table = Table::open(points, &["x", "y", "z"])?;
     let mut writer = csv_writer(out)?;

@@ -147,7 +147,9 @@ pub fn monitor(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     Ok(())
 }
 
-pub fn record(config: Option<&Path>, out: &Path, seconds: Option<f64>) -> Result<()> {
+pub fn record(config: Option<&Path>, out: &Path, seconds: Option<f64>, force: bool) -> Result<()> {
+    crate::paths::refuse_output_over_input(Some(out), &[("--config", config)])?;
+    crate::paths::refuse_replacing(out, force, "a file")?;
     let rig = crate::load_rig(config)?;
     let stop = stop_flag()?;
     stop_after(&stop, seconds);

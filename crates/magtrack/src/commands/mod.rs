@@ -57,7 +57,8 @@ pub fn run(cli: Cli) -> Result<()> {
             config,
             out,
             seconds,
-        } => live::record(config.as_deref(), &out, seconds),
+            force,
+        } => live::record(config.as_deref(), &out, seconds, force),
         Command::Replay { recording, fast } => live::replay(&recording, fast),
         Command::Monitor { config, seconds } => live::monitor(config.as_deref(), seconds),
     }

@@ -43,6 +43,10 @@ impl<W: std::io::Write> Frames<'_, W> {
 }
 
 pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<()> {
+    crate::paths::refuse_output_over_input(
+        out,
+        &[("--samples", Some(samples)), ("--config", config)],
+    )?;
     if magtrack_live::recording::is_recording(samples) {
         return track_recording(config, samples, out);
     }

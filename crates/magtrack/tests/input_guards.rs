@@ -1,0 +1,131 @@
+//! Bad input that used to lose data, panic, hang or pass as good: each is refused with the file,
+//! the key or flag and the value named, exit status 2, and nothing already on disk is touched.
+
+mod common;
+
+use common::{configs, expect_input_error};
+use magtrack_live::recording::RecordingWriter;
+use std::path::Path;
+
+/// A samples CSV of the two-sensor rig: `frames` frames of both sensors, 8 ms apart.
+fn samples_csv(path: &Path, frames: usize) {
+    let mut text = String::from("t,sensor,bx,by,bz\n");
+    for k in 0..frames {
+        for id in ["left", "right"] {
+            text.push_str(&format!("{},{id},1e-6,2e-6,-3e-5\n", k as f64 * 0.008));
+        }
+    }
+    std::fs::write(path, text).unwrap();
+}
+
+/// A recording of the two-sensor rig's exact readings of a still magnet, `frames` frames 8 ms
+/// apart, with `rig_text` embedded.
+fn recording(path: &Path, rig_text: &str, frames: u64) {
+    magtrack::plugins::link();
+    let rig = magtrack_core::Rig::parse(rig_text, path).unwrap();
+    let magnet = &rig.magnets[0];
+    let truth = magtrack_core::MagnetState {
+        position: nalgebra::Vector3::new(0.01, -0.02, 0.15),
+        moment: magnet.direction * magnet.strength,
+    };
+    let mut writer = RecordingWriter::create(path, rig_text).unwrap();
+    for k in 0..frames {
+        for (index, sensor) in rig.sensors.iter().enumerate() {
+            let field = sensor
+                .pose
+                .to_sensor(&magnet.model.field(&truth, &sensor.pose.position));
+            writer
+                .write(&magtrack_payload::SamplePayload {
+                    sensor: index as u32,
+                    reserved: 0,
+                    sequence: k,
+                    t_ns: 1_797_000_000_000_000_000 + k * 8_000_000,
+                    field: field.into(),
+                })
+                .unwrap();
+        }
+    }
+    writer.finish().unwrap();
+}
+
+fn two_sensors() -> String {
+    std::fs::read_to_string(configs().join("seed-two-sensors.toml")).unwrap()
+}
+
+#[test]
+fn an_output_that_is_an_input_is_refused_and_the_input_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    samples_csv(&d.join("s.csv"), 200);
+    let before = std::fs::read(d.join("s.csv")).unwrap();
+    let two = configs().join("seed-two-sensors.toml");
+    let two = two.to_str().unwrap();
+    for args in [
+        vec![
+            "track",
+            "--config",
+            two,
+            "--samples",
+            "s.csv",
+            "--out",
+            "s.csv",
+        ],
+        // Another spelling of the same file.
+        vec![
+            "track",
+            "--config",
+            two,
+            "--samples",
+            "s.csv",
+            "--out",
+            "./s.csv",
+        ],
+        vec![
+            "calibrate",
+            "sensor",
+            "--samples",
+            "s.csv",
+            "--field-magnitude",
+            "0.5 G",
+            "--out",
+            "s.csv",
+        ],
+        vec![
+            "calibrate",
+            "background",
+            "--config",
+            two,
+            "--samples",
+            "s.csv",
+            "--out",
+            "s.csv",
+        ],
+        vec!["field", "--points", "s.csv", "--out", "s.csv"],
+    ] {
+        expect_input_error(&args, d, &["--out", "s.csv", "is the input --"]);
+        assert_eq!(std::fs::read(d.join("s.csv")).unwrap(), before, "{args:?}");
+    }
+
+    recording(&d.join("r.mtrec"), &two_sensors(), 10);
+    let recorded = std::fs::read(d.join("r.mtrec")).unwrap();
+    expect_input_error(
+        &["track", "--samples", "r.mtrec", "--out", "r.mtrec"],
+        d,
+        &["r.mtrec", "is the input --samples"],
+    );
+    // A recording is replaced only when told to.
+    expect_input_error(
+        &[
+            "record",
+            "--config",
+            two,
+            "--out",
+            "r.mtrec",
+            "--seconds",
+            "1",
+        ],
+        d,
+        &["r.mtrec", "already exists", "--force"],
+    );
+    assert_eq!(std::fs::read(d.join("r.mtrec")).unwrap(), recorded);
+}
