@@ -105,7 +105,7 @@ pub enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
         /// Stop by itself after this many seconds.
-        #[arg(long)]
+        #[arg(long, value_parser = crate::duration::seconds)]
         seconds: Option<f64>,
     },
     /// Show live poses, rates and per-sensor health of a running rig.
@@ -113,7 +113,7 @@ pub enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
         /// Stop by itself after this many seconds.
-        #[arg(long)]
+        #[arg(long, value_parser = crate::duration::seconds)]
         seconds: Option<f64>,
     },
     /// Record the rig's sample stream losslessly (rig config embedded, sequence numbers kept).
@@ -123,7 +123,7 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
         /// Stop by itself after this many seconds (else on Ctrl-C or SIGTERM).
-        #[arg(long)]
+        #[arg(long, value_parser = crate::duration::seconds)]
         seconds: Option<f64>,
         /// Replace `--out` when it exists (else an existing recording is refused).
         #[arg(long)]

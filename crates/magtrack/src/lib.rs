@@ -3,6 +3,7 @@
 pub mod cli;
 pub mod commands;
 pub mod csv_io;
+pub mod duration;
 pub mod error;
 pub mod output;
 pub mod paths;

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{configs, expect_input_error};
+use common::{configs, expect_input_error, magtrack, text};
 use magtrack_live::recording::RecordingWriter;
 use std::path::Path;
 
@@ -128,4 +128,45 @@ fn an_output_that_is_an_input_is_refused_and_the_input_kept() {
         &["r.mtrec", "already exists", "--force"],
     );
     assert_eq!(std::fs::read(d.join("r.mtrec")).unwrap(), recorded);
+}
+
+#[test]
+fn durations_are_finite_positive_and_at_most_a_year() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for args in [
+        ["run", "--seconds", "inf"],
+        ["run", "--seconds", "1e300"],
+        ["monitor", "--seconds", "1e30"],
+        ["run", "--seconds=-1", ""],
+        ["monitor", "--seconds", "NaN"],
+    ] {
+        let args: Vec<&str> = args.into_iter().filter(|a| !a.is_empty()).collect();
+        let value = args[1..]
+            .iter()
+            .map(|a| a.trim_start_matches("--seconds="))
+            .find(|a| !a.starts_with("--"))
+            .unwrap();
+        let out = magtrack(&args, d);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(
+            stderr.contains("--seconds") && stderr.contains(value),
+            "{args:?}: {stderr}"
+        );
+    }
+    expect_input_error(
+        &[
+            "calibrate",
+            "background",
+            "--samples",
+            "absent.csv",
+            "--window=-1s",
+            "--out",
+            "bg.toml",
+        ],
+        d,
+        &["window", "\"-1s\"", "must be positive"],
+    );
 }

@@ -426,7 +426,12 @@ fn background(config: Option<&Path>, samples: &Path, window: &str, out: &Path) -
         &[("--samples", Some(samples)), ("--config", config)],
     )?;
     let rig = crate::load_rig(config)?;
-    let window = argument("window", window, Dimension::Time)?;
+    let text = window;
+    let window = argument("window", text, Dimension::Time)?;
+    crate::duration::check_seconds(window).map_err(|message| InputError::Value {
+        file: "--window".into(),
+        invalid: Invalid::new("window", format!("{text:?} ({window} s)"), message),
+    })?;
     // The background is learned where it will apply: after the rig's stages that come before a
     // background stage (all of them if it lists none), so from readings they have corrected.
     let before = rig
