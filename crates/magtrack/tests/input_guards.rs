@@ -170,3 +170,14 @@ fn durations_are_finite_positive_and_at_most_a_year() {
         &["window", "\"-1s\"", "must be positive"],
     );
 }
+
+#[test]
+fn simulate_refuses_more_trials_than_memory_holds() {
+    let dir = tempfile::tempdir().unwrap();
+    expect_input_error(
+        &["simulate", "--trials", "4000000000", "--out", "o"],
+        dir.path(),
+        &["--trials", "4000000000", "at most 5000000 poses"],
+    );
+    assert!(!dir.path().join("o").exists(), "refused before any output");
+}

@@ -50,6 +50,7 @@ pub fn run(
     if let Some(seed) = seed {
         rig.section_mut::<SimulationConfig>().seed = seed;
     }
+    check_size(&rig, trials.is_some())?;
     let dir = output_dir(out, if sweep { "sweep" } else { "simulate" }, &rig.name)?;
     let estimator = magtrack_tracker::estimator_config(&rig, None)?;
     println!(
@@ -74,6 +75,39 @@ pub fn run(
     } else {
         run_single(&rig, &dir)
     }
+}
+
+/// The most poses one run simulates: every pose is held for the report, so more would not fit in
+/// a workstation's memory (about a kilobyte each).
+pub const MAX_POSES: usize = 5_000_000;
+
+/// Refuses trials x points beyond [`MAX_POSES`] before anything is allocated.
+fn check_size(rig: &Rig, from_flag: bool) -> Result<()> {
+    let simulation = simulation(rig);
+    let (trials, points) = (simulation.trials, simulation.trajectory.points);
+    let poses = trials.saturating_mul(points);
+    if poses <= MAX_POSES {
+        return Ok(());
+    }
+    let (file, key) = if from_flag {
+        ("--trials".into(), "trials")
+    } else {
+        (rig.source.clone(), "simulation.trials")
+    };
+    let bytes = poses.saturating_mul(std::mem::size_of::<PointResult>()) as f64;
+    Err(InputError::Value {
+        file,
+        invalid: Invalid::new(
+            key,
+            trials,
+            format!(
+                "{trials} trials x {points} poses would hold {:.3e} GB of results in memory; at most {MAX_POSES} poses per run (at most {} trials of this path)",
+                bytes / 1e9,
+                MAX_POSES / points.max(1)
+            ),
+        ),
+    }
+    .into())
 }
 
 fn progress(total: u64, label: &str) -> ProgressBar {
