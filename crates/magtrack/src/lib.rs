@@ -5,6 +5,7 @@ pub mod commands;
 pub mod csv_io;
 pub mod duration;
 pub mod error;
+pub mod geometry;
 pub mod output;
 pub mod paths;
 pub mod plot;
@@ -27,6 +28,7 @@ pub fn load_rig(config: Option<&Path>) -> Result<Rig, magtrack_core::InputError>
         ),
     }?;
     magtrack_tracker::estimator_config(&rig, None)?;
+    geometry::check(&rig)?;
     Ok(rig)
 }
 
@@ -34,7 +36,10 @@ pub fn load_rig(config: Option<&Path>) -> Result<Rig, magtrack_core::InputError>
 /// position the readings cannot determine) on stderr: the commands that track or simulate say
 /// them once when they load a rig.
 pub fn warn_about(rig: &Rig) {
-    for warning in magtrack_tracker::rig_warnings(rig) {
+    for warning in magtrack_tracker::rig_warnings(rig)
+        .into_iter()
+        .chain(geometry::warnings(rig))
+    {
         eprintln!("magtrack: warning: {}: {warning}", rig.source.display());
     }
     for note in magtrack_tracker::rig_notes(rig) {

@@ -116,6 +116,11 @@ fn bin_centre(lower: f64, upper: Option<f64>) -> f64 {
     upper.map_or(lower + 0.025, |u| (lower + u) / 2.0) * 100.0
 }
 
+/// The largest value an axis reaches, in its unit (mm, cm, mG): the tick code steps through the
+/// range in floats, and over a span where a step is lost in rounding it never ends. Values
+/// beyond are left off the plot.
+const AXIS_MAX: f64 = 1e9;
+
 fn y_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = values
         .filter(|v| v.is_finite() && *v > 0.0)
@@ -125,7 +130,27 @@ fn y_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     if hi <= 0.0 {
         return (1e-4, 1e3);
     }
-    ((lo / 2.0).max(1e-6), (hi * 2.0).max(10.0))
+    let hi = (hi * 2.0).clamp(10.0, AXIS_MAX);
+    ((lo / 2.0).clamp(1e-6, hi / 10.0), hi)
+}
+
+/// The end of a linear axis from 0 showing `values` (at least `floor`), finite and at most
+/// [`AXIS_MAX`].
+fn x_max(values: impl Iterator<Item = f64>, floor: f64) -> f64 {
+    values
+        .filter(|v| v.is_finite())
+        .fold(floor, f64::max)
+        .min(AXIS_MAX)
+        * 1.05
+}
+
+/// A linear axis's range, refused when it cannot be drawn (see [`AXIS_MAX`]).
+fn span(lo: f64, hi: f64) -> std::result::Result<std::ops::Range<f64>, Box<dyn std::error::Error>> {
+    if lo.is_finite() && hi.is_finite() && lo < hi && lo.abs().max(hi.abs()) <= AXIS_MAX {
+        Ok(lo..hi)
+    } else {
+        Err(format!("the range {lo}..{hi} cannot be drawn").into())
+    }
 }
 
 /// Scatter of position error (mm, log) against distance (cm), with RMS error, the bound (named by
@@ -137,11 +162,7 @@ pub fn error_vs_distance(
     report: &Report,
 ) -> Result<()> {
     render(path, (900, 600), |root| {
-        let x_max = points
-            .iter()
-            .map(|p| p.distance * 100.0)
-            .fold(30.0, f64::max)
-            * 1.05;
+        let x_max = x_max(points.iter().map(|p| p.distance * 100.0), 30.0);
         let (y_lo, y_hi) = y_range(
             points
                 .iter()
@@ -278,7 +299,10 @@ pub fn bound_slice(
             .margin(15)
             .x_label_area_size(45)
             .y_label_area_size(55)
-            .build_cartesian_2d(lo(0) * 1e2..hi(0) * 1e2, lo(1) * 1e2..hi(1) * 1e2)?;
+            .build_cartesian_2d(
+                span(lo(0) * 1e2, hi(0) * 1e2)?,
+                span(lo(1) * 1e2, hi(1) * 1e2)?,
+            )?;
         chart
             .configure_mesh()
             .disable_mesh()
@@ -372,6 +396,16 @@ pub fn measured_vs_modelled(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn huge_or_non_finite_values_give_drawable_axes() {
+        let (lo, hi) = y_range([1e300, 1e-300, f64::INFINITY, f64::NAN, 3.0].into_iter());
+        assert!(lo > 0.0 && lo < hi && hi <= AXIS_MAX, "{lo}..{hi}");
+        let x = x_max([1e302, f64::INFINITY, 12.0].into_iter(), 30.0);
+        assert!(x.is_finite() && x <= 1.05 * AXIS_MAX, "{x}");
+        assert!(span(-1e302, 1e302).is_err() && span(0.0, f64::NAN).is_err());
+        assert_eq!(span(-15.0, 15.0).unwrap(), -15.0..15.0);
+    }
 
     #[test]
     fn the_embedded_face_is_every_generic_family() {

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{configs, expect_input_error, magtrack, text};
+use common::{configs, edited, expect_input_error, magtrack, text};
 use magtrack_live::recording::RecordingWriter;
 use std::path::Path;
 
@@ -180,4 +180,63 @@ fn simulate_refuses_more_trials_than_memory_holds() {
         &["--trials", "4000000000", "at most 5000000 poses"],
     );
     assert!(!dir.path().join("o").exists(), "refused before any output");
+}
+
+#[test]
+fn absurd_geometry_is_refused_and_metres_for_millimetres_warned() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let far = edited(
+        d,
+        "far.toml",
+        "position = [\"-2 cm\", \"0 cm\", \"0 cm\"]",
+        "position = [1e300, 0, 0]",
+    );
+    expect_input_error(
+        &["simulate", "--config", &far, "--trials", "1", "--out", "o"],
+        d,
+        &["far.toml", "sensors[0].position", "1e300", "1000 m"],
+    );
+    let volume = edited(
+        d,
+        "volume.toml",
+        "max = [\"15 cm\", \"15 cm\", \"35 cm\"]",
+        "max = [\"15 cm\", \"15 cm\", 1e300]",
+    );
+    expect_input_error(
+        &["rig", "--config", &volume],
+        d,
+        &["volume.toml", "tracking.volume.max", "1e300"],
+    );
+
+    // Sensors at +-20 m: millimetres written as metres.
+    let metres = two_sensors()
+        .replace("[\"-2 cm\", \"0 cm\", \"0 cm\"]", "[-20, 0, 0]")
+        .replace("[\"2 cm\", \"0 cm\", \"0 cm\"]", "[20, 0, 0]");
+    std::fs::write(d.join("metres.toml"), metres).unwrap();
+    let out = magtrack(&["rig", "--config", "metres.toml"], d);
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    for id in ["sensor left", "sensor right"] {
+        assert!(
+            stderr
+                .lines()
+                .any(|l| l.contains("warning") && l.contains(id) && l.contains("metres")),
+            "{id}: {stderr}"
+        );
+    }
+    // The tree's rigs are not warned about.
+    let out = magtrack(
+        &[
+            "rig",
+            "--config",
+            configs().join("seed-two-sensors.toml").to_str().unwrap(),
+        ],
+        d,
+    );
+    assert!(
+        !text(&out.stderr).contains("metres"),
+        "{}",
+        text(&out.stderr)
+    );
 }
