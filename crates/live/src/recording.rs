@@ -8,14 +8,20 @@ use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::Path;
 
 pub const MAGIC: &[u8; 8] = b"MTREC01\n";
+/// What every version of the header starts with: a file that starts so is a recording, of this
+/// version or not, never a CSV.
+const FAMILY: &[u8; 5] = b"MTREC";
 const RECORD: usize = 48;
+/// The longest rig text a recording holds, bytes: a longer length field is a corrupt file, not a
+/// rig (a rig file is a few kB).
+pub const MAX_RIG_TEXT: usize = 16 << 20;
 
-/// Whether `path` starts like a recording.
+/// Whether `path` starts like a recording (of any version: [`Recording::read`] says which).
 pub fn is_recording(path: &Path) -> bool {
-    let mut head = [0u8; 8];
+    let mut head = [0u8; 5];
     std::fs::File::open(path)
         .and_then(|mut f| f.read_exact(&mut head))
-        .is_ok_and(|_| &head == MAGIC)
+        .is_ok_and(|_| &head == FAMILY)
 }
 
 pub struct RecordingWriter {
@@ -24,7 +30,17 @@ pub struct RecordingWriter {
 }
 
 impl RecordingWriter {
+    /// Refuses, before touching `path`, a rig text longer than a reader takes.
     pub fn create(path: &Path, rig_text: &str) -> std::io::Result<Self> {
+        if rig_text.len() > MAX_RIG_TEXT {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!(
+                    "the rig text is {} bytes, over the {MAX_RIG_TEXT} a recording holds",
+                    rig_text.len()
+                ),
+            ));
+        }
         let mut out = BufWriter::new(std::fs::File::create(path)?);
         out.write_all(MAGIC)?;
         out.write_all(&(rig_text.len() as u64).to_le_bytes())?;
@@ -67,10 +83,18 @@ impl Recording {
             .read_exact(&mut head)
             .map_err(|_| fail("too short to be a recording"))?;
         if &head[..8] != MAGIC {
-            return Err(fail("not a magtrack recording (no MTREC01 header)"));
+            let seen: String = head[..8].escape_ascii().to_string();
+            return Err(fail(&format!(
+                "not a recording this magtrack reads: header {seen:?}, expected \"MTREC01\\n\" (another version, or a damaged file)"
+            )));
         }
-        let length = u64::from_le_bytes(head[8..16].try_into().unwrap()) as usize;
-        let mut text = vec![0u8; length.min(1 << 24)];
+        let length = u64::from_le_bytes(head[8..16].try_into().unwrap());
+        if length > MAX_RIG_TEXT as u64 {
+            return Err(fail(&format!(
+                "the embedded rig's length is {length} bytes, over the {MAX_RIG_TEXT} a recording holds (a damaged file)"
+            )));
+        }
+        let mut text = vec![0u8; length as usize];
         input
             .read_exact(&mut text)
             .map_err(|_| fail("the embedded rig is cut short"))?;
@@ -142,6 +166,43 @@ mod tests {
                 (b.sensor, b.sequence, b.t_ns)
             );
         }
+        std::fs::remove_file(path).ok();
+    }
+
+    fn temp(name: &str) -> std::path::PathBuf {
+        std::env::temp_dir().join(format!("magtrack-rec-{name}-{}.mtrec", std::process::id()))
+    }
+
+    #[test]
+    fn a_rig_text_over_the_cap_is_refused_before_the_file_is_made() {
+        let path = temp("long");
+        let text = "#".repeat(MAX_RIG_TEXT + 1);
+        let error = RecordingWriter::create(&path, &text).err().unwrap();
+        assert!(error.to_string().contains("over the"), "{error}");
+        assert!(!path.exists());
+    }
+
+    #[test]
+    fn a_length_over_the_cap_or_another_version_is_refused() {
+        let path = temp("bad");
+        let mut bytes = MAGIC.to_vec();
+        bytes.extend((MAX_RIG_TEXT as u64 + 1).to_le_bytes());
+        bytes.extend([0u8; 96]);
+        std::fs::write(&path, &bytes).unwrap();
+        let error = Recording::read(&path).err().unwrap();
+        assert!(error.contains("16777217 bytes"), "{error}");
+
+        bytes[..8].copy_from_slice(b"MTREC02\n");
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(
+            is_recording(&path),
+            "a recording of another version is no CSV"
+        );
+        let error = Recording::read(&path).err().unwrap();
+        assert!(
+            error.contains("MTREC02") && error.contains("expected"),
+            "{error}"
+        );
         std::fs::remove_file(path).ok();
     }
 }

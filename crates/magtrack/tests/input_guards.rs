@@ -240,3 +240,44 @@ fn absurd_geometry_is_refused_and_metres_for_millimetres_warned() {
         text(&out.stderr)
     );
 }
+
+#[test]
+fn recordings_that_cannot_be_read_or_belong_to_another_rig_are_refused() {
+    use magtrack_live::recording::{MAGIC, MAX_RIG_TEXT};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A length field over the cap: refused, not read as samples.
+    let mut bytes = MAGIC.to_vec();
+    bytes.extend((MAX_RIG_TEXT as u64 + 1).to_le_bytes());
+    bytes.extend(vec![0u8; 48 * 100]);
+    std::fs::write(d.join("long.mtrec"), &bytes).unwrap();
+    for verb in [
+        vec!["track", "--samples", "long.mtrec"],
+        vec!["replay", "long.mtrec"],
+    ] {
+        expect_input_error(&verb, d, &["long.mtrec", "16777217 bytes", "over the"]);
+    }
+    // Another version's header: a recording, not a CSV.
+    bytes[..8].copy_from_slice(b"MTREC02\n");
+    std::fs::write(d.join("v2.mtrec"), &bytes).unwrap();
+    expect_input_error(
+        &["track", "--samples", "v2.mtrec"],
+        d,
+        &["v2.mtrec", "MTREC02", "expected"],
+    );
+
+    // Tracked with a rig whose sensors are not the recorded ones.
+    recording(&d.join("r.mtrec"), &two_sensors(), 10);
+    let renamed = edited(d, "renamed.toml", "id = \"left\"", "id = \"links\"");
+    expect_input_error(
+        &["track", "--config", &renamed, "--samples", "r.mtrec"],
+        d,
+        &[
+            "renamed.toml",
+            "sensors",
+            "[links, right]",
+            "[left, right]",
+            "r.mtrec",
+        ],
+    );
+}

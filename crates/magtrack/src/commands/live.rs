@@ -222,7 +222,48 @@ pub fn replay(path: &Path, fast: bool) -> Result<()> {
 /// The rig embedded in a recording (paths in it resolve against the recording's folder).
 pub fn recorded_rig(recording: &Recording, path: &Path) -> Result<Rig> {
     crate::plugins::link();
-    Ok(Rig::parse(&recording.rig_text, path)?)
+    let rig = Rig::parse(&recording.rig_text, path)?;
+    crate::geometry::check(&rig)?;
+    Ok(rig)
+}
+
+/// Refuses to track a recording with a rig whose sensors are not the recorded ones: its samples
+/// name their sensor by index in the embedded rig, so another list (swapped, renamed, more or
+/// fewer) would put readings on the wrong sensors without a word.
+pub fn check_recorded_sensors(recording: &Recording, path: &Path, rig: &Rig) -> Result<()> {
+    let recorded: toml::Table = recording.rig_text.parse().map_err(|e| InputError::Data {
+        file: path.to_path_buf(),
+        message: format!("the embedded rig does not parse: {e}"),
+    })?;
+    let recorded: Vec<String> = recorded
+        .get("sensors")
+        .and_then(toml::Value::as_array)
+        .into_iter()
+        .flatten()
+        .map(|s| {
+            s.get("id")
+                .and_then(toml::Value::as_str)
+                .unwrap_or("?")
+                .to_string()
+        })
+        .collect();
+    let used: Vec<String> = rig.sensors.iter().map(|s| s.id.clone()).collect();
+    if recorded == used {
+        return Ok(());
+    }
+    Err(InputError::Value {
+        file: rig.source.clone(),
+        invalid: Invalid::new(
+            "sensors",
+            format!("[{}]", used.join(", ")),
+            format!(
+                "not the sensors {} was recorded with, [{}]: its samples name sensors by their index in that list",
+                path.display(),
+                recorded.join(", ")
+            ),
+        ),
+    }
+    .into())
 }
 
 /// Starts `magtrack sensor` for every sensor as child processes and the tracker in this one; on

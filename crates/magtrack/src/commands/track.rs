@@ -168,6 +168,7 @@ fn track_recording(config: Option<&Path>, path: &Path, out: Option<&Path>) -> Re
         Some(_) => crate::load_rig(config)?,
         None => super::live::recorded_rig(&recording, path)?,
     };
+    super::live::check_recorded_sensors(&recording, path, &rig)?;
     crate::warn_about(&rig);
     let mut writer = csv_writer(out)?;
     writer
