@@ -5,6 +5,17 @@ use magtrack_core::{Pose, Rig};
 use magtrack_igtl::{DeviceName, TransformServer};
 use nalgebra::Matrix3;
 use std::io::Write;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Poses a CSV sink of this process could not write (a full disk, a closed pipe). Process-wide so
+/// that the command that ran the tracker can report the count and fail after the run, which the
+/// tracker service, owning the sinks, does not hand back.
+static LOST: AtomicU64 = AtomicU64::new(0);
+
+/// How many poses a CSV sink of this process failed to write so far.
+pub fn lost_poses() -> u64 {
+    LOST.load(Ordering::Relaxed)
+}
 
 pub enum Sink {
     /// Boxed: the writer with its buffer is several hundred bytes. With the magnets' ids.
@@ -79,9 +90,18 @@ impl Sink {
     pub fn send(&mut self, pose: &Pose) -> Result<(), String> {
         match self {
             Sink::Csv(w, ids) => {
-                w.write_record(pose.csv_record(&ids[pose.magnet]))
-                    .map_err(|e| e.to_string())?;
-                w.flush().map_err(|e| e.to_string())
+                let written = w
+                    .write_record(pose.csv_record(&ids[pose.magnet]))
+                    .map_err(|e| e.to_string())
+                    .and_then(|()| w.flush().map_err(|e| e.to_string()));
+                match written {
+                    Ok(()) => Ok(()),
+                    // Said once: one line per pose would bury everything else on stderr.
+                    Err(e) if LOST.fetch_add(1, Ordering::Relaxed) == 0 => Err(format!(
+                        "CSV: {e}; this and every later pose it cannot write are lost (counted in the summary)"
+                    )),
+                    Err(_) => Ok(()),
+                }
             }
             Sink::OpenIgtLink(server, devices) => {
                 if pose.status.is_success() {

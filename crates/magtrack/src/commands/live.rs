@@ -56,7 +56,17 @@ pub fn tracker(config: Option<&Path>) -> Result<()> {
     let summary =
         magtrack_live::tracker_service::run(&rig, &stop, |_| {}).map_err(CliError::runtime)?;
     magtrack_live::say!("magtrack tracker: {}", summary.describe(&rig));
-    Ok(())
+    lost_poses()
+}
+
+/// Fails the run when a CSV sink lost poses: its file is not the record it claims to be.
+fn lost_poses() -> Result<()> {
+    match magtrack_live::sinks::lost_poses() {
+        0 => Ok(()),
+        lost => Err(CliError::runtime(format!(
+            "{lost} poses could not be written to the CSV sink (see the first error above)"
+        ))),
+    }
 }
 
 /// Sets `stop` after `seconds`, if given.
@@ -300,5 +310,5 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     }
     let summary = result.map_err(CliError::runtime)?;
     magtrack_live::say!("magtrack run: {}", summary.describe(&rig));
-    Ok(())
+    lost_poses()
 }

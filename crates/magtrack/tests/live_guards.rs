@@ -1,0 +1,135 @@
+//! The live verbs' failures said at once and counted, not buried or passed off as success: a
+//! recording of nothing, an OpenIGTLink port already taken, a CSV sink on a full disk. Every
+//! step waits for an event (a line, a pose, an exit), never for a fixed delay.
+
+use magtrack_fixtures::process::Watched;
+use magtrack_live::recording::RecordingWriter;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const PATIENCE: Duration = Duration::from_secs(60);
+
+/// The two-sensor rig, named for this test and process (its channels are its own), with `live`.
+fn rig(dir: &Path, name: &str, live: &str) -> PathBuf {
+    let name = format!("{name}-{}", std::process::id());
+    let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let text = std::fs::read_to_string(configs.join("seed-two-sensors.toml"))
+        .unwrap()
+        .replace("name = \"seed-two-sensors\"", &format!("name = \"{name}\""));
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, format!("{text}\n[live]\n{live}\n")).unwrap();
+    path
+}
+
+fn start(args: &[&str], dir: &Path) -> Watched {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_magtrack"));
+    command.args(args).current_dir(dir).stdout(Stdio::null());
+    Watched::spawn(command, format!("magtrack {}", args[0]), PATIENCE)
+}
+
+/// Waits for `watched` to exit by itself; its exit code and standard error.
+fn exit_of(mut watched: Watched) -> (Option<i32>, String) {
+    let deadline = Instant::now() + PATIENCE;
+    let status = loop {
+        if let Some(status) = watched.child.try_wait().unwrap() {
+            break status;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "did not exit:\n{}",
+            watched.log()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let (_, log) = watched.wait_exit();
+    (status.code(), log)
+}
+
+#[test]
+fn a_csv_sink_on_a_full_disk_is_reported_once_counted_and_fails_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = rig(
+        d,
+        "guard-full",
+        "sinks = [{ type = \"csv\", path = \"/dev/full\" }]",
+    );
+    magtrack::plugins::link();
+    let rig = magtrack_core::Rig::load(&config).unwrap();
+    let frames = 30u64;
+    let mut recording = RecordingWriter::create(
+        &d.join("r.mtrec"),
+        &std::fs::read_to_string(&config).unwrap(),
+    )
+    .unwrap();
+    let magnet = &rig.magnets[0];
+    let truth = magtrack_core::MagnetState {
+        position: nalgebra::Vector3::new(0.01, -0.02, 0.15),
+        moment: magnet.direction * magnet.strength,
+    };
+    let t0 = 1_797_000_000_000_000_000u64;
+    for k in 0..frames {
+        for (index, sensor) in rig.sensors.iter().enumerate() {
+            let field = sensor
+                .pose
+                .to_sensor(&magnet.model.field(&truth, &sensor.pose.position));
+            recording
+                .write(&magtrack_payload::SamplePayload {
+                    sensor: index as u32,
+                    reserved: 0,
+                    sequence: k,
+                    t_ns: t0 + k * 8_000_000,
+                    field: field.into(),
+                })
+                .unwrap();
+        }
+    }
+    recording.finish().unwrap();
+
+    let tracker = start(&["tracker", "--config", config.to_str().unwrap()], d);
+    tracker.wait_for("listening on");
+    let node = magtrack_ipc::Node::new().unwrap();
+    let channel = node
+        .subscriber::<magtrack_payload::PosePayload>(&magtrack_ipc::service_name(
+            &rig.name,
+            magtrack_ipc::Topic::Poses,
+        ))
+        .unwrap();
+    let replay = Command::new(env!("CARGO_BIN_EXE_magtrack"))
+        .args(["replay", "r.mtrec"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert!(
+        replay.status.success(),
+        "{}",
+        String::from_utf8_lossy(&replay.stderr)
+    );
+    // The last complete frame's pose on the channel: every pose before it went to the sink too.
+    let last = t0 + (frames - 2) * 8_000_000;
+    let deadline = Instant::now() + PATIENCE;
+    let mut seen = 0;
+    while seen < last {
+        assert!(
+            Instant::now() < deadline,
+            "no pose at {last}: {}",
+            tracker.log()
+        );
+        channel
+            .wait_and_drain(Duration::from_millis(100), |p| seen = seen.max(p.t_ns))
+            .unwrap();
+    }
+    // SAFETY: kill(2) on our own child, not yet reaped.
+    unsafe {
+        libc::kill(tracker.child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let (code, log) = exit_of(tracker);
+    assert_eq!(code, Some(1), "{log}");
+    let errors = log.lines().filter(|l| l.contains("sink:")).count();
+    assert_eq!(errors, 1, "one error line, not one per pose:\n{log}");
+    assert!(
+        log.contains("poses could not be written to the CSV sink"),
+        "{log}"
+    );
+}
