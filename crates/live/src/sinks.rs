@@ -49,6 +49,29 @@ pub fn device_names(configured: &str, rig: &Rig) -> Result<Vec<DeviceName>, Stri
         .collect()
 }
 
+/// A failed bind, with the likely cause when the port is taken.
+fn bind_error(host: &str, port: u16, e: &std::io::Error) -> String {
+    if e.kind() == std::io::ErrorKind::AddrInUse {
+        format!("OpenIGTLink on {host}:{port}: port {port} in use (another magtrack run?)")
+    } else {
+        format!("OpenIGTLink on {host}:{port}: {e}")
+    }
+}
+
+/// Whether every OpenIGTLink sink's port can be bound now: checked before a run starts its
+/// sensors, so that a second run fails at once rather than after starting them.
+pub fn check_ports(rig: &Rig) -> Result<(), String> {
+    for sink in &crate::live(rig).sinks {
+        if let SinkConfig::Openigtlink { host, port, .. } = sink {
+            if *port != 0 {
+                std::net::TcpListener::bind((host.as_str(), *port))
+                    .map_err(|e| bind_error(host, *port, &e))?;
+            }
+        }
+    }
+    Ok(())
+}
+
 impl Sink {
     /// Opens a configured sink; a relative CSV path is relative to the working directory, like
     /// every output file.
@@ -67,8 +90,8 @@ impl Sink {
                     .parse()
                     .map_err(|e| format!("OpenIGTLink address {addr:?}: {e}"))?;
                 let devices = device_names(device, rig)?;
-                let server = TransformServer::bind(addr, device)
-                    .map_err(|e| format!("OpenIGTLink on {host}:{port}: {e}"))?;
+                let server =
+                    TransformServer::bind(addr, device).map_err(|e| bind_error(host, *port, &e))?;
                 let names: Vec<&str> = devices.iter().map(DeviceName::as_str).collect();
                 crate::say!(
                     "magtrack tracker: OpenIGTLink server on {} streaming TRANSFORM {names:?}",

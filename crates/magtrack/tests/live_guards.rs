@@ -47,6 +47,36 @@ fn exit_of(mut watched: Watched) -> (Option<i32>, String) {
 }
 
 #[test]
+fn a_taken_openigtlink_port_is_said_before_any_sensor_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port();
+    let config = rig(
+        d,
+        "guard-port",
+        &format!("sinks = [{{ type = \"openigtlink\", port = {port} }}]"),
+    );
+    let run = start(
+        &[
+            "run",
+            "--config",
+            config.to_str().unwrap(),
+            "--seconds",
+            "30",
+        ],
+        d,
+    );
+    let (code, log) = exit_of(run);
+    assert_eq!(code, Some(1), "{log}");
+    assert!(
+        log.contains(&format!("port {port} in use (another magtrack run?)")),
+        "{log}"
+    );
+    assert!(!log.contains("magtrack sensor"), "no driver started: {log}");
+}
+
+#[test]
 fn a_csv_sink_on_a_full_disk_is_reported_once_counted_and_fails_the_run() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

@@ -281,6 +281,7 @@ pub fn check_recorded_sensors(recording: &Recording, path: &Path, rig: &Rig) -> 
 pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     let rig = crate::load_rig(config)?;
     crate::warn_about(&rig);
+    magtrack_live::sinks::check_ports(&rig).map_err(CliError::runtime)?;
     let stop = stop_flag()?;
     let exe = std::env::current_exe().map_err(CliError::runtime)?;
     let mut children = Vec::new();
