@@ -47,6 +47,32 @@ fn exit_of(mut watched: Watched) -> (Option<i32>, String) {
 }
 
 #[test]
+fn a_recording_of_nothing_fails_and_leaves_no_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = rig(d, "guard-silent", "");
+    let recorder = start(
+        &[
+            "record",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            "r.mtrec",
+            "--seconds",
+            "0.5",
+        ],
+        d,
+    );
+    let (code, log) = exit_of(recorder);
+    assert_eq!(code, Some(1), "{log}");
+    assert!(
+        log.contains("no samples recorded") && log.contains("not written"),
+        "{log}"
+    );
+    assert!(!d.join("r.mtrec").exists());
+}
+
+#[test]
 fn a_taken_openigtlink_port_is_said_before_any_sensor_starts() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

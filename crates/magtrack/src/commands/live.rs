@@ -188,6 +188,15 @@ pub fn record(config: Option<&Path>, out: &Path, seconds: Option<f64>, force: bo
         return Err(InputError::io(out, e).into());
     }
     let samples = writer.finish().map_err(|e| InputError::io(out, e))?;
+    if samples == 0 {
+        // An empty recording is no record of anything: removed, so a retry needs no --force.
+        std::fs::remove_file(out).ok();
+        return Err(CliError::runtime(format!(
+            "no samples recorded: nothing was published on {} (are the rig's sensors running: `magtrack run` or `magtrack sensor`?); {} not written",
+            service_name(&rig.name, Topic::Samples),
+            out.display()
+        )));
+    }
     magtrack_live::say!("magtrack record: {samples} samples into {}", out.display());
     Ok(())
 }
