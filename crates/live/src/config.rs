@@ -102,17 +102,22 @@ impl RigSection for LiveConfig {
     const KEY: &'static str = "live";
 
     fn check(&self, _rig: &Rig) -> Result<(), Invalid> {
-        for (key, value) in [
-            ("live.sensor_timeout", self.sensor_timeout.si),
-            ("live.skew", self.skew.si),
-        ] {
-            if !(value >= 0.0 && value.is_finite()) {
-                return Err(Invalid::new(
-                    key,
-                    format!("{value} s"),
-                    "must be zero or positive",
-                ));
-            }
+        // A zero timeout declares a sensor lost between any two of its samples.
+        let timeout = self.sensor_timeout.si;
+        if !(timeout > 0.0 && timeout.is_finite()) {
+            return Err(Invalid::new(
+                "live.sensor_timeout",
+                format!("{timeout} s"),
+                "must be positive (longer than a sensor's sample period)",
+            ));
+        }
+        let skew = self.skew.si;
+        if !(skew >= 0.0 && skew.is_finite()) {
+            return Err(Invalid::new(
+                "live.skew",
+                format!("{skew} s"),
+                "must be zero or positive",
+            ));
         }
         match self.frames {
             FramePolicy::Window { window } if !(window.si > 0.0 && window.si.is_finite()) => {

@@ -242,6 +242,22 @@ fn absurd_geometry_is_refused_and_metres_for_millimetres_warned() {
 }
 
 #[test]
+fn a_zero_sensor_timeout_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(
+        d.join("timeout.toml"),
+        two_sensors() + "\n[live]\nsensor_timeout = \"0 s\"\n",
+    )
+    .unwrap();
+    expect_input_error(
+        &["rig", "--config", "timeout.toml"],
+        d,
+        &["timeout.toml", "live.sensor_timeout", "0 s", "positive"],
+    );
+}
+
+#[test]
 fn recordings_that_cannot_be_read_or_belong_to_another_rig_are_refused() {
     use magtrack_live::recording::{MAGIC, MAX_RIG_TEXT};
     let dir = tempfile::tempdir().unwrap();
