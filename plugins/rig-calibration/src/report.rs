@@ -172,6 +172,13 @@ impl RigCalibration {
     /// What a loaded file must satisfy to be applied: finite values, a unit direction, proper
     /// rotations, positive scales, unique ids.
     fn check(&self) -> Result<(), String> {
+        // A solve that stopped short is no calibration: its values and sigmas mean nothing.
+        if !self.converged {
+            return Err(format!(
+                "`converged` = false: the calibration's solve did not converge (termination {:?}), so it cannot be applied; calibrate again",
+                self.termination
+            ));
+        }
         let finite = |key: &str, values: &[f64]| {
             if values.iter().all(|v| v.is_finite()) {
                 Ok(())

@@ -1170,6 +1170,25 @@ fn file_round_trip_and_calibrator_apply_the_calibration() {
 }
 
 #[test]
+fn a_calibration_that_did_not_converge_is_refused() {
+    let geometry = nominal(1.04);
+    let data = simulate(&table1_truth(1.0), &geometry, &two_layers(), 0.0, 1);
+    let model = Dipole::with_moment(1.04);
+    let mut c = calibrate_rig(&model, &geometry, &ids(), &[NOISE; 2], &data).unwrap();
+    c.converged = false;
+    c.termination = "max_iterations".into();
+    c.strength_sigma = f64::INFINITY;
+    let dir = temp_dir("unconverged");
+    let path = dir.join("rig-cal.toml");
+    c.write_file(&path).unwrap();
+    let err = RigCalibration::read_file(&path).unwrap_err().to_string();
+    for needle in ["rig-cal.toml", "`converged` = false", "max_iterations"] {
+        assert!(err.contains(needle), "{needle} in {err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn the_calibrator_is_in_the_catalog() {
     let found = magtrack_core::catalog::plugins()
         .into_iter()

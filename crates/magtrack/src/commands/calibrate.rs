@@ -366,6 +366,13 @@ fn rig(
         eprintln!("magtrack: warning: {warning}");
     }
     calibration.write_file(out).map_err(CliError::runtime)?;
+    if !calibration.converged {
+        return Err(CliError::runtime(format!(
+            "the rig calibration did not converge (termination {}): {} is written to look at, but no rig loads it; check the measurements and the rig's nominal geometry",
+            calibration.termination,
+            out.display()
+        )));
+    }
 
     // Figure 3: measured against modelled field, before (nominal rig) and after (calibrated).
     let mut stage =
