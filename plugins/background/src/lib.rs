@@ -42,8 +42,24 @@ pub struct StoredBackground {
 }
 
 impl BackgroundFile {
+    /// Reads a file and refuses a value that is not finite: subtracted from every reading, one
+    /// NaN makes every frame NaN.
     pub fn read(path: &Path) -> Result<BackgroundFile, InputError> {
-        data_file::read_toml(path)
+        let file: BackgroundFile = data_file::read_toml(path)?;
+        for (k, s) in file.sensors.iter().enumerate() {
+            for (key, values) in [("field", &s.field), ("std", &s.std)] {
+                if !values.iter().all(|v| v.is_finite()) {
+                    return Err(InputError::Data {
+                        file: path.to_path_buf(),
+                        message: format!(
+                            "key `sensors[{k}].{key}` (sensor {:?}): {values:?} is not finite",
+                            s.id
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(file)
     }
 
     pub fn write(&self, path: &Path) -> Result<(), InputError> {
@@ -273,6 +289,33 @@ mod tests {
             ..Background::default()
         };
         assert!(neither.prepare(&ids(), &dir).is_err());
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn a_stored_background_that_is_not_finite_is_refused() {
+        let dir = std::env::temp_dir().join(format!("magtrack-bg-nan-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = BackgroundFile {
+            learned_after: None,
+            sensors: vec![StoredBackground {
+                id: "b".into(),
+                field: [1e-5, f64::NAN, 3e-5],
+                std: [0.0; 3],
+                samples: 10,
+                window: 1.0,
+            }],
+        };
+        file.write(&dir.join("bg.toml")).unwrap();
+        let mut stage = Background {
+            window: None,
+            file: Some("bg.toml".into()),
+            ..Background::default()
+        };
+        let error = stage.prepare(&ids(), &dir).unwrap_err().message;
+        for needle in ["bg.toml", "sensors[0].field", "NaN"] {
+            assert!(error.contains(needle), "{needle} in {error}");
+        }
         std::fs::remove_dir_all(dir).ok();
     }
 }
