@@ -258,6 +258,16 @@ fn a_zero_sensor_timeout_is_refused() {
 }
 
 #[test]
+fn design_refuses_an_absurd_calibration_residual() {
+    let dir = tempfile::tempdir().unwrap();
+    expect_input_error(
+        &["design", "--mount-position-sigma", "1e300m", "--out", "o"],
+        dir.path(),
+        &["--mount-position-sigma", "1e300m", "at most 1 m"],
+    );
+}
+
+#[test]
 fn recordings_that_cannot_be_read_or_belong_to_another_rig_are_refused() {
     use magtrack_live::recording::{MAGIC, MAX_RIG_TEXT};
     let dir = tempfile::tempdir().unwrap();

@@ -37,6 +37,19 @@ fn non_negative(flag: &str, text: &str, dimension: Dimension) -> Result<f64> {
     }
 }
 
+/// A calibration residual: not negative, and at most `max` (SI, named `max_text`), beyond which
+/// it is no residual of a calibration and its square would overflow the noise it is folded into.
+fn residual(flag: &str, text: &str, dimension: Dimension, max: f64, max_text: &str) -> Result<f64> {
+    let value = argument(flag, text, dimension)?;
+    if !(value >= 0.0) {
+        Err(bad(flag, text, "must not be negative"))
+    } else if !(value <= max) {
+        Err(bad(flag, text, &format!("must be at most {max_text}")))
+    } else {
+        Ok(value)
+    }
+}
+
 /// `magtrack design`'s options.
 #[derive(Debug, clap::Args)]
 pub struct DesignArgs {
@@ -144,23 +157,27 @@ pub fn run(args: &DesignArgs) -> Result<()> {
         directions: at_least_one("directions", args.directions)?,
     };
     let residuals = Residuals {
-        mount_position: non_negative(
+        mount_position: residual(
             "mount-position-sigma",
             &args.mount_position_sigma,
             Dimension::Length,
+            1.0,
+            "1 m",
         )?,
-        mount_rotation: non_negative(
+        mount_rotation: residual(
             "mount-rotation-sigma",
             &args.mount_rotation_sigma,
             Dimension::Angle,
+            std::f64::consts::PI,
+            "180 deg",
         )?,
-        scale: if args.scale_sigma >= 0.0 && args.scale_sigma.is_finite() {
+        scale: if args.scale_sigma >= 0.0 && args.scale_sigma <= 1.0 {
             args.scale_sigma
         } else {
             return Err(bad(
                 "scale-sigma",
                 args.scale_sigma,
-                "must be a non-negative number",
+                "must be a number from 0 to 1",
             ));
         },
     };
@@ -720,7 +737,7 @@ fn wrap(text: &str, width: usize) -> Vec<String> {
 /// A quantity option that must be positive.
 fn positive(flag: &str, text: &str, dimension: Dimension) -> Result<f64> {
     let value = argument(flag, text, dimension)?;
-    if value > 0.0 {
+    if value > 0.0 && value.is_finite() {
         Ok(value)
     } else {
         Err(InputError::Value {
