@@ -92,6 +92,9 @@ pub fn zenoh_config(
             .map_err(|e| format!("Zenoh config {}: {e}", path.display()))?,
         None => zenoh::Config::default(),
     };
+    for endpoint in connect.iter().chain(listen) {
+        check_endpoint(endpoint)?;
+    }
     let list = |v: &[String]| serde_json_list(v);
     let mut set = |key: &str, value: &str| {
         config
@@ -116,6 +119,30 @@ pub fn zenoh_config(
         set("scouting/multicast/enabled", "false")?;
     }
     Ok(config)
+}
+
+/// Refuses an IP endpoint (`tcp/HOST:PORT`, `udp/...`, `quic/...`, `tls/...`, `ws/...`) whose
+/// port is not a port: Zenoh would retry connecting to it forever rather than say so.
+pub fn check_endpoint(endpoint: &str) -> Result<(), String> {
+    let bad = |why: &str| Err(format!("endpoint {endpoint:?}: {why}"));
+    let Some((protocol, rest)) = endpoint.split_once('/') else {
+        return bad("expected PROTOCOL/ADDRESS, e.g. tcp/192.168.1.10:7447");
+    };
+    if !["tcp", "udp", "quic", "tls", "ws"].contains(&protocol) {
+        return Ok(());
+    }
+    // The address ends at Zenoh's metadata (`?`) or config (`#`) part.
+    let address = rest.split(['?', '#']).next().unwrap_or_default();
+    let Some((host, port)) = address.rsplit_once(':') else {
+        return bad("no port: expected HOST:PORT, e.g. tcp/192.168.1.10:7447");
+    };
+    if host.is_empty() {
+        return bad("no host before the port");
+    }
+    match port.parse::<u16>() {
+        Ok(_) => Ok(()),
+        Err(_) => bad(&format!("port {port:?} is not a port number (0 to 65535)")),
+    }
 }
 
 fn serde_json_list(v: &[String]) -> String {

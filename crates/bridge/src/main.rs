@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 #[derive(Parser)]
 #[command(
     name = "magtrack-bridge",
+    version,
     about = "Relays a rig's iceoryx2 channels (magtrack/<rig>/samples, magtrack/<rig>/poses) over Eclipse Zenoh between hosts"
 )]
 struct Cli {
@@ -72,6 +73,14 @@ fn main() -> ExitCode {
                 "--clock-every {}: expected seconds > 0",
                 cli.clock_every
             ));
+        }
+        // Checked here so that the timer below cannot panic on inf or a negative number.
+        if let Some(seconds) = cli.seconds {
+            if !(seconds.is_finite() && seconds > 0.0 && seconds <= 365.25 * 86400.0) {
+                return Err(format!(
+                    "--seconds {seconds}: expected seconds > 0, at most a year"
+                ));
+            }
         }
         Ok(Options {
             rig: rig_name(&cli.config)?,
