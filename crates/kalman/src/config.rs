@@ -61,7 +61,7 @@ impl<U> Density<U> {
         match self.exponent {
             Some(e) if (e - exponent).abs() > 1e-12 => Err(Invalid::new(
                 key,
-                format!("per s^{e}"),
+                format!("{} {unit}/s^{e}", self.si),
                 format!("with this motion model it is in {unit}/s^{exponent}"),
             )),
             _ => Ok(()),
@@ -119,7 +119,9 @@ impl<'de, U: Unit> Deserialize<'de> for Density<U> {
                 })?;
                 let exponent = time_exponent(per)
                     .ok_or_else(|| E::custom(format!("{v:?}: {per:?} is not s, s^0.5 or s^1.5")))?;
-                let si = parse_quantity(quantity, U::DIMENSION).map_err(E::custom)?;
+                // The whole value quoted: the quantity's own error quotes only its part.
+                let si = parse_quantity(quantity, U::DIMENSION)
+                    .map_err(|e| E::custom(format!("{v:?}: {e}")))?;
                 Ok(Density {
                     si,
                     exponent: Some(exponent),
@@ -131,22 +133,51 @@ impl<'de, U: Unit> Deserialize<'de> for Density<U> {
     }
 }
 
+/// A field's deserialiser whose error names its key: `[estimator]` is read through the estimator
+/// plugin's tag, which buffers the table, and the key path is lost on the way.
+macro_rules! keyed {
+    ($name:ident, $key:literal, $ty:ty) => {
+        fn $name<'de, D: Deserializer<'de>>(d: D) -> Result<$ty, D::Error> {
+            <$ty>::deserialize(d)
+                .map_err(|e| serde::de::Error::custom(format!("at `{}`: {e}", $key)))
+        }
+    };
+}
+
+keyed!(
+    position_key,
+    "process_noise.position",
+    Option<Density<LengthUnit>>
+);
+keyed!(direction_key, "process_noise.direction", Density<AngleUnit>);
+keyed!(strength_key, "process_noise.strength", Density<MomentUnit>);
+keyed!(
+    background_key,
+    "process_noise.background",
+    Density<FluxDensityUnit>
+);
+keyed!(
+    initial_velocity_key,
+    "initial_velocity",
+    Density<LengthUnit>
+);
+
 /// Process noise per state group: the density q of the white noise driving each (a random walk
 /// grows by q sqrt(dt) in dt; under constant velocity, position's q drives the acceleration).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ProcessNoise {
     /// m/s^0.5 (constant position) or m/s^1.5 (constant velocity: acceleration density).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "position_key")]
     pub position: Option<Density<LengthUnit>>,
     /// rad/s^0.5, along each tangent direction.
-    #[serde(default = "defaults::direction")]
+    #[serde(default = "defaults::direction", deserialize_with = "direction_key")]
     pub direction: Density<AngleUnit>,
     /// A m^2/s^0.5.
-    #[serde(default = "defaults::strength")]
+    #[serde(default = "defaults::strength", deserialize_with = "strength_key")]
     pub strength: Density<MomentUnit>,
     /// T/s^0.5, per component.
-    #[serde(default = "defaults::background")]
+    #[serde(default = "defaults::background", deserialize_with = "background_key")]
     pub background: Density<FluxDensityUnit>,
 }
 
@@ -194,7 +225,10 @@ pub struct KalmanConfig {
     #[serde(default)]
     pub initialise: Initialise,
     /// 1-sigma of each velocity component when the filter (re)starts, m/s.
-    #[serde(default = "defaults::initial_velocity")]
+    #[serde(
+        default = "defaults::initial_velocity",
+        deserialize_with = "initial_velocity_key"
+    )]
     pub initial_velocity: Density<LengthUnit>,
 }
 
@@ -361,6 +395,34 @@ mod tests {
             (v.initial_velocity.si, v.initial_velocity.exponent),
             (0.5, Some(1.0))
         );
+    }
+
+    #[test]
+    fn an_error_names_the_key_and_quotes_the_whole_value() {
+        let error = parse("initial_velocity = \"5 mG/s\"").unwrap_err();
+        assert!(
+            error.contains("`initial_velocity`") && error.contains("\"5 mG/s\""),
+            "{error}"
+        );
+        let error = parse("[process_noise]\nposition = \"5 mG/s^1.5\"").unwrap_err();
+        assert!(
+            error.contains("`process_noise.position`") && error.contains("\"5 mG/s^1.5\""),
+            "{error}"
+        );
+        // A unit over the wrong power: the value as given, in SI, not just its power.
+        let c = parse("[process_noise]\nbackground = \"5 mG/s\"").unwrap();
+        let invalid = c
+            .process_noise
+            .background
+            .check("process_noise.background", "T", 0.5)
+            .unwrap_err();
+        let si: f64 = invalid
+            .value
+            .strip_suffix(" T/s^1")
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert!((si - 5e-7).abs() < 1e-20, "{}", invalid.value);
     }
 
     #[test]
