@@ -166,6 +166,9 @@ pub enum CalibrateCommand {
         saturation: Option<String>,
         #[arg(long)]
         out: PathBuf,
+        /// Take a --field-magnitude outside the Earth's 20 to 70 uT.
+        #[arg(long)]
+        force: bool,
     },
     /// The joint rig calibration (seed Eq. 7-8) from peg-board measurements: magnet strength,
     /// direction and offset, and every sensor's position offset, rotation and per-axis scale.

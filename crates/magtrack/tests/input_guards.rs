@@ -307,3 +307,68 @@ fn recordings_that_cannot_be_read_or_belong_to_another_rig_are_refused() {
         ],
     );
 }
+
+/// Readings of one sensor turned through many orientations in a uniform field of `tesla`.
+fn rotation_csv(path: &Path, tesla: f64) {
+    let mut text = String::from("t,sensor,bx,by,bz\n");
+    let n = 300;
+    for k in 0..n {
+        // A Fibonacci sphere: directions spread evenly.
+        let z = 1.0 - 2.0 * (k as f64 + 0.5) / n as f64;
+        let phi = k as f64 * std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        let r = (1.0 - z * z).sqrt();
+        let b = [r * phi.cos(), r * phi.sin(), z].map(|v| v * tesla);
+        text.push_str(&format!(
+            "{},s,{},{},{}\n",
+            k as f64 * 0.01,
+            b[0],
+            b[1],
+            b[2]
+        ));
+    }
+    std::fs::write(path, text).unwrap();
+}
+
+#[test]
+fn a_field_magnitude_in_the_wrong_unit_is_refused_with_what_was_meant() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    rotation_csv(&d.join("rotation.csv"), 55e-6);
+    let calibrate = |magnitude: &str, force: bool| {
+        let mut args = vec![
+            "calibrate",
+            "sensor",
+            "--samples",
+            "rotation.csv",
+            "--field-magnitude",
+            magnitude,
+            "--out",
+            "sensor.toml",
+        ];
+        if force {
+            args.push("--force");
+        }
+        args.into_iter().map(String::from).collect::<Vec<_>>()
+    };
+    let args = calibrate("0.55", false);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    expect_input_error(
+        &args,
+        d,
+        &[
+            "--field-magnitude",
+            "\"0.55\"",
+            "20 to 70 uT",
+            "did you mean \"0.55 G\"?",
+        ],
+    );
+    // Forced, the fit's gains of about 1e4 give it away.
+    let args = calibrate("0.55", true);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    expect_input_error(&args, d, &["rotation.csv", "sensor \"s\"", "far from 1"]);
+    assert!(!d.join("sensor.toml").exists(), "nothing written");
+    let args = calibrate("0.55 G", false);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = magtrack(&args, d);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+}

@@ -26,12 +26,14 @@ pub fn run(what: CalibrateCommand) -> Result<()> {
             wmm,
             saturation,
             out,
+            force,
         } => sensor(
             &samples,
             field_magnitude.as_deref(),
             wmm.as_deref(),
             saturation.as_deref(),
             &out,
+            force,
         ),
         CalibrateCommand::Rig {
             config,
@@ -152,10 +154,11 @@ fn sensor(
     wmm: Option<&str>,
     saturation: Option<&str>,
     out: &Path,
+    force: bool,
 ) -> Result<()> {
     crate::paths::refuse_output_over_input(Some(out), &[("--samples", Some(samples))])?;
     let expected = match (magnitude, wmm) {
-        (Some(m), _) => argument("field-magnitude", m, Dimension::FluxDensity)?,
+        (Some(m), _) => earth_field(m, force)?,
         (None, Some(w)) => wmm_argument(w)?,
         (None, None) => unreachable!("clap requires one of --field-magnitude and --wmm"),
     };
@@ -193,6 +196,7 @@ fn sensor(
         for warning in &fit.warnings {
             eprintln!("magtrack: warning: sensor {id:?}: {warning}");
         }
+        check_gains(samples, &id, &fit.matrix, expected)?;
         fits.push((id, fit));
     }
     magtrack_ellipsoid::write_file(out, &fits).map_err(CliError::runtime)?;
@@ -202,6 +206,63 @@ fn sensor(
         out.display()
     );
     Ok(())
+}
+
+/// The Earth's field is 20 to 70 uT everywhere (the World Magnetic Model's range, rounded out).
+const EARTH_FIELD: std::ops::RangeInclusive<f64> = 20e-6..=70e-6;
+
+/// `--field-magnitude`, refused outside [`EARTH_FIELD`] unless `force`, with the unit it was
+/// probably meant in (a bare number is tesla: 0.55 is 0.55 T, not 0.55 G).
+fn earth_field(text: &str, force: bool) -> Result<f64> {
+    let value = argument("field-magnitude", text, Dimension::FluxDensity)?;
+    if force || EARTH_FIELD.contains(&value) {
+        return Ok(value);
+    }
+    let bare = text.trim().parse::<f64>().ok();
+    let meant = bare.and_then(|n| {
+        [("G", 1e-4), ("uT", 1e-6), ("mG", 1e-7), ("nT", 1e-9)]
+            .into_iter()
+            .find(|(_, si)| EARTH_FIELD.contains(&(n * si)))
+            .map(|(unit, _)| format!("; a bare number is tesla: did you mean \"{n} {unit}\"?"))
+    });
+    Err(InputError::Value {
+        file: "--field-magnitude".into(),
+        invalid: Invalid::new(
+            "field-magnitude",
+            format!("{text:?} ({:.4} uT)", value * 1e6),
+            format!(
+                "is not the Earth's field, 20 to 70 uT{}; pass --force to use it anyway",
+                meant.unwrap_or_default()
+            ),
+        ),
+    }
+    .into())
+}
+
+/// The correction's gains (its singular values) must be near 1: far from it, the readings are
+/// not on the scale of the expected field (a magnitude or readings in the wrong unit).
+fn check_gains(
+    samples: &Path,
+    id: &str,
+    matrix: &nalgebra::Matrix3<f64>,
+    expected: f64,
+) -> Result<()> {
+    let gains = matrix.singular_values();
+    if gains.iter().all(|g| (0.5..=2.0).contains(g)) {
+        return Ok(());
+    }
+    Err(InputError::Data {
+        file: samples.to_path_buf(),
+        message: format!(
+            "sensor {id:?}: the fitted gains ({:.4e}, {:.4e}, {:.4e}) are far from 1 (outside 0.5 to 2): readings of {:.4} uT on average against the expected {:.4} uT; is --field-magnitude in the wrong unit, or are the readings not in tesla?",
+            gains[0],
+            gains[1],
+            gains[2],
+            expected / gains.mean() * 1e6,
+            expected * 1e6
+        ),
+    }
+    .into())
 }
 
 /// The registered solver `name` with its default settings, and `max_iterations` where it has
