@@ -120,12 +120,13 @@ impl Pose {
     /// This pose as a record in [`Pose::CSV_COLUMNS`] order, the magnet named `magnet`; a sigma
     /// of a state not estimated is empty.
     pub fn csv_record(&self, magnet: &str) -> [String; 24] {
-        let value = |v: f64| format!("{v:e}");
+        // Rust's `{}` of an f64 is its shortest decimal that reads back to the same bits.
+        let value = |v: f64| format!("{v}");
         let sigma = |v: f64| {
             if v.is_nan() {
                 String::new()
             } else {
-                format!("{v:e}")
+                format!("{v}")
             }
         };
         let (s, bg) = (self.sigma(), self.sigma_background());

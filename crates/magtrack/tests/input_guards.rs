@@ -308,6 +308,38 @@ fn recordings_that_cannot_be_read_or_belong_to_another_rig_are_refused() {
     );
 }
 
+#[test]
+fn a_recording_is_summarised_on_its_recorded_time_with_plain_decimals() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    recording(&d.join("r.mtrec"), &two_sensors(), 40);
+    let out = magtrack(&["track", "--samples", "r.mtrec", "--out", "poses.csv"], d);
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    // 80 samples over 39 x 8 ms = 0.312 s.
+    assert!(
+        stderr.contains("80 samples (256.4/s)") && stderr.contains(", 0.3 s"),
+        "{stderr}"
+    );
+    let mut reader = csv::Reader::from_path(d.join("poses.csv")).unwrap();
+    let header = reader.headers().unwrap().clone();
+    let mut rows = 0;
+    for row in reader.records() {
+        let row = row.unwrap();
+        for (column, value) in header.iter().zip(&row) {
+            if column == "magnet" || column == "status" {
+                continue;
+            }
+            assert!(
+                !value.contains('e') && (value.is_empty() || value.parse::<f64>().is_ok()),
+                "column {column}: {value:?} in {row:?}"
+            );
+        }
+        rows += 1;
+    }
+    assert!(rows >= 39, "{rows} poses");
+}
+
 /// Readings of one sensor turned through many orientations in a uniform field of `tesla`.
 fn rotation_csv(path: &Path, tesla: f64) {
     let mut text = String::from("t,sensor,bx,by,bz\n");

@@ -191,6 +191,12 @@ fn track_recording(config: Option<&Path>, path: &Path, out: Option<&Path>) -> Re
     if let Some(e) = error {
         return Err(CliError::runtime(e));
     }
-    eprintln!("magtrack: {}", pipeline.summary().describe(&rig));
+    // Rates over the recorded time span: offline, the wall time is no measure of the stream.
+    let mut summary = pipeline.summary().clone();
+    summary.seconds = match (recording.samples.first(), recording.samples.last()) {
+        (Some(first), Some(last)) => last.t_ns.saturating_sub(first.t_ns) as f64 * 1e-9,
+        _ => 0.0,
+    };
+    eprintln!("magtrack: {}", summary.describe(&rig));
     Ok(())
 }
