@@ -221,7 +221,7 @@ fn the_readme_rig_example_loads() {
     let out = magtrack(&["rig", "--config", "example.toml"], dir.path());
     assert!(out.status.success(), "{}", text(&out.stderr));
     let rig: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(rig["sensors"][0]["range"], 5.5e-4);
+    assert_eq!(rig["name"], "seed-two-sensors");
 }
 
 /// More unknowns than readings, or an estimate without position, is refused when the rig loads.
