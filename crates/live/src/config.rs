@@ -93,8 +93,16 @@ impl RigSection for LiveConfig {
     const KEY: &'static str = "live";
 
     fn check(&self, _rig: &Rig) -> Result<(), Invalid> {
+        // A zero timeout declares a sensor lost between any two of its samples.
+        let timeout = self.sensor_timeout.si;
+        if !(timeout > 0.0 && timeout.is_finite()) {
+            return Err(Invalid::new(
+                "live.sensor_timeout",
+                format!("{timeout} s"),
+                "must be positive (longer than a sensor's sample period)",
+            ));
+        }
         for (key, value) in [
-            ("live.sensor_timeout", self.sensor_timeout.si),
             ("live.skew", self.skew.si),
             ("live.latency", self.latency.si),
         ] {

@@ -5,6 +5,17 @@ use magtrack_core::{Pose, Rig};
 use magtrack_igtl::{DeviceName, TransformServer};
 use nalgebra::Matrix3;
 use std::io::Write;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Poses a CSV sink of this process could not write (a full disk, a closed pipe). Process-wide so
+/// that the command that ran the tracker can report the count and fail after the run, which the
+/// tracker service, owning the sinks, does not hand back.
+static LOST: AtomicU64 = AtomicU64::new(0);
+
+/// How many poses a CSV sink of this process failed to write so far.
+pub fn lost_poses() -> u64 {
+    LOST.load(Ordering::Relaxed)
+}
 
 pub enum Sink {
     /// Boxed: the writer with its buffer is several hundred bytes. With the magnets' ids.
@@ -38,6 +49,29 @@ pub fn device_names(configured: &str, rig: &Rig) -> Result<Vec<DeviceName>, Stri
         .collect()
 }
 
+/// A failed bind, with the likely cause when the port is taken.
+fn bind_error(host: &str, port: u16, e: &std::io::Error) -> String {
+    if e.kind() == std::io::ErrorKind::AddrInUse {
+        format!("OpenIGTLink on {host}:{port}: port {port} in use (another magtrack run?)")
+    } else {
+        format!("OpenIGTLink on {host}:{port}: {e}")
+    }
+}
+
+/// Whether every OpenIGTLink sink's port can be bound now: checked before a run starts its
+/// sensors, so that a second run fails at once rather than after starting them.
+pub fn check_ports(rig: &Rig) -> Result<(), String> {
+    for sink in &crate::live(rig).sinks {
+        if let SinkConfig::Openigtlink { host, port, .. } = sink {
+            if *port != 0 {
+                std::net::TcpListener::bind((host.as_str(), *port))
+                    .map_err(|e| bind_error(host, *port, &e))?;
+            }
+        }
+    }
+    Ok(())
+}
+
 impl Sink {
     /// Opens a configured sink; a relative CSV path is relative to the working directory, like
     /// every output file.
@@ -56,8 +90,8 @@ impl Sink {
                     .parse()
                     .map_err(|e| format!("OpenIGTLink address {addr:?}: {e}"))?;
                 let devices = device_names(device, rig)?;
-                let server = TransformServer::bind(addr, device)
-                    .map_err(|e| format!("OpenIGTLink on {host}:{port}: {e}"))?;
+                let server =
+                    TransformServer::bind(addr, device).map_err(|e| bind_error(host, *port, &e))?;
                 let names: Vec<&str> = devices.iter().map(DeviceName::as_str).collect();
                 crate::say!(
                     "magtrack tracker: OpenIGTLink server on {} streaming TRANSFORM {names:?}",
@@ -79,9 +113,18 @@ impl Sink {
     pub fn send(&mut self, pose: &Pose) -> Result<(), String> {
         match self {
             Sink::Csv(w, ids) => {
-                w.write_record(pose.csv_record(&ids[pose.magnet]))
-                    .map_err(|e| e.to_string())?;
-                w.flush().map_err(|e| e.to_string())
+                let written = w
+                    .write_record(pose.csv_record(&ids[pose.magnet]))
+                    .map_err(|e| e.to_string())
+                    .and_then(|()| w.flush().map_err(|e| e.to_string()));
+                match written {
+                    Ok(()) => Ok(()),
+                    // Said once: one line per pose would bury everything else on stderr.
+                    Err(e) if LOST.fetch_add(1, Ordering::Relaxed) == 0 => Err(format!(
+                        "CSV: {e}; this and every later pose it cannot write are lost (counted in the summary)"
+                    )),
+                    Err(_) => Ok(()),
+                }
             }
             Sink::OpenIgtLink(server, devices) => {
                 if pose.status.is_success() {

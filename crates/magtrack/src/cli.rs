@@ -105,7 +105,7 @@ pub enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
         /// Stop by itself after this many seconds.
-        #[arg(long)]
+        #[arg(long, value_parser = crate::duration::seconds)]
         seconds: Option<f64>,
     },
     /// Show live poses, rates and per-sensor health of a running rig.
@@ -113,7 +113,7 @@ pub enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
         /// Stop by itself after this many seconds.
-        #[arg(long)]
+        #[arg(long, value_parser = crate::duration::seconds)]
         seconds: Option<f64>,
     },
     /// Record the rig's sample stream losslessly (rig config embedded, sequence numbers kept).
@@ -123,8 +123,11 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
         /// Stop by itself after this many seconds (else on Ctrl-C or SIGTERM).
-        #[arg(long)]
+        #[arg(long, value_parser = crate::duration::seconds)]
         seconds: Option<f64>,
+        /// Replace `--out` when it exists (else an existing recording is refused).
+        #[arg(long)]
+        force: bool,
     },
     /// Publish a recording on its rig's sample channel, at recorded speed or as fast as possible.
     Replay {
@@ -163,6 +166,9 @@ pub enum CalibrateCommand {
         saturation: Option<String>,
         #[arg(long)]
         out: PathBuf,
+        /// Take a --field-magnitude outside the Earth's 20 to 70 uT.
+        #[arg(long)]
+        force: bool,
     },
     /// The joint rig calibration (seed Eq. 7-8) from peg-board measurements: magnet strength,
     /// direction and offset, and every sensor's position offset, rotation and per-axis scale.

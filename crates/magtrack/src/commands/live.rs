@@ -56,7 +56,17 @@ pub fn tracker(config: Option<&Path>) -> Result<()> {
     let summary =
         magtrack_live::tracker_service::run(&rig, &stop, |_| {}).map_err(CliError::runtime)?;
     magtrack_live::say!("magtrack tracker: {}", summary.describe(&rig));
-    Ok(())
+    lost_poses()
+}
+
+/// Fails the run when a CSV sink lost poses: its file is not the record it claims to be.
+fn lost_poses() -> Result<()> {
+    match magtrack_live::sinks::lost_poses() {
+        0 => Ok(()),
+        lost => Err(CliError::runtime(format!(
+            "{lost} poses could not be written to the CSV sink (see the first error above)"
+        ))),
+    }
 }
 
 /// Sets `stop` after `seconds`, if given.
@@ -147,7 +157,9 @@ pub fn monitor(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     Ok(())
 }
 
-pub fn record(config: Option<&Path>, out: &Path, seconds: Option<f64>) -> Result<()> {
+pub fn record(config: Option<&Path>, out: &Path, seconds: Option<f64>, force: bool) -> Result<()> {
+    crate::paths::refuse_output_over_input(Some(out), &[("--config", config)])?;
+    crate::paths::refuse_replacing(out, force, "a file")?;
     let rig = crate::load_rig(config)?;
     let stop = stop_flag()?;
     stop_after(&stop, seconds);
@@ -176,6 +188,15 @@ pub fn record(config: Option<&Path>, out: &Path, seconds: Option<f64>) -> Result
         return Err(InputError::io(out, e).into());
     }
     let samples = writer.finish().map_err(|e| InputError::io(out, e))?;
+    if samples == 0 {
+        // An empty recording is no record of anything: removed, so a retry needs no --force.
+        std::fs::remove_file(out).ok();
+        return Err(CliError::runtime(format!(
+            "no samples recorded: nothing was published on {} (are the rig's sensors running: `magtrack run` or `magtrack sensor`?); {} not written",
+            service_name(&rig.name, Topic::Samples),
+            out.display()
+        )));
+    }
     magtrack_live::say!("magtrack record: {samples} samples into {}", out.display());
     Ok(())
 }
@@ -220,7 +241,48 @@ pub fn replay(path: &Path, fast: bool) -> Result<()> {
 /// The rig embedded in a recording (paths in it resolve against the recording's folder).
 pub fn recorded_rig(recording: &Recording, path: &Path) -> Result<Rig> {
     crate::plugins::link();
-    Ok(Rig::parse(&recording.rig_text, path)?)
+    let rig = Rig::parse(&recording.rig_text, path)?;
+    crate::geometry::check(&rig)?;
+    Ok(rig)
+}
+
+/// Refuses to track a recording with a rig whose sensors are not the recorded ones: its samples
+/// name their sensor by index in the embedded rig, so another list (swapped, renamed, more or
+/// fewer) would put readings on the wrong sensors without a word.
+pub fn check_recorded_sensors(recording: &Recording, path: &Path, rig: &Rig) -> Result<()> {
+    let recorded: toml::Table = recording.rig_text.parse().map_err(|e| InputError::Data {
+        file: path.to_path_buf(),
+        message: format!("the embedded rig does not parse: {e}"),
+    })?;
+    let recorded: Vec<String> = recorded
+        .get("sensors")
+        .and_then(toml::Value::as_array)
+        .into_iter()
+        .flatten()
+        .map(|s| {
+            s.get("id")
+                .and_then(toml::Value::as_str)
+                .unwrap_or("?")
+                .to_string()
+        })
+        .collect();
+    let used: Vec<String> = rig.sensors.iter().map(|s| s.id.clone()).collect();
+    if recorded == used {
+        return Ok(());
+    }
+    Err(InputError::Value {
+        file: rig.source.clone(),
+        invalid: Invalid::new(
+            "sensors",
+            format!("[{}]", used.join(", ")),
+            format!(
+                "not the sensors {} was recorded with, [{}]: its samples name sensors by their index in that list",
+                path.display(),
+                recorded.join(", ")
+            ),
+        ),
+    }
+    .into())
 }
 
 /// Starts `magtrack sensor` for every sensor as child processes and the tracker in this one; on
@@ -228,6 +290,7 @@ pub fn recorded_rig(recording: &Recording, path: &Path) -> Result<Rig> {
 pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     let rig = crate::load_rig(config)?;
     crate::warn_about(&rig);
+    magtrack_live::sinks::check_ports(&rig).map_err(CliError::runtime)?;
     let stop = stop_flag()?;
     let exe = std::env::current_exe().map_err(CliError::runtime)?;
     let mut children = Vec::new();
@@ -257,5 +320,5 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     }
     let summary = result.map_err(CliError::runtime)?;
     magtrack_live::say!("magtrack run: {}", summary.describe(&rig));
-    Ok(())
+    lost_poses()
 }

@@ -43,6 +43,10 @@ impl<W: std::io::Write> Frames<'_, W> {
 }
 
 pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<()> {
+    crate::paths::refuse_output_over_input(
+        out,
+        &[("--samples", Some(samples)), ("--config", config)],
+    )?;
     if magtrack_live::recording::is_recording(samples) {
         return track_recording(config, samples, out);
     }
@@ -168,6 +172,7 @@ fn track_recording(config: Option<&Path>, path: &Path, out: Option<&Path>) -> Re
         Some(_) => crate::load_rig(config)?,
         None => super::live::recorded_rig(&recording, path)?,
     };
+    super::live::check_recorded_sensors(&recording, path, &rig)?;
     crate::warn_about(&rig);
     let mut writer = csv_writer(out)?;
     writer
@@ -190,6 +195,12 @@ fn track_recording(config: Option<&Path>, path: &Path, out: Option<&Path>) -> Re
     if let Some(e) = error {
         return Err(CliError::runtime(e));
     }
-    eprintln!("magtrack: {}", pipeline.summary().describe(&rig));
+    // Rates over the recorded time span: offline, the wall time is no measure of the stream.
+    let mut summary = pipeline.summary().clone();
+    summary.seconds = match (recording.samples.first(), recording.samples.last()) {
+        (Some(first), Some(last)) => last.t_ns.saturating_sub(first.t_ns) as f64 * 1e-9,
+        _ => 0.0,
+    };
+    eprintln!("magtrack: {}", summary.describe(&rig));
     Ok(())
 }
