@@ -11,7 +11,7 @@ use magtrack_core::{
 };
 use magtrack_tracker::pose_problem::{crlb, joint_crlb};
 use magtrack_tracker::state::Layout;
-use magtrack_tracker::{estimator_config, EstimatorConfig, Tracker};
+use magtrack_tracker::{estimator_config, EstimatorConfig, Tracker, WeightedSensor};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -41,9 +41,11 @@ pub struct PointResult {
     pub error: f64,
     /// Sensor-to-magnet distance by the rig's metric, m.
     pub distance: f64,
-    /// sqrt(trace((J^T Sigma^-1 J)^-1)) at this pose, quantisation counted as noise of variance
-    /// q^2 / 12, m (inf if undetermined): the Cramér-Rao bound when the readings carry white
-    /// noise, the resolution's noise equivalent when they do not (see [`crate::report::Bound`]).
+    /// sqrt(trace((J^T Sigma^-1 J)^-1)) at this pose over the readings the tracker used (those
+    /// dropped as saturated or not finite add nothing), quantisation counted as noise of
+    /// variance q^2 / 12, m (inf if undetermined): the Cramér-Rao bound when the readings carry
+    /// white noise, the resolution's noise equivalent when they do not (see
+    /// [`crate::report::Bound`]).
     pub crlb: f64,
     /// When the rig has calibration stages: the error of a tracker without them, on the same
     /// readings, m.
@@ -137,8 +139,9 @@ pub fn simulate_with(
     scene[0].0 = truth_model(rig).as_ref();
     // The first magnet's block of the bound for every state the rig estimates.
     let layout = Layout::of_rig(rig).unwrap_or(Layout::POSITION);
-    // (position, angle) bounds: no angle's when the axis is not estimated.
-    let bound = |p: &Vector3<f64>, axis: &Vector3<f64>| {
+    // (position, angle, strength) bounds over the sensors `used`: no angle's when the axis is
+    // not estimated.
+    let bound = |p: &Vector3<f64>, axis: &Vector3<f64>, used: &[WeightedSensor]| {
         let mut truth = tracked_scene.clone();
         truth[0].1 = MagnetState {
             position: *p,
@@ -150,8 +153,8 @@ pub fn simulate_with(
             layout.magnet(0).strength.then_some(f64::INFINITY),
         );
         let c = match truth.len() {
-            1 => crlb(truth[0].0, layout, &truth[0].1, &geometry),
-            _ => joint_crlb(&truth, layout, &geometry),
+            1 => crlb(truth[0].0, layout, &truth[0].1, used),
+            _ => joint_crlb(&truth, layout, used),
         };
         c.map_or(undetermined, |c| {
             let angle = layout
@@ -178,6 +181,9 @@ pub fn simulate_with(
             let rate = simulation(rig).rate.si;
             let mut readings = vec![SensorReading::new(0, Vector3::zeros()); rig.sensors.len()];
             let mut truth = scene.clone();
+            // Which sensors' readings a frame used: those the estimator did not count dropped.
+            let mut dropped = tracker.dropped().to_vec();
+            let mut used = Vec::with_capacity(geometry.len());
             let sample =
                 |magnets: &[(&dyn FieldModel, MagnetState)], k: usize, rng: &mut ChaCha8Rng| {
                     let sensor = &rig.sensors[k];
@@ -221,7 +227,14 @@ pub fn simulate_with(
                     }
                     let t_ns = frame_time_ns(first_frame + index as u64, rate);
                     let pose = tracker.update(t_ns, &readings)[0];
-                    let (position_bound, angle_bound, strength_bound) = bound(point, &axis);
+                    used.clear();
+                    for (k, now) in tracker.dropped().iter().enumerate() {
+                        if *now == dropped[k] {
+                            used.push(geometry[k]);
+                        }
+                        dropped[k] = *now;
+                    }
+                    let (position_bound, angle_bound, strength_bound) = bound(point, &axis, &used);
                     let uncalibrated_error = before
                         .as_mut()
                         .map(|b| (b.track(t_ns, &readings).position - point).norm());
