@@ -2,9 +2,9 @@
 //! the simulated driver is opened with a small context carrying this, not with the rig.
 
 use crate::config::{simulation, truth_model};
-use crate::trajectory::lissajous;
+use crate::trajectory::{axis_at, lissajous};
 use crate::ErrorModel;
-use magtrack_core::{FieldModel, Rig, SensorPose};
+use magtrack_core::{FieldModel, MagnetState, Rig, SensorPose};
 use nalgebra::Vector3;
 use std::sync::Arc;
 
@@ -25,12 +25,15 @@ pub struct World {
     pub model: Arc<dyn FieldModel>,
     /// The moving magnet's path (mount point, m), one point per time slot, repeated.
     pub path: Vec<Vector3<f64>>,
+    /// Its axis (unit) at each point of the path: the nominal one turned by
+    /// `[simulation.trajectory] swing`, as `simulate` turns it.
+    pub axes: Vec<Vector3<f64>>,
     /// Every error source (per sensor and the magnet's).
     pub errors: ErrorModel,
     /// Per sensor, rig order.
     pub sensors: Vec<WorldSensor>,
-    /// The moving magnet's nominal moment (direction times strength).
-    pub moment: Vector3<f64>,
+    /// The moving magnet's strength, A m^2.
+    pub strength: f64,
     /// Sample rate, Hz.
     pub rate: f64,
     /// The simulation's seed (each sensor draws from its own stream of it).
@@ -57,14 +60,29 @@ impl World {
                 }
             })
             .collect();
+        let sim = simulation(rig);
+        let nominal = rig.magnets[0].direction;
         World {
             model: Arc::clone(truth_model(rig)),
-            path: lissajous(simulation(rig), &rig.tracking.volume),
+            path: lissajous(sim, &rig.tracking.volume),
+            axes: (0..sim.trajectory.points)
+                .map(|k| axis_at(sim, &nominal, k, 0.0))
+                .collect(),
             errors,
             sensors,
-            moment: rig.magnets[0].direction * rig.magnets[0].strength,
-            rate: simulation(rig).rate.si,
-            seed: simulation(rig).seed,
+            strength: rig.magnets[0].strength,
+            rate: sim.rate.si,
+            seed: sim.seed,
+        }
+    }
+
+    /// The moving magnet's true pose at a time slot (slot k is the path's point k mod its
+    /// length): the path's point and axis, through the magnet's setup errors.
+    pub fn magnet_at(&self, slot: u64) -> MagnetState {
+        let k = (slot % self.path.len() as u64) as usize;
+        MagnetState {
+            position: self.path[k] + self.errors.magnet_position,
+            moment: self.errors.magnet_rotation * self.axes[k] * self.strength,
         }
     }
 }

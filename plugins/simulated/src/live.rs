@@ -4,26 +4,21 @@
 //! function of that slot, so separate sensor processes agree on where the magnet is.
 
 use magtrack_core::clock::host_ns;
-use magtrack_core::{
-    DriverError, DriverEvent, FieldModel, MagnetState, Reading, SampleSource, SensorPose,
-};
+use magtrack_core::{DriverError, DriverEvent, Reading, SampleSource, SensorPose};
 use magtrack_sim::run::measure;
-use magtrack_sim::{ErrorModel, World};
+use magtrack_sim::World;
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::sync::Arc;
 use std::time::Duration;
 
 pub struct LiveSimulation {
-    model: Arc<dyn FieldModel>,
-    path: Vec<Vector3<f64>>,
-    errors: ErrorModel,
+    /// The moving magnet's path, axes, truth model and the error sources.
+    world: World,
     /// The background and the still magnets' field at this sensor, T, rig frame.
     background: Vector3<f64>,
     sensor: usize,
     pose: SensorPose,
-    moment: Vector3<f64>,
     period_ns: u64,
     next_slot: u64,
     rng: ChaCha8Rng,
@@ -39,24 +34,16 @@ impl LiveSimulation {
             .ok_or_else(|| DriverError::new(format!("no sensor at index {sensor}")))?;
         let period_ns = ((1e9 / world.rate).round() as u64).max(1);
         Ok(LiveSimulation {
-            model: Arc::clone(&world.model),
-            path: world.path.clone(),
+            world: world.clone(),
             background: spec.background,
-            errors: world.errors.clone(),
             sensor,
             pose: spec.pose,
-            moment: world.moment,
             period_ns,
             next_slot: host_ns() / period_ns + 1,
             rng: ChaCha8Rng::seed_from_u64(world.seed.wrapping_add(1000 + sensor as u64)),
             announced: false,
         })
     }
-}
-
-/// Where the magnet is (mount point, m) at a time slot of the live simulation.
-pub fn truth_at(path: &[Vector3<f64>], slot: u64) -> Vector3<f64> {
-    path[(slot % path.len() as u64) as usize]
 }
 
 impl SampleSource for LiveSimulation {
@@ -83,16 +70,15 @@ impl SampleSource for LiveSimulation {
         }
         let slot = self.next_slot;
         self.next_slot += 1;
-        let magnet = MagnetState {
-            position: truth_at(&self.path, slot) + self.errors.magnet_position,
-            moment: self.errors.magnet_rotation * self.moment,
-        };
+        // The pose `simulate` gives the magnet at this point of the path, axis swing and all.
+        let magnet = self.world.magnet_at(slot);
+        let errors = &self.world.errors;
         let field = measure(
-            &[(self.model.as_ref(), magnet)],
+            &[(self.world.model.as_ref(), magnet)],
             self.background,
             &self.pose,
-            &self.errors.sensors[self.sensor],
-            &self.errors.noise[self.sensor],
+            &errors.sensors[self.sensor],
+            &errors.noise[self.sensor],
             &mut self.rng,
         );
         Ok(Some(DriverEvent::Reading(Reading {

@@ -76,3 +76,61 @@ fn opens_on_the_world_and_says_when_there_is_none() {
         }
     }
 }
+
+/// The driver reads the field of the magnet where the world puts it at each time slot, its axis
+/// turned by the trajectory's swing: exact readings (no noise, no resolution) are that field.
+#[test]
+fn readings_follow_the_swinging_axis_of_the_world() {
+    link_plugins();
+    let text = r#"
+        name = "swinging"
+        [[magnets]]
+        position = [0, 0, 0.2]
+        model = { type = "dipole", moment = 1.04 }
+        [[sensors]]
+        id = "a"
+        position = [0.1, 0, 0]
+        noise = { white = "0 mG", resolution = "0 mG" }
+        driver = { type = "simulated" }
+        [simulation]
+        rate = "1000 Hz"
+        [simulation.trajectory]
+        points = 20
+        swing = "60 deg"
+    "#;
+    let rig = Rig::parse(text, std::path::Path::new("rig.toml")).unwrap();
+    let world = World::from_rig(&rig);
+    let cx = OpenContext {
+        world: Some(&world),
+        ..OpenContext::of(&rig, 0)
+    };
+    let mut source = rig.sensors[0].driver.open(&cx).unwrap();
+    let (model, pose) = (rig.magnets[0].model.as_ref(), rig.sensors[0].pose);
+    let (mut readings, mut turned) = (0, 0);
+    while readings < 40 {
+        if let Some(DriverEvent::Reading(r)) =
+            source.next_event(Duration::from_millis(100)).unwrap()
+        {
+            let slot = r.t_ns / 1_000_000;
+            let magnet = world.magnet_at(slot);
+            let expected = pose.to_sensor(&model.field(&magnet, &pose.position));
+            assert!(
+                (r.field - expected).norm() <= 1e-12 * expected.norm(),
+                "slot {slot}: {} vs {expected}",
+                r.field
+            );
+            let upright = magtrack_core::MagnetState {
+                moment: nalgebra::Vector3::z() * magnet.moment.norm(),
+                ..magnet
+            };
+            let still = pose.to_sensor(&model.field(&upright, &pose.position));
+            turned += usize::from((r.field - still).norm() > 0.1 * still.norm());
+            readings += 1;
+        }
+    }
+    // Two laps of the 20-point path: most readings see the axis well away from vertical.
+    assert!(
+        turned > 20,
+        "{turned} of {readings} readings saw a turned axis"
+    );
+}
