@@ -163,26 +163,27 @@ pub fn error_vs_distance(
             .y_desc("position error (mm)")
             .draw()?;
         let stride = points.len().div_ceil(MAX_SCATTER).max(1);
+        let scatter = |good: bool| {
+            points
+                .iter()
+                .step_by(stride)
+                .filter(move |p| p.error > 0.0 && p.status().is_success() == good)
+                .map(|p| (p.distance * 100.0, (p.error * 1e3).clamp(y_lo, y_hi)))
+        };
         chart
-            .draw_series(
-                points
-                    .iter()
-                    .step_by(stride)
-                    .filter(|p| p.error > 0.0)
-                    .map(|p| {
-                        Circle::new(
-                            (p.distance * 100.0, (p.error * 1e3).max(y_lo)),
-                            1,
-                            BLUE.mix(0.25).filled(),
-                        )
-                    }),
-            )?
-            .label("poses")
+            .draw_series(scatter(true).map(|p| Circle::new(p, 1, BLUE.mix(0.25).filled())))?
+            .label("poses reported good")
             .legend(|(x, y)| Circle::new((x + 10, y), 3, BLUE.filled()));
+        // Refused poses are not tracked ones: drawn apart, out of the RMS line, with their share.
+        let grey = RGBColor(128, 128, 128);
+        chart
+            .draw_series(scatter(false).map(|p| Cross::new(p, 2, grey.mix(0.5))))?
+            .label(format!("refused ({:.1} %)", report.total.refused * 100.0))
+            .legend(move |(x, y)| Cross::new((x + 10, y), 3, grey));
         let rms: Vec<(f64, f64)> = report
             .bins
             .iter()
-            .filter(|b| b.poses > 0)
+            .filter(|b| b.rms_error.is_finite())
             .map(|b| (bin_centre(b.lower, b.upper), b.rms_error * 1e3))
             .collect();
         chart
@@ -193,7 +194,7 @@ pub fn error_vs_distance(
         let bound: Vec<(f64, f64)> = report
             .bins
             .iter()
-            .filter(|b| b.poses > 0 && b.crlb.is_finite())
+            .filter(|b| b.crlb.is_finite())
             .map(|b| (bin_centre(b.lower, b.upper), b.crlb * 1e3))
             .collect();
         chart
@@ -232,7 +233,7 @@ pub fn sweep(path: &Path, title: &str, cases: &[(String, Report)]) -> Result<()>
             let line: Vec<(f64, f64)> = report
                 .bins
                 .iter()
-                .filter(|b| b.poses > 0 && b.rms_error > 0.0)
+                .filter(|b| b.rms_error.is_finite() && b.rms_error > 0.0)
                 .map(|b| (bin_centre(b.lower, b.upper), b.rms_error * 1e3))
                 .collect();
             chart

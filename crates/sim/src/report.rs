@@ -1,6 +1,9 @@
 //! The simulate report: per distance bin (5 cm bins from 5 to over 25 cm, as in the seed study's
 //! Figure 4) the number of poses, RMS error, the bound (the Cramér-Rao bound, or the resolution's
-//! noise equivalent when the readings carry no random noise) and the fraction under 5 mm.
+//! noise equivalent when the readings carry no random noise), the fraction under 5 mm and the
+//! share refused. A refused pose (rejected, gated, a failed solve, no readings) is not a tracked
+//! pose: the error columns are over the poses reported good, so that refusing a frame never
+//! counts as tracking it.
 
 use crate::run::PointResult;
 use magtrack_core::NoiseModel;
@@ -72,19 +75,22 @@ pub struct BinSummary {
     pub lower: f64,
     pub upper: Option<f64>,
     pub poses: usize,
-    /// RMS of the position error, m (NaN for an empty bin).
+    /// RMS of the position error over the poses reported good, m (NaN when there is none).
     pub rms_error: f64,
     /// sqrt(mean trace((J^T Sigma^-1 J)^-1)) over the same poses, m: what it is says `bound`.
     pub crlb: f64,
     /// Whether `crlb` is a Cramér-Rao bound or the resolution's noise equivalent.
     pub bound: Bound,
-    /// Fraction of poses with error under 5 mm.
+    /// Fraction of the poses reported good with error under 5 mm (NaN when there is none).
     pub under_goal: f64,
-    /// Poses whose solve did not converge.
+    /// Poses not reported good (refused by the gate or a filter, a failed solve, no readings).
     pub failed: usize,
+    /// `failed` over `poses` (NaN for an empty bin).
+    pub refused: f64,
     /// When the rig has calibration: the RMS error of a tracker without it on the same readings.
     pub rms_error_uncalibrated: Option<f64>,
-    /// When the axis is estimated: the RMS angle error and its bound (RMS over the poses), rad.
+    /// When the axis is estimated: the RMS angle error and its bound (RMS over the good poses),
+    /// rad.
     pub rms_angle_error: Option<f64>,
     pub angle_crlb: Option<f64>,
     /// When the strength is estimated: the RMS strength error and its bound, A m^2.
@@ -103,6 +109,7 @@ impl Serialize for BinSummary {
         map.serialize_entry(self.bound.key(), &self.crlb)?;
         map.serialize_entry("under_goal", &self.under_goal)?;
         map.serialize_entry("failed", &self.failed)?;
+        map.serialize_entry("refused", &self.refused)?;
         map.serialize_entry("rms_error_uncalibrated", &self.rms_error_uncalibrated)?;
         if self.angle_crlb.is_some() {
             map.serialize_entry("rms_angle_error", &self.rms_angle_error)?;
@@ -182,62 +189,67 @@ fn summarise<'a>(
     bound: Bound,
     points: impl Iterator<Item = &'a PointResult>,
 ) -> BinSummary {
-    let (mut n, mut se, mut bound_squared, mut under, mut failed) =
-        (0usize, 0.0, 0.0, 0usize, 0usize);
-    // A frame with no reading left (all saturated) has no position: it counts as failed and
-    // not under the goal, and stays out of the RMS rather than making it NaN.
-    let mut located = 0usize;
+    // Every sum but the uncalibrated tracker's is over the poses reported good.
+    let (mut n, mut good, mut se, mut bound_squared, mut under) =
+        (0usize, 0usize, 0.0, 0.0, 0usize);
     let mut uncalibrated: Option<f64> = None;
-    // (sum of squared errors over the located poses, sum of squared bounds), when estimated.
+    // (sum of squared errors, sum of squared bounds), when estimated.
     let mut angle: Option<(f64, f64)> = None;
     let mut strength: Option<(f64, f64)> = None;
     for p in points {
         n += 1;
+        if let Some(e) = p.uncalibrated_error {
+            *uncalibrated.get_or_insert(0.0) += e * e;
+        }
+        // A state's columns exist when it is estimated, good poses or not.
+        if p.angle_crlb.is_some() {
+            angle.get_or_insert((0.0, 0.0));
+        }
+        if p.strength_crlb.is_some() {
+            strength.get_or_insert((0.0, 0.0));
+        }
+        if !p.status().is_success() {
+            continue;
+        }
+        good += 1;
         if let Some(b) = p.angle_crlb {
             let a = angle.get_or_insert((0.0, 0.0));
-            if p.error.is_finite() {
-                a.0 += p.angle_error * p.angle_error;
-            }
+            a.0 += p.angle_error * p.angle_error;
             a.1 += b * b;
         }
         if let Some(b) = p.strength_crlb {
             let s = strength.get_or_insert((0.0, 0.0));
-            if p.error.is_finite() {
-                s.0 += (p.pose.strength - p.true_strength).powi(2);
-            }
+            s.0 += (p.pose.strength - p.true_strength).powi(2);
             s.1 += b * b;
         }
-        if let Some(e) = p.uncalibrated_error {
-            *uncalibrated.get_or_insert(0.0) += e * e;
-        }
-        if p.error.is_finite() {
-            se += p.error * p.error;
-            located += 1;
-        }
+        se += p.error * p.error;
         bound_squared += p.crlb * p.crlb;
         under += (p.error < GOAL) as usize;
-        failed += (!p.status().is_success()) as usize;
     }
-    let mean = |v: f64| if n > 0 { v / n as f64 } else { f64::NAN };
+    let over = |v: f64, count: usize| {
+        if count > 0 {
+            v / count as f64
+        } else {
+            f64::NAN
+        }
+    };
+    let rms = |v: f64| over(v, good).sqrt();
     BinSummary {
         label,
         lower,
         upper,
         poses: n,
-        rms_error: if located > 0 {
-            (se / located as f64).sqrt()
-        } else {
-            f64::NAN
-        },
-        crlb: mean(bound_squared).sqrt(),
+        rms_error: rms(se),
+        crlb: rms(bound_squared),
         bound,
-        under_goal: mean(under as f64),
-        failed,
-        rms_error_uncalibrated: uncalibrated.map(|se| mean(se).sqrt()),
-        rms_angle_error: angle.map(|(e, _)| (e / located as f64).sqrt()),
-        angle_crlb: angle.map(|(_, b)| mean(b).sqrt()),
-        rms_strength_error: strength.map(|(e, _)| (e / located as f64).sqrt()),
-        strength_crlb: strength.map(|(_, b)| mean(b).sqrt()),
+        under_goal: over(under as f64, good),
+        failed: n - good,
+        refused: over((n - good) as f64, n),
+        rms_error_uncalibrated: uncalibrated.map(|se| over(se, n).sqrt()),
+        rms_angle_error: angle.map(|(e, _)| rms(e)),
+        angle_crlb: angle.map(|(_, b)| rms(b)),
+        rms_strength_error: strength.map(|(e, _)| rms(e)),
+        strength_crlb: strength.map(|(_, b)| rms(b)),
     }
 }
 
@@ -273,5 +285,50 @@ mod tests {
         assert_eq!(report.total.bound, Bound::ResolutionEquivalent);
         assert_eq!(Bound::ResolutionEquivalent.column(), "res-equiv mm");
         assert_eq!(Bound::CramerRao.key(), "crlb");
+    }
+
+    /// A pose at `distance` (m) with position error `error` (m), reported `status`.
+    fn point(distance: f64, error: f64, status: magtrack_core::Termination) -> PointResult {
+        use nalgebra::Vector3;
+        PointResult {
+            trial: 0,
+            index: 0,
+            truth: Vector3::zeros(),
+            true_axis: Vector3::z(),
+            true_strength: 1.0,
+            pose: magtrack_core::Pose::unsolved(0, 0, status),
+            error,
+            distance,
+            crlb: error,
+            uncalibrated_error: None,
+            angle_error: 0.0,
+            angle_crlb: None,
+            strength_crlb: None,
+        }
+    }
+
+    #[test]
+    fn refused_poses_are_counted_apart_from_the_tracked_ones() {
+        use magtrack_core::Termination::{ConvergedStep, NoReadings, Rejected};
+        // The 5-10 cm bin wholly refused, with small errors; the 10-15 cm bin half refused.
+        let mut points = vec![point(0.07, 0.4e-3, Rejected); 10];
+        points.extend(vec![point(0.12, 1e-3, ConvergedStep); 5]);
+        points.extend(vec![point(0.12, 0.1e-3, Rejected); 4]);
+        points.push(point(0.12, f64::INFINITY, NoReadings));
+        let report = Report::from_points(&points);
+        let (near, next) = (&report.bins[0], &report.bins[1]);
+        assert_eq!((near.label.as_str(), near.poses), ("5-10 cm", 10));
+        assert!(near.rms_error.is_nan() && near.under_goal.is_nan() && near.crlb.is_nan());
+        assert_eq!((near.failed, near.refused), (10, 1.0));
+        // Over the good poses only: 1 mm RMS, all under 5 mm, half the bin refused.
+        assert_eq!(next.poses, 10);
+        assert!((next.rms_error - 1e-3).abs() < 1e-15, "{}", next.rms_error);
+        assert!((next.crlb - 1e-3).abs() < 1e-15);
+        assert_eq!((next.under_goal, next.failed, next.refused), (1.0, 5, 0.5));
+        assert_eq!(report.total.poses, 20);
+        assert_eq!((report.total.failed, report.total.refused), (15, 0.75));
+        assert!((report.total.rms_error - 1e-3).abs() < 1e-15);
+        let json = serde_json::to_value(&report).unwrap();
+        assert_eq!(json["bins"][1]["refused"], 0.5);
     }
 }

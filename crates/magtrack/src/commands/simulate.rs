@@ -228,6 +228,7 @@ fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
             "bound",
             "under_5mm",
             "failed",
+            "refused",
         ])
         .map_err(CliError::runtime)?;
     let mut stdout = std::io::stdout();
@@ -245,6 +246,7 @@ fn run_sweep(rig: &Rig, dir: &Path) -> Result<()> {
                     bin.bound.key().to_string(),
                     format!("{:.4}", bin.under_goal),
                     bin.failed.to_string(),
+                    format!("{:.4}", bin.refused),
                 ])
                 .map_err(CliError::runtime)?;
         }
@@ -329,7 +331,9 @@ pub fn print_comparison(out: &mut dyn Write, results: &[Comparison]) -> std::io:
 
 /// The per-distance table, in millimetres. With calibration, the uncalibrated tracker's RMS error
 /// on the same readings stands beside the calibrated one. The bound column is headed by what it
-/// is: "CRLB" with random noise, "res-equiv" (the resolution as noise) without.
+/// is: "CRLB" with random noise, "res-equiv" (the resolution as noise) without. The error columns
+/// are over the poses reported good, "refused" the share that were not; a column with no pose
+/// to take it over prints "-".
 pub fn print_table(out: &mut dyn Write, report: &Report) -> std::io::Result<()> {
     let before = report.total.rms_error_uncalibrated.is_some();
     // With the axis or the strength estimated, their errors and bounds follow, per bin.
@@ -347,10 +351,10 @@ pub fn print_table(out: &mut dyn Write, report: &Report) -> std::io::Result<()> 
     }
     write!(
         out,
-        " {:>12} {:>8} {:>7}",
+        " {:>12} {:>8} {:>8}",
         report.bound.column(),
         "<5 mm",
-        "failed"
+        "refused"
     )?;
     if axis {
         write!(out, " {:>10} {:>10}", "angle deg", "bound deg")?;
@@ -359,39 +363,51 @@ pub fn print_table(out: &mut dyn Write, report: &Report) -> std::io::Result<()> 
         write!(out, " {:>10} {:>10}", "moment %", "bound %")?;
     }
     writeln!(out)?;
+    // A value to three decimals, or "-" where there was nothing to take it over.
+    let cell = |v: Option<f64>, scale: f64, width: usize| match v {
+        Some(v) if !v.is_nan() => format!("{:>width$.3}", v * scale),
+        _ => format!("{:>width$}", "-"),
+    };
+    let percent = |v: f64| {
+        if v.is_nan() {
+            format!("{:>8}", "-")
+        } else {
+            format!("{:>7.1}%", v * 100.0)
+        }
+    };
+    let degrees = 180.0 / std::f64::consts::PI;
     for bin in report.bins.iter().chain(std::iter::once(&report.total)) {
         write!(
             out,
-            "{:<10} {:>7} {:>12.3}",
+            "{:<10} {:>7} {}",
             bin.label,
             bin.poses,
-            bin.rms_error * 1e3
+            cell(Some(bin.rms_error), 1e3, 12)
         )?;
-        if let Some(uncalibrated) = bin.rms_error_uncalibrated {
-            write!(out, " {:>12.3}", uncalibrated * 1e3)?;
+        if before {
+            write!(out, " {}", cell(bin.rms_error_uncalibrated, 1e3, 12))?;
         }
         write!(
             out,
-            " {:>12.3} {:>7.1}% {:>7}",
-            bin.crlb * 1e3,
-            bin.under_goal * 100.0,
-            bin.failed
+            " {} {} {}",
+            cell(Some(bin.crlb), 1e3, 12),
+            percent(bin.under_goal),
+            percent(bin.refused)
         )?;
-        let cell = |v: Option<f64>, scale: f64| v.map_or(f64::NAN, |v| v * scale);
         if axis {
             write!(
                 out,
-                " {:>10.3} {:>10.3}",
-                cell(bin.rms_angle_error, 180.0 / std::f64::consts::PI),
-                cell(bin.angle_crlb, 180.0 / std::f64::consts::PI)
+                " {} {}",
+                cell(bin.rms_angle_error, degrees, 10),
+                cell(bin.angle_crlb, degrees, 10)
             )?;
         }
         if strength {
             write!(
                 out,
-                " {:>10.3} {:>10.3}",
-                cell(bin.rms_strength_error, 100.0 / report.strength),
-                cell(bin.strength_crlb, 100.0 / report.strength)
+                " {} {}",
+                cell(bin.rms_strength_error, 100.0 / report.strength, 10),
+                cell(bin.strength_crlb, 100.0 / report.strength, 10)
             )?;
         }
         writeln!(out)?;
@@ -486,4 +502,56 @@ pub fn write_points(path: &Path, points: &[PointResult], magnets: &[String]) -> 
 fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
     let text = serde_json::to_string_pretty(value).map_err(CliError::runtime)?;
     std::fs::write(path, text + "\n").map_err(|e| InputError::io(path, e).into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use magtrack_core::{Pose, Termination};
+    use magtrack_sim::PointResult;
+    use nalgebra::Vector3;
+
+    #[test]
+    fn a_bin_with_no_good_pose_prints_dashes_and_its_refused_share() {
+        let point = |status| PointResult {
+            trial: 0,
+            index: 0,
+            truth: Vector3::zeros(),
+            true_axis: Vector3::z(),
+            true_strength: 1.0,
+            pose: Pose::unsolved(0, 0, status),
+            error: 4e-4,
+            distance: 0.07,
+            crlb: 4e-4,
+            uncalibrated_error: None,
+            angle_error: 0.0,
+            angle_crlb: None,
+            strength_crlb: None,
+        };
+        let mut points = vec![point(Termination::Rejected); 3];
+        points.push(PointResult {
+            distance: 0.12,
+            ..point(Termination::ConvergedStep)
+        });
+        let mut out = Vec::new();
+        print_table(&mut out, &Report::from_points(&points)).unwrap();
+        let text = String::from_utf8(out).unwrap();
+        let row = |label: &str| {
+            let line = text.lines().find(|l| l.starts_with(label)).unwrap();
+            line.split_whitespace()
+                .map(str::to_string)
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            row("5-10 cm")[2..],
+            ["3", "-", "-", "-", "100.0%"],
+            "{text}"
+        );
+        assert_eq!(
+            row("10-15 cm")[2..],
+            ["1", "0.400", "0.400", "100.0%", "0.0%"]
+        );
+        assert_eq!(row("all")[1..], ["4", "0.400", "0.400", "100.0%", "75.0%"]);
+        assert!(!text.contains("NaN"), "{text}");
+    }
 }
