@@ -1,6 +1,6 @@
 //! The exact cylinder model against magpylib's `Cylinder` (an independent implementation, PyPI;
-//! `tests/setup.sh` installs it). Where no interpreter with magpylib is found the test says so
-//! and passes only outside CI (CI=true makes it fail), as tests/magpylib_reference.rs does.
+//! `tests/setup.sh` installs it). Without an interpreter with magpylib the test fails
+//! and says to run `bash tests/setup.sh`.
 
 mod common;
 
@@ -62,5 +62,10 @@ fn cylinder_field_matches_magpylib() {
             hard_points(magnet, diameter / 2.0, height / 2.0)
         }));
     }
-    compare_with_magpylib("magpylib_axial.py", &all, 1e-8);
+    // The README's measured worst: 1.4e-12 at random points, 2.0e-10 at hard ones.
+    compare_with_magpylib(
+        "magpylib_axial.py",
+        &all,
+        [("random", 1.4e-12), ("hard", 2.0e-10)],
+    );
 }

@@ -1,6 +1,6 @@
 //! The dipole model against magpylib, an independent implementation (PyPI). `.ci/run` installs it
-//! in a virtual environment and points MAGTRACK_PYTHON at that interpreter; where no interpreter
-//! with magpylib is found the test says so and passes only outside CI (CI=true makes it fail).
+//! in a virtual environment and points MAGTRACK_PYTHON at that interpreter; without an interpreter
+//! with magpylib the test fails and says to run `bash tests/setup.sh`.
 
 mod common;
 
@@ -41,9 +41,7 @@ fn dipole_field_matches_magpylib() {
             "points": cylinder_points.iter().map(|p| p.as_slice().to_vec()).collect::<Vec<_>>(),
         },
     });
-    let Some(answer) = common::magpylib("magpylib_field.py", &request) else {
-        return;
-    };
+    let answer = common::magpylib("magpylib_field.py", &request);
     let vector = |v: &serde_json::Value| Vector3::from_fn(|i, _| v[i].as_f64().unwrap());
 
     for ((m, p, x), reference) in dipoles.iter().zip(answer["dipole_b"].as_array().unwrap()) {

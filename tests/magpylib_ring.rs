@@ -1,8 +1,7 @@
 //! The ring model against magpylib's `CylinderSegment` over the full annulus (an independent
 //! implementation, PyPI; `tests/setup.sh` installs it; for a full annulus magpylib 6.3 itself
 //! takes the difference of its two `Cylinder`s, so this checks our cylinder and the scaling).
-//! Where no interpreter with magpylib is found the test says so and passes only outside CI
-//! (CI=true makes it fail), as tests/magpylib_reference.rs does.
+//! Without an interpreter with magpylib the test fails and says to run `bash tests/setup.sh`.
 
 mod common;
 
@@ -93,5 +92,10 @@ fn ring_field_matches_magpylib() {
             hard_points(magnet, outer / 2.0, inner / 2.0, height / 2.0)
         }));
     }
-    compare_with_magpylib("magpylib_axial.py", &all, 1e-8);
+    // The README's measured worst: 2.0e-11 at random points, 1.7e-10 at hard ones.
+    compare_with_magpylib(
+        "magpylib_axial.py",
+        &all,
+        [("random", 2.0e-11), ("hard", 1.7e-10)],
+    );
 }

@@ -79,14 +79,21 @@ pub fn cases<'m>(
     cases
 }
 
-/// Asks `tests/reference/<script>` for the field of every case and checks each point to
-/// `tolerance` relative. Returns the worst relative difference of the random and the hard
-/// points, or None when the test is skipped (no magpylib outside CI).
+/// Headroom over the README's measured worst differences. The differences are the rounding of two
+/// float implementations (thousands of ulps through cancelling terms near the magnet); another
+/// platform's libm or numpy rounds some terms differently and moves the worst, measured at the
+/// 1e-12 to 1e-10 level, within its leading digit, not by an order: a factor 2 passes those and
+/// still fails a model wrong by one part in 1e11 where the README says 1.4e-12.
+pub const HEADROOM: f64 = 2.0;
+
+/// Asks `tests/reference/<script>` for the field of every case and checks each point to the
+/// relative `limits` of its kind (the README's measured worst for the random and the hard
+/// points, times [`HEADROOM`]). Returns the worst relative difference of each kind.
 pub fn compare_with_magpylib(
     script: &str,
     cases: &[Case],
-    tolerance: f64,
-) -> Option<[(&'static str, f64); 2]> {
+    limits: [(&'static str, f64); 2],
+) -> [(&'static str, f64); 2] {
     let request = serde_json::json!({
         "cases": cases.iter().map(|c| {
             let mut case = c.shape.clone();
@@ -97,7 +104,7 @@ pub fn compare_with_magpylib(
             case
         }).collect::<Vec<_>>(),
     });
-    let answer = super::magpylib(script, &request)?;
+    let answer = super::magpylib(script, &request);
     let vector = |v: &serde_json::Value| Vector3::from_fn(|i, _| v[i].as_f64().unwrap());
     let mut worst = [("random", 0.0f64), ("hard", 0.0f64)];
     let mut count = 0;
@@ -109,14 +116,16 @@ pub fn compare_with_magpylib(
             let slot = worst.iter_mut().find(|w| w.0 == case.label).unwrap();
             slot.1 = slot.1.max(relative);
             count += 1;
+            let (_, limit) = limits.iter().find(|l| l.0 == case.label).unwrap();
+            let tolerance = limit * HEADROOM;
             assert!(
                 relative <= tolerance,
-                "{} at {point} ({}): ours {ours:e} vs magpylib {theirs:e} ({relative:e})",
+                "{} at {point} ({}): ours {ours:e} vs magpylib {theirs:e} ({relative:e}, allowed {tolerance:e})",
                 case.shape,
                 case.label
             );
         }
     }
-    eprintln!("{count} points; worst relative difference: {worst:?}");
-    Some(worst)
+    eprintln!("{count} points; worst relative difference: {worst:?} (README: {limits:?})");
+    worst
 }

@@ -55,17 +55,17 @@ fn python_with_magpylib() -> Option<String> {
 }
 
 /// Runs the reference script `tests/reference/<script>` under magpylib with `request` (JSON) on
-/// its stdin and returns its JSON answer. Without a Python that has magpylib the test is skipped
-/// (said on stderr), except under CI, where that fails: `.ci/run` installs it.
-pub fn magpylib(script: &str, request: &serde_json::Value) -> Option<serde_json::Value> {
+/// its stdin and returns its JSON answer. Without a Python that has magpylib the test fails,
+/// saying how to install it: a comparison skipped in silence would pass without comparing.
+pub fn magpylib(script: &str, request: &serde_json::Value) -> serde_json::Value {
     use std::io::Write;
     use std::process::{Command, Stdio};
-    let Some(python) = python_with_magpylib() else {
-        let message = "no Python with magpylib (set MAGTRACK_PYTHON; .ci/run does)";
-        assert!(std::env::var("CI").is_err(), "{message}");
-        eprintln!("SKIPPED: {message}");
-        return None;
-    };
+    let python = python_with_magpylib().unwrap_or_else(|| {
+        panic!(
+            "no Python with magpylib, the reference this test compares against: run \
+             `bash tests/setup.sh` (it makes .venv), or set MAGTRACK_PYTHON to a Python that has it"
+        )
+    });
     let mut child = Command::new(&python)
         .arg(root().join("tests/reference").join(script))
         .stdin(Stdio::piped())
@@ -82,5 +82,5 @@ pub fn magpylib(script: &str, request: &serde_json::Value) -> Option<serde_json:
     assert!(output.status.success(), "{script} failed");
     let answer: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     eprintln!("magpylib {}", answer["version"]);
-    Some(answer)
+    answer
 }
