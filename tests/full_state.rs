@@ -8,7 +8,7 @@ use magtrack_sim::run::measure;
 use magtrack_tracker::pose_problem::crlb;
 use magtrack_tracker::state::{Layout, MagnetStates};
 use magtrack_tracker::Tracker;
-use nalgebra::Vector3;
+use nalgebra::{DMatrix, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
@@ -53,11 +53,23 @@ fn readings(rig: &Rig, magnet: &MagnetState, rng: &mut ChaCha8Rng) -> Vec<Sensor
 
 const TRIALS: usize = 4000;
 
-/// The standard deviation of the RMS of `TRIALS` errors relative to the RMS, for errors whose
-/// covariance has eigenvalues `l`: sqrt(sum l^2 / (2 N)) / sum l (see tracking_accuracy.rs).
-fn rms_relative_sd(l: &[f64]) -> f64 {
-    let (sum, sum_squared) = (l.iter().sum::<f64>(), l.iter().map(|v| v * v).sum::<f64>());
-    (sum_squared / (2.0 * TRIALS as f64)).sqrt() / sum
+/// The standard deviation of the RMS of independent errors e_i ~ N(0, C_i), relative to the
+/// RMS, from each C_i's (trace, trace of its square): the mean square has mean sum tr C_i / n and
+/// variance 2 sum tr(C_i^2) / n^2, and the RMS, to first order, half the mean square's relative
+/// deviation: sqrt(2 sum tr(C_i^2)) / (2 sum tr C_i). (For n equal 3-D isotropic C: 1 / sqrt(6 n).)
+fn pooled_rms_relative_sd(blocks: impl Iterator<Item = (f64, f64)>) -> f64 {
+    let (trace, square) = blocks.fold((0.0, 0.0), |(t, s), (a, b)| (t + a, s + b));
+    (2.0 * square).sqrt() / (2.0 * trace)
+}
+
+/// A covariance block's (trace, trace of its square).
+fn traces(c: &DMatrix<f64>) -> (f64, f64) {
+    (c.trace(), (c * c).trace())
+}
+
+/// [`pooled_rms_relative_sd`] of `TRIALS` errors of one covariance `c`.
+fn rms_relative_sd(c: &DMatrix<f64>) -> f64 {
+    pooled_rms_relative_sd(std::iter::repeat_n(traces(c), TRIALS))
 }
 
 #[test]
@@ -96,8 +108,8 @@ fn position_and_angle_errors_reach_the_bound_of_their_layout() {
         };
         let sensors = tracker.sensors().to_vec();
         let bound = crlb(rig.magnets[0].model.as_ref(), layout, &magnet, &sensors).unwrap();
-        let position_bound = bound.fixed_view::<3, 3>(0, 0).into_owned();
-        let direction_bound = bound.fixed_view::<2, 2>(3, 3).into_owned();
+        let position_bound = bound.view((0, 0), (3, 3)).into_owned();
+        let direction_bound = bound.view((3, 3), (2, 2)).into_owned();
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let (mut position_sq, mut angle_sq, mut strength_sq) = (0.0, 0.0, 0.0);
         for _ in 0..TRIALS {
@@ -115,13 +127,13 @@ fn position_and_angle_errors_reach_the_bound_of_their_layout() {
                 "position",
                 (position_sq / n).sqrt(),
                 position_bound.trace().sqrt(),
-                rms_relative_sd(position_bound.symmetric_eigenvalues().as_slice()),
+                rms_relative_sd(&position_bound),
             ),
             (
                 "angle",
                 (angle_sq / n).sqrt(),
                 direction_bound.trace().sqrt(),
-                rms_relative_sd(direction_bound.symmetric_eigenvalues().as_slice()),
+                rms_relative_sd(&direction_bound),
             ),
         ] {
             let ratio = rms / crlb;
@@ -210,7 +222,7 @@ fn a_turning_uniform_background_is_estimated_with_the_pose() {
     };
     let sensors = tracker.sensors().to_vec();
     let bound = crlb(rig.magnets[0].model.as_ref(), layout, &magnet, &sensors).unwrap();
-    let position_bound = bound.fixed_view::<3, 3>(0, 0).into_owned();
+    let position_bound = bound.view((0, 0), (3, 3)).into_owned();
     let without = crlb(
         rig.magnets[0].model.as_ref(),
         Layout::single(
@@ -225,8 +237,9 @@ fn a_turning_uniform_background_is_estimated_with_the_pose() {
     )
     .unwrap();
     let i = layout.background_index().unwrap();
-    let background_bound = (bound[(i, i)] + bound[(i + 1, i + 1)] + bound[(i + 2, i + 2)]).sqrt()
-        * magtrack_tracker::state::BACKGROUND_UNIT;
+    let unit = magtrack_tracker::state::BACKGROUND_UNIT;
+    let background_block = bound.view((i, i), (3, 3)) * (unit * unit);
+    let background_bound = background_block.trace().sqrt();
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let (mut position_sq, mut background_sq) = (0.0, 0.0);
     for _ in 0..TRIALS {
@@ -256,22 +269,26 @@ fn a_turning_uniform_background_is_estimated_with_the_pose() {
     let n = TRIALS as f64;
     let rms = (position_sq / n).sqrt();
     let crlb_position = position_bound.trace().sqrt();
-    let sd = rms_relative_sd(position_bound.symmetric_eigenvalues().as_slice());
+    let sd = rms_relative_sd(&position_bound);
     let cost = crlb_position / (without[(0, 0)] + without[(1, 1)] + without[(2, 2)]).sqrt();
     let background_rms = (background_sq / n).sqrt();
+    // The bound does not depend on the background's value: one covariance for every frame.
+    let background_sd = rms_relative_sd(&background_block);
     eprintln!(
-        "background estimated: position RMS {rms:e} m, bound {crlb_position:e} m ({:.4}, allowed 1 +- {:.4}); the bound is {cost:.3}x the one with the field subtracted; background RMS {background_rms:e} T, bound {background_bound:e} T",
+        "background estimated: position RMS {rms:e} m, bound {crlb_position:e} m ({:.4}, allowed 1 +- {:.4}); the bound is {cost:.3}x the one with the field subtracted; background RMS {background_rms:e} T, bound {background_bound:e} T ({:.4}, allowed 1 +- {:.4})",
         rms / crlb_position,
-        4.0 * sd
+        4.0 * sd,
+        background_rms / background_bound,
+        4.0 * background_sd
     );
     assert!((rms / crlb_position - 1.0).abs() < 4.0 * sd);
-    // Three components of a nearly isotropic error: the RMS of N is known to about 1/sqrt(3 N).
-    assert!((background_rms / background_bound - 1.0).abs() < 4.0 / (3.0 * n).sqrt() * 1.5);
+    assert!((background_rms / background_bound - 1.0).abs() < 4.0 * background_sd);
 }
 
 /// `simulate` on the cube whose magnet turns (configs/cube-eight-sensors-turning.toml, the axis
-/// swinging 60 degrees along the path, 30000 poses): position and angle RMS errors within 3 %
-/// of their bounds (the RMS of 30000 errors is known to about 0.5 %).
+/// swinging 60 degrees along the path, 30000 poses): position and angle RMS errors within 4
+/// standard deviations of their bounds, the deviation pooled over each pose's own bound (they
+/// are a hundred times apart from the sensors to the far corners).
 #[test]
 fn a_turning_magnet_is_tracked_at_the_bound_along_the_path() {
     magtrack::plugins::link();
@@ -284,17 +301,47 @@ fn a_turning_magnet_is_tracked_at_the_bound_along_the_path() {
     );
     let errors = magtrack_sim::ErrorModel::from_rig(&rig);
     let points = magtrack_sim::simulate(&rig, &errors, &|| {}).unwrap();
+    assert!(points.iter().all(|p| p.status().is_success()));
     let rms = |f: &dyn Fn(&magtrack_sim::PointResult) -> f64| {
         (points.iter().map(|p| f(p).powi(2)).sum::<f64>() / points.len() as f64).sqrt()
     };
     let (position, position_bound) = (rms(&|p| p.error), rms(&|p| p.crlb));
     let (angle, angle_bound) = (rms(&|p| p.angle_error), rms(&|p| p.angle_crlb.unwrap()));
+    // Each pose's bound as simulate takes it (the noise it draws, quantisation as q^2 / 12).
+    let sensors = Tracker::uncalibrated(&rig)
+        .with_noise(&errors.noise)
+        .sensors()
+        .to_vec();
+    let layout = Layout::of_rig(&rig).unwrap();
+    let blocks: Vec<(DMatrix<f64>, DMatrix<f64>)> = points
+        .iter()
+        .map(|p| {
+            let magnet = MagnetState {
+                position: p.truth,
+                moment: p.true_axis * p.true_strength,
+            };
+            let c = crlb(rig.magnets[0].model.as_ref(), layout, &magnet, &sensors).unwrap();
+            (
+                c.view((0, 0), (3, 3)).into_owned(),
+                c.view((3, 3), (2, 2)).into_owned(),
+            )
+        })
+        .collect();
+    let spread = blocks.iter().map(|(c, _)| c.trace().sqrt());
+    let (smallest, largest) = spread.fold((f64::INFINITY, 0f64), |(a, b), v| (a.min(v), b.max(v)));
+    let position_sd = pooled_rms_relative_sd(blocks.iter().map(|(c, _)| traces(c)));
+    let angle_sd = pooled_rms_relative_sd(blocks.iter().map(|(_, c)| traces(c)));
     eprintln!(
-        "turning: position {position:e} m, bound {position_bound:e} m; angle {:.3} deg, bound {:.3} deg",
+        "turning: position {position:e} m, bound {position_bound:e} m ({:.4}, allowed 1 +- {:.4}); angle {:.3} deg, bound {:.3} deg ({:.4}, allowed 1 +- {:.4}); pose bounds {:.3} to {:.3} mm",
+        position / position_bound,
+        4.0 * position_sd,
         angle.to_degrees(),
-        angle_bound.to_degrees()
+        angle_bound.to_degrees(),
+        angle / angle_bound,
+        4.0 * angle_sd,
+        smallest * 1e3,
+        largest * 1e3
     );
-    assert!((position / position_bound - 1.0).abs() < 0.03);
-    assert!((angle / angle_bound - 1.0).abs() < 0.03);
-    assert!(points.iter().all(|p| p.status().is_success()));
+    assert!((position / position_bound - 1.0).abs() < 4.0 * position_sd);
+    assert!((angle / angle_bound - 1.0).abs() < 4.0 * angle_sd);
 }
