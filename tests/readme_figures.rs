@@ -212,6 +212,22 @@ fn the_rigs_table_is_what_simulate_prints_for_each_config() {
             total.under_goal * 100.0,
             row[5]
         );
+        // The turning rig's sentence: "over all poses A deg against a bound of B deg".
+        if let Some(bound) = total.angle_crlb {
+            let flat = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+            let intro = "over all poses ";
+            let rest = &flat[flat.find(intro).expect("the angle sentence") + intro.len()..];
+            let (angle, rest) = rest.split_once(" deg against a bound of ").unwrap();
+            let bound_printed = rest.split_once(" deg").unwrap().0;
+            let degrees = |v: f64| v.to_degrees();
+            let rms = total.rms_angle_error.unwrap();
+            assert!(
+                pinned(angle, degrees(rms)) && pinned(bound_printed, degrees(bound)),
+                "{name}: angle {} deg, bound {} deg vs README {angle} / {bound_printed}",
+                degrees(rms),
+                degrees(bound)
+            );
+        }
     }
 }
 
