@@ -4,9 +4,9 @@
 //! the rig's tracked volume (`[tracking.volume]`), with the sensor geometry and noise weights the
 //! tracker uses. The first magnet is mapped (its model and strength; the other magnets of a
 //! multi-magnet rig are not in the map's problem). Where the magnet's direction is estimated its
-//! axis is unknown in advance, so each point's bound is the worst over directions spread evenly
-//! over the sphere ([`fibonacci_sphere`]) and the nominal direction; where it is not, the
-//! nominal direction. [`Summary`]
+//! axis is unknown in advance, so each point's bound is the worst over all directions: the worst
+//! of the nominal direction and directions spread evenly over the sphere ([`fibonacci_sphere`]),
+//! refined by a local climb from it ([`worst`]); where it is not, the nominal direction. [`Summary`]
 //! says how much of the tracked volume meets a target.
 
 use magtrack_core::{FieldModel, Invalid, MagnetState, Rig};
@@ -19,6 +19,7 @@ use serde::Serialize;
 
 pub mod optimize;
 pub mod validate;
+pub mod worst;
 
 /// The most grid points one map evaluates (a 1 mm grid of a 30 cm cube is 27 million).
 pub const MAX_POINTS: usize = 2_000_000;
@@ -71,7 +72,8 @@ pub struct BoundMap {
     pub counts: [usize; 3],
     /// The grid's step per axis, m (the tracked volume's extent over the count: at most the spacing).
     pub steps: [f64; 3],
-    /// Directions the worst case is over, the nominal one among them (1: the nominal alone).
+    /// Directions sampled before the worst case is refined, the nominal one among them (1: the
+    /// nominal alone).
     pub directions: usize,
     /// x fastest, then y, then z.
     pub points: Vec<PointBound>,
@@ -208,11 +210,50 @@ impl Residuals {
     }
 }
 
-/// The bound at `point` for one magnet of `model` and moment magnitude `strength` (A m^2),
-/// estimating `layout` (one magnet), the worst over `directions` (unit vectors): each sigma is
-/// its own worst over the directions (the position's and the direction's may come from
-/// different axes), with the calibration `residuals` folded into the sensors' noise
-/// (`Residuals::default()` for none). Singular for any direction: infinite.
+/// The position and direction sigmas of the bound at `point` for one magnet of `model`, moment
+/// magnitude `strength` (A m^2) along the unit `axis`, estimating `layout` (one magnet), with the
+/// calibration `residuals` folded into the sensors' noise: sqrt(trace) of each block (the
+/// direction's 0 when it is not estimated); both infinite where singular.
+pub fn sigmas_at(
+    model: &dyn FieldModel,
+    layout: Layout,
+    strength: f64,
+    axis: &Vector3<f64>,
+    point: &Vector3<f64>,
+    sensors: &[WeightedSensor],
+    residuals: &Residuals,
+) -> (f64, f64) {
+    let state = MagnetState {
+        position: *point,
+        moment: axis * strength,
+    };
+    let inflated;
+    let used = if residuals.is_zero() {
+        sensors
+    } else {
+        inflated = residuals.apply(model, &state, sensors);
+        &inflated[..]
+    };
+    match joint_crlb(&[(model, state)], layout, used) {
+        Some(c) => {
+            let p = (c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt();
+            let d = layout
+                .direction_index(0)
+                .map_or(0.0, |i| (c[(i, i)] + c[(i + 1, i + 1)]).sqrt());
+            // A negative diagonal is a numerically singular matrix inverted.
+            if p.is_nan() || d.is_nan() {
+                (f64::INFINITY, f64::INFINITY)
+            } else {
+                (p, d)
+            }
+        }
+        None => (f64::INFINITY, f64::INFINITY),
+    }
+}
+
+/// The bound at `point` (see [`sigmas_at`]), the worst over `directions` (unit vectors) and no
+/// more: each sigma is its own worst over them (the position's and the direction's may come from
+/// different axes). Singular for any direction: infinite. [`worst_bound_at`] refines it.
 pub fn bound_at(
     model: &dyn FieldModel,
     layout: Layout,
@@ -222,42 +263,65 @@ pub fn bound_at(
     sensors: &[WeightedSensor],
     residuals: &Residuals,
 ) -> PointBound {
-    let direction_index = layout.direction_index(0);
-    let mut sigma_position: f64 = 0.0;
-    let mut sigma_direction: f64 = 0.0;
+    let mut worst = (0.0f64, 0.0f64);
     for u in directions {
-        let state = MagnetState {
-            position: *point,
-            moment: u * strength,
+        let (p, d) = sigmas_at(model, layout, strength, u, point, sensors, residuals);
+        worst = (worst.0.max(p), worst.1.max(d));
+    }
+    PointBound {
+        position: [point.x, point.y, point.z],
+        sigma_position: worst.0,
+        sigma_direction: layout.direction_index(0).map(|_| worst.1),
+    }
+}
+
+/// Which sigmas [`worst_bound_at`] climbs to their worst axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refine {
+    /// The position's only (what a placement score reads).
+    Position,
+    /// The position's and the direction's, each from its own worst sample.
+    Both,
+}
+
+/// The bound at `point` the worst over every axis, when `layout` estimates the direction: the
+/// worst over `directions` (the nominal axis and points spread over the sphere), then climbed
+/// from the worst sample to the maximum near it ([`worst::climb`]), for the sigmas `refine`
+/// names. Where the direction is not estimated, the bound at `directions` (the nominal axis).
+#[allow(clippy::too_many_arguments)]
+pub fn worst_bound_at(
+    model: &dyn FieldModel,
+    layout: Layout,
+    strength: f64,
+    directions: &[Vector3<f64>],
+    point: &Vector3<f64>,
+    sensors: &[WeightedSensor],
+    residuals: &Residuals,
+    refine: Refine,
+) -> PointBound {
+    let sigmas =
+        |u: &Vector3<f64>| sigmas_at(model, layout, strength, u, point, sensors, residuals);
+    let sampled: Vec<(f64, f64)> = directions.iter().map(sigmas).collect();
+    let sample_worst = |pick: fn(&(f64, f64)) -> f64| sampled.iter().map(pick).fold(0.0, f64::max);
+    let (mut sigma_position, mut sigma_direction) = (sample_worst(|s| s.0), sample_worst(|s| s.1));
+    if layout.magnet(0).direction && directions.len() > 1 {
+        // The nominal axis is one of the sample; the rest are spread over the sphere.
+        let step = worst::first_step(directions.len() - 1);
+        let climbed = |pick: fn(&(f64, f64)) -> f64| {
+            let values: Vec<f64> = sampled.iter().map(pick).collect();
+            worst::starts(directions, &values)
+                .map(|(u, v)| worst::climb(|u| pick(&sigmas(u)), u, v, step).1)
+                .fold(0.0, f64::max)
         };
-        let inflated;
-        let used = if residuals.is_zero() {
-            sensors
-        } else {
-            inflated = residuals.apply(model, &state, sensors);
-            &inflated[..]
-        };
-        let bound = joint_crlb(&[(model, state)], layout, used);
-        let (p, d) = match bound {
-            Some(c) => {
-                let p = (c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt();
-                let d = direction_index.map_or(0.0, |i| (c[(i, i)] + c[(i + 1, i + 1)]).sqrt());
-                // A negative diagonal is a numerically singular matrix inverted.
-                if p.is_nan() || d.is_nan() {
-                    (f64::INFINITY, f64::INFINITY)
-                } else {
-                    (p, d)
-                }
-            }
-            None => (f64::INFINITY, f64::INFINITY),
-        };
-        sigma_position = sigma_position.max(p);
-        sigma_direction = sigma_direction.max(d);
+        sigma_position = climbed(|s| s.0);
+        if refine == Refine::Both {
+            sigma_direction = climbed(|s| s.1);
+        }
     }
     PointBound {
         position: [point.x, point.y, point.z],
         sigma_position,
-        sigma_direction: direction_index.map(|_| sigma_direction),
+        sigma_direction: layout.direction_index(0).map(|_| sigma_direction),
     }
 }
 
@@ -317,7 +381,7 @@ pub fn map_with_residuals(
     let points = points
         .par_iter()
         .map(|p| {
-            bound_at(
+            worst_bound_at(
                 model,
                 layout,
                 magnet.strength,
@@ -325,6 +389,7 @@ pub fn map_with_residuals(
                 p,
                 sensors,
                 residuals,
+                Refine::Both,
             )
         })
         .collect();

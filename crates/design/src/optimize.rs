@@ -10,9 +10,10 @@
 //!
 //! Orientations are not searched: the sensors are three-axis with the same noise on each axis,
 //! so turning one rotates its residuals and leaves its Fisher information, and the bound,
-//! unchanged. The written rig has them unrotated.
+//! unchanged. The written rig has them unrotated. (With a scale residual, whose variance is per
+//! sensor axis, the bound does depend on the turn; the search still leaves sensors unrotated.)
 
-use crate::{bound_at, directions_for, grid, mapped_layout, MapOptions, Residuals};
+use crate::{directions_for, grid, mapped_layout, worst_bound_at, MapOptions, Refine, Residuals};
 use magtrack_core::{FieldModel, Invalid, Rig, SensorPose};
 use magtrack_tracker::state::Layout;
 use magtrack_tracker::WeightedSensor;
@@ -190,10 +191,6 @@ impl Space {
     }
 }
 
-/// The weight of the mean log bound in the score: small, so that a point covered is worth more
-/// than any change of the mean log bound the search can make (it is clamped to +-ln 1000).
-pub const LOG_WEIGHT: f64 = 0.01;
-
 /// What the search scores a layout with: the bound at a sample of the grid's points, the worst
 /// over a few directions, against a target.
 pub struct Objective {
@@ -215,9 +212,38 @@ pub struct Objective {
 pub struct Score {
     /// Share of the grid points with sigma_position <= target.
     pub covered: f64,
-    /// covered - LOG_WEIGHT * mean ln(sigma / target) (clamped to +-ln 1000; singular points at
-    /// the clamp): what the search maximises.
+    /// What the search maximises: `covered`, plus less than one point's share (0.5 / n of n
+    /// points) times how far the mean of ln(sigma / target) (clamped to +-ln 1000) lies below its
+    /// clamp. One more covered point therefore outweighs any change of the mean log term, which
+    /// only orders layouts that cover the same points' count, and lets the score climb where no
+    /// point crosses the target.
     pub value: f64,
+}
+
+impl Score {
+    /// The score of a layout whose points have position sigmas `sigmas` (m; infinite where
+    /// singular) against `target` (m).
+    pub fn of(sigmas: impl Iterator<Item = f64>, target: f64) -> Score {
+        // ln(sigma / target) is taken within +-ln 1000, a singular point at the clamp.
+        let clamp = 1000f64.ln();
+        let (mut n, mut covered, mut log_sum) = (0usize, 0usize, 0.0);
+        for s in sigmas {
+            n += 1;
+            covered += usize::from(s <= target);
+            log_sum += if s.is_finite() {
+                (s / target).ln().clamp(-clamp, clamp)
+            } else {
+                clamp
+            };
+        }
+        let n = n.max(1) as f64;
+        let mean_log = log_sum / n;
+        let covered = covered as f64 / n;
+        Score {
+            covered,
+            value: covered + 0.5 / n * (clamp - mean_log) / (2.0 * clamp),
+        }
+    }
 }
 
 impl Objective {
@@ -276,15 +302,16 @@ impl Objective {
         self.points.len()
     }
 
-    /// The score of sensors at `positions`.
+    /// The score of sensors at `positions`: each point's bound the worst over every axis when
+    /// the direction is estimated (the sample of directions, refined).
     pub fn score(&self, positions: &[Vector3<f64>]) -> Score {
         let sensors = self.sensors(positions);
         let model = self.model.as_ref();
-        let (covered, log_sum) = self
+        let sigmas: Vec<f64> = self
             .points
             .par_iter()
             .map(|p| {
-                let b = bound_at(
+                worst_bound_at(
                     model,
                     self.layout,
                     self.strength,
@@ -292,23 +319,12 @@ impl Objective {
                     p,
                     &sensors,
                     &self.residuals,
-                );
-                let s = b.sigma_position;
-                let clamp = 1000f64.ln();
-                let log = if s.is_finite() {
-                    (s / self.target).ln().clamp(-clamp, clamp)
-                } else {
-                    clamp
-                };
-                (usize::from(s <= self.target), log)
+                    Refine::Position,
+                )
+                .sigma_position
             })
-            .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
-        let n = self.points.len().max(1) as f64;
-        let covered = covered as f64 / n;
-        Score {
-            covered,
-            value: covered - LOG_WEIGHT * log_sum / n,
-        }
+            .collect();
+        Score::of(sigmas.into_iter(), self.target)
     }
 }
 
@@ -626,5 +642,26 @@ mod tests {
             let d = v - centre;
             assert_eq!((0..3).filter(|&i| d[i].abs() < 1e-9).count(), 1, "{v}");
         }
+    }
+
+    #[test]
+    fn one_covered_point_outweighs_any_change_of_the_mean_log_bound() {
+        let target = 2e-3;
+        // 1000 points: every sigma 10 % lower against one more point covered, all others up to
+        // 1000 times worse.
+        let base: Vec<f64> = (0..1000).map(|k| 2.5e-3 + 1e-6 * k as f64).collect();
+        let lower = Score::of(base.iter().map(|s| 0.9 * s), target);
+        let mut one_more = base.iter().map(|s| s * 1000.0).collect::<Vec<_>>();
+        one_more[0] = target;
+        let one_more = Score::of(one_more.into_iter(), target);
+        assert_eq!((lower.covered, one_more.covered), (0.0, 0.001));
+        assert!(one_more.value > lower.value, "{one_more:?} vs {lower:?}");
+        // With the same points covered, lower sigmas score higher: the score still climbs.
+        let same = Score::of(base.iter().copied(), target);
+        assert!(lower.value > same.value && same.covered == lower.covered);
+        // A singular point is at the clamp, as bad as a point 1000 times the target.
+        let singular = Score::of([f64::INFINITY, 1.0].into_iter(), target);
+        let far = Score::of([2.0, 1.0].into_iter(), target);
+        assert_eq!(singular, far);
     }
 }

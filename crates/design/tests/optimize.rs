@@ -14,7 +14,8 @@ fn settings(mount: Mount) -> SearchOptions {
         clearance: 0.05,
         restarts: 8,
         climbs: 2,
-        evaluations: 600,
+        // Each score climbs every point's worst axis: kept small so that the test stays quick.
+        evaluations: 400,
         min_step: 1.0 / 256.0,
         seed: 7,
     }
@@ -32,8 +33,8 @@ fn the_search_improves_on_its_regular_layout_and_repeats_on_a_fixed_seed() {
         directions: 12,
     };
     let target = 0.005;
-    let objective = Objective::new(&rig, &scored, 600, 1, target).unwrap();
-    assert_eq!(objective.points(), 600);
+    let objective = Objective::new(&rig, &scored, 300, 1, target).unwrap();
+    assert_eq!(objective.points(), 300);
     let space = Space::of_rig(&rig, 0.05);
     for (mount, n) in [(Mount::Ring, 4), (Mount::Box, 4)] {
         let options = settings(mount);

@@ -515,7 +515,7 @@ fn optimize(
          a pattern search over each sensor's place on the mount (scored on {} points of the grid, {} layouts) \
          climbing from a regular layout and the best of {} random ones (seed {}). On the {} point grid: {:.1} % of the workspace \
          within {} mm (the regular layout: {:.1} %{}). Orientations are not \
-         searched: for sensors with the same noise on all three axes the bound does not depend on them.",
+         searched: {}",
         rig.source.display(),
         objective.points(),
         found.evaluations,
@@ -529,6 +529,12 @@ fn optimize(
             ", kept: the search's best covered less"
         } else {
             ""
+        },
+        // A scale residual's variance is per sensor axis: the only one that sees the turn.
+        if residuals.scale > 0.0 {
+            "with a scale residual the bound depends on them, and they are left unrotated."
+        } else {
+            "for sensors with the same noise on all three axes the bound does not depend on them."
         },
     );
     let name = args
@@ -807,7 +813,7 @@ fn report(rig: &str, states: &[&str], s: &Summary, seconds: f64) {
         s.steps[1] * 1e3,
         s.steps[2] * 1e3,
         if s.direction_estimated {
-            format!(", worst of {} magnet directions", s.directions)
+            format!(", worst of {} magnet directions, refined", s.directions)
         } else {
             String::new()
         },
