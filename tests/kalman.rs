@@ -257,46 +257,55 @@ fn a_jump_is_gated_reacquired_and_tracked_again_within_three_frames() {
     }
 }
 
-/// A frame older than the filter's last (delivered late, or a clock stepped back) is neither a
-/// step back in time nor, by an unsigned difference wrapping around, one of 584 years: the filter
-/// predicts nothing for it (dt = 0), updates from its readings, and measures the next step from
-/// the latest frame.
+/// A frame older than the filter's last (the clock stepped back, or a frame out of order) is
+/// neither a step back in time nor, by an unsigned difference wrapping around, one of 584 years:
+/// `predict` moves nothing for it, and `update` starts the filter again from it (the
+/// frame-by-frame solve warm from the estimate), since the motion model cannot bridge it.
+/// Fused as if it were now, a clock stepped back by a second made every later frame a
+/// standstill and its poses `filtered` many sigma off.
 #[test]
-fn a_frame_older_than_the_last_predicts_nothing_and_time_does_not_go_back() {
+fn a_frame_older_than_the_last_restarts_the_filter_at_its_time() {
     let rig = cube();
     let config = config(Q);
+    let start = 2_000_000_000;
     for (name, mut filter) in [("ekf", ekf(&rig, &config)), ("ukf", ukf(&rig, &config))] {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let path = path(50, &mut rng);
-        for (k, (p, _)) in path.iter().enumerate() {
-            let pose = filter.update(k as u64 * PERIOD_NS, &frame(&rig, p, &mut rng))[0];
+        let path = path(200, &mut rng);
+        let at = |k: usize| start + k as u64 * PERIOD_NS;
+        for (k, (p, _)) in path[..100].iter().enumerate() {
+            let pose = filter.update(at(k), &frame(&rig, p, &mut rng))[0];
             assert!(pose.status.is_success(), "{name} {k}: {pose:?}");
         }
-        let latest = filter.predict(49 * PERIOD_NS)[0];
-        let older = 47 * PERIOD_NS;
-        let predicted = filter.predict(older)[0];
-        assert_eq!(predicted.t_ns, older, "{name}");
+        let latest = filter.predict(at(99))[0];
+        let predicted = filter.predict(at(97))[0];
+        assert_eq!(predicted.t_ns, at(97), "{name}");
         assert_eq!(
             predicted.position, latest.position,
             "{name}: moved for an older frame"
         );
-        // The latest frame's readings once more, stamped older (a late duplicate).
-        let pose = filter.update(older, &frame(&rig, &path[49].0, &mut rng))[0];
-        assert!(pose.status.is_success(), "{name}: {pose:?}");
-        assert_eq!(pose.t_ns, older, "{name}");
+        // The clock steps back by a second and the motion goes on: every pose within 5 sigma
+        // (the position's NEES, 3 degrees of freedom, under 25).
+        let mut statuses = Vec::new();
+        for (k, (p, _)) in path.iter().enumerate().skip(100) {
+            let pose = filter.update(at(k) - 1_000_000_000, &frame(&rig, p, &mut rng))[0];
+            statuses.push(pose.status);
+            assert!(pose.status.is_success(), "{name} {k}: {pose:?}");
+            let n = KalmanFilter::error_dim(filter_layout(&rig), config.motion);
+            let p3 = nalgebra::Matrix3::from_fn(|i, j| filter.covariance()[i * n + j]);
+            let error = filter.centre(0) - p;
+            let nees = error.dot(&(p3.try_inverse().unwrap() * error));
+            assert!(nees < 25.0, "{name} {k}: NEES {nees}");
+        }
+        assert_ne!(statuses[0], Termination::Filtered, "{name}: started again");
         assert!(
-            (pose.position - path[49].0).norm() < 1e-3 && pose.sigma().norm() < 1e-3,
-            "{name}: {pose:?}"
-        );
-        // One frame on from the latest (49), not three from the older one.
-        let next = filter.predict(50 * PERIOD_NS)[0];
-        let expected = pose.position + filter.velocity(0) * 0.008;
-        assert!(
-            (next.position - expected).norm() < 1e-12,
-            "{name}: {} vs {expected}",
-            next.position
+            statuses[1..].iter().all(|s| *s == Termination::Filtered),
+            "{name}: {statuses:?}"
         );
     }
+}
+
+fn filter_layout(rig: &Rig) -> magtrack_tracker::state::Layout {
+    Tracker::new(rig).layout()
 }
 
 /// Every layout with both filters: the axis swinging 60 degrees (5-DOF), the full state (axis,

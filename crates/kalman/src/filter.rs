@@ -437,7 +437,11 @@ impl<'r> KalmanFilter<'r> {
 impl Estimator for KalmanFilter<'_> {
     fn update(&mut self, t_ns: u64, readings: &[SensorReading]) -> &[Pose] {
         self.tracker.correct_frame(readings);
-        if !self.initialised {
+        // A frame older than the mean (the clock stepped back, or frames out of order) cannot
+        // be reached by the motion model: updating without predicting fuses it as if it were
+        // now, and frames after a clock step would all be fused at a standstill. Start again
+        // from it, through the frame-by-frame solve warm from the estimate.
+        if !self.initialised || t_ns < self.t_ns {
             self.acquire(t_ns);
             return &self.poses;
         }
