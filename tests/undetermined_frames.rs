@@ -113,3 +113,30 @@ fn filters_start_only_from_frames_that_determine_and_test_the_pose() {
         assert!((pose.position - at).norm() < 1e-4, "{filter}: {pose:?}");
     }
 }
+
+/// Sensors placed metres away (metres written for centimetres): exact readings fit, converge,
+/// and pass the chi-square test, but the data locate the magnet no better than kilometres; such
+/// a pose is not reported good.
+#[test]
+fn a_pose_located_no_better_than_the_tracked_volume_is_rejected() {
+    magtrack::plugins::link();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let far = text
+        .replace("\"20 cm\"", "\"20 m\"")
+        .replace("\"-20 cm\"", "\"-20 m\"");
+    assert_ne!(far, text);
+    let near = Rig::parse(&text, &path).unwrap();
+    let far = Rig::parse(&far, &path).unwrap();
+    let at = Vector3::new(0.03, -0.02, 0.15);
+    let all: Vec<usize> = (0..8).collect();
+    for (rig, good) in [(&near, true), (&far, false)] {
+        let mut tracker = Tracker::new(rig);
+        tracker.set_guess(at + Vector3::repeat(0.002));
+        let pose = tracker.update(0, &readings(rig, at, rig.magnets[0].direction, &all))[0];
+        assert_eq!(pose.status.is_success(), good, "{pose:?}");
+        if !good {
+            assert_eq!(pose.status, Termination::Rejected, "{pose:?}");
+        }
+    }
+}

@@ -432,6 +432,11 @@ impl<'r> Tracker<'r> {
         if best.is_some_and(|b| count > 1 && self.ambiguous(&b)) {
             best = None;
         }
+        // A position the data locate no better than the tracked volume's size is not a pose
+        // (sensors metres away from it, readings that barely depend on where the magnet is).
+        if best.is_some() && self.unlocated() {
+            best = None;
+        }
         if acquired {
             self.recovered += best.is_some() as u64;
         }
@@ -508,6 +513,20 @@ impl<'r> Tracker<'r> {
                 }
             }
         }
+    }
+
+    /// Whether the kept covariance puts some magnet's position sigma (the root of its trace)
+    /// beyond the tracked volume's longest edge. Unknown (no covariance) is not beyond.
+    fn unlocated(&self) -> bool {
+        let n = self.layout.dim();
+        let size = (self.rig.tracking.volume.hi() - self.rig.tracking.volume.lo()).amax();
+        (0..self.layout.count()).any(|m| {
+            let p = self.layout.position_index(m);
+            let variance: f64 = (0..3)
+                .map(|i| self.best_covariance[(p + i) * n + p + i])
+                .sum();
+            variance.sqrt() > size
+        })
     }
 
     /// Whether another supported solution of this frame fits almost as well (within
