@@ -550,3 +550,46 @@ fn monitor_shows_poses_rates_and_silent_sensors() {
     );
     assert!(!last.contains("SILENT"), "{text}");
 }
+
+/// The pids of the live processes running `magtrack sensor` on the rig file `config` (a zombie's
+/// command line is empty: it runs nothing).
+fn drivers_of(config: &Path) -> Vec<i32> {
+    let config = config.as_os_str().as_encoded_bytes();
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|entry| {
+            let entry = entry.ok()?;
+            let pid: i32 = entry.file_name().to_str()?.parse().ok()?;
+            let cmdline = std::fs::read(entry.path().join("cmdline")).ok()?;
+            let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
+            let driver = args.get(1) == Some(&b"sensor".as_slice()) && args.contains(&config);
+            driver.then_some(pid)
+        })
+        .collect()
+}
+
+/// `run` killed with SIGKILL (no chance to stop anything) takes its drivers with it: none is
+/// left to double the next run's.
+#[test]
+fn drivers_die_with_a_killed_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = rig(dir.path(), "e2e-orphans", "");
+    let run = start(&["run", "--config", config.to_str().unwrap()], dir.path());
+    run.wait_for("sensor left joined");
+    run.wait_for("sensor right joined");
+    assert_eq!(drivers_of(&config).len(), 2, "{}", run.log());
+    run.kill();
+    let deadline = Instant::now() + PATIENCE;
+    let mut left = drivers_of(&config);
+    while !left.is_empty() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+        left = drivers_of(&config);
+    }
+    for &pid in &left {
+        // SAFETY: kill(2) on the orphans of the run this test started, so that none outlives it.
+        unsafe {
+            libc::kill(pid, libc::SIGKILL);
+        }
+    }
+    assert!(left.is_empty(), "drivers {left:?} outlived their run");
+}

@@ -285,6 +285,33 @@ pub fn check_recorded_sensors(recording: &Recording, path: &Path, rig: &Rig) -> 
     .into())
 }
 
+/// Makes the child get SIGTERM when this process dies, however it dies (SIGKILL included), so
+/// that no driver outlives its `run` and doubles the next run's. The kernel sends it when the
+/// thread that spawned the child ends: `run` spawns from its main thread.
+#[cfg(target_os = "linux")]
+fn die_with_parent(command: &mut std::process::Command) {
+    use std::os::unix::process::CommandExt;
+    let parent = std::process::id() as libc::pid_t;
+    // SAFETY: between fork and exec the closure calls only prctl(2) and getppid(2), which are
+    // async-signal-safe, and allocates nothing.
+    unsafe {
+        command.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // Had the parent died before the prctl, the child would be someone else's already
+            // and no signal would come: it stops here instead.
+            if libc::getppid() != parent {
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+            }
+            Ok(())
+        });
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn die_with_parent(_command: &mut std::process::Command) {}
+
 /// Starts `magtrack sensor` for every sensor as child processes and the tracker in this one; on
 /// Ctrl-C, SIGTERM or after `seconds`, stops the children with SIGTERM and prints a summary.
 pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
@@ -300,6 +327,7 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
         if let Some(config) = config {
             command.arg("--config").arg(config);
         }
+        die_with_parent(&mut command);
         let child = command
             .spawn()
             .map_err(|e| CliError::runtime(format!("cannot start the driver of {}: {e}", s.id)))?;
