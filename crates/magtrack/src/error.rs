@@ -1,4 +1,4 @@
-//! CLI errors and their exit status: bad input exits 2, anything else 1.
+//! CLI errors and their exit status: bad input and a refused role exit 2, anything else 1.
 
 pub use magtrack_core::InputError;
 
@@ -8,12 +8,15 @@ pub enum CliError {
     Input(#[from] InputError),
     #[error("{0}")]
     Runtime(String),
+    /// A role another process holds (a sensor's driver, a rig's tracker).
+    #[error("{0}")]
+    Refused(String),
 }
 
 impl CliError {
     pub fn exit_code(&self) -> i32 {
         match self {
-            CliError::Input(_) => 2,
+            CliError::Input(_) | CliError::Refused(_) => 2,
             CliError::Runtime(_) => 1,
         }
     }

@@ -7,6 +7,7 @@ pub mod duration;
 pub mod error;
 pub mod geometry;
 pub mod output;
+pub mod ownership;
 pub mod paths;
 pub mod plot;
 pub mod plugins;

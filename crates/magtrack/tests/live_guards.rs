@@ -1,6 +1,7 @@
 //! The live verbs' failures said at once and counted, not buried or passed off as success: a
-//! recording of nothing, an OpenIGTLink port already taken, a CSV sink on a full disk. Every
-//! step waits for an event (a line, a pose, an exit), never for a fixed delay.
+//! recording of nothing, an OpenIGTLink port already taken, a CSV sink on a full disk, a second
+//! driver of a sensor or tracker of a rig. Every step waits for an event (a line, a pose, an
+//! exit), never for a fixed delay.
 
 use magtrack_fixtures::process::Watched;
 use magtrack_live::recording::RecordingWriter;
@@ -188,4 +189,70 @@ fn a_csv_sink_on_a_full_disk_is_reported_once_counted_and_fails_the_run() {
         log.contains("poses could not be written to the CSV sink"),
         "{log}"
     );
+}
+
+/// A second driver of a sensor that has one, and a `run` of its rig, are refused (exit 2) with
+/// the rig, the sensor and the pid holding it; the rig's other sensor is free, and once the
+/// first driver is killed (SIGKILL: no clean exit, the kernel drops its lock) a new one starts.
+#[test]
+fn a_second_driver_of_a_sensor_is_refused_until_the_first_is_gone() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = rig(d, "guard-driver", "");
+    let c = config.to_str().unwrap();
+    let name = format!("guard-driver-{}", std::process::id());
+    let left = ["sensor", "--config", c, "--id", "left"];
+    let first = start(&left, d);
+    first.wait_for("connected");
+    let held = format!(
+        "sensor left of rig {name} already has a driver (pid {})",
+        first.child.id()
+    );
+    let (code, log) = exit_of(start(&left, d));
+    assert_eq!(code, Some(2), "{log}");
+    assert!(log.contains(&held), "{log}");
+    let (code, log) = exit_of(start(&["run", "--config", c, "--seconds", "30"], d));
+    assert_eq!(code, Some(2), "{log}");
+    assert!(log.contains(&held), "{log}");
+    assert!(!log.contains("magtrack sensor"), "no driver started: {log}");
+    let right = start(&["sensor", "--config", c, "--id", "right"], d);
+    right.wait_for("connected");
+    first.kill();
+    let again = start(&left, d);
+    again.wait_for("connected");
+    again.terminate();
+    right.terminate();
+}
+
+/// A second tracker on a rig that has one, or a `run` of it, is refused (exit 2) with the rig
+/// and the pid holding it, so that two trackers never write one CSV sink; once the first is
+/// killed (SIGKILL) a new one starts.
+#[test]
+fn a_second_tracker_on_a_rig_is_refused_until_the_first_is_gone() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = rig(
+        d,
+        "guard-tracker",
+        "sinks = [{ type = \"csv\", path = \"poses.csv\" }]",
+    );
+    let c = config.to_str().unwrap();
+    let name = format!("guard-tracker-{}", std::process::id());
+    let first = start(&["tracker", "--config", c], d);
+    first.wait_for("listening on");
+    let held = format!(
+        "rig {name} already has a tracker (pid {})",
+        first.child.id()
+    );
+    let (code, log) = exit_of(start(&["tracker", "--config", c], d));
+    assert_eq!(code, Some(2), "{log}");
+    assert!(log.contains(&held), "{log}");
+    let (code, log) = exit_of(start(&["run", "--config", c, "--seconds", "30"], d));
+    assert_eq!(code, Some(2), "{log}");
+    assert!(log.contains(&held), "{log}");
+    assert!(!log.contains("magtrack sensor"), "no driver started: {log}");
+    first.kill();
+    let again = start(&["tracker", "--config", c], d);
+    again.wait_for("listening on");
+    again.terminate();
 }

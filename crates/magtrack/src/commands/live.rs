@@ -1,6 +1,7 @@
 //! `magtrack sensor`, `tracker` and `run`: the live pipeline.
 
 use crate::error::{CliError, InputError, Result};
+use crate::ownership::{self, Role};
 use magtrack_core::{Invalid, Rig};
 use magtrack_ipc::{service_name, Node, SamplePayload, Topic};
 use magtrack_live::recording::{Recording, RecordingWriter};
@@ -37,6 +38,7 @@ fn sensor_index(rig: &Rig, id: &str) -> Result<usize> {
 pub fn sensor(config: Option<&Path>, id: &str) -> Result<()> {
     let rig = crate::load_rig(config)?;
     let index = sensor_index(&rig, id)?;
+    let _driver = ownership::take(&rig, Role::Sensor(id))?;
     let stop = stop_flag()?;
     let summary = magtrack_live::sensor_service::run(&rig, index, &stop)
         .map_err(|e| CliError::runtime(format!("sensor {id}: {e}")))?;
@@ -52,6 +54,7 @@ pub fn sensor(config: Option<&Path>, id: &str) -> Result<()> {
 pub fn tracker(config: Option<&Path>) -> Result<()> {
     let rig = crate::load_rig(config)?;
     crate::warn_about(&rig);
+    let _tracker = ownership::take(&rig, Role::Tracker)?;
     let stop = stop_flag()?;
     let summary =
         magtrack_live::tracker_service::run(&rig, &stop, |_| {}).map_err(CliError::runtime)?;
@@ -285,6 +288,24 @@ pub fn check_recorded_sensors(recording: &Recording, path: &Path, rig: &Rig) -> 
     .into())
 }
 
+/// Checks that no sensor of `rig` has a driver: `run` starts them all. A driver of a `run` just
+/// killed is given a moment to stop (it has been sent SIGTERM, see [`die_with_parent`]).
+fn check_sensors_free(rig: &Rig) -> Result<()> {
+    let grace = Instant::now() + Duration::from_secs(2);
+    for s in &rig.sensors {
+        loop {
+            match ownership::take(rig, Role::Sensor(&s.id)) {
+                Ok(_) => break, // free: released at once, for its driver to take
+                Err(CliError::Refused(_)) if Instant::now() < grace => {
+                    std::thread::sleep(Duration::from_millis(20))
+                }
+                Err(e) => return Err(e),
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Makes the child get SIGTERM when this process dies, however it dies (SIGKILL included), so
 /// that no driver outlives its `run` and doubles the next run's. The kernel sends it when the
 /// thread that spawned the child ends: `run` spawns from its main thread.
@@ -314,10 +335,13 @@ fn die_with_parent(_command: &mut std::process::Command) {}
 
 /// Starts `magtrack sensor` for every sensor as child processes and the tracker in this one; on
 /// Ctrl-C, SIGTERM or after `seconds`, stops the children with SIGTERM and prints a summary.
+/// Refused (exit 2) when the rig has a tracker or any of its sensors a driver.
 pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     let rig = crate::load_rig(config)?;
     crate::warn_about(&rig);
+    let _tracker = ownership::take(&rig, Role::Tracker)?;
     magtrack_live::sinks::check_ports(&rig).map_err(CliError::runtime)?;
+    check_sensors_free(&rig)?;
     let stop = stop_flag()?;
     let exe = std::env::current_exe().map_err(CliError::runtime)?;
     let mut children = Vec::new();
