@@ -164,7 +164,20 @@ fn the_ekf_is_consistent_on_constant_velocity_motion() {
         100.0 * outside
     );
     assert!(outside <= 0.15, "{:.1} % outside the band", 100.0 * outside);
-    assert!((mean - 6.0).abs() < 0.6, "mean NEES {mean}");
+    // The frames' averages are correlated: the mean over frames has at most the spread of one
+    // frame's average, sqrt(2 * 6 / R); four of it.
+    assert!(
+        (mean - 6.0).abs() < 4.0 * (12.0 / runs as f64).sqrt(),
+        "mean NEES {mean}"
+    );
+    let quoted = format!(
+        "averages {mean:.2}\nand lies in its 95 % band [5.08, 7.00] at {:.0} % of the frames",
+        100.0 * (1.0 - outside)
+    );
+    assert!(
+        magtrack_fixtures::readme::text().contains(&quoted),
+        "README: {quoted}"
+    );
 }
 
 /// On the same motion and readings, the EKF and UKF with the right process noise beat the
@@ -213,6 +226,16 @@ fn with_the_right_process_noise_the_filters_beat_frame_by_frame() {
     assert!(
         rms[3] > rms[1],
         "a filter too stiff for the motion did not do worse"
+    );
+    // The README quotes these figures as printed (the runs are seeded).
+    let quoted = format!(
+        "EKF and UKF reach {:.2} mm RMS where frame-by-frame LM has {:.2} mm, and a filter told 1/100 of the\nprocess noise does worse ({:.2} mm",
+        rms[1], rms[0], rms[3]
+    );
+    assert!((rms[1] - rms[2]).abs() < 0.005, "the README gives one figure for both");
+    assert!(
+        magtrack_fixtures::readme::text().contains(&quoted),
+        "README: {quoted}"
     );
 }
 
