@@ -123,6 +123,7 @@ fn the_reported_angle_sigma_agrees_with_the_spread_after_acquisitions_from_far()
     };
     let n = 1000;
     let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut means: Vec<String> = Vec::new();
     for start_degrees in [30.0, 45.0, 55.0] {
         // Turned away from the truth about an axis perpendicular to it.
         let away = nalgebra::UnitQuaternion::from_axis_angle(
@@ -167,5 +168,12 @@ fn the_reported_angle_sigma_agrees_with_the_spread_after_acquisitions_from_far()
             (mean - 2.0).abs() < band,
             "start {start_degrees} deg: {mean}"
         );
+        means.push(format!("{mean:.2}"));
     }
+    // The README quotes them as printed (the trials are seeded).
+    let quoted = format!("mean NEES is {} against 2 +- 0.25", means.join(", "));
+    assert!(
+        magtrack_fixtures::readme::text().contains(&quoted),
+        "README: {quoted}"
+    );
 }

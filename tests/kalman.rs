@@ -232,7 +232,10 @@ fn with_the_right_process_noise_the_filters_beat_frame_by_frame() {
         "EKF and UKF reach {:.2} mm RMS where frame-by-frame LM has {:.2} mm, and a filter told 1/100 of the\nprocess noise does worse ({:.2} mm",
         rms[1], rms[0], rms[3]
     );
-    assert!((rms[1] - rms[2]).abs() < 0.005, "the README gives one figure for both");
+    assert!(
+        (rms[1] - rms[2]).abs() < 0.005,
+        "the README gives one figure for both"
+    );
     assert!(
         magtrack_fixtures::readme::text().contains(&quoted),
         "README: {quoted}"
