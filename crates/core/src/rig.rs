@@ -393,6 +393,12 @@ impl Rig {
                     "max": self.tracking.volume.hi().as_slice(),
                 },
                 "distance": self.tracking.distance,
+                "gate": {
+                    "p": self.tracking.gate.p,
+                    "volume_margin": self.tracking.gate.volume_margin.si,
+                    "keep_out": self.tracking.gate.keep_out.si,
+                    "acquisition_grid": self.tracking.gate.acquisition_grid,
+                },
             },
         });
         for section in self.sections.iter() {

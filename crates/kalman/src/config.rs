@@ -271,6 +271,14 @@ mod defaults {
 }
 
 impl KalmanConfig {
+    /// Position's noise and the gate as the filter runs with them (their defaults depend on the
+    /// motion model and the rig), for the resolved rig's JSON.
+    pub fn resolve_defaults(&mut self, rig: &Rig) {
+        let position = self.process_noise.position(self.motion);
+        self.process_noise.position = Some(Density::new(position));
+        self.gate_p = Some(self.gate_p.unwrap_or(rig.tracking.gate.p));
+    }
+
     /// Checks the values (keys named within `[estimator]`).
     pub fn validate(&self, rig: &Rig) -> Result<(), Invalid> {
         let _ = rig;

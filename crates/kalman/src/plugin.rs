@@ -27,6 +27,10 @@ macro_rules! filter_plugin {
                 self.0.validate(rig)
             }
 
+            fn resolve_defaults(&mut self, rig: &$crate::plugin::support::Rig) {
+                self.0.resolve_defaults(rig)
+            }
+
             fn build<'r>(
                 &self,
                 tracker: $crate::plugin::support::Tracker<'r>,

@@ -17,7 +17,8 @@ use std::path::{Path, PathBuf};
 /// The embedded default rig: the seed study's one-sensor simulation.
 pub const DEFAULT_RIG: &str = include_str!("../../../configs/seed-one-sensor.toml");
 
-/// Loads `--config`, or the embedded default when none is given, its `[estimator]` checked too.
+/// Loads `--config`, or the embedded default when none is given (its `[estimator]` checked by
+/// the tracker crate's section, as for any library user).
 pub fn load_rig(config: Option<&Path>) -> Result<Rig, magtrack_core::InputError> {
     plugins::link();
     let rig = match config {
@@ -27,7 +28,6 @@ pub fn load_rig(config: Option<&Path>) -> Result<Rig, magtrack_core::InputError>
             &PathBuf::from("<embedded seed-one-sensor.toml>"),
         ),
     }?;
-    magtrack_tracker::estimator_config(&rig, None)?;
     geometry::check(&rig)?;
     Ok(rig)
 }

@@ -175,6 +175,60 @@ fn rig_prints_the_resolved_rig_in_si() {
 }
 
 #[test]
+fn rig_prints_the_gate_and_the_estimator_resolved() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The default rig: the gate's defaults in SI, the frame-by-frame estimator (not null).
+    let rig: serde_json::Value = serde_json::from_str(&ok(&["rig"], d)).unwrap();
+    let gate = &rig["tracking"]["gate"];
+    assert_eq!(gate["p"], 1e-6);
+    assert_eq!(gate["volume_margin"], 0.02);
+    assert_eq!(gate["keep_out"], 0.01);
+    assert_eq!(gate["acquisition_grid"], 3);
+    assert_eq!(
+        rig["estimator"],
+        serde_json::json!({"type": "frame-by-frame"})
+    );
+
+    // A gate the file sets, and an EKF with units: every value in SI, defaults filled in.
+    let config = edited(
+        d,
+        "ekf.toml",
+        "[tracking]",
+        "[estimator]\ntype = \"ekf\"\nprocess_noise.direction = \"2 deg/s^0.5\"\n\n[tracking]\ngate = { p = 1e-3, keep_out = \"5 mm\" }",
+    );
+    let rig: serde_json::Value =
+        serde_json::from_str(&ok(&["rig", "--config", &config], d)).unwrap();
+    let gate = &rig["tracking"]["gate"];
+    assert_eq!(gate["p"], 1e-3);
+    assert_eq!(gate["keep_out"], 0.005);
+    let estimator = &rig["estimator"];
+    assert_eq!(estimator["type"], "ekf");
+    assert_eq!(estimator["motion"], "constant-velocity");
+    let noise = &estimator["process_noise"];
+    assert_eq!(noise["position"], 0.5);
+    let direction = noise["direction"].as_f64().unwrap();
+    assert!((direction - 2f64.to_radians()).abs() < 1e-15, "{direction}");
+    assert_eq!(noise["strength"], 1e-4);
+    assert_eq!(noise["background"], 1e-7);
+    // The filter's gate defaults to the rig's.
+    assert_eq!(estimator["gate_p"], 1e-3);
+    assert_eq!(estimator["reacquire_after"], 3);
+    assert_eq!(estimator["initial_velocity"], 0.3);
+
+    // summary.json carries the same rig.
+    ok(
+        &[
+            "simulate", "--config", &config, "--trials", "1", "--out", "sim",
+        ],
+        d,
+    );
+    let summary = json_file(&d.join("sim/summary.json"));
+    assert_eq!(summary["rig"]["estimator"], *estimator);
+    assert_eq!(summary["rig"]["tracking"]["gate"], *gate);
+}
+
+#[test]
 fn field_matches_the_on_axis_closed_form() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

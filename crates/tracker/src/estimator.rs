@@ -57,6 +57,12 @@ pub trait EstimatorConfig: Debug + Send + Sync {
         Ok(())
     }
 
+    /// Fills in the defaults that depend on the rig or on other keys (a filter's gate from
+    /// `tracking.gate.p`), so that `magtrack rig` prints every value the estimator runs with.
+    fn resolve_defaults(&mut self, rig: &Rig) {
+        let _ = rig;
+    }
+
     /// The estimator, on `tracker`.
     fn build<'r>(&self, tracker: Tracker<'r>) -> Box<dyn Estimator + 'r>;
 }
