@@ -67,6 +67,19 @@ pub trait Calibrator: Debug + Send + Sync {
         None
     }
 
+    /// Whether the stage only subtracts a constant per sensor (a background, stored or learned
+    /// from a window): data that are differences of readings are the same with it or without it.
+    fn subtracts_a_constant(&self) -> bool {
+        false
+    }
+
+    /// Whether a stored stage was learned from differences of readings (the rig calibration's
+    /// background-subtracted rows): a stage before it that only subtracts a constant changed
+    /// nothing it saw, so the stage order is checked without those.
+    fn learned_from_differences(&self) -> bool {
+        false
+    }
+
     /// Corrects one reading (T, sensor frame) of the sensor at index `sensor`, in place.
     fn correct(&self, sensor: usize, field: &mut Vector3<f64>) {
         let _ = (sensor, field);

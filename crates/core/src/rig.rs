@@ -546,17 +546,31 @@ fn default_solver() -> Result<Box<dyn Solver>, String> {
 
 /// A stored calibration applies only after the stages it was learned after: a background
 /// averaged from ellipsoid-corrected readings is wrong subtracted from raw ones, and the reverse.
+/// A stage learned from differences (the rig calibration) is blind to a background before it,
+/// listed then or not: those are left out of both orders.
 fn check_stage_order(stages: &[Box<dyn Calibrator>]) -> Result<(), Invalid> {
     for (i, stage) in stages.iter().enumerate() {
         let Some(learned_after) = stage.learned_after() else {
             continue;
         };
-        let here: Vec<&str> = stages[..i].iter().map(|s| s.typetag_name()).collect();
-        if learned_after
+        let blind =
+            |s: &&Box<dyn Calibrator>| stage.learned_from_differences() && s.subtracts_a_constant();
+        let skipped: Vec<&str> = stages[..i]
+            .iter()
+            .filter(blind)
+            .map(|s| s.typetag_name())
+            .collect();
+        let here: Vec<&str> = stages[..i]
+            .iter()
+            .filter(|s| !blind(s))
+            .map(|s| s.typetag_name())
+            .collect();
+        let learned_after: Vec<&str> = learned_after
             .iter()
             .map(String::as_str)
-            .ne(here.iter().copied())
-        {
+            .filter(|name| !skipped.contains(name))
+            .collect();
+        if learned_after != here {
             return Err(Invalid::new(
                 format!("calibration[{i}]"),
                 format!("type = \"{}\"", stage.typetag_name()),

@@ -231,3 +231,56 @@ fn a_stored_background_is_learned_and_used_after_the_same_stages() {
         }
     }
 }
+
+/// The README's three stages with the rig calibrated after the sensor calibration alone: its rows
+/// are background-subtracted differences, so a background stage before it (a window here)
+/// changes nothing it saw and the order is accepted; the other stages still must match.
+#[test]
+fn a_rig_calibration_follows_a_background_it_was_not_learned_after() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // An identity correction: the simulated sensors have no errors to calibrate.
+    let identity = ELLIPSOID.replace(
+        "[[0.98, 0.01, 0.0], [0.0, 1.02, -0.01], [0.0, 0.0, 1.01]]",
+        "[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]",
+    );
+    std::fs::write(d.join("sensor.toml"), identity).unwrap();
+    let base = noisy_two_sensors().replacen("trials = 3", "trials = 1", 1);
+    std::fs::write(d.join("base.toml"), &base).unwrap();
+    ok(
+        &[
+            "simulate",
+            "--config",
+            "base.toml",
+            "--out",
+            "sim",
+            "--emit-calibration-data",
+            "data",
+        ],
+        d,
+    );
+    let ellipsoid = "\n[[calibration]]\ntype = \"ellipsoid\"\nfile = \"sensor.toml\"\n";
+    let background = "\n[[calibration]]\ntype = \"background\"\nwindow = \"1 s\"\n";
+    let rig = "\n[[calibration]]\ntype = \"rig\"\nfile = \"rig.toml\"\n";
+    std::fs::write(d.join("sensor-only.toml"), format!("{base}{ellipsoid}")).unwrap();
+    calibrate_rig(d, "sensor-only.toml", "rig.toml");
+
+    std::fs::write(
+        d.join("three.toml"),
+        format!("{base}{ellipsoid}{background}{rig}"),
+    )
+    .unwrap();
+    ok(&["rig", "--config", "three.toml"], d);
+    std::fs::write(d.join("two.toml"), format!("{base}{ellipsoid}{rig}")).unwrap();
+    ok(&["rig", "--config", "two.toml"], d);
+    // The background is no stand-in for the ellipsoid the rig file was learned after.
+    std::fs::write(d.join("no-sensor.toml"), format!("{base}{background}{rig}")).unwrap();
+    let out = magtrack(&["rig", "--config", "no-sensor.toml"], d);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("calibration[1]")
+            && stderr.contains("learned after the stages [ellipsoid] but here follows []"),
+        "{stderr}"
+    );
+}

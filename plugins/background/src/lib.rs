@@ -188,6 +188,10 @@ impl Calibrator for Background {
         self.learned_after.as_deref()
     }
 
+    fn subtracts_a_constant(&self) -> bool {
+        true
+    }
+
     fn describe(&self) -> String {
         match (&self.window, &self.file) {
             (Some(w), _) => format!(

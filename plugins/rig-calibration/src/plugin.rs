@@ -144,6 +144,11 @@ impl Calibrator for RigCalibrationStage {
         self.prepared.as_ref()?.calibration.learned_after.as_deref()
     }
 
+    /// Its rows are peg readings minus the background reading.
+    fn learned_from_differences(&self) -> bool {
+        true
+    }
+
     fn describe(&self) -> String {
         let Some(p) = &self.prepared else {
             return format!("rig calibration from {} (not loaded)", self.file.display());
