@@ -151,6 +151,19 @@ pub struct SensorSpec {
     pub driver: Box<dyn Sensor>,
 }
 
+impl SensorSpec {
+    /// Whether `field` (T, sensor frame) is beyond what the sensor reads ([`saturated`]).
+    pub fn saturated(&self, field: &Vector3<f64>) -> bool {
+        saturated(self.range, field)
+    }
+}
+
+/// The one rule for a reading out of range, for drivers and the tracker alike: a component at or
+/// beyond full scale (`range`, T) is saturated, since a part that clips reads exactly its range.
+pub fn saturated(range: Option<f64>, field: &Vector3<f64>) -> bool {
+    range.is_some_and(|range| field.amax() >= range)
+}
+
 /// A checked rig in SI units.
 #[derive(Debug)]
 pub struct Rig {
@@ -583,4 +596,19 @@ fn check_stage_order(stages: &[Box<dyn Calibrator>]) -> Result<(), Invalid> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod saturation {
+    use super::saturated;
+    use nalgebra::Vector3;
+
+    #[test]
+    fn a_component_at_the_range_is_saturated() {
+        let range = Some(8e-4);
+        assert!(saturated(range, &Vector3::new(0.0, -8e-4, 0.0)));
+        assert!(saturated(range, &Vector3::new(9e-4, 0.0, 0.0)));
+        assert!(!saturated(range, &Vector3::new(7.999e-4, -7.999e-4, 0.0)));
+        assert!(!saturated(None, &Vector3::new(1.0, 0.0, 0.0)));
+    }
 }

@@ -315,7 +315,7 @@ impl<'r> Tracker<'r> {
         self.corrected.clear();
         for &SensorReading { sensor, mut field } in readings {
             let finite = field.iter().all(|v| v.is_finite());
-            let in_range = self.ranges[sensor].is_none_or(|range| field.amax() < range);
+            let in_range = !magtrack_core::rig::saturated(self.ranges[sensor], &field);
             if !(finite && in_range) {
                 self.dropped[sensor] += 1;
                 continue;

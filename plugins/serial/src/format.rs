@@ -215,7 +215,9 @@ impl LineFormat {
         let field = Vector3::from(raw) * self.tesla_per_unit;
         if let Some(range) = self.range {
             for (axis, name) in ["bx", "by", "bz"].iter().enumerate() {
-                if field[axis].abs() > range {
+                // The rig's rule (at the range is saturated), per axis to name the one.
+                if magtrack_core::rig::saturated(Some(range), &Vector3::new(field[axis], 0.0, 0.0))
+                {
                     return Err(Rejected::new(
                         DropReason::OutOfRange,
                         format!(
@@ -481,6 +483,17 @@ mod tests {
         assert!(detail.contains("by = \"x\""), "{detail}");
         let detail = f.parse("1,2,3,1000.5").unwrap_err().detail;
         assert!(detail.contains("bz = 1000.5 u"), "{detail}");
+    }
+
+    #[test]
+    fn a_reading_at_the_range_is_out_of_range_as_the_tracker_says() {
+        let mut f = format(&TXYZ, 1.0);
+        f.range = Some(4.0);
+        assert_eq!(
+            f.parse("1,2,3,4").unwrap_err().reason,
+            DropReason::OutOfRange
+        );
+        assert!(f.parse("1,2,3,3.999").is_ok());
     }
 
     fn split(splitter: &mut LineSplitter, data: &[u8]) -> Vec<String> {
