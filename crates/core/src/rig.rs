@@ -151,6 +151,19 @@ pub struct SensorSpec {
     pub driver: Box<dyn Sensor>,
 }
 
+impl SensorSpec {
+    /// Whether `field` (T, sensor frame) is beyond what the sensor reads ([`saturated`]).
+    pub fn saturated(&self, field: &Vector3<f64>) -> bool {
+        saturated(self.range, field)
+    }
+}
+
+/// The one rule for a reading out of range, for drivers and the tracker alike: a component at or
+/// beyond full scale (`range`, T) is saturated, since a part that clips reads exactly its range.
+pub fn saturated(range: Option<f64>, field: &Vector3<f64>) -> bool {
+    range.is_some_and(|range| field.amax() >= range)
+}
+
 /// A checked rig in SI units.
 #[derive(Debug)]
 pub struct Rig {
@@ -393,6 +406,12 @@ impl Rig {
                     "max": self.tracking.volume.hi().as_slice(),
                 },
                 "distance": self.tracking.distance,
+                "gate": {
+                    "p": self.tracking.gate.p,
+                    "volume_margin": self.tracking.gate.volume_margin.si,
+                    "keep_out": self.tracking.gate.keep_out.si,
+                    "acquisition_grid": self.tracking.gate.acquisition_grid,
+                },
             },
         });
         for section in self.sections.iter() {
@@ -540,17 +559,31 @@ fn default_solver() -> Result<Box<dyn Solver>, String> {
 
 /// A stored calibration applies only after the stages it was learned after: a background
 /// averaged from ellipsoid-corrected readings is wrong subtracted from raw ones, and the reverse.
+/// A stage learned from differences (the rig calibration) is blind to a background before it,
+/// listed then or not: those are left out of both orders.
 fn check_stage_order(stages: &[Box<dyn Calibrator>]) -> Result<(), Invalid> {
     for (i, stage) in stages.iter().enumerate() {
         let Some(learned_after) = stage.learned_after() else {
             continue;
         };
-        let here: Vec<&str> = stages[..i].iter().map(|s| s.typetag_name()).collect();
-        if learned_after
+        let blind =
+            |s: &&Box<dyn Calibrator>| stage.learned_from_differences() && s.subtracts_a_constant();
+        let skipped: Vec<&str> = stages[..i]
+            .iter()
+            .filter(blind)
+            .map(|s| s.typetag_name())
+            .collect();
+        let here: Vec<&str> = stages[..i]
+            .iter()
+            .filter(|s| !blind(s))
+            .map(|s| s.typetag_name())
+            .collect();
+        let learned_after: Vec<&str> = learned_after
             .iter()
             .map(String::as_str)
-            .ne(here.iter().copied())
-        {
+            .filter(|name| !skipped.contains(name))
+            .collect();
+        if learned_after != here {
             return Err(Invalid::new(
                 format!("calibration[{i}]"),
                 format!("type = \"{}\"", stage.typetag_name()),
@@ -563,4 +596,19 @@ fn check_stage_order(stages: &[Box<dyn Calibrator>]) -> Result<(), Invalid> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod saturation {
+    use super::saturated;
+    use nalgebra::Vector3;
+
+    #[test]
+    fn a_component_at_the_range_is_saturated() {
+        let range = Some(8e-4);
+        assert!(saturated(range, &Vector3::new(0.0, -8e-4, 0.0)));
+        assert!(saturated(range, &Vector3::new(9e-4, 0.0, 0.0)));
+        assert!(!saturated(range, &Vector3::new(7.999e-4, -7.999e-4, 0.0)));
+        assert!(!saturated(None, &Vector3::new(1.0, 0.0, 0.0)));
+    }
 }
