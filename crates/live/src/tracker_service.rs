@@ -88,6 +88,8 @@ pub struct Pipeline<'r> {
     summary: TrackerSummary,
     /// Per sensor: sequence gaps seen, to thin out their reports.
     gap_reports: Vec<u64>,
+    /// What its messages start with: the command running it.
+    label: &'static str,
 }
 
 impl<'r> Pipeline<'r> {
@@ -110,6 +112,7 @@ impl<'r> Pipeline<'r> {
             live: vec![false; n],
             timeout_ns: (crate::live(rig).sensor_timeout.si * 1e9) as u64,
             gap_reports: vec![0; n],
+            label: "magtrack tracker",
             summary: TrackerSummary {
                 gaps: vec![0; n],
                 lost: vec![0; n],
@@ -119,6 +122,12 @@ impl<'r> Pipeline<'r> {
                 ..Default::default()
             },
         })
+    }
+
+    /// Starts its messages with `label` (the command running it) instead of "magtrack tracker".
+    pub fn with_label(mut self, label: &'static str) -> Self {
+        self.label = label;
+        self
     }
 
     pub fn summary(&self) -> &TrackerSummary {
@@ -140,7 +149,10 @@ impl<'r> Pipeline<'r> {
         let n = self.rig.sensors.len();
         let k = s.sensor as usize;
         if k >= n {
-            crate::say!("magtrack tracker: sample from unknown sensor index {k}, dropped");
+            crate::say!(
+                "{}: sample from unknown sensor index {k}, dropped",
+                self.label
+            );
             return;
         }
         let id = &self.rig.sensors[k].id;
@@ -156,13 +168,14 @@ impl<'r> Pipeline<'r> {
                 // when the tracker is behind.
                 if self.gap_reports[k] % 100 == 1 {
                     crate::say!(
-                        "magtrack tracker: sensor {id}: {missing} samples missing (sequence {} after {last}); {} gaps, {} samples so far",
-                        s.sequence, self.gap_reports[k], self.summary.gaps[k]
+                        "{}: sensor {id}: {missing} samples missing (sequence {} after {last}); {} gaps, {} samples so far",
+                        self.label, s.sequence, self.gap_reports[k], self.summary.gaps[k]
                     );
                 }
             }
             Some(_) => crate::say!(
-                "magtrack tracker: sensor {id}: driver restarted (sequence {})",
+                "{}: sensor {id}: driver restarted (sequence {})",
+                self.label,
                 s.sequence
             ),
             None => {}
@@ -170,7 +183,8 @@ impl<'r> Pipeline<'r> {
         h.last_sequence = Some(s.sequence);
         if !h.live {
             crate::say!(
-                "magtrack tracker: sensor {id} {}",
+                "{}: sensor {id} {}",
+                self.label,
                 if h.last_seen.is_some() {
                     "rejoined"
                 } else {
@@ -208,7 +222,8 @@ impl<'r> Pipeline<'r> {
                 self.summary.lost[k] += 1;
                 let others = self.live.iter().filter(|l| **l).count();
                 crate::say!(
-                    "magtrack tracker: sensor {} lost (no samples for {:.2} s); {}",
+                    "{}: sensor {} lost (no samples for {:.2} s); {}",
+                    self.label,
                     self.rig.sensors[k].id,
                     crate::live(self.rig).sensor_timeout.si,
                     if others > 0 {

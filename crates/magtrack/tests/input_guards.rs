@@ -321,6 +321,11 @@ fn a_recording_is_summarised_on_its_recorded_time_with_shortest_decimals() {
         stderr.contains("80 samples (256.4/s)") && stderr.contains(", 0.3 s"),
         "{stderr}"
     );
+    // The command's own name on the shared pipeline's lines.
+    assert!(
+        stderr.contains("magtrack track: sensor") && !stderr.contains("magtrack tracker:"),
+        "{stderr}"
+    );
     let mut reader = csv::Reader::from_path(d.join("poses.csv")).unwrap();
     let header = reader.headers().unwrap().clone();
     let mut rows = 0;

@@ -178,7 +178,8 @@ fn track_recording(config: Option<&Path>, path: &Path, out: Option<&Path>) -> Re
     writer
         .write_record(Pose::CSV_COLUMNS)
         .map_err(CliError::runtime)?;
-    let mut pipeline = magtrack_live::tracker_service::Pipeline::new(&rig)?;
+    let mut pipeline =
+        magtrack_live::tracker_service::Pipeline::new(&rig)?.with_label("magtrack track");
     let mut error = None;
     let ids: Vec<String> = rig.magnets.iter().map(|m| m.id.clone()).collect();
     let mut write = |pose: &Pose, _: &magtrack_live::Frame| {
