@@ -4,6 +4,7 @@
 //! lists them under `[[calibration]]`; they apply in that order.
 
 use crate::error::Invalid;
+use crate::sensor::NoiseModel;
 use crate::sensor_pose::SensorPose;
 use nalgebra::Vector3;
 use std::fmt::Debug;
@@ -17,8 +18,13 @@ pub struct Geometry {
     pub sensors: Vec<SensorPose>,
     /// Magnet moment vector (direction times strength), A m^2, rig frame.
     pub moment: Vector3<f64>,
-    /// Magnet centre minus the tracked point (the magnet's mount point), m, rig frame.
+    /// Magnet centre minus the tracked point (the magnet's mount point), m, in the magnet's own
+    /// frame: the minimal rotation taking +z to the magnet's axis (the frame OpenIGTLink's
+    /// transform reports), so that the offset turns with the magnet as a holder's does.
     pub magnet_offset: Vector3<f64>,
+    /// The sensors' noise as the tracker weighs it, rig order (the rig's, or what a calibration
+    /// learned from its residuals).
+    pub noise: Vec<NoiseModel>,
 }
 
 impl Geometry {
@@ -28,6 +34,7 @@ impl Geometry {
             sensors: rig.sensors.iter().map(|s| s.pose).collect(),
             moment: rig.magnets[0].direction * rig.magnets[0].strength,
             magnet_offset: Vector3::zeros(),
+            noise: rig.sensors.iter().map(|s| s.noise).collect(),
         }
     }
 }

@@ -13,7 +13,7 @@ use crate::section::{self, MovedKey, RigSection, SectionInfo, Sections};
 use crate::sensor::{NoiseModel, Sensor};
 use crate::sensor_pose::SensorPose;
 use crate::solver::Solver;
-use crate::units::{vector3, Angle, FluxDensity, Length};
+use crate::units::{vector3, Angle, FluxDensity, Length, Ratio};
 use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
 use std::collections::HashSet;
@@ -112,6 +112,11 @@ pub struct NoiseConfig {
     /// Resolution: the quantisation step of the readings.
     #[serde(default)]
     pub resolution: FluxDensity,
+    /// Model error as a fraction of the magnet's field at the sensor ("0.5 %"): what no white
+    /// noise describes near the magnet (the field model's error, a sensor's gain and placement
+    /// errors), added in quadrature.
+    #[serde(default)]
+    pub relative: Ratio,
 }
 
 /// The resolved magnet.
@@ -270,6 +275,14 @@ impl Rig {
                     ));
                 }
             }
+            let relative = sensor.noise.relative.si;
+            if !(0.0..1.0).contains(&relative) {
+                return Err(Invalid::new(
+                    key("noise.relative"),
+                    format!("{} %", relative * 100.0),
+                    "a model error is a fraction of the magnet's field: at least 0 and below 100 %",
+                ));
+            }
             if let Some(range) = sensor.range {
                 if !(range.si > 0.0 && range.si.is_finite()) {
                     return Err(Invalid::new(
@@ -290,6 +303,7 @@ impl Rig {
                 noise: NoiseModel {
                     white: sensor.noise.white.si,
                     resolution: sensor.noise.resolution.si,
+                    relative,
                 },
                 range: sensor.range.map(|r| r.si),
                 driver: sensor.driver,

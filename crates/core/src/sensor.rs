@@ -199,11 +199,30 @@ pub struct NoiseModel {
     pub white: f64,
     /// Quantisation step (resolution), T.
     pub resolution: f64,
+    /// Model error, a fraction of the magnet's field at the sensor (0 for none).
+    pub relative: f64,
 }
 
 impl NoiseModel {
-    /// Per-axis sigma: white noise plus quantisation treated as uniform noise of variance q^2 / 12.
+    /// White noise and resolution alone, no model error.
+    pub const fn white(white: f64, resolution: f64) -> Self {
+        NoiseModel {
+            white,
+            resolution,
+            relative: 0.0,
+        }
+    }
+
+    /// Per-axis sigma without the magnet: white noise plus quantisation treated as uniform noise
+    /// of variance q^2 / 12.
     pub fn sigma(&self) -> f64 {
         (self.white * self.white + self.resolution * self.resolution / 12.0).sqrt()
+    }
+
+    /// Per-axis sigma of a reading whose magnet field has magnitude `field` (T): [`sigma`](Self::sigma)
+    /// and the model error `relative * field` in quadrature.
+    pub fn sigma_at(&self, field: f64) -> f64 {
+        let model = self.relative * field;
+        (self.white * self.white + self.resolution * self.resolution / 12.0 + model * model).sqrt()
     }
 }

@@ -15,6 +15,8 @@ pub enum Dimension {
     Volume,
     Time,
     Frequency,
+    /// A dimensionless fraction (a relative error): bare numbers are fractions, 0.01 = "1 %".
+    Ratio,
 }
 
 impl Dimension {
@@ -27,6 +29,7 @@ impl Dimension {
             Dimension::Volume => "volume",
             Dimension::Time => "time",
             Dimension::Frequency => "frequency",
+            Dimension::Ratio => "ratio",
         }
     }
 
@@ -40,6 +43,7 @@ impl Dimension {
             Dimension::Volume => "m^3 (also cm^3, mm^3)",
             Dimension::Time => "s (also ms, us, ns, min)",
             Dimension::Frequency => "Hz (also kHz)",
+            Dimension::Ratio => "a fraction (also %, ppm)",
         }
     }
 }
@@ -79,6 +83,8 @@ const UNITS: &[(&str, Dimension, f64)] = &[
     ("min", Dimension::Time, 60.0),
     ("Hz", Dimension::Frequency, 1.0),
     ("kHz", Dimension::Frequency, 1e3),
+    ("%", Dimension::Ratio, 1e-2),
+    ("ppm", Dimension::Ratio, 1e-6),
 ];
 
 /// Why a quantity string was refused.
@@ -180,6 +186,7 @@ unit_marker!(MomentUnit, MagneticMoment);
 unit_marker!(VolumeUnit, Volume);
 unit_marker!(TimeUnit, Time);
 unit_marker!(FrequencyUnit, Frequency);
+unit_marker!(RatioUnit, Ratio);
 
 /// An SI value that deserialises from a bare number (SI) or a string with a unit of dimension `U`.
 #[derive(Clone, Copy, PartialEq, Default)]
@@ -195,6 +202,7 @@ pub type Moment = Quantity<MomentUnit>;
 pub type Volume = Quantity<VolumeUnit>;
 pub type Time = Quantity<TimeUnit>;
 pub type Frequency = Quantity<FrequencyUnit>;
+pub type Ratio = Quantity<RatioUnit>;
 
 impl<U> Quantity<U> {
     pub const fn new(si: f64) -> Self {
@@ -289,6 +297,15 @@ mod tests {
             parse_quantity("0.75 in", Dimension::Length).unwrap(),
             0.01905
         ));
+        assert!(close(
+            parse_quantity("2.5 %", Dimension::Ratio).unwrap(),
+            0.025
+        ));
+        assert!(close(
+            parse_quantity("0.02", Dimension::Ratio).unwrap(),
+            0.02
+        ));
+        assert!(parse_quantity("2 uT", Dimension::Ratio).is_err());
         assert!(close(
             parse_quantity("5 deg", Dimension::Angle).unwrap(),
             5.0_f64.to_radians()

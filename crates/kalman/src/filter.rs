@@ -242,7 +242,8 @@ impl<'r> KalmanFilter<'r> {
         let offset = self.tracker.magnet_offset();
         for (m, pose) in poses.iter().enumerate() {
             let at = self.layout.position_index(m);
-            let centre = pose.position + if m == 0 { offset } else { Vector3::zeros() };
+            let offset = if m == 0 { offset } else { Vector3::zeros() };
+            let centre = magtrack_tracker::holder::centre(&pose.position, &pose.direction, &offset);
             self.params[at..at + 3].copy_from_slice(centre.as_slice());
             self.terms[m].chart = DirectionChart::at(&pose.direction);
             if let Some(d) = self.layout.direction_index(m) {
@@ -391,15 +392,18 @@ impl<'r> KalmanFilter<'r> {
             self.poses[m] = Pose {
                 t_ns,
                 magnet: m,
-                position: position - if m == 0 { offset } else { Vector3::zeros() },
+                position: magtrack_tracker::holder::point(
+                    &position,
+                    &direction,
+                    &if m == 0 { offset } else { Vector3::zeros() },
+                ),
                 direction,
                 strength,
                 background,
-                covariance: pose_covariance(
-                    self.layout,
-                    self.terms[m].strength,
-                    m,
-                    &self.param_cov,
+                covariance: magtrack_tracker::holder::transport(
+                    &pose_covariance(self.layout, self.terms[m].strength, m, &self.param_cov),
+                    &direction,
+                    &if m == 0 { offset } else { Vector3::zeros() },
                 ),
                 cost,
                 dof: 3 * readings as u32,

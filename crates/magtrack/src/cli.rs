@@ -175,8 +175,10 @@ pub enum CalibrateCommand {
     Rig {
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Peg-board CSV: nominal magnet x,y,z (m) and, per sensor id, <id>_bx,<id>_by,<id>_bz
-        /// (T, sensor frame), averaged per position and background-subtracted.
+        /// Measurements CSV, a row per known magnet pose: x,y,z (m, the holder's point), optionally
+        /// hx,hy,hz (the magnet's axis as recorded, a unit vector; without them the rig's
+        /// direction), and per sensor id <id>_bx,<id>_by,<id>_bz (T, sensor frame), averaged per
+        /// pose and background-subtracted (or raw, with --estimate ...,sensor_field).
         #[arg(long)]
         measurements: PathBuf,
         /// Samples averaged into each row (the seed study: 4 s at 125 Hz = 500).
@@ -193,6 +195,18 @@ pub enum CalibrateCommand {
         /// seed study's Levenberg-Marquardt (lambda0 = 0.01).
         #[arg(long, value_name = "NAME")]
         solver: Option<String>,
+        /// The parameter groups to estimate, comma-separated, from: strength, direction,
+        /// magnet_offset, sensor_offset, sensor_rotation, scale (the seed study's six, the
+        /// default), sensor_field (a constant field per sensor: the rows are then raw readings,
+        /// not background-subtracted), board_offset (one translation of every sensor) and
+        /// board_height (the sensors' common height alone).
+        #[arg(long, value_name = "GROUPS", value_delimiter = ',')]
+        estimate: Vec<String>,
+        /// Learn each sensor's noise from the residuals (white per axis, and a model error
+        /// relative to the magnet's field) and solve again weighted by it; a rig uses it with
+        /// [[calibration]] type = "rig", noise = "calibrated".
+        #[arg(long)]
+        learn_noise: bool,
         /// Calibration file to write; the Figure-3 plot goes beside it (same name, .svg and .png).
         #[arg(long)]
         out: PathBuf,

@@ -43,6 +43,20 @@ impl BadRows {
     }
 }
 
+/// The header line's column names (trimmed).
+pub fn header(path: &Path) -> Result<Vec<String>, InputError> {
+    let file = std::fs::File::open(path).map_err(|e| InputError::io(path, e))?;
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .flexible(true)
+        .from_reader(file);
+    let headers = reader.headers().map_err(|e| InputError::Data {
+        file: path.to_path_buf(),
+        message: format!("cannot read the header line: {e}"),
+    })?;
+    Ok(headers.iter().map(str::to_string).collect())
+}
+
 /// A CSV file opened with its required columns located.
 pub struct Table {
     reader: csv::Reader<std::fs::File>,

@@ -63,13 +63,7 @@ impl ErrorModel {
     /// No error at all, for `sensors` sensors.
     pub fn none(sensors: usize) -> Self {
         ErrorModel {
-            noise: vec![
-                NoiseModel {
-                    white: 0.0,
-                    resolution: 0.0
-                };
-                sensors
-            ],
+            noise: vec![NoiseModel::white(0.0, 0.0); sensors],
             sensors: vec![SensorErrors::default(); sensors],
             magnet_position: Vector3::zeros(),
             magnet_rotation: Matrix3::identity(),

@@ -259,18 +259,9 @@ mod tests {
 
     #[test]
     fn the_bound_is_cramer_rao_only_when_some_sensor_draws_white_noise() {
-        let quantised = NoiseModel {
-            white: 0.0,
-            resolution: 3e-7,
-        };
-        let noisy = NoiseModel {
-            white: 1e-7,
-            resolution: 3e-7,
-        };
-        let exact = NoiseModel {
-            white: 0.0,
-            resolution: 0.0,
-        };
+        let quantised = NoiseModel::white(0.0, 3e-7);
+        let noisy = NoiseModel::white(1e-7, 3e-7);
+        let exact = NoiseModel::white(0.0, 0.0);
         assert_eq!(Bound::for_noise(&[quantised]), Bound::ResolutionEquivalent);
         assert_eq!(
             Bound::for_noise(&[exact, quantised]),

@@ -11,6 +11,7 @@ pub mod estimator;
 pub mod estimator_section;
 pub mod frames;
 pub mod gate;
+pub mod holder;
 pub mod pose_problem;
 pub mod state;
 pub mod tracker;

@@ -8,11 +8,12 @@
 
 use crate::estimator::Estimator;
 use crate::gate::{Gate, Verdict};
+use crate::holder;
 use crate::pose_problem::{MagnetTerm, PoseProblem};
 use crate::state::{
     transport_covariance, DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS, MAX_PARAMETERS,
 };
-use crate::weighted_sensor::{weight_of, WeightedSensor};
+use crate::weighted_sensor::{weight_of, WeightedSensor, SIGMA_FLOOR};
 use magtrack_core::rig::Rig;
 use magtrack_core::{
     Calibrator, Geometry, NoiseModel, Pose, SensorReading, SolverInstance, StateCovariance,
@@ -132,8 +133,11 @@ pub struct Tracker<'r> {
     supported: Vec<Candidate>,
     /// Covariance of the best candidate so far (n x n, row-major).
     best_covariance: Vec<f64>,
-    /// The first magnet's centre minus its tracked point (from rig calibration), m.
+    /// The first magnet's centre minus its tracked point (from rig calibration), m, in the
+    /// magnet's frame ([`crate::holder`]).
     magnet_offset: Vector3<f64>,
+    /// Per sensor (rig order): the noise its readings are weighed by (after calibration).
+    noise: Vec<NoiseModel>,
     corrected: Vec<SensorReading>,
     /// Per sensor (rig order): full scale, T, if the rig gives one.
     ranges: Vec<Option<f64>>,
@@ -169,8 +173,8 @@ impl<'r> Tracker<'r> {
         let sensors = geometry
             .sensors
             .iter()
-            .zip(&rig.sensors)
-            .map(|(pose, spec)| WeightedSensor::with_noise(*pose, &spec.noise))
+            .zip(&geometry.noise)
+            .map(|(pose, noise)| WeightedSensor::with_noise(*pose, noise))
             .collect::<Vec<_>>();
         // The rig checked its lists when it loaded; position alone if it could not say more.
         let layout = Layout::of_rig(rig).unwrap_or(Layout::POSITION);
@@ -216,6 +220,7 @@ impl<'r> Tracker<'r> {
                 1 + count * 16 * rig.tracking.gate.acquisition_grid.pow(3),
             ),
             magnet_offset: geometry.magnet_offset,
+            noise: geometry.noise.clone(),
             gate: Gate::of_rig(rig, n),
             poses: (0..count)
                 .map(|m| Pose::unsolved(0, m, Termination::NoReadings))
@@ -243,6 +248,9 @@ impl<'r> Tracker<'r> {
     pub fn with_noise(mut self, noise: &[NoiseModel]) -> Self {
         for (sensor, n) in self.sensors.iter_mut().zip(noise) {
             sensor.weight = weight_of(n);
+        }
+        for (mine, n) in self.noise.iter_mut().zip(noise) {
+            *mine = *n;
         }
         self
     }
@@ -322,6 +330,14 @@ impl<'r> Tracker<'r> {
             }
             for stage in &self.stages {
                 stage.correct(sensor, &mut field);
+            }
+            // A model error relative to the magnet's field weighs this reading by that field,
+            // measured: the corrected reading less the background held from the last frame.
+            let noise = &self.noise[sensor];
+            if noise.relative > 0.0 {
+                let s = &mut self.sensors[sensor];
+                let magnet = (field - s.to_sensor(&self.background)).norm();
+                s.weight = 1.0 / noise.sigma_at(magnet).max(SIGMA_FLOOR);
             }
             self.corrected.push(SensorReading { sensor, field });
         }
@@ -473,14 +489,15 @@ impl<'r> Tracker<'r> {
             } else {
                 Vector3::zeros()
             };
+            let covariance = self.state_covariance(m, chosen.has_covariance);
             self.poses[m] = Pose {
                 t_ns,
                 magnet: m,
-                position: magnet.position - offset,
+                position: holder::point(&magnet.position, &magnet.direction, &offset),
                 direction: magnet.direction,
                 strength: magnet.strength,
                 background: chosen.background,
-                covariance: self.state_covariance(m, chosen.has_covariance),
+                covariance: holder::transport(&covariance, &magnet.direction, &offset),
                 cost: chosen.cost,
                 dof,
                 sensors: self.corrected.len() as u32,
@@ -738,8 +755,9 @@ impl<'r> Tracker<'r> {
         &self.terms
     }
 
-    /// The first magnet's centre minus its tracked point (from rig calibration), m: reported
-    /// positions are the centre minus this.
+    /// The first magnet's centre minus its tracked point (from rig calibration), m, magnet
+    /// frame: reported positions are the centre minus this turned with the axis
+    /// ([`crate::holder`]).
     pub fn magnet_offset(&self) -> Vector3<f64> {
         self.magnet_offset
     }

@@ -1,16 +1,17 @@
 //! The assembly of the result: the parameters in the reported form (rotation matrices, Euler
 //! angles, the direction), each with its 1-sigma propagated from the covariance.
 
-use crate::gauge::{ScaleGauge, TRANSLATION_GAUGE};
+use crate::gauge::{ScaleGauge, NO_TRANSLATION_GAUGE, TRANSLATION_GAUGE};
 use crate::identifiability::standard_deviation;
 use crate::noise::ReadingNoise;
 use crate::options::Schedule;
 use crate::params::{
-    sensor_offset, sensor_rotation, sensor_scale, vec3, DirectionChart, DIRECTION, MAGNET_OFFSET,
-    STRENGTH,
+    sensor_field, sensor_offset, sensor_rotation, sensor_scale, vec3, DirectionChart, ParamGroup,
+    DIRECTION, MAGNET_OFFSET, STRENGTH,
 };
 use crate::problem::exp_rotation;
 use crate::report::{RigCalibration, SensorCalibration, StageCost};
+use crate::residual_noise::LearnedNoise;
 use magtrack_core::SolveReport;
 use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
 
@@ -58,6 +59,12 @@ pub(crate) struct Assembly<'a> {
     pub(crate) noise: &'a [ReadingNoise],
     pub(crate) covariance: &'a DMatrix<f64>,
     pub(crate) frame: &'a DirectionChart,
+    /// The magnet's frame of rows without a recorded axis (magnet to rig).
+    pub(crate) nominal_frame: Matrix3<f64>,
+    pub(crate) groups: &'a [ParamGroup],
+    /// The rows' axes differ: no translation gauge.
+    pub(crate) turning: bool,
+    pub(crate) learned: Option<&'a LearnedNoise>,
     pub(crate) sensor_ids: &'a [String],
     pub(crate) schedule: Schedule,
     pub(crate) gauge: Option<ScaleGauge>,
@@ -80,13 +87,21 @@ pub(crate) fn assemble(a: Assembly) -> RigCalibration {
     let cov = a.covariance;
     let sigma3 = |first: usize| [0, 1, 2].map(|c| standard_deviation(cov[(first + c, first + c)]));
     let ab = [x[DIRECTION], x[DIRECTION + 1]];
-    let direction = a.frame.direction(ab[0], ab[1]);
-    let dh = a.frame.jacobian(ab[0], ab[1]);
+    // H in the rig frame for rows without an axis; with per-row axes, the moment's small tilt
+    // from the recorded axis, seen from the nominal axis.
+    let f0 = a.nominal_frame;
+    let direction = f0 * a.frame.direction(ab[0], ab[1]);
+    let dh = f0 * a.frame.jacobian(ab[0], ab[1]);
     let d_direction = DMatrix::from_fn(3, 2, |r, c| dh[(r, c)]);
     let direction_indices = [DIRECTION, DIRECTION + 1];
-    let frame = *a.frame;
-    let magnet_euler =
-        |p: &[f64]| euler_deg(&direction_rotation(&frame, &frame.direction(p[0], p[1])));
+    let frame = DirectionChart::at(&(f0 * a.frame.centre));
+    let chart = *a.frame;
+    let magnet_euler = |p: &[f64]| {
+        euler_deg(&direction_rotation(
+            &frame,
+            &(f0 * chart.direction(p[0], p[1])),
+        ))
+    };
     let d_magnet_euler = numeric_derivative(&magnet_euler, &ab);
     let sensors = a
         .sensor_ids
@@ -111,13 +126,21 @@ pub(crate) fn assemble(a: Assembly) -> RigCalibration {
                 scale_sigma: sigma3(sensor_scale(i)),
                 reading_sigma: a.noise[i].position,
                 background_sigma: a.noise[i].background,
+                field: arr(&vec3(x, sensor_field(i))),
+                field_sigma: sigma3(sensor_field(i)),
+                learned_white: a.learned.map(|l| l.white[i]),
             }
         })
         .collect();
     RigCalibration {
         schedule: a.schedule,
         gauge_applied: a.gauge.is_some(),
-        translation_gauge: TRANSLATION_GAUGE.to_string(),
+        translation_gauge: if a.turning {
+            NO_TRANSLATION_GAUGE
+        } else {
+            TRANSLATION_GAUGE
+        }
+        .to_string(),
         scale_gauge: a.gauge.unwrap_or_default(),
         nominal_strength: a.nominal_strength,
         nominal_direction: arr(&frame.centre),
@@ -139,5 +162,7 @@ pub(crate) fn assemble(a: Assembly) -> RigCalibration {
         sensors,
         stages: a.stages,
         learned_after: None,
+        estimated: a.groups.iter().map(|g| g.key().to_string()).collect(),
+        learned_relative: a.learned.map(|l| l.relative),
     }
 }

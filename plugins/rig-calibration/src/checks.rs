@@ -5,7 +5,6 @@ use crate::error::RigCalibrationError;
 use crate::gauge::free_columns;
 use crate::noise::ReadingNoise;
 use crate::options::CalibrationOptions;
-use crate::params::PAPER_ORDER;
 use crate::PegMeasurement;
 use magtrack_core::{FieldModel, Geometry, MagnetState};
 use nalgebra::{Matrix3, Vector3};
@@ -77,6 +76,14 @@ pub(crate) fn check_input(
                 value: [p.x, p.y, p.z],
             });
         }
+        if let Some(a) = measurement.axis {
+            if !(a.iter().all(|v| v.is_finite()) && (a.norm() - 1.0).abs() <= 1e-3) {
+                return Err(RigCalibrationError::MagnetAxis {
+                    position: k,
+                    value: [a.x, a.y, a.z],
+                });
+            }
+        }
         if measurement.readings.len() != n {
             return Err(RigCalibrationError::Shape {
                 what: format!("readings of position {k}"),
@@ -119,7 +126,8 @@ pub(crate) fn check_input(
         }
     }
     let gauge = options.apply_gauge.then_some(options.scale_gauge);
-    let parameters = free_columns(n, &PAPER_ORDER, gauge).len();
+    let turning = crate::problem::turning(measurements);
+    let parameters = free_columns(n, &options.groups, gauge, turning).len();
     let residuals = 3 * n * measurements.len();
     if residuals < parameters {
         return Err(RigCalibrationError::TooFewMeasurements {

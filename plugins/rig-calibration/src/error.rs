@@ -27,6 +27,8 @@ pub enum RigCalibrationError {
     NominalPose { sensor: String },
     #[error("position {position}: magnet position {value:?} m is not finite")]
     MagnetPosition { position: usize, value: [f64; 3] },
+    #[error("position {position}: magnet axis {value:?} is not a finite unit vector (norm within 0.1 % of 1)")]
+    MagnetAxis { position: usize, value: [f64; 3] },
     #[error("position {position}, sensor {sensor:?}: reading {reading:?} T is not finite")]
     NonFinite {
         position: usize,

@@ -28,7 +28,9 @@
 //! scales) are free together, the values are first moved into the gauge (an exact symmetry for the
 //! translation, a rescaling for the scale) and the constraint is imposed by elimination.
 
-use crate::params::{num_params, sensor_offset, sensor_scale, ParamGroup, MAGNET_OFFSET, STRENGTH};
+use crate::params::{
+    num_params, sensor_offset, sensor_scale, ParamGroup, MAGNET_OFFSET, PER_SENSOR, STRENGTH,
+};
 use serde::{Deserialize, Serialize};
 
 /// How the common scale of m and the sensor scales is fixed.
@@ -55,6 +57,10 @@ impl ScaleGauge {
 /// How the common translation is fixed (one choice; named in the calibration file).
 pub const TRANSLATION_GAUGE: &str = "magnet_offset_zero";
 
+/// Rows whose magnet axes differ: the magnet's offset (in its own frame) and the sensors'
+/// translation are told apart by the data, and no translation gauge is imposed.
+pub const NO_TRANSLATION_GAUGE: &str = "none_axes_turn";
+
 /// A column of the linear map from the solver's variables y to the full parameter vector,
 /// x = base + A y: (full index, coefficient) pairs.
 pub type Column = Vec<(usize, f64)>;
@@ -63,21 +69,36 @@ pub type Column = Vec<(usize, f64)>;
 /// sensor offsets are free too, and the scale constraint is eliminated when m and the scales are
 /// free together (mean scale: the last scale factor follows the others, each free scale column
 /// carrying -1 on it; nominal strength: m is held).
+///
+/// `turning`: the rows' magnet axes differ, so that the magnet's offset (in its own frame) is no
+/// longer one vector in the rig frame and the common translation is not a symmetry: no
+/// translation gauge then. `BoardOffset` adds three columns, each moving every e_i alike (it
+/// is not free together with `SensorOffset`, which already spans it).
 pub fn free_columns(
     sensors: usize,
     groups: &[ParamGroup],
     gauge: Option<ScaleGauge>,
+    turning: bool,
 ) -> Vec<Column> {
     let has = |g: ParamGroup| groups.contains(&g);
     let mut free = vec![false; num_params(sensors)];
     for g in groups {
+        if matches!(g, ParamGroup::BoardOffset | ParamGroup::BoardHeight) {
+            continue;
+        }
         for i in g.indices(sensors) {
             free[i] = true;
         }
     }
+    let board = has(ParamGroup::BoardOffset) && !has(ParamGroup::SensorOffset) && sensors > 0;
+    let height = has(ParamGroup::BoardHeight)
+        && !has(ParamGroup::BoardOffset)
+        && !has(ParamGroup::SensorOffset)
+        && sensors > 0;
     let mut dependent_scale = None;
     if let Some(gauge) = gauge {
-        if has(ParamGroup::MagnetOffset) && has(ParamGroup::SensorOffset) && sensors > 0 {
+        let translation = has(ParamGroup::SensorOffset) || board || height;
+        if has(ParamGroup::MagnetOffset) && translation && sensors > 0 && !turning {
             free[MAGNET_OFFSET..MAGNET_OFFSET + 3].fill(false);
         }
         if has(ParamGroup::Strength) && has(ParamGroup::Scale) && sensors > 0 {
@@ -91,23 +112,36 @@ pub fn free_columns(
             }
         }
     }
-    let is_scale = |i: usize| i >= sensor_offset(0) && (i - sensor_offset(0)) % 9 >= 6;
-    free.iter()
+    let is_scale =
+        |i: usize| i >= sensor_offset(0) && (6..9).contains(&((i - sensor_offset(0)) % PER_SENSOR));
+    let mut columns: Vec<Column> = free
+        .iter()
         .enumerate()
         .filter(|(_, &f)| f)
         .map(|(i, _)| match dependent_scale {
             Some(last) if is_scale(i) => vec![(i, 1.0), (last, -1.0)],
             _ => vec![(i, 1.0)],
         })
-        .collect()
+        .collect();
+    if board {
+        for c in 0..3 {
+            columns.push((0..sensors).map(|i| (sensor_offset(i) + c, 1.0)).collect());
+        }
+    }
+    if height {
+        columns.push((0..sensors).map(|i| (sensor_offset(i) + 2, 1.0)).collect());
+    }
+    columns
 }
 
 /// Moves a full parameter vector into the gauge: e_i -= e_mag, e_mag = 0 (exact: no residual
 /// changes), then the scale: s and m divided by the mean scale, or multiplied by
 /// nominal / m (every residual scales by the same factor).
-pub fn to_gauge(x: &mut [f64], gauge: ScaleGauge, nominal_strength: f64) {
+///
+/// With `turning` rows (see [`free_columns`]) the translation is left alone: it is no symmetry.
+pub fn to_gauge(x: &mut [f64], gauge: ScaleGauge, nominal_strength: f64, turning: bool) {
     let sensors = (x.len() - crate::params::GLOBALS) / crate::params::PER_SENSOR;
-    for c in 0..3 {
+    for c in (0..3).filter(|_| !turning) {
         let e_mag = x[MAGNET_OFFSET + c];
         for i in 0..sensors {
             x[sensor_offset(i) + c] -= e_mag;

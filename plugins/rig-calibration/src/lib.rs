@@ -55,6 +55,7 @@ pub mod params;
 mod plugin;
 mod problem;
 mod report;
+mod residual_noise;
 mod solve;
 
 pub use error::RigCalibrationError;
@@ -62,9 +63,10 @@ pub use gauge::ScaleGauge;
 pub use noise::ReadingNoise;
 pub use options::{CalibrationOptions, Schedule, Thresholds, SEED_SATURATION};
 pub use params::{DirectionChart, ParamGroup, RigParams, SensorParams, PAPER_ORDER};
-pub use plugin::RigCalibrationStage;
+pub use plugin::{NoiseSource, RigCalibrationStage};
 pub use problem::{exp_rotation, right_jacobian, RigProblem};
 pub use report::{RigCalibration, SensorCalibration, StageCost};
+pub use residual_noise::LearnedNoise;
 pub use solve::{
     calibrate_rig, calibrate_rig_with, calibrate_rig_with_noise, calibrate_rig_with_solver,
     seed_solver,
@@ -77,12 +79,16 @@ use nalgebra::Vector3;
 #[inline(never)]
 pub fn link() {}
 
-/// The readings with the magnet at one peg position.
+/// The readings with the magnet at one known pose (a peg, a robot's or an optical tracker's).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PegMeasurement {
-    /// Where the magnet's mount is, m, rig (peg) frame.
+    /// Where the magnet's mount (its holder's tracked point) is, m, rig (peg) frame.
     pub magnet_position: Vector3<f64>,
-    /// Per sensor, rig order: the reading in the sensor's frame, T, averaged over the dwell and
-    /// with the background (measured without the magnet) subtracted.
+    /// The magnet's axis as recorded with this row (unit, rig frame), or None: the rig's
+    /// direction, the same in every row (a peg board).
+    pub axis: Option<Vector3<f64>>,
+    /// Per sensor, rig order: the reading in the sensor's frame, T, averaged over the dwell and,
+    /// unless the calibration estimates each sensor's constant field, with the background
+    /// (measured without the magnet) subtracted.
     pub readings: Vec<Vector3<f64>>,
 }

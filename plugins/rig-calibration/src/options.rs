@@ -2,6 +2,7 @@
 //! limit and the thresholds of the identifiability warnings.
 
 use crate::gauge::ScaleGauge;
+use crate::params::{ParamGroup, PAPER_ORDER};
 use serde::{Deserialize, Serialize};
 
 /// The range of the seed study's sensor (PhidgetSpatial 1044, HMC5883L class): +-5.5 G.
@@ -68,6 +69,14 @@ pub struct CalibrationOptions {
     /// [`calibrate_rig_with_solver`](crate::calibrate_rig_with_solver) keeps its own.
     pub max_iterations: u32,
     pub thresholds: Thresholds,
+    /// The parameter groups estimated (default: the seed study's six, [`PAPER_ORDER`]); the
+    /// others stay at their nominal values (no error, unit scale, no constant field).
+    pub groups: Vec<ParamGroup>,
+    /// Learn each sensor's noise from the residuals (white per axis, and a model error relative
+    /// to the magnet's field common to all sensors) and solve again weighted by it, until the
+    /// noise settles: for real arrays, whose datasheet noise is optimistic and whose field model
+    /// is wrong near the magnet.
+    pub learn_noise: bool,
 }
 
 impl Default for CalibrationOptions {
@@ -79,6 +88,8 @@ impl Default for CalibrationOptions {
             saturation: Some(SEED_SATURATION),
             max_iterations: 200,
             thresholds: Thresholds::default(),
+            groups: PAPER_ORDER.to_vec(),
+            learn_noise: false,
         }
     }
 }

@@ -1,16 +1,20 @@
 //! The parameters of the rig calibration (seed study Eq. 7-8) and their layout in the solver's
 //! parameter vector.
 //!
-//! Full layout, `6 + 9 N` values for N sensors:
+//! Full layout, `6 + 12 N` values for N sensors:
 //!
 //! | index | parameter | unit |
 //! |---|---|---|
 //! | 0 | m, moment strength | A m^2 |
 //! | 1, 2 | (a, b): direction H = normalise(H0 + a u + b v), u, v perpendicular to H0 | 1 |
-//! | 3..6 | e_mag, magnet centre minus its mount point | m, rig frame |
-//! | 6 + 9 i + 0..3 | e_i, sensor i true minus nominal position | m, rig frame |
-//! | 6 + 9 i + 3..6 | w_i, rotation vector of the correction: R_i = R0_i Exp(w_i) | rad |
-//! | 6 + 9 i + 6..9 | s_i, per-axis scale applied to the reading | 1 |
+//! | 3..6 | e_mag, magnet centre minus its mount point | m, the magnet's frame |
+//! | 6 + 12 i + 0..3 | e_i, sensor i true minus nominal position | m, rig frame |
+//! | 6 + 12 i + 3..6 | w_i, rotation vector of the correction: R_i = R0_i Exp(w_i) | rad |
+//! | 6 + 12 i + 6..9 | s_i, per-axis scale applied to the reading | 1 |
+//! | 6 + 12 i + 9..12 | f_i, constant field in the reading (hard iron and background) | T, sensor frame |
+//!
+//! The magnet's frame is the minimal rotation taking +z to the magnet's axis (a row's recorded
+//! axis, or the rig's direction): an offset there turns with the magnet, as a holder's does.
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -23,8 +27,8 @@ pub const DIRECTION: usize = 1;
 pub const MAGNET_OFFSET: usize = 3;
 /// Parameters shared by all sensors (m, a, b, e_mag).
 pub const GLOBALS: usize = 6;
-/// Parameters per sensor (e_i, w_i, s_i).
-pub const PER_SENSOR: usize = 9;
+/// Parameters per sensor (e_i, w_i, s_i, f_i).
+pub const PER_SENSOR: usize = 12;
 
 /// Length of the full parameter vector for `sensors` sensors.
 pub const fn num_params(sensors: usize) -> usize {
@@ -46,6 +50,11 @@ pub const fn sensor_scale(i: usize) -> usize {
     GLOBALS + PER_SENSOR * i + 6
 }
 
+/// First index of sensor `i`'s constant field f_i.
+pub const fn sensor_field(i: usize) -> usize {
+    GLOBALS + PER_SENSOR * i + 9
+}
+
 /// A group of parameters that a stage of the schedule frees.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -62,6 +71,16 @@ pub enum ParamGroup {
     SensorOffset,
     /// R_i (rotation vector w_i) of every sensor.
     SensorRotation,
+    /// f_i of every sensor: a constant field per sensor (hard iron plus the local background),
+    /// for readings not background-subtracted.
+    SensorField,
+    /// One translation common to every sensor (the board's): three columns each moving every
+    /// e_i alike.
+    BoardOffset,
+    /// The chips' common height above the board: one column moving every e_i's z alike (what a
+    /// board's drawing leaves out; its x and y trade off with the magnet's offset along an axis
+    /// the tilts turn about).
+    BoardHeight,
 }
 
 /// The seed study's order: magnet strength, sensor scaling, magnet position error, magnet
@@ -85,7 +104,53 @@ impl ParamGroup {
             ParamGroup::Direction => "H",
             ParamGroup::SensorOffset => "e_sensor",
             ParamGroup::SensorRotation => "R_sensor",
+            ParamGroup::SensorField => "f_sensor",
+            ParamGroup::BoardOffset => "e_board",
+            ParamGroup::BoardHeight => "z_board",
         }
+    }
+
+    /// The name `--estimate` takes.
+    pub fn key(self) -> &'static str {
+        match self {
+            ParamGroup::Strength => "strength",
+            ParamGroup::Scale => "scale",
+            ParamGroup::MagnetOffset => "magnet_offset",
+            ParamGroup::Direction => "direction",
+            ParamGroup::SensorOffset => "sensor_offset",
+            ParamGroup::SensorRotation => "sensor_rotation",
+            ParamGroup::SensorField => "sensor_field",
+            ParamGroup::BoardOffset => "board_offset",
+            ParamGroup::BoardHeight => "board_height",
+        }
+    }
+
+    /// Every group, in the order a staged schedule frees them: the constant fields first (they
+    /// dwarf everything else in raw readings), then the seed study's order, the board's offset
+    /// before the sensors' own.
+    pub const ALL: [ParamGroup; 9] = [
+        ParamGroup::SensorField,
+        ParamGroup::Strength,
+        ParamGroup::Scale,
+        ParamGroup::MagnetOffset,
+        ParamGroup::Direction,
+        ParamGroup::BoardHeight,
+        ParamGroup::BoardOffset,
+        ParamGroup::SensorOffset,
+        ParamGroup::SensorRotation,
+    ];
+
+    /// The group `--estimate` names `key`, or an error listing the known ones.
+    pub fn parse(key: &str) -> Result<ParamGroup, String> {
+        ParamGroup::ALL
+            .into_iter()
+            .find(|g| g.key() == key.trim())
+            .ok_or_else(|| {
+                format!(
+                    "unknown parameter group {key:?}; the groups are: {}",
+                    ParamGroup::ALL.map(|g| g.key()).join(", ")
+                )
+            })
     }
 
     /// Indices of the group's parameters in the full vector.
@@ -100,6 +165,10 @@ impl ParamGroup {
             ParamGroup::SensorOffset => per_sensor(sensor_offset),
             ParamGroup::SensorRotation => per_sensor(sensor_rotation),
             ParamGroup::Scale => per_sensor(sensor_scale),
+            ParamGroup::SensorField => per_sensor(sensor_field),
+            // The e_i it moves together (its columns are built by the gauge's `free_columns`).
+            ParamGroup::BoardOffset => per_sensor(sensor_offset),
+            ParamGroup::BoardHeight => (0..sensors).map(|i| sensor_offset(i) + 2).collect(),
         }
     }
 }
@@ -114,7 +183,7 @@ pub fn param_names(sensor_ids: &[String]) -> Vec<String> {
     ];
     names.extend(axes.iter().map(|a| format!("magnet offset {a}")));
     for id in sensor_ids {
-        for what in ["offset", "rotation", "scale"] {
+        for what in ["offset", "rotation", "scale", "field"] {
             names.extend(axes.iter().map(|a| format!("sensor {id} {what} {a}")));
         }
     }
@@ -137,6 +206,8 @@ pub struct SensorParams {
     /// s_i, per-axis factor applied to the sensor's readings (1 is ideal; the inverse of the
     /// sensor's gain).
     pub scale: Vector3<f64>,
+    /// f_i, the constant field subtracted from the readings before the scale, T, sensor frame.
+    pub field: Vector3<f64>,
 }
 
 /// Every calibration parameter, in physical form.
@@ -146,7 +217,7 @@ pub struct RigParams {
     pub strength: f64,
     /// (a, b) in the [`DirectionChart`] of the nominal direction.
     pub direction: [f64; 2],
-    /// e_mag, magnet centre minus its mount point, m, rig frame.
+    /// e_mag, magnet centre minus its mount point, m, the magnet's frame.
     pub magnet_offset: Vector3<f64>,
     /// Rig order.
     pub sensors: Vec<SensorParams>,
@@ -165,6 +236,7 @@ impl RigParams {
                     offset: Vector3::zeros(),
                     rotation: Vector3::zeros(),
                     scale: Vector3::repeat(1.0),
+                    field: Vector3::zeros(),
                 };
                 sensors
             ],
@@ -181,6 +253,7 @@ impl RigParams {
             x[sensor_offset(i)..sensor_offset(i) + 3].copy_from_slice(s.offset.as_slice());
             x[sensor_rotation(i)..sensor_rotation(i) + 3].copy_from_slice(s.rotation.as_slice());
             x[sensor_scale(i)..sensor_scale(i) + 3].copy_from_slice(s.scale.as_slice());
+            x[sensor_field(i)..sensor_field(i) + 3].copy_from_slice(s.field.as_slice());
         }
         x
     }
@@ -191,7 +264,7 @@ impl RigParams {
     pub fn from_slice(x: &[f64]) -> Self {
         assert!(
             x.len() >= GLOBALS && (x.len() - GLOBALS) % PER_SENSOR == 0,
-            "a rig parameter vector has 6 + 9 N values, not {}",
+            "a rig parameter vector has 6 + 12 N values, not {}",
             x.len()
         );
         let sensors = (x.len() - GLOBALS) / PER_SENSOR;
@@ -204,6 +277,7 @@ impl RigParams {
                     offset: vec3(x, sensor_offset(i)),
                     rotation: vec3(x, sensor_rotation(i)),
                     scale: vec3(x, sensor_scale(i)),
+                    field: vec3(x, sensor_field(i)),
                 })
                 .collect(),
         }

@@ -15,8 +15,23 @@ use std::path::{Path, PathBuf};
 pub struct RigCalibrationStage {
     /// The calibration file, relative to the rig file's folder.
     pub file: PathBuf,
+    /// Whose noise the tracker weighs the readings by: the rig's sensors' (`rig`, default), or
+    /// what the calibration learned from its residuals (`calibrated`).
+    #[serde(default)]
+    pub noise: NoiseSource,
     #[serde(skip)]
     prepared: Option<Prepared>,
+}
+
+/// Where the tracker's noise model comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NoiseSource {
+    /// Each sensor's `noise` in the rig file.
+    #[default]
+    Rig,
+    /// The calibration's learned noise (`calibrate rig --learn-noise`).
+    Calibrated,
 }
 
 #[derive(Debug, Clone)]
@@ -33,6 +48,7 @@ magtrack_core::register_plugin! {
     summary: "joint peg-board rig calibration (seed Eq. 7-8): sensor offsets, rotations and per-axis scales, magnet moment and offset, from a calibration file",
     keys: &[
         KeyInfo { name: "file", kind: "path", default: "required", doc: "calibration TOML written by magtrack-rig-calibration, relative to the rig file" },
+        KeyInfo { name: "noise", kind: "\"rig\" | \"calibrated\"", default: "rig", doc: "weigh readings by the rig's sensor noise, or by the white noise and relative model error the calibration learned from its residuals" },
     ],
     example: "",
 }
@@ -42,6 +58,7 @@ impl RigCalibrationStage {
     pub fn new(file: impl Into<PathBuf>) -> Self {
         RigCalibrationStage {
             file: file.into(),
+            noise: NoiseSource::Rig,
             prepared: None,
         }
     }
@@ -110,6 +127,16 @@ impl Calibrator for RigCalibrationStage {
                     })
             })
             .collect::<Result<Vec<_>, _>>()?;
+        if self.noise == NoiseSource::Calibrated && calibration.learned_noise().is_none() {
+            return Err(Invalid::new(
+                "noise",
+                "\"calibrated\"",
+                format!(
+                    "{} has no learned noise: calibrate with `magtrack calibrate rig                      --learn-noise`, or weigh by the rig's noise (noise = \"rig\")",
+                    path.display()
+                ),
+            ));
+        }
         self.prepared = Some(Prepared {
             path,
             calibration,
@@ -118,7 +145,8 @@ impl Calibrator for RigCalibrationStage {
         Ok(())
     }
 
-    /// Sensor position += e_i, rotation = R0 * Rcorr_i, moment = m H, magnet offset = e_mag.
+    /// Sensor position += e_i, rotation = R0 * Rcorr_i, moment = m H, magnet offset = e_mag
+    /// (magnet frame); with `noise = "calibrated"`, the learned noise.
     fn adjust(&self, geometry: &mut Geometry) {
         let p = self.prepared();
         assert_eq!(
@@ -133,20 +161,34 @@ impl Calibrator for RigCalibrationStage {
         }
         geometry.moment = p.calibration.moment();
         geometry.magnet_offset = Vector3::from(p.calibration.magnet_offset);
+        if self.noise == NoiseSource::Calibrated {
+            let learned = p
+                .calibration
+                .learned_noise()
+                .expect("prepare checked that the file has learned noise");
+            for (i, noise) in geometry.noise.iter_mut().enumerate() {
+                *noise = learned[p.rig_to_calibration[i]];
+            }
+        }
     }
 
-    /// reading <- diag(s_i) reading.
+    /// reading <- diag(s_i) (reading - f_i).
     fn correct(&self, sensor: usize, field: &mut Vector3<f64>) {
-        field.component_mul_assign(&Vector3::from(self.sensor(sensor).scale));
+        let s = self.sensor(sensor);
+        *field = (*field - Vector3::from(s.field)).component_mul(&Vector3::from(s.scale));
     }
 
     fn learned_after(&self) -> Option<&[String]> {
         self.prepared.as_ref()?.calibration.learned_after.as_deref()
     }
 
-    /// Its rows are peg readings minus the background reading.
+    /// Its rows are peg readings minus the background reading, unless it estimated each
+    /// sensor's constant field from raw readings.
     fn learned_from_differences(&self) -> bool {
-        true
+        !self
+            .prepared
+            .as_ref()
+            .is_some_and(|p| p.calibration.from_raw_readings())
     }
 
     fn describe(&self) -> String {

@@ -1,28 +1,34 @@
 //! The least-squares problem of Eq. 7-8, whitened, with its analytic Jacobian.
 //!
-//! For peg position k (magnet mount at p_mag_k) and sensor i (nominal position p_i, nominal
+//! For row k (magnet mount at p_mag_k, magnet frame F_k: the minimal rotation taking +z to the
+//! row's recorded axis, or to the rig's direction) and sensor i (nominal position p_i, nominal
 //! rotation R0_i, sensor to rig):
 //!
 //! ```text
-//! rho_ik = [ R_i diag(s_i) b_ik - B(m H, r_ik) ] / sigma_i,   R_i = R0_i Exp(w_i),
-//! r_ik  = (p_i + e_i) - (p_mag_k + e_mag),
+//! rho_ik = w_ik [ R_i diag(s_i) (b_ik - f_i) - B(m F_k H, r_ik) ],   R_i = R0_i Exp(w_i),
+//! r_ik  = (p_i + e_i) - (p_mag_k + F_k e_mag),
 //! ```
 //!
-//! all in the rig (peg) frame; b_ik is the averaged, background-subtracted reading (sensor frame).
+//! all in the rig (peg) frame; b_ik is the reading (sensor frame), averaged and
+//! background-subtracted, or raw with the constant field f_i estimated; H = H(a, b) is the
+//! moment's direction in the magnet's frame (the chart at +z), so that with per-row axes it is a
+//! fixed small rotation between the recorded axis and the moment; e_mag is in the magnet's frame
+//! and turns with it. w_ik = 1 / sigma_i, or the row's own weight when the noise has a part
+//! relative to the magnet's field (see [`crate::residual_noise`]).
 //! The background's error is common to all positions of a sensor (see [`crate::noise`]): per
 //! sensor and rig axis, the residuals over the positions are whitened with
 //! C^(-1/2) = (I - gamma_i 1 1^T / K) / sigma_i (K positions), i.e. gamma_i times their mean is
 //! subtracted before dividing by the independent part sigma_i; the Jacobian rows likewise. The
 //! background error is taken as isotropic, so whitening in the rig frame equals whitening in the
 //! sensor frame.
-//! Derivatives (before the 1 / sigma_i), with (B, dB/dp, dB/dM) from
-//! [`FieldModel::field_and_jacobian`] at magnet position p_mag_k + e_mag, moment M = m H and point
-//! p_i + e_i:
+//! Derivatives (before the weight), with (B, dB/dp, dB/dM) from
+//! [`FieldModel::field_and_jacobian`] at magnet position p_mag_k + F_k e_mag, moment M = m F_k H
+//! and point p_i + e_i:
 //!
-//! * d/dm = -dB/dM H;  d/d(a, b) = -m dB/dM dH/d(a, b)
-//! * d/de_mag = -dB/dp;  d/de_i = +dB/dp (a field depends on point minus magnet position only)
-//! * d/ds_ij = R_i[:, j] b_ik,j
-//! * d/dw_i = -R_i [diag(s_i) b_ik]_x J_r(w_i), J_r the right Jacobian of SO(3):
+//! * d/dm = -dB/dM F_k H;  d/d(a, b) = -m dB/dM F_k dH/d(a, b)
+//! * d/de_mag = -dB/dp F_k;  d/de_i = +dB/dp (a field depends on point minus magnet position only)
+//! * d/ds_ij = R_i[:, j] (b_ik - f_i)_j;  d/df_i = -R_i diag(s_i)
+//! * d/dw_i = -R_i [diag(s_i) (b_ik - f_i)]_x J_r(w_i), J_r the right Jacobian of SO(3):
 //!   Exp(w + d) = Exp(w) Exp(J_r(w) d) to first order.
 
 use crate::gauge::{free_columns, Column, ScaleGauge};
@@ -33,6 +39,7 @@ use crate::params::{
 };
 use crate::PegMeasurement;
 use magtrack_core::{FieldModel, Geometry, MagnetState, Problem, SensorPose};
+use magtrack_tracker::state::axis_rotation;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 /// Skew-symmetric matrix `[v]_x`: `[v]_x u = v x u`.
@@ -61,6 +68,16 @@ pub fn exp_rotation(w: &Vector3<f64>) -> Matrix3<f64> {
     Rotation3::new(*w).into_inner()
 }
 
+/// Whether the rows' magnet axes differ (more than 1e-9 between any two): the magnet's offset,
+/// in its own frame, then points differently in different rows.
+pub fn turning(measurements: &[PegMeasurement]) -> bool {
+    let mut axes = measurements.iter().filter_map(|m| m.axis);
+    match axes.next() {
+        Some(first) => axes.any(|a| (a - first).norm() > 1e-9),
+        None => false,
+    }
+}
+
 /// The whitened calibration problem over a chosen set of free parameters. The solver's variables
 /// y map to the full parameter vector by x = base + A y (A from the free groups and the gauge).
 pub struct RigProblem<'a> {
@@ -68,7 +85,15 @@ pub struct RigProblem<'a> {
     sensors: Vec<SensorPose>,
     /// Per sensor: (1 / sigma of the independent part, gamma of the common part).
     whitening: Vec<(f64, f64)>,
+    /// Per row and sensor (row-major): the weight 1 / sigma_ik when the rows are weighed one by
+    /// one (a noise relative to the magnet's field); empty: the sensor's `whitening` weight.
+    row_weights: Vec<f64>,
     measurements: &'a [PegMeasurement],
+    /// The rig's direction: the axis of rows that record none.
+    nominal_direction: Vector3<f64>,
+    /// Per row: F_k, the magnet's frame (magnet to rig).
+    frames: Vec<Matrix3<f64>>,
+    /// The chart of H, the moment's direction in the magnet's frame, at +z.
     frame: DirectionChart,
     base: Vec<f64>,
     columns: Vec<Column>,
@@ -108,6 +133,7 @@ impl<'a> RigProblem<'a> {
         let n = nominal.sensors.len();
         let base = RigParams::nominal(nominal.moment.norm(), n).to_vec();
         let columns = (0..base.len()).map(|i| vec![(i, 1.0)]).collect();
+        let nominal_direction = nominal.moment.normalize();
         RigProblem {
             model,
             sensors: nominal.sensors.clone(),
@@ -115,8 +141,18 @@ impl<'a> RigProblem<'a> {
                 .iter()
                 .map(|s| s.whitening(measurements.len()))
                 .collect(),
+            row_weights: Vec::new(),
             measurements,
-            frame: DirectionChart::at(&nominal.moment),
+            nominal_direction,
+            frames: measurements
+                .iter()
+                .map(|m| {
+                    axis_rotation(&m.axis.unwrap_or(nominal_direction))
+                        .to_rotation_matrix()
+                        .into_inner()
+                })
+                .collect(),
+            frame: DirectionChart::at(&Vector3::z()),
             full: base.clone(),
             base,
             columns,
@@ -125,9 +161,67 @@ impl<'a> RigProblem<'a> {
         }
     }
 
-    /// The chart of the magnet direction (around the nominal direction).
+    /// The chart of the moment's direction in the magnet's frame (around +z).
     pub fn direction_frame(&self) -> &DirectionChart {
         &self.frame
+    }
+
+    /// The magnet's frame of rows without a recorded axis: the minimal rotation taking +z to the
+    /// rig's direction.
+    pub fn nominal_frame(&self) -> Matrix3<f64> {
+        axis_rotation(&self.nominal_direction)
+            .to_rotation_matrix()
+            .into_inner()
+    }
+
+    /// Weighs each (row, sensor) reading by its own 1 / sigma (row-major, rows outermost; one
+    /// per reading), or by the sensors' noise again when `weights` is empty.
+    pub fn set_row_weights(&mut self, weights: Vec<f64>) {
+        assert!(
+            weights.is_empty() || weights.len() == self.measurements.len() * self.sensors.len(),
+            "one weight per row and sensor"
+        );
+        self.row_weights = weights;
+    }
+
+    /// The 1 / sigma the reading of (row k, sensor i) is weighed by.
+    pub fn weight(&self, k: usize, i: usize) -> f64 {
+        match self.row_weights.is_empty() {
+            true => self.whitening[i].0,
+            false => self.row_weights[k * self.sensors.len() + i],
+        }
+    }
+
+    /// The residual (T, rig frame, not whitened) and the modelled field of every (row, sensor)
+    /// at full parameters `x`, rows outermost.
+    pub fn raw_residuals(&self, x: &[f64]) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+        let p = RigParams::from_slice(x);
+        let h = self.frame.direction(p.direction[0], p.direction[1]);
+        let mut out = Vec::with_capacity(self.measurements.len() * self.sensors.len());
+        for (k, m) in self.measurements.iter().enumerate() {
+            let f = &self.frames[k];
+            let state = MagnetState {
+                position: m.magnet_position + f * p.magnet_offset,
+                moment: f * h * p.strength,
+            };
+            for (i, (sensor, sp)) in self.sensors.iter().zip(&p.sensors).enumerate() {
+                let rotation = sensor.rotation * exp_rotation(&sp.rotation);
+                let corrected = rotation * sp.scale.component_mul(&(m.readings[i] - sp.field));
+                let field = self.model.field(&state, &(sensor.position + sp.offset));
+                out.push((corrected - field, field));
+            }
+        }
+        out
+    }
+
+    /// Sensor `i`'s stated 1-sigma (the independent part of its noise), T.
+    pub fn stated_sigma(&self, i: usize) -> f64 {
+        1.0 / self.whitening[i].0
+    }
+
+    /// Sensor `i`'s nominal rotation (sensor to rig).
+    pub fn sensor_rotation(&self, i: usize) -> Matrix3<f64> {
+        self.sensors[i].rotation
     }
 
     /// Number of sensors.
@@ -144,7 +238,8 @@ impl<'a> RigProblem<'a> {
     /// Frees `groups` (everything else stays at the base values), applying the gauge constraints
     /// when `gauge` is Some (see [`crate::gauge`]).
     pub fn set_free(&mut self, groups: &[ParamGroup], gauge: Option<ScaleGauge>) {
-        self.columns = free_columns(self.sensors.len(), groups, gauge);
+        let turning = turning(self.measurements);
+        self.columns = free_columns(self.sensors.len(), groups, gauge, turning);
     }
 
     pub(crate) fn set_columns(&mut self, columns: Vec<Column>) {
@@ -172,8 +267,8 @@ fn apply_columns(columns: &[Column], y: &[f64], x: &mut [f64]) {
     }
 }
 
-/// Position of full index `index` in the 15 local columns of sensor `sensor` (6 globals, then the
-/// sensor's 9), None when the residuals of that sensor do not depend on it.
+/// Position of full index `index` in the local columns of sensor `sensor` (6 globals, then the
+/// sensor's 12), None when the residuals of that sensor do not depend on it.
 #[inline]
 fn local_index(index: usize, sensor: usize) -> Option<usize> {
     if index < GLOBALS {
@@ -205,9 +300,7 @@ impl Problem for RigProblem<'_> {
         }
         let strength = x[STRENGTH];
         let (a, b) = (x[DIRECTION], x[DIRECTION + 1]);
-        let (h, dh) = (self.frame.direction(a, b), self.frame.jacobian(a, b));
-        let (dh_a, dh_b) = (dh.column(0).into_owned(), dh.column(1).into_owned());
-        let moment = h * strength;
+        let (h0, dh0) = (self.frame.direction(a, b), self.frame.jacobian(a, b));
         let e_mag = vec3(x, MAGNET_OFFSET);
         for (i, sensor) in self.sensors.iter().enumerate() {
             let w = vec3(x, sensor_offset(i) + 3);
@@ -215,22 +308,25 @@ impl Problem for RigProblem<'_> {
         }
         let n_cols = self.columns.len();
         let mut jac = jac;
-        // Local Jacobian of one (position, sensor) pair: 3 rows x (6 globals + 9 sensor).
+        // Local Jacobian of one (position, sensor) pair: 3 rows x (6 globals + 12 sensor).
         let mut local = [[0.0; GLOBALS + PER_SENSOR]; 3];
         for (k, measurement) in self.measurements.iter().enumerate() {
+            let f = self.frames[k];
+            let h = f * h0;
+            let (dh_a, dh_b) = (f * dh0.column(0), f * dh0.column(1));
             let state = MagnetState {
-                position: measurement.magnet_position + e_mag,
-                moment,
+                position: measurement.magnet_position + f * e_mag,
+                moment: h * strength,
             };
             for i in 0..n_sensors {
                 let first = sensor_offset(i);
                 let point = self.sensors[i].position + vec3(x, first);
                 let scale = vec3(x, first + 6);
-                let reading = measurement.readings[i];
+                let reading = measurement.readings[i] - vec3(x, first + 9);
                 let scaled = scale.component_mul(&reading);
                 let (rotation, jr) = &self.rotations[i];
                 let corrected = rotation * scaled;
-                let weight = self.whitening[i].0;
+                let weight = self.weight(k, i);
                 let row = 3 * (k * n_sensors + i);
                 let field = match jac.as_deref_mut() {
                     Some(jac) => {
@@ -238,10 +334,11 @@ impl Problem for RigProblem<'_> {
                         let d_strength = -(fj.d_moment * h) * weight;
                         let d_a = -(fj.d_moment * dh_a) * (strength * weight);
                         let d_b = -(fj.d_moment * dh_b) * (strength * weight);
-                        let d_magnet = -fj.d_position * weight;
+                        let d_magnet = -fj.d_position * f * weight;
                         let d_offset = fj.d_position * weight;
                         let d_rotation = -(rotation * skew(&scaled) * jr) * weight;
                         let d_scale = rotation * Matrix3::from_diagonal(&reading) * weight;
+                        let d_field = -(rotation * Matrix3::from_diagonal(&scale)) * weight;
                         for (c, local_row) in local.iter_mut().enumerate() {
                             local_row[0] = d_strength[c];
                             local_row[1] = d_a[c];
@@ -251,6 +348,7 @@ impl Problem for RigProblem<'_> {
                                 local_row[6 + j] = d_offset[(c, j)];
                                 local_row[9 + j] = d_rotation[(c, j)];
                                 local_row[12 + j] = d_scale[(c, j)];
+                                local_row[15 + j] = d_field[(c, j)];
                             }
                         }
                         let out = &mut jac[row * n_cols..(row + 3) * n_cols];

@@ -35,6 +35,16 @@ pub struct SensorCalibration {
     pub reading_sigma: f64,
     #[serde(default)]
     pub background_sigma: f64,
+    /// f_i: the constant field subtracted from the readings before the scale (hard iron and the
+    /// local background), T, sensor frame; zero unless `sensor_field` was estimated.
+    #[serde(default)]
+    pub field: [f64; 3],
+    #[serde(default)]
+    pub field_sigma: [f64; 3],
+    /// The white noise per axis (sensor frame, T) the residuals showed, when the calibration
+    /// learned the noise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned_white: Option<[f64; 3]>,
 }
 
 /// Cost after one stage of the schedule.
@@ -74,7 +84,8 @@ pub struct RigCalibration {
     /// Roll, pitch, yaw of the smallest rotation taking the nominal direction to `direction`, deg.
     pub direction_euler_deg: [f64; 3],
     pub direction_euler_deg_sigma: [f64; 3],
-    /// e_mag, magnet centre minus its mount point, m, rig frame (0 in the translation gauge).
+    /// e_mag, magnet centre minus its mount point, m, in the magnet's frame (the minimal rotation
+    /// taking +z to its axis; 0 in the translation gauge).
     pub magnet_offset: [f64; 3],
     pub magnet_offset_sigma: [f64; 3],
     /// Final chi-square (sum of squared whitened residuals).
@@ -98,6 +109,14 @@ pub struct RigCalibration {
     /// them (`magtrack calibrate rig`); absent in older files.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learned_after: Option<Vec<String>>,
+    /// The parameter groups estimated (`--estimate` names); absent in older files: the seed
+    /// study's six.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub estimated: Vec<String>,
+    /// The model error relative to the magnet's field the residuals showed, when the calibration
+    /// learned the noise (with each sensor's `learned_white`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned_relative: Option<f64>,
 }
 
 impl SensorCalibration {
@@ -114,6 +133,30 @@ impl RigCalibration {
     /// The calibrated moment vector m H, A m^2.
     pub fn moment(&self) -> Vector3<f64> {
         Vector3::from(self.direction) * self.strength
+    }
+
+    /// Whether the rows were raw readings, each sensor's constant field estimated (rather than
+    /// differences from a background reading).
+    pub fn from_raw_readings(&self) -> bool {
+        self.estimated.iter().any(|g| g == "sensor_field")
+    }
+
+    /// The noise each sensor's readings showed (id order of `sensors`), when it was learned: the
+    /// white sigma (RMS over the axes) and the relative model error.
+    pub fn learned_noise(&self) -> Option<Vec<magtrack_core::NoiseModel>> {
+        let relative = self.learned_relative?;
+        self.sensors
+            .iter()
+            .map(|s| {
+                let w = s.learned_white?;
+                let white = ((w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) / 3.0).sqrt();
+                Some(magtrack_core::NoiseModel {
+                    white,
+                    resolution: 0.0,
+                    relative,
+                })
+            })
+            .collect()
     }
 
     /// The calibration of the sensor with this id.
@@ -136,6 +179,13 @@ impl RigCalibration {
             return "none (diagnostic solve: offsets and scales only determined up to the gauge \
                     freedoms)"
                 .to_string();
+        }
+        if self.translation_gauge == crate::gauge::NO_TRANSLATION_GAUGE {
+            return format!(
+                "no translation gauge (the rows' axes turn the magnet's offset, which the data \
+                 then tell apart from the sensors' translation); {}",
+                self.scale_gauge.describe()
+            );
         }
         format!(
             "magnet offset e_mag = 0 (sensor offsets relative to the magnet's offset on its \
@@ -207,6 +257,14 @@ impl RigCalibration {
                 return Err(format!("sensors[{j}].id: duplicate sensor id {:?}", s.id));
             }
             finite(&format!("sensors[{j}].position_offset"), &s.position_offset)?;
+            finite(&format!("sensors[{j}].field"), &s.field)?;
+            if let Some(w) = s.learned_white {
+                if !w.iter().all(|v| v.is_finite() && *v > 0.0) {
+                    return Err(format!(
+                        "sensors[{j}].learned_white = {w:?} must be positive and finite"
+                    ));
+                }
+            }
             let r = s.rotation_matrix();
             if !r.iter().all(|v| v.is_finite())
                 || (r.transpose() * r - Matrix3::identity()).amax() > 1e-6
@@ -250,11 +308,12 @@ impl RigCalibration {
             "Euler angles roll, pitch, yaw [deg]".into(),
             "scale factor x, y, z".into(),
         ]];
-        let magnet_position = if self.gauge_applied {
-            "0, 0, 0 (gauge)".to_string()
-        } else {
-            pm(&self.magnet_offset, &self.magnet_offset_sigma, 1e3, 3)
-        };
+        let magnet_position =
+            if self.gauge_applied && self.translation_gauge != crate::gauge::NO_TRANSLATION_GAUGE {
+                "0, 0, 0 (gauge)".to_string()
+            } else {
+                pm(&self.magnet_offset, &self.magnet_offset_sigma, 1e3, 3)
+            };
         rows.push([
             "magnet".into(),
             magnet_position,
@@ -319,6 +378,50 @@ impl RigCalibration {
             })
             .collect();
         let _ = writeln!(out, "noise (1 sigma per axis): {}", noise.join("; "));
+        if self.from_raw_readings() {
+            let fields: Vec<String> = self
+                .sensors
+                .iter()
+                .map(|s| {
+                    format!(
+                        "{} ({:.3}, {:.3}, {:.3}) ± {:.3} uT",
+                        s.id,
+                        s.field[0] * 1e6,
+                        s.field[1] * 1e6,
+                        s.field[2] * 1e6,
+                        s.field_sigma.iter().cloned().fold(0.0, f64::max) * 1e6
+                    )
+                })
+                .collect();
+            let _ = writeln!(
+                out,
+                "constant field per sensor (sensor frame): {}",
+                fields.join("; ")
+            );
+        }
+        if let Some(relative) = self.learned_relative {
+            let learned: Vec<String> = self
+                .sensors
+                .iter()
+                .filter_map(|s| {
+                    s.learned_white.map(|w| {
+                        format!(
+                            "{} {:.3}/{:.3}/{:.3} uT",
+                            s.id,
+                            w[0] * 1e6,
+                            w[1] * 1e6,
+                            w[2] * 1e6
+                        )
+                    })
+                })
+                .collect();
+            let _ = writeln!(
+                out,
+                "noise learned from the residuals: model error {:.3} % of the magnet's field; white x/y/z: {}",
+                relative * 100.0,
+                learned.join("; ")
+            );
+        }
         let _ = writeln!(
             out,
             "chi-square {:.2} for {} degrees of freedom (reduced {:.3}); {} residuals, {} \

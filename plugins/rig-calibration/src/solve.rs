@@ -11,7 +11,7 @@ use crate::identifiability::{
 use crate::noise::ReadingNoise;
 use crate::options::{CalibrationOptions, Schedule, Thresholds};
 use crate::params::{
-    param_names, sensor_rotation, sensor_scale, vec3, RigParams, PAPER_ORDER, STRENGTH,
+    param_names, sensor_rotation, sensor_scale, vec3, ParamGroup, RigParams, STRENGTH,
 };
 use crate::problem::RigProblem;
 use crate::report::{RigCalibration, StageCost};
@@ -110,14 +110,46 @@ pub fn calibrate_rig_with_solver(
     let gauge = options.apply_gauge.then_some(options.scale_gauge);
     let nominal_strength = nominal.moment.norm();
     let mut problem = RigProblem::with_noise(model, nominal, noise, measurements);
-    let solution = run_schedule(
+    let turning = crate::problem::turning(measurements);
+    let mut solution = run_schedule(
         &mut problem,
         solver,
-        options.schedule,
+        options,
         gauge,
         nominal_strength,
         nominal.sensors.len(),
+        turning,
     );
+    let mut learned = None;
+    if options.learn_noise {
+        // Weigh the rows by the noise their residuals show, solve again from there, and repeat
+        // until the learned noise settles (a few rounds: the weights move the solution little).
+        for round in 0..MAX_NOISE_ROUNDS {
+            let parameters = solution.columns.len();
+            let noise = crate::residual_noise::learn(&problem, &solution.x, parameters);
+            problem.set_row_weights(noise.row_weights(&problem.raw_residuals(&solution.x)));
+            let settled = learned
+                .as_ref()
+                .is_some_and(|before: &crate::LearnedNoise| before.settled(&noise));
+            learned = Some(noise);
+            if settled {
+                break;
+            }
+            let mut instance = solver_instance(solver, &solution);
+            let report = solve_stage(
+                &mut problem,
+                instance.as_mut(),
+                &mut solution.x,
+                solution.columns.clone(),
+            );
+            solution.solver_covariance = instance.covariance().map(<[f64]>::to_vec);
+            solution.stages.push(stage_cost(
+                &format!("joint (learned noise, round {})", round + 1),
+                &report,
+            ));
+            solution.report = report;
+        }
+    }
     warnings.extend(sign_warnings(&solution.x, sensor_ids));
     let fit = analyse_fit(&mut problem, &solution, &options.thresholds);
 
@@ -148,6 +180,10 @@ pub fn calibrate_rig_with_solver(
         noise,
         covariance: &fit.covariance,
         frame: &frame,
+        nominal_frame: problem.nominal_frame(),
+        groups: &options.groups,
+        turning,
+        learned: learned.as_ref(),
         sensor_ids,
         schedule: options.schedule,
         gauge,
@@ -174,21 +210,35 @@ struct Solution {
     stages: Vec<StageCost>,
     /// The solver's covariance of the joint solve's variables, row-major, when it gives one.
     solver_covariance: Option<Vec<f64>>,
+    /// Residuals of the problem.
+    residuals: usize,
 }
 
-/// Runs the schedule from the nominal rig: the seed study's stages (if staged), then the joint
-/// solve in the gauge, then, if a half turn of a sensor turns pairs of negative scales positive,
-/// the joint solve again from there.
+/// Rounds of learning the noise from the residuals and solving again.
+const MAX_NOISE_ROUNDS: usize = 6;
+
+/// A fresh instance of `solver` sized for the joint solve.
+fn solver_instance(solver: &dyn Solver, solution: &Solution) -> Box<dyn SolverInstance> {
+    let rows = solution.residuals;
+    solver.instance(solution.columns.len(), rows)
+}
+
+/// Runs the schedule from the nominal rig: the chosen groups one at a time (if staged, in the
+/// order of [`ParamGroup::ALL`]), then the joint solve in the gauge, then, if a half turn of a
+/// sensor turns pairs of negative scales positive, the joint solve again from there.
 fn run_schedule(
     problem: &mut RigProblem,
     solver: &dyn Solver,
-    schedule: Schedule,
+    options: &CalibrationOptions,
     gauge: Option<ScaleGauge>,
     nominal_strength: f64,
     n: usize,
+    turning: bool,
 ) -> Solution {
+    let schedule = options.schedule;
+    let groups = &options.groups;
     let mut x = RigParams::nominal(nominal_strength, n).to_vec();
-    let columns = free_columns(n, &PAPER_ORDER, gauge);
+    let columns = free_columns(n, groups, gauge, turning);
     // Sized for the joint solve, the largest of the schedule.
     let mut solver = solver.instance(columns.len(), problem.num_residuals());
 
@@ -199,18 +249,18 @@ fn run_schedule(
         termination: "-".into(),
     }];
     if schedule == Schedule::Staged {
-        for group in PAPER_ORDER {
+        for group in ParamGroup::ALL.into_iter().filter(|g| groups.contains(g)) {
             let report = solve_stage(
                 problem,
                 solver.as_mut(),
                 &mut x,
-                free_columns(n, &[group], None),
+                free_columns(n, &[group], None, turning),
             );
             stages.push(stage_cost(group.name(), &report));
         }
     }
     if let Some(gauge) = gauge {
-        to_gauge(&mut x, gauge, nominal_strength);
+        to_gauge(&mut x, gauge, nominal_strength, turning);
     }
     let mut report = solve_stage(problem, solver.as_mut(), &mut x, columns.clone());
     stages.push(stage_cost("joint", &report));
@@ -218,7 +268,7 @@ fn run_schedule(
     // same as negating its other two scale factors. Prefer positive scales, then polish.
     if positive_scales(&mut x, n) {
         if let Some(gauge) = gauge {
-            to_gauge(&mut x, gauge, nominal_strength);
+            to_gauge(&mut x, gauge, nominal_strength, turning);
         }
         report = solve_stage(problem, solver.as_mut(), &mut x, columns.clone());
         stages.push(stage_cost("joint (positive scales)", &report));
@@ -230,6 +280,7 @@ fn run_schedule(
         columns,
         stages,
         solver_covariance,
+        residuals: problem.num_residuals(),
     }
 }
 

@@ -78,6 +78,7 @@ fn nominal(strength: f64) -> Geometry {
         ],
         moment: Vector3::new(0.0, 0.0, strength),
         magnet_offset: Vector3::zeros(),
+        noise: vec![magtrack_core::NoiseModel::white(NOISE, 0.0); 2],
     }
 }
 
@@ -149,6 +150,7 @@ fn simulate_field(
                 })
                 .collect();
             PegMeasurement {
+                axis: None,
                 magnet_position: *p,
                 readings,
             }
@@ -315,6 +317,7 @@ fn random_point(sensors: usize) -> RigParams {
                     offset: Vector3::new(0.7, -1.2, 0.4) * (MM * sign),
                     rotation: Vector3::new(0.05, -0.1, 0.2) * sign,
                     scale: Vector3::new(0.97, 1.03, 1.01),
+                    field: Vector3::new(20.0, -9.0, 42.0) * (1e-6 * sign),
                 }
             })
             .collect(),
@@ -373,15 +376,50 @@ fn jacobian_matches_central_differences() {
     let point = random_point(2).to_vec();
     let steps: Vec<f64> = (0..point.len())
         .map(|j| match j {
-            0 => 1e-6,                    // m, A m^2
-            3..=5 => 1e-7,                // e_mag, m
-            j if (j - 6) % 9 < 3 => 1e-7, // e_i, m
-            _ => 1e-6,                    // angles, direction, scales
+            0 => 1e-6,                       // m, A m^2
+            3..=5 => 1e-7,                   // e_mag, m
+            1..=2 => 1e-6,                   // direction
+            j if (j - 6) % 12 < 3 => 1e-7,   // e_i, m
+            j if (j - 6) % 12 >= 9 => 1e-10, // f_i, T
+            _ => 1e-6,                       // angles, direction, scales
         })
         .collect();
     problem.set_base(&vec![0.0; point.len()]);
-    problem.set_free(&PAPER_ORDER, None);
+    problem.set_free(&ParamGroup::ALL, None);
     check_jacobian(&mut problem, &point, &steps);
+
+    // With the magnet's axis recorded per row, turned differently in each, the offset and the
+    // moment turn with it (the magnet's frame of each row), and the board's common height is one
+    // column.
+    let turned: Vec<PegMeasurement> = data
+        .iter()
+        .enumerate()
+        .map(|(k, m)| PegMeasurement {
+            axis: Some(
+                Vector3::new(0.3 * (k as f64).sin(), -0.4 + 0.05 * k as f64, 1.0).normalize(),
+            ),
+            ..m.clone()
+        })
+        .collect();
+    let mut turning = RigProblem::new(&model, &geometry, &sigma, &turned);
+    turning.set_base(&vec![0.0; point.len()]);
+    turning.set_free(&ParamGroup::ALL, None);
+    check_jacobian(&mut turning, &point, &steps);
+    turning.set_base(&point);
+    turning.set_free(
+        &[
+            ParamGroup::SensorField,
+            ParamGroup::MagnetOffset,
+            ParamGroup::BoardHeight,
+        ],
+        Some(ScaleGauge::MeanScale),
+    );
+    // The offset (no gauge: the axes turn it), six fields and one height, in that order.
+    assert_eq!(turning.num_params(), 3 + 6 + 1);
+    let mut steps_turning = vec![1e-7; 3];
+    steps_turning.extend([1e-10; 6]);
+    steps_turning.push(1e-7);
+    check_jacobian(&mut turning, &vec![0.0; 10], &steps_turning);
 
     // With an error common to a sensor's positions (the background's) the whitening mixes the
     // rows of one sensor: r = (I - gamma 1 1^T / K) r_independent per sensor and rig axis.
@@ -424,7 +462,11 @@ fn jacobian_matches_central_differences() {
     problem.set_base(&point);
     problem.set_free(&PAPER_ORDER, Some(ScaleGauge::MeanScale));
     let n = problem.num_params();
-    assert_eq!(n, point.len() - 4);
+    assert_eq!(
+        n,
+        point.len() - 4 - 6,
+        "every parameter but e_mag, one scale and the fields"
+    );
     let steps_y = vec![1e-7; n];
     check_jacobian(&mut problem, &vec![0.0; n], &steps_y);
 

@@ -9,8 +9,8 @@ use magtrack_core::average::WindowMean;
 use magtrack_core::units::{parse_quantity, Dimension};
 use magtrack_core::{catalog, Calibrator, Geometry, Invalid, MagnetState, PluginKind, Rig, Solver};
 use magtrack_rig_calibration::{
-    calibrate_rig_with_solver, seed_solver, CalibrationOptions, PegMeasurement, ReadingNoise,
-    RigCalibrationStage,
+    calibrate_rig_with_solver, seed_solver, CalibrationOptions, ParamGroup, PegMeasurement,
+    ReadingNoise, RigCalibrationStage,
 };
 use magtrack_sim::calibration_data::{pegboard, rotation_samples, RawSample};
 use magtrack_sim::ErrorModel;
@@ -41,15 +41,19 @@ pub fn run(what: CalibrateCommand) -> Result<()> {
             averaged,
             background_averaged,
             solver,
+            estimate,
+            learn_noise,
             out,
-        } => rig(
-            config.as_deref(),
-            &measurements,
+        } => rig(RigArguments {
+            config: config.as_deref(),
+            measurements: &measurements,
             averaged,
-            background_averaged.unwrap_or(averaged * 5 / 2),
-            solver.as_deref(),
-            &out,
-        ),
+            background_averaged: background_averaged.unwrap_or(averaged * 5 / 2),
+            solver: solver.as_deref(),
+            estimate: &estimate,
+            learn_noise,
+            out: &out,
+        }),
         CalibrateCommand::Background {
             config,
             samples,
@@ -295,9 +299,17 @@ fn named_solver(name: &str, max_iterations: u32) -> Result<Box<dyn Solver>> {
     serde_json::from_value(settings).map_err(|e| invalid(e.to_string()))
 }
 
-/// Reads a peg-board CSV: x,y,z then <id>_bx,<id>_by,<id>_bz for every sensor of the rig.
+/// Reads a measurements CSV: x,y,z, optionally hx,hy,hz, then <id>_bx,<id>_by,<id>_bz for every
+/// sensor of the rig.
 fn read_pegboard(rig: &Rig, path: &Path) -> Result<Vec<PegMeasurement>> {
+    let header = crate::csv_io::header(path)?;
+    let axes = ["hx", "hy", "hz"];
+    let with_axis = axes.iter().all(|a| header.iter().any(|h| h == a));
     let mut columns = vec!["x".to_string(), "y".into(), "z".into()];
+    if with_axis {
+        columns.extend(axes.map(String::from));
+    }
+    let first_reading = columns.len();
     for s in &rig.sensors {
         columns.extend(["bx", "by", "bz"].map(|c| format!("{}_{c}", s.id)));
     }
@@ -310,9 +322,22 @@ fn read_pegboard(rig: &Rig, path: &Path) -> Result<Vec<PegMeasurement>> {
             .zip(f)
             .map(|(name, text)| finite(name, text))
             .collect::<std::result::Result<_, _>>()?;
+        let axis = with_axis.then(|| Vector3::new(values[3], values[4], values[5]));
+        if let Some(a) = axis {
+            if (a.norm() - 1.0).abs() > 1e-3 {
+                return Err(format!(
+                    "hx,hy,hz = {},{},{} is not a unit vector (norm {:.6})",
+                    a.x,
+                    a.y,
+                    a.z,
+                    a.norm()
+                ));
+            }
+        }
         pegs.push(PegMeasurement {
+            axis: axis.map(|a| a.normalize()),
             magnet_position: Vector3::new(values[0], values[1], values[2]),
-            readings: values[3..]
+            readings: values[first_reading..]
                 .chunks_exact(3)
                 .map(|b| Vector3::new(b[0], b[1], b[2]))
                 .collect(),
@@ -323,20 +348,51 @@ fn read_pegboard(rig: &Rig, path: &Path) -> Result<Vec<PegMeasurement>> {
     Ok(pegs)
 }
 
-fn rig(
-    config: Option<&Path>,
-    measurements: &Path,
+struct RigArguments<'a> {
+    config: Option<&'a Path>,
+    measurements: &'a Path,
     averaged: usize,
     background_averaged: usize,
-    solver: Option<&str>,
-    out: &Path,
-) -> Result<()> {
+    solver: Option<&'a str>,
+    estimate: &'a [String],
+    learn_noise: bool,
+    out: &'a Path,
+}
+
+fn rig(arguments: RigArguments) -> Result<()> {
+    let RigArguments {
+        config,
+        measurements,
+        averaged,
+        background_averaged,
+        solver,
+        estimate,
+        learn_noise,
+        out,
+    } = arguments;
     crate::paths::refuse_output_over_input(
         Some(out),
         &[("--measurements", Some(measurements)), ("--config", config)],
     )?;
     let rig = crate::load_rig(config)?;
-    let options = CalibrationOptions::default();
+    let mut options = CalibrationOptions {
+        learn_noise,
+        ..CalibrationOptions::default()
+    };
+    if !estimate.is_empty() {
+        options.groups = estimate
+            .iter()
+            .map(|g| {
+                ParamGroup::parse(g).map_err(|message| {
+                    CliError::from(InputError::Value {
+                        file: "--estimate".into(),
+                        invalid: Invalid::new("estimate", format!("{g:?}"), message),
+                    })
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+    }
+    let raw = options.groups.contains(&ParamGroup::SensorField);
     let solver = match solver {
         Some(name) => named_solver(name, options.max_iterations)?,
         None => Box::new(seed_solver(options.max_iterations)),
@@ -369,8 +425,9 @@ fn rig(
         .into());
     }
     let mut pegs = read_pegboard(&rig, measurements)?;
-    // The rows are differences (reading minus background reading), so the earlier stages (sensor
-    // calibration) apply as differences of their corrections: for A (raw - b) that is A d.
+    // Differences (reading minus background reading) pass the earlier stages (sensor
+    // calibration) as differences of their corrections: for A (raw - b) that is A d. Raw readings
+    // pass them as they are.
     for stage in &rig.calibration {
         println!(
             "applying calibration to the measurements: {}",
@@ -380,7 +437,9 @@ fn rig(
             for (k, d) in peg.readings.iter_mut().enumerate() {
                 let (mut corrected, mut zero) = (*d, Vector3::zeros());
                 stage.correct(k, &mut corrected);
-                stage.correct(k, &mut zero);
+                if !raw {
+                    stage.correct(k, &mut zero);
+                }
                 *d = corrected - zero;
             }
         }
@@ -394,6 +453,10 @@ fn rig(
         .iter()
         .map(|s| {
             let mut noise = ReadingNoise::averaged(&s.noise, averaged, background_averaged);
+            if raw {
+                // No background was subtracted: nothing is common to a sensor's rows.
+                noise.background = 0.0;
+            }
             noise.position = noise
                 .position
                 .max(magtrack_tracker::weighted_sensor::SIGMA_FLOOR);
@@ -456,11 +519,16 @@ fn rig(
     let plot = out.with_extension("svg");
     crate::plot::measured_vs_modelled(&plot, &rig.name, &before, &after)?;
     println!(
-        "wrote {}, {} and {}; use it with [[calibration]] type = \"rig\", file = \"{}\"",
+        "wrote {}, {} and {}; use it with [[calibration]] type = \"rig\", file = \"{}\"{}",
         out.display(),
         plot.display(),
         plot.with_extension("png").display(),
-        out.display()
+        out.display(),
+        if learn_noise {
+            ", noise = \"calibrated\""
+        } else {
+            ""
+        }
     );
     Ok(())
 }
@@ -475,9 +543,15 @@ fn model_fit(
 ) -> Vec<[(f64, f64); 3]> {
     let mut out = Vec::new();
     for peg in pegs {
+        // A recorded axis is the moment's (the calibration's small tilt from it left out here).
+        let axis = peg.axis.unwrap_or_else(|| geometry.moment.normalize());
         let magnet = MagnetState {
-            position: peg.magnet_position + geometry.magnet_offset,
-            moment: geometry.moment,
+            position: magtrack_tracker::holder::centre(
+                &peg.magnet_position,
+                &axis,
+                &geometry.magnet_offset,
+            ),
+            moment: axis * geometry.moment.norm(),
         };
         for (k, (pose, reading)) in geometry.sensors.iter().zip(&peg.readings).enumerate() {
             let measured = pose.to_rig(&correct(k, *reading));

@@ -1,0 +1,196 @@
+//! The worked example on a real board (examples/permatracks-41): calibrate from half of the
+//! shared rows, track the other half, and hold the README's table of the errors against the
+//! optical truth.
+//!
+//! The split is the example's own (`prepare.py`: grid column xi even calibrates, odd is
+//! evaluated), so that no evaluated row was seen by the calibration. The metrics are computed
+//! here from the poses and truth CSVs, independently of `magtrack evaluate`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn exe() -> &'static str {
+    env!("CARGO_BIN_EXE_magtrack")
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// The assumed error of the optical truth, m, per axis: an NDI Polaris-class tracker (about
+/// 0.25 mm RMS) and the tool calibration of the holder.
+const TRUTH_SIGMA: f64 = 0.3e-3;
+
+fn run(command: &mut Command) -> String {
+    let out = command.output().expect("the command starts");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "{command:?} failed:\n{text}");
+    text
+}
+
+fn read_csv(path: &Path) -> Vec<BTreeMap<String, String>> {
+    let mut reader = csv::Reader::from_path(path).unwrap();
+    let headers: Vec<String> = reader.headers().unwrap().iter().map(String::from).collect();
+    reader
+        .records()
+        .map(|r| {
+            let r = r.unwrap();
+            headers
+                .iter()
+                .cloned()
+                .zip(r.iter().map(String::from))
+                .collect()
+        })
+        .collect()
+}
+
+fn value(row: &BTreeMap<String, String>, key: &str) -> f64 {
+    row[key].parse().unwrap()
+}
+
+/// One height's figures.
+#[derive(Debug, Default)]
+struct Bin {
+    frames: usize,
+    converged: usize,
+    squared_position: Vec<f64>,
+    squared_axis_deg: Vec<f64>,
+    normalised: [Vec<f64>; 3],
+    reduced_chi_square: Vec<f64>,
+    wrong: usize,
+}
+
+impl Bin {
+    fn rms(values: &[f64]) -> f64 {
+        (values.iter().sum::<f64>() / values.len() as f64).sqrt()
+    }
+
+    fn row(&self, height_cm: i64) -> String {
+        let mut chi = self.reduced_chi_square.clone();
+        chi.sort_by(f64::total_cmp);
+        let median = chi[chi.len() / 2];
+        let honesty = self
+            .normalised
+            .each_ref()
+            .map(|v| format!("{:.2}", Self::rms(v)));
+        format!(
+            "| {height_cm} cm | {} | {:.1} % | {:.2} mm | {:.2} deg | {} | {:.2} | {} |",
+            self.frames,
+            100.0 * self.converged as f64 / self.frames as f64,
+            1e3 * Self::rms(&self.squared_position),
+            Self::rms(&self.squared_axis_deg),
+            honesty.join(" / "),
+            median,
+            self.wrong
+        )
+    }
+}
+
+#[test]
+fn the_board_calibrated_on_half_its_rows_tracks_the_other_half_as_the_readme_says() {
+    let dir = tempfile::tempdir().unwrap();
+    let work = dir.path();
+    let example = root().join("examples/permatracks-41");
+    run(Command::new("python3")
+        .arg(example.join("prepare.py"))
+        .arg(work));
+    let calibration = run(Command::new(exe())
+        .current_dir(work)
+        .args(["calibrate", "rig", "--config"])
+        .arg(root().join("configs/permatracks-41.toml"))
+        .args(["--measurements", "calibration.csv", "--averaged", "1"])
+        .args(["--estimate", ESTIMATE, "--learn-noise"])
+        .args(["--out", "calibration.toml"]));
+    assert!(
+        calibration.contains("warnings: none"),
+        "the calibration warns:\n{calibration}"
+    );
+    run(Command::new(exe())
+        .current_dir(work)
+        .args([
+            "track",
+            "--config",
+            "calibrated.toml",
+            "--samples",
+            "samples.csv",
+        ])
+        .args(["--out", "poses.csv"]));
+
+    let poses: BTreeMap<String, BTreeMap<String, String>> = read_csv(&work.join("poses.csv"))
+        .into_iter()
+        .map(|p| (p["t"].clone(), p))
+        .collect();
+    let mut bins: BTreeMap<i64, Bin> = BTreeMap::new();
+    for truth in read_csv(&work.join("truth.csv")) {
+        // Heights on the 30 mm grid: 61, 91, ... mm above the sensors' nominal plane.
+        let height_cm = (value(&truth, "z") * 100.0 / 3.0).round() as i64 * 3;
+        let bin = bins.entry(height_cm).or_default();
+        bin.frames += 1;
+        let Some(pose) = poses.get(&truth["t"]) else {
+            continue;
+        };
+        if !pose["status"].starts_with("converged") {
+            continue;
+        }
+        bin.converged += 1;
+        let error: Vec<f64> = ["x", "y", "z"]
+            .iter()
+            .map(|c| value(pose, c) - value(&truth, c))
+            .collect();
+        let sigma: Vec<f64> = ["sigma_x", "sigma_y", "sigma_z"]
+            .iter()
+            .map(|c| value(pose, c))
+            .collect();
+        let squared: f64 = error.iter().map(|e| e * e).sum();
+        bin.squared_position.push(squared);
+        let cos: f64 = ["hx", "hy", "hz"]
+            .iter()
+            .map(|c| value(pose, c) * value(&truth, c))
+            .sum();
+        bin.squared_axis_deg
+            .push(cos.clamp(-1.0, 1.0).acos().to_degrees().powi(2));
+        for c in 0..3 {
+            bin.normalised[c].push((error[c] / sigma[c].hypot(TRUTH_SIGMA)).powi(2));
+        }
+        bin.reduced_chi_square
+            .push(value(pose, "cost") / value(pose, "dof"));
+        let sigma_3d = sigma
+            .iter()
+            .map(|s| s * s + TRUTH_SIGMA * TRUTH_SIGMA)
+            .sum::<f64>()
+            .sqrt();
+        if squared.sqrt() > 5.0 * sigma_3d && squared.sqrt() > 3e-3 {
+            bin.wrong += 1;
+        }
+    }
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let table: String = bins.iter().map(|(h, b)| b.row(*h) + "\n").collect();
+    for (height, bin) in &bins {
+        let row = bin.row(*height);
+        assert!(
+            readme.contains(&row),
+            "the README's real-board table lacks the row\n{row}\nmeasured:\n{table}"
+        );
+        if *height <= 15 {
+            // The targets from 6 cm up: every frame converged, none wrong.
+            assert!(bin.converged as f64 >= 0.95 * bin.frames as f64, "{row}");
+            assert_eq!(bin.wrong, 0, "{row}");
+        }
+    }
+    // The RMS position error per height against the independent pipeline's x 1.2.
+    for (height, limit_mm) in [(6, 1.1), (9, 1.3), (12, 1.8), (15, 3.6)] {
+        let rms = 1e3 * Bin::rms(&bins[&height].squared_position);
+        assert!(
+            rms <= limit_mm,
+            "{height} cm: {rms:.2} mm against {limit_mm} mm\n{table}"
+        );
+    }
+}
+
+/// The parameter groups the README's example estimates.
+const ESTIMATE: &str = "sensor_field,strength,magnet_offset,board_height,direction,scale";

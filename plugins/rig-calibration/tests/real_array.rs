@@ -1,0 +1,282 @@
+//! Calibration of a simulated board like a real array's: sensors of two noise classes, the
+//! chips' unknown common height, a constant field per sensor (hard iron plus the Earth's) in raw
+//! readings, per-axis gains, a holder whose tool point is offset from the magnet in the magnet's
+//! own frame, the moment tilted from the recorded axis, and the magnet's axis recorded per row
+//! at three tilts.
+//!
+//! With the model right (a dipole truth), every injected parameter is recovered within 4 of its
+//! reported sigmas, and the errors over sigmas of all P of them have an RMS within
+//! 1 +- 3 / sqrt(2 P). The noise learned from the residuals recovers each sensor's white noise to
+//! within what K rows determine.
+
+use magtrack_core::{FieldModel, Geometry, MagnetState, NoiseModel, SensorPose};
+use magtrack_dipole::Dipole;
+use magtrack_rig_calibration::{
+    calibrate_rig_with, CalibrationOptions, ParamGroup, PegMeasurement, RigCalibration,
+};
+use magtrack_tracker::state::axis_rotation;
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+const MM: f64 = 1e-3;
+const UT: f64 = 1e-6;
+const STRENGTH: f64 = 0.27;
+
+/// What the simulated board truly is.
+struct Board {
+    nominal: Geometry,
+    ids: Vec<String>,
+    sigma: Vec<f64>,
+    height: f64,
+    fields: Vec<Vector3<f64>>,
+    /// Per-axis factors applied to the readings (the inverse gains), mean 1.
+    scales: Vec<Vector3<f64>>,
+    /// Magnet centre minus tool point, magnet frame.
+    offset: Vector3<f64>,
+    /// The moment's direction in the magnet's frame (near +z).
+    tilt: Vector3<f64>,
+}
+
+fn board(rng: &mut ChaCha8Rng) -> Board {
+    let mut sensors = Vec::new();
+    let mut sigma = Vec::new();
+    for j in 0..4 {
+        for i in 0..4 {
+            sensors.push(SensorPose::at(
+                Vector3::new(35.0 * i as f64, 35.0 * j as f64, 0.0) * MM,
+            ));
+            // Two classes, as on the real board: quiet and noisy chips interleaved.
+            sigma.push(if (i + j) % 2 == 0 { 0.1 * UT } else { 0.4 * UT });
+        }
+    }
+    let n = sensors.len();
+    let earth = Vector3::new(20.0, 9.0, -42.0) * UT;
+    let fields = (0..n)
+        .map(|_| earth + Vector3::from_fn(|_, _| rng.random_range(-15.0..15.0) * UT))
+        .collect();
+    let mut scales: Vec<Vector3<f64>> = (0..n)
+        .map(|_| Vector3::from_fn(|_, _| 1.0 + rng.random_range(-0.02..0.02)))
+        .collect();
+    // The calibration's gauge: the mean scale is 1 (the magnet's strength takes the rest).
+    let mean = scales.iter().map(|s| s.sum()).sum::<f64>() / (3 * n) as f64;
+    scales.iter_mut().for_each(|s| *s /= mean);
+    Board {
+        nominal: Geometry {
+            sensors,
+            moment: Vector3::z() * STRENGTH,
+            magnet_offset: Vector3::zeros(),
+            noise: sigma.iter().map(|&s| NoiseModel::white(s, 0.0)).collect(),
+        },
+        ids: (0..n).map(|i| format!("s{i}")).collect(),
+        sigma,
+        height: -7.0 * MM,
+        fields,
+        scales,
+        offset: Vector3::new(0.5, -1.5, -8.0) * MM,
+        tilt: Vector3::new(0.012, -0.008, 1.0).normalize(),
+    }
+}
+
+/// Raw readings at tool points on a grid at 6-15 cm, each at one of three recorded axes.
+fn rows(board: &Board, rng: &mut ChaCha8Rng, noise_scale: f64) -> Vec<PegMeasurement> {
+    let model = Dipole::with_moment(STRENGTH);
+    let normal = Normal::new(0.0, 1.0).unwrap();
+    let axes = [
+        Vector3::new(0.02, -0.40, 0.92),
+        Vector3::new(0.02, 0.11, 0.99),
+        Vector3::new(0.0, -0.81, 0.59),
+    ]
+    .map(|a| a.normalize());
+    let mut out = Vec::new();
+    for (t, axis) in axes.iter().enumerate() {
+        for z in [60.0, 90.0, 120.0, 150.0] {
+            for yi in 0..4 {
+                for xi in 0..4 {
+                    let jitter = Vector3::from_fn(|_, _| rng.random_range(-2.0..2.0));
+                    let tool = (Vector3::new(10.0 + 35.0 * xi as f64, 10.0 + 35.0 * yi as f64, z)
+                        + jitter
+                        + Vector3::new(5.0 * t as f64, 0.0, 0.0))
+                        * MM;
+                    let frame = axis_rotation(axis);
+                    let state = MagnetState {
+                        position: tool + frame * board.offset,
+                        moment: frame * board.tilt * STRENGTH,
+                    };
+                    let readings = board
+                        .nominal
+                        .sensors
+                        .iter()
+                        .enumerate()
+                        .map(|(i, s)| {
+                            let at = s.position + Vector3::z() * board.height;
+                            let field = model.field(&state, &at);
+                            // corrected = diag(s) (b - f) = B  =>  b = B / s + f.
+                            field.component_div(&board.scales[i])
+                                + board.fields[i]
+                                + Vector3::from_fn(|_, _| {
+                                    noise_scale * board.sigma[i] * normal.sample(rng)
+                                })
+                        })
+                        .collect();
+                    out.push(PegMeasurement {
+                        magnet_position: tool,
+                        axis: Some(*axis),
+                        readings,
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+fn options(learn_noise: bool) -> CalibrationOptions {
+    CalibrationOptions {
+        groups: vec![
+            ParamGroup::SensorField,
+            ParamGroup::Strength,
+            ParamGroup::MagnetOffset,
+            ParamGroup::BoardHeight,
+            ParamGroup::Direction,
+            ParamGroup::Scale,
+        ],
+        learn_noise,
+        saturation: None,
+        ..CalibrationOptions::default()
+    }
+}
+
+/// (error, sigma) of every estimated parameter against the truth.
+fn deviations(c: &RigCalibration, board: &Board) -> Vec<(String, f64, f64)> {
+    let mut out = vec![(
+        "strength".to_string(),
+        c.strength - STRENGTH,
+        c.strength_sigma,
+    )];
+    // The direction's two free components (the nominal axis is +z, so x and y).
+    for a in 0..2 {
+        out.push((
+            format!("direction {a}"),
+            c.direction[a] - board.tilt[a],
+            c.direction_sigma[a],
+        ));
+    }
+    for a in 0..3 {
+        out.push((
+            format!("magnet offset {a}"),
+            c.magnet_offset[a] - board.offset[a],
+            c.magnet_offset_sigma[a],
+        ));
+    }
+    // One height, the same in every sensor's offset.
+    out.push((
+        "board height".into(),
+        c.sensors[0].position_offset[2] - board.height,
+        c.sensors[0].position_offset_sigma[2],
+    ));
+    for (i, s) in c.sensors.iter().enumerate() {
+        for a in 0..3 {
+            out.push((
+                format!("{} field {a}", s.id),
+                s.field[a] - board.fields[i][a],
+                s.field_sigma[a],
+            ));
+            // The last scale follows from the others (the gauge): not a parameter of its own.
+            if !(i + 1 == c.sensors.len() && a == 2) {
+                out.push((
+                    format!("{} scale {a}", s.id),
+                    s.scale[a] - board.scales[i][a],
+                    s.scale_sigma[a],
+                ));
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn every_injected_parameter_is_recovered_within_its_reported_sigma() {
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let board = board(&mut rng);
+    let data = rows(&board, &mut rng, 1.0);
+    let c = calibrate_rig_with(
+        &Dipole::with_moment(STRENGTH),
+        &board.nominal,
+        &board.ids,
+        &board.sigma,
+        &data,
+        &options(false),
+    )
+    .unwrap();
+    assert!(c.converged, "{}", c.table());
+    assert!(c.warnings.is_empty(), "{:?}", c.warnings);
+    let deviations = deviations(&c, &board);
+    let p = deviations.len();
+    for (name, error, sigma) in &deviations {
+        assert!(
+            error.abs() <= 4.0 * sigma,
+            "{name}: error {error:e}, sigma {sigma:e}"
+        );
+    }
+    let rms = (deviations
+        .iter()
+        .map(|(_, e, s)| (e / s).powi(2))
+        .sum::<f64>()
+        / p as f64)
+        .sqrt();
+    // Each (error / sigma)^2 is chi-square(1): their mean has sd sqrt(2 / P), its root half that;
+    // 3 of those, rounded up to 3 / sqrt(2 P).
+    let band = 3.0 / (2.0 * p as f64).sqrt();
+    assert!(
+        (rms - 1.0).abs() <= band,
+        "RMS error / sigma {rms:.3} over {p} parameters"
+    );
+    // The chi-square of the fit is that of its degrees of freedom.
+    let z = (c.cost - c.dof as f64) / (2.0 * c.dof as f64).sqrt();
+    assert!(z.abs() < 4.0, "chi-square {} for {} dof", c.cost, c.dof);
+    // The board's height and the magnet's offset along z are told apart (the axes turn it).
+    assert!(c.sensors[0].position_offset_sigma[2] < 0.1 * MM);
+}
+
+#[test]
+fn the_noise_learned_from_the_residuals_is_each_sensors_own() {
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let board = board(&mut rng);
+    // The datasheet says a third of the truth: the calibration must find the truth.
+    let data = rows(&board, &mut rng, 1.0);
+    let stated: Vec<f64> = board.sigma.iter().map(|s| s / 3.0).collect();
+    let c = calibrate_rig_with(
+        &Dipole::with_moment(STRENGTH),
+        &board.nominal,
+        &board.ids,
+        &stated,
+        &data,
+        &options(true),
+    )
+    .unwrap();
+    assert!(c.converged, "{}", c.table());
+    let rows = data.len() as f64;
+    // One sigma from K rows is known to 1 / sqrt(2 K) (8 % for 192 rows); 4 of those.
+    let tolerance = 4.0 / (2.0 * rows).sqrt();
+    for (s, sigma) in c.sensors.iter().zip(&board.sigma) {
+        let learned = s.learned_white.unwrap();
+        for (a, w) in learned.iter().enumerate() {
+            assert!(
+                (w / sigma - 1.0).abs() <= tolerance,
+                "{} axis {a}: learned {w:e}, true {sigma:e}",
+                s.id
+            );
+        }
+    }
+    // No model error was injected: the relative term stays near zero (below the 0.1 % that a
+    // 0.4 uT sensor at 60 mm, where the field is about 100 uT, would barely notice).
+    let relative = c.learned_relative.unwrap();
+    assert!(relative < 1e-3, "relative model error {relative}");
+    let reduced = c.reduced_chi_square();
+    assert!((reduced - 1.0).abs() < 0.05, "reduced chi-square {reduced}");
+    // Used as the rig's noise, each sensor keeps its own class.
+    let noise = c.learned_noise().unwrap();
+    assert!(noise[1].white > 2.0 * noise[0].white);
+}
