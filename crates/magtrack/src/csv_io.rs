@@ -43,15 +43,26 @@ impl BadRows {
     }
 }
 
-/// A CSV file opened with its required columns located.
+/// A CSV file opened with its required columns (and any optional ones it has) located.
 pub struct Table {
     reader: csv::Reader<std::fs::File>,
-    columns: Vec<usize>,
+    /// Per wanted column, its index in the file; None for an optional column the file lacks.
+    columns: Vec<Option<usize>>,
 }
 
 impl Table {
     /// Opens `path` and finds `required` columns by header name (trimmed, case-sensitive).
     pub fn open(path: &Path, required: &[&str]) -> Result<Table, InputError> {
+        Ok(Table::open_optional(path, required, &[])?.0)
+    }
+
+    /// As [`Table::open`], and after the required columns those of `optional` the header has:
+    /// which it has is returned, and a row's field of one it lacks is empty.
+    pub fn open_optional(
+        path: &Path,
+        required: &[&str],
+        optional: &[&str],
+    ) -> Result<(Table, Vec<bool>), InputError> {
         let file = std::fs::File::open(path).map_err(|e| InputError::io(path, e))?;
         let mut reader = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
@@ -62,11 +73,12 @@ impl Table {
             message: format!("cannot read the header line: {e}"),
         })?;
         let names: Vec<&str> = headers.iter().collect();
+        let find = |wanted: &str| names.iter().position(|n| *n == wanted);
         let mut columns = Vec::new();
         let mut missing = Vec::new();
         for wanted in required {
-            match names.iter().position(|n| n == wanted) {
-                Some(i) => columns.push(i),
+            match find(wanted) {
+                Some(i) => columns.push(Some(i)),
                 None => missing.push(*wanted),
             }
         }
@@ -82,7 +94,9 @@ impl Table {
                 ),
             });
         }
-        Ok(Table { reader, columns })
+        let found: Vec<bool> = optional.iter().map(|o| find(o).is_some()).collect();
+        columns.extend(optional.iter().map(|o| find(o)));
+        Ok((Table { reader, columns }, found))
     }
 
     /// Calls `row` with (line number, the required fields in order) for every record. Rows it
@@ -98,7 +112,7 @@ impl Table {
                     let fields: Vec<&str> = self
                         .columns
                         .iter()
-                        .map(|&c| record.get(c).unwrap_or(""))
+                        .map(|&c| c.and_then(|c| record.get(c)).unwrap_or(""))
                         .collect();
                     if let Err(reason) = row(line, &fields) {
                         bad.add(reason, line);
