@@ -140,6 +140,10 @@ pub enum Command {
     /// grid of its tracked volume: writes summary.json and grid.csv, prints the covered fractions;
     /// with --optimize, searches sensor places on a mounting and writes the best rig.
     Design(Box<crate::commands::design::DesignArgs>),
+    /// Compare tracked poses (from `track`) with ground truth (an optical tracker, a robot, a
+    /// peg board): per bin of height or distance, the share converged, the RMS error, and
+    /// whether the reported sigmas were honest; with --out, summary.json and a plot.
+    Evaluate(Box<crate::commands::evaluate::EvaluateArgs>),
     /// Print the fully resolved rig as JSON (defaults filled in, SI units).
     Rig {
         #[arg(long)]

@@ -5,6 +5,7 @@ pub mod commands;
 pub mod csv_io;
 pub mod duration;
 pub mod error;
+pub mod evaluation;
 pub mod geometry;
 pub mod output;
 pub mod ownership;

@@ -339,6 +339,119 @@ pub fn bound_slice(
     })
 }
 
+/// One line of [`evaluation_error`]: the figure it draws per bin (m).
+struct EvaluationLine {
+    label: &'static str,
+    colour: RGBColor,
+    stroke: u32,
+    dashed: bool,
+    figure: fn(&crate::evaluation::BinStats) -> Option<f64>,
+}
+
+/// `magtrack evaluate`'s plot: per bin (at its centre, mm; an open bin drawn as wide as its
+/// neighbour) the RMS position error in 3-D and per axis, and dashed the RMS of the 3-D sigma the
+/// tracker reported, log scale (mm). Bins with no converged frame are left out.
+pub fn evaluation_error(
+    path: &Path,
+    title: &str,
+    x_description: &str,
+    evaluation: &crate::evaluation::Evaluation,
+) -> Result<()> {
+    use crate::evaluation::{BinStats, DEFAULT_STEP};
+    let bins = &evaluation.bins;
+    let widths: Vec<f64> = evaluation.edges.windows(2).map(|w| w[1] - w[0]).collect();
+    let first = widths.first().copied().unwrap_or(DEFAULT_STEP);
+    let last = widths.last().copied().unwrap_or(DEFAULT_STEP);
+    // A bin's edges as drawn, mm.
+    let extent = |b: &BinStats| {
+        let (lo, hi) = match (b.lower, b.upper) {
+            (Some(lo), Some(hi)) => (lo, hi),
+            (None, Some(hi)) => (hi - first, hi),
+            (Some(lo), None) => (lo, lo + last),
+            (None, None) => (0.0, first),
+        };
+        (lo * 1e3, hi * 1e3)
+    };
+    let centre = |b: &BinStats| {
+        let (lo, hi) = extent(b);
+        (lo + hi) / 2.0
+    };
+    let line = |label, colour, stroke, dashed, figure| EvaluationLine {
+        label,
+        colour,
+        stroke,
+        dashed,
+        figure,
+    };
+    let lines = [
+        line("RMS error, 3-D", RED, 3, false, |b| b.rms_error),
+        line("RMS error, x", RGBColor(230, 140, 0), 1, false, |b| {
+            b.rms_error_axes[0]
+        }),
+        line("RMS error, y", RGBColor(0, 150, 0), 1, false, |b| {
+            b.rms_error_axes[1]
+        }),
+        line("RMS error, z", BLUE, 1, false, |b| b.rms_error_axes[2]),
+        line("reported sigma (RMS, 3-D)", BLACK, 2, true, |b| b.rms_sigma),
+    ];
+    render(path, (900, 600), |root| {
+        let (x_lo, x_hi) = bins
+            .iter()
+            .map(extent)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (l, h)| {
+                (lo.min(l), hi.max(h))
+            });
+        let (x_lo, x_hi) = if x_lo < x_hi {
+            (x_lo, x_hi)
+        } else {
+            (0.0, 30.0)
+        };
+        let (y_lo, y_hi) = y_range(bins.iter().flat_map(|b| {
+            lines
+                .iter()
+                .map(move |l| (l.figure)(b).unwrap_or(f64::NAN) * 1e3)
+        }));
+        let mut chart = ChartBuilder::on(root)
+            .caption(
+                format!("{title}: tracked poses against the truth"),
+                ("sans-serif", 22),
+            )
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(65)
+            .build_cartesian_2d(span(x_lo, x_hi)?, (y_lo..y_hi).log_scale())?;
+        chart
+            .configure_mesh()
+            .x_desc(x_description)
+            .y_desc("RMS position error (mm)")
+            .draw()?;
+        for line in &lines {
+            let points: Vec<(f64, f64)> = bins
+                .iter()
+                .filter_map(|b| (line.figure)(b).map(|v| (centre(b), v * 1e3)))
+                .filter(|(_, v)| v.is_finite() && *v > 0.0)
+                .map(|(x, v)| (x, v.clamp(y_lo, y_hi)))
+                .collect();
+            let style = line.colour.stroke_width(line.stroke);
+            let series = if line.dashed {
+                chart.draw_series(DashedLineSeries::new(points.clone(), 8, 5, style))?
+            } else {
+                chart.draw_series(LineSeries::new(points.clone(), style))?
+            };
+            series
+                .label(line.label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+            let (colour, radius) = (line.colour, line.stroke + 1);
+            chart.draw_series(
+                points
+                    .into_iter()
+                    .map(|p| Circle::new(p, radius, colour.filled())),
+            )?;
+        }
+        legend(&mut chart)
+    })
+}
+
 /// The seed study's Figure 3: measured against modelled field per axis, log-log (|B| in mG),
 /// before and after calibration side by side. A perfect fit lies on the diagonal.
 pub fn measured_vs_modelled(

@@ -231,6 +231,56 @@ fn sweep_png_matches_its_svg_and_has_text() {
 }
 
 #[test]
+fn evaluation_error_png_matches_its_svg_and_has_text() {
+    use magtrack::evaluation::{evaluate, Options, Tracked, Truth};
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("error.svg");
+    // Heights from 10 to 290 mm, the error growing with the height and the sigma a little less.
+    let (truth, poses): (Vec<Truth>, Vec<Tracked>) = (0..300u64)
+        .map(|i| {
+            let z = 0.01 + 0.28 * i as f64 / 300.0;
+            let error = 2e-5 * (z / 0.01).powf(1.5) * (1.0 + (i * 7 % 5) as f64 / 5.0);
+            let position = Vector3::new(0.0, 0.0, z);
+            let truth = Truth {
+                t_ns: i,
+                magnet: 0,
+                position,
+                axis: None,
+            };
+            let pose = Tracked {
+                t_ns: i,
+                magnet: 0,
+                position: position + Vector3::new(error, -error / 2.0, error / 3.0),
+                direction: Vector3::z(),
+                status: Termination::ConvergedStep,
+                sigma: Vector3::from_element(0.6 * error),
+                cost: 1.0,
+                dof: 3,
+            };
+            (truth, pose)
+        })
+        .unzip();
+    let evaluation = evaluate(&truth, &poses, &[Vector3::zeros()], &Options::default());
+    plot::evaluation_error(
+        &svg,
+        "test-rig",
+        "height above the sensors (mm)",
+        &evaluation,
+    )
+    .unwrap();
+    check(
+        &svg,
+        (900, 600),
+        "test-rig: tracked poses against the truth",
+        &[
+            caption(330..570),
+            y_description(0, 600),
+            x_description(400..500, 600),
+        ],
+    );
+}
+
+#[test]
 fn measured_vs_modelled_png_matches_its_svg_and_has_text() {
     let dir = tempfile::tempdir().unwrap();
     let svg = dir.path().join("rig.svg");

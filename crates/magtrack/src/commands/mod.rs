@@ -2,6 +2,7 @@
 
 mod calibrate;
 pub(crate) mod design;
+pub(crate) mod evaluate;
 mod field;
 mod live;
 mod plugins;
@@ -50,6 +51,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Plugins { json } => plugins::run(json),
         Command::Rig { config } => rig::run(config.as_deref()),
         Command::Design(args) => design::run(&args),
+        Command::Evaluate(args) => evaluate::run(&args),
         Command::Sensor { config, id } => live::sensor(config.as_deref(), &id),
         Command::Tracker { config } => live::tracker(config.as_deref()),
         Command::Run { config, seconds } => live::run(config.as_deref(), seconds),

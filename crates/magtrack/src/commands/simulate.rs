@@ -533,7 +533,7 @@ pub fn write_points(path: &Path, points: &[PointResult], magnets: &[String]) -> 
     w.flush().map_err(CliError::runtime)
 }
 
-fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
+pub(super) fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
     let text = serde_json::to_string_pretty(value).map_err(CliError::runtime)?;
     std::fs::write(path, text + "\n").map_err(|e| InputError::io(path, e).into())
 }
