@@ -323,7 +323,22 @@ fn tracking_noisy_cube_samples_reports_honest_sigmas() {
         ],
         d,
     );
-    eprintln!("{stdout}");
+    // The README quotes this table as printed (the noise is seeded).
+    let table: Vec<&str> = stdout
+        .lines()
+        .skip_while(|l| !l.starts_with("height mm"))
+        .take_while(|l| !l.starts_with("wrote"))
+        .collect();
+    let readme = magtrack_fixtures::readme::text();
+    let section = &readme[readme
+        .find("## Evaluating against ground truth")
+        .expect("the README's section")..];
+    let start = section.find("\nheight mm").expect("the table in the section") + 1;
+    let quoted: Vec<&str> = section[start..]
+        .lines()
+        .take_while(|l| !l.starts_with("```"))
+        .collect();
+    assert_eq!(quoted, table, "the README's table, against what evaluate printed:\n{stdout}");
     let summary = json_file(&d.join("eval/summary.json"));
     let all = &summary["all"];
     assert_eq!(all["frames"], n);
