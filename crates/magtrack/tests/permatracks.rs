@@ -182,6 +182,57 @@ fn the_board_calibrated_on_half_its_rows_tracks_the_other_half_as_the_readme_say
             assert_eq!(bin.wrong, 0, "{row}");
         }
     }
+    // `magtrack evaluate`, with bins centred on the grid's heights, reports the same figures.
+    run(Command::new(exe())
+        .current_dir(work)
+        .args([
+            "evaluate",
+            "--config",
+            "calibrated.toml",
+            "--poses",
+            "poses.csv",
+        ])
+        .args([
+            "--truth",
+            "truth.csv",
+            "--truth-sigma",
+            "0.3mm",
+            "--out",
+            "eval",
+        ])
+        .args(["--bins", "45mm,75mm,105mm,135mm,165mm,195mm,225mm"]));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(work.join("eval/summary.json")).unwrap())
+            .unwrap();
+    let reported = summary["bins"].as_array().unwrap();
+    assert_eq!(reported.len(), bins.len());
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1e-12);
+    for (bin, (height, mine)) in reported.iter().zip(&bins) {
+        assert_eq!(
+            bin["frames"].as_u64().unwrap() as usize,
+            mine.frames,
+            "{height} cm"
+        );
+        assert_eq!(
+            bin["wrong"].as_u64().unwrap() as usize,
+            mine.wrong,
+            "{height} cm"
+        );
+        assert!(close(
+            bin["rms_error"].as_f64().unwrap(),
+            Bin::rms(&mine.squared_position)
+        ));
+        assert!(close(
+            bin["rms_axis_error_deg"].as_f64().unwrap(),
+            Bin::rms(&mine.squared_axis_deg)
+        ));
+        for c in 0..3 {
+            assert!(close(
+                bin["honesty"][c].as_f64().unwrap(),
+                Bin::rms(&mine.normalised[c])
+            ));
+        }
+    }
     // The RMS position error per height against the independent pipeline's x 1.2.
     for (height, limit_mm) in [(6, 1.1), (9, 1.3), (12, 1.8), (15, 3.6)] {
         let rms = 1e3 * Bin::rms(&bins[&height].squared_position);

@@ -302,19 +302,24 @@ fn named_solver(name: &str, max_iterations: u32) -> Result<Box<dyn Solver>> {
 /// Reads a measurements CSV: x,y,z, optionally hx,hy,hz, then <id>_bx,<id>_by,<id>_bz for every
 /// sensor of the rig.
 fn read_pegboard(rig: &Rig, path: &Path) -> Result<Vec<PegMeasurement>> {
-    let header = crate::csv_io::header(path)?;
-    let axes = ["hx", "hy", "hz"];
-    let with_axis = axes.iter().all(|a| header.iter().any(|h| h == a));
     let mut columns = vec!["x".to_string(), "y".into(), "z".into()];
-    if with_axis {
-        columns.extend(axes.map(String::from));
-    }
-    let first_reading = columns.len();
     for s in &rig.sensors {
         columns.extend(["bx", "by", "bz"].map(|c| format!("{}_{c}", s.id)));
     }
     let names: Vec<&str> = columns.iter().map(String::as_str).collect();
-    let mut table = Table::open(path, &names)?;
+    let axes = ["hx", "hy", "hz"];
+    let (mut table, present) = Table::open_optional(path, &names, &axes)?;
+    let with_axis = match present.iter().filter(|&&p| p).count() {
+        0 => false,
+        3 => true,
+        _ => {
+            return Err(InputError::Data {
+                file: path.to_path_buf(),
+                message: "the magnet's axis needs all three columns hx,hy,hz, or none".into(),
+            }
+            .into())
+        }
+    };
     let mut pegs = Vec::new();
     let bad = table.for_each(|_, f| {
         let values: Vec<f64> = names
@@ -322,8 +327,13 @@ fn read_pegboard(rig: &Rig, path: &Path) -> Result<Vec<PegMeasurement>> {
             .zip(f)
             .map(|(name, text)| finite(name, text))
             .collect::<std::result::Result<_, _>>()?;
-        let axis = with_axis.then(|| Vector3::new(values[3], values[4], values[5]));
-        if let Some(a) = axis {
+        let axis = if with_axis {
+            let h: Vec<f64> = axes
+                .iter()
+                .zip(&f[names.len()..])
+                .map(|(name, text)| finite(name, text))
+                .collect::<std::result::Result<_, _>>()?;
+            let a = Vector3::new(h[0], h[1], h[2]);
             if (a.norm() - 1.0).abs() > 1e-3 {
                 return Err(format!(
                     "hx,hy,hz = {},{},{} is not a unit vector (norm {:.6})",
@@ -333,11 +343,14 @@ fn read_pegboard(rig: &Rig, path: &Path) -> Result<Vec<PegMeasurement>> {
                     a.norm()
                 ));
             }
-        }
+            Some(a.normalize())
+        } else {
+            None
+        };
         pegs.push(PegMeasurement {
-            axis: axis.map(|a| a.normalize()),
+            axis,
             magnet_position: Vector3::new(values[0], values[1], values[2]),
-            readings: values[first_reading..]
+            readings: values[3..]
                 .chunks_exact(3)
                 .map(|b| Vector3::new(b[0], b[1], b[2]))
                 .collect(),
