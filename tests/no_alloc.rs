@@ -1,7 +1,8 @@
 //! The hot path allocates nothing: after one warm-up call, the dipole field and Jacobian, the
 //! position problem's residuals and Jacobian, a full Levenberg-Marquardt or Gauss-Newton solve
 //! through a reused `SolverInstance`, and a whole tracker frame (warm, or by
-//! acquisition, for every layout of estimated states) make zero heap allocations.
+//! acquisition, for every layout of estimated states, with a faulty sensor dropped or not) make
+//! zero heap allocations.
 //!
 //! The counting global allocator of `magtrack_fixtures::alloc` wraps `System` and counts per
 //! thread, so the test harness's other threads (other tests, output capture) cannot disturb a
@@ -205,6 +206,35 @@ fn a_tracker_frame_does_not_allocate_warm_or_by_acquisition() {
             tracker.track(0, black_box(&frame))
         });
         assert!(pose.status.is_success() && pose.acquired, "{pose:?}");
+    }
+}
+
+/// A frame with one sensor's reading 50 uT off: the full frame refused, every sensor's drop
+/// tried, the frame solved again without the faulty one, and the gate; warm, and when the warm
+/// start is far off (the full frame searched first), for every layout on the eight-sensor cube.
+#[test]
+fn a_tracker_frame_that_drops_a_faulty_sensor_does_not_allocate() {
+    for (estimate, rig, truth, mut frame) in cube_layouts() {
+        frame[3].field.x += 50e-6;
+        let mut tracker = magtrack_tracker::Tracker::new(&rig);
+        tracker.set_guess(truth);
+        assert!(tracker.track(0, &frame).status.is_success());
+        assert_eq!(tracker.frame_outliers(), &[3]);
+        let pose =
+            assert_no_allocation(&format!("warm frame dropping a sensor, {estimate}"), || {
+                tracker.set_guess(truth + Vector3::new(1e-3, -1e-3, 1e-3));
+                tracker.track(0, black_box(&frame))
+            });
+        assert!(pose.status.is_success() && pose.outliers == 1, "{pose:?}");
+        let pose = assert_no_allocation(
+            &format!("acquisition dropping a sensor, {estimate}"),
+            || {
+                tracker.set_guess(Vector3::new(0.0, 0.0, -0.3));
+                tracker.track(0, black_box(&frame))
+            },
+        );
+        assert!(pose.status.is_success() && pose.outliers == 1, "{pose:?}");
+        assert_eq!(tracker.frame_outliers(), &[3]);
     }
 }
 

@@ -304,7 +304,7 @@ impl Rig {
         };
         solver.validate().map_err(|e| e.within("solver"))?;
         check_volume(&config.tracking.volume)?;
-        check_gate(&config.tracking.gate)?;
+        check_gate(&config.tracking.gate, sensors.len())?;
         check_estimate(&config.tracking.estimate, &magnets, sensors.len())?;
         let ids: Vec<String> = sensors.iter().map(|s| s.id.clone()).collect();
         let base_dir = source.parent().unwrap_or(Path::new("."));
@@ -411,6 +411,7 @@ impl Rig {
                     "volume_margin": self.tracking.gate.volume_margin.si,
                     "keep_out": self.tracking.gate.keep_out.si,
                     "acquisition_grid": self.tracking.gate.acquisition_grid,
+                    "max_dropped_sensors": self.tracking.gate.max_dropped(self.sensors.len()),
                 },
             },
         });

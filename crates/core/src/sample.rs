@@ -34,6 +34,9 @@ pub struct Pose {
     /// How many sensors' readings the frame's solve used (fewer than the rig has when some
     /// did not report in time or were dropped).
     pub sensors: u32,
+    /// How many sensors the frame dropped as outliers: refused with their readings, the frame
+    /// passed the gate without them (not counted in `sensors`).
+    pub outliers: u32,
     pub iterations: u32,
     pub status: Termination,
     /// Whether the pose came from acquisition (a search of the workspace) rather than the solve
@@ -58,6 +61,7 @@ impl Pose {
             cost: f64::NAN,
             dof: 0,
             sensors: 0,
+            outliers: 0,
             iterations: 0,
             status,
             acquired: false,
@@ -94,7 +98,7 @@ impl Pose {
 impl Pose {
     /// The columns of the poses CSV (`magtrack track`, the live CSV sink): a public interface.
     /// One row per magnet per frame; `t` in decimal seconds, every nanosecond digit kept.
-    pub const CSV_COLUMNS: [&'static str; 25] = [
+    pub const CSV_COLUMNS: [&'static str; 26] = [
         "t",
         "magnet",
         "x",
@@ -120,11 +124,12 @@ impl Pose {
         "sigma_bgx",
         "sigma_bgy",
         "sigma_bgz",
+        "outliers",
     ];
 
     /// This pose as a record in [`Pose::CSV_COLUMNS`] order, the magnet named `magnet`; a sigma
     /// of a state not estimated is empty.
-    pub fn csv_record(&self, magnet: &str) -> [String; 25] {
+    pub fn csv_record(&self, magnet: &str) -> [String; 26] {
         // Rust's `{:?}` of an f64 is its shortest decimal that reads back to the same bits
         // (`0.1`, `0.0`), with an exponent only at the extremes (`1e-7`), not 300 zeros.
         let value = |v: f64| format!("{v:?}");
@@ -162,6 +167,7 @@ impl Pose {
             sigma(bg.x),
             sigma(bg.y),
             sigma(bg.z),
+            self.outliers.to_string(),
         ]
     }
 }

@@ -70,6 +70,11 @@ pub struct GateConfig {
     /// starts).
     #[serde(default = "default_acquisition_grid")]
     pub acquisition_grid: usize,
+    /// Most sensors one frame may drop as outliers when it fails the chi-square test (a stuck,
+    /// saturated or mis-scaled sensor); 0 never drops. Default: a quarter of the rig's sensors,
+    /// rounded down ([`GateConfig::max_dropped`]).
+    #[serde(default)]
+    pub max_dropped_sensors: Option<usize>,
 }
 
 fn default_gate_p() -> f64 {
@@ -95,7 +100,16 @@ impl Default for GateConfig {
             volume_margin: default_volume_margin(),
             keep_out: default_keep_out(),
             acquisition_grid: default_acquisition_grid(),
+            max_dropped_sensors: None,
         }
+    }
+}
+
+impl GateConfig {
+    /// Most sensors a frame of a rig of `sensors` sensors may drop as outliers: the key's value,
+    /// or a quarter of them (rounded down: none below four sensors).
+    pub fn max_dropped(&self, sensors: usize) -> usize {
+        self.max_dropped_sensors.unwrap_or(sensors / 4)
     }
 }
 
@@ -212,7 +226,7 @@ pub(crate) fn check_state_list(key: &str, estimate: &[EstimatedState]) -> Result
     Ok(())
 }
 
-pub(crate) fn check_gate(gate: &GateConfig) -> Result<(), Invalid> {
+pub(crate) fn check_gate(gate: &GateConfig, sensors: usize) -> Result<(), Invalid> {
     if !(gate.p > 0.0 && gate.p < 1.0) {
         return Err(Invalid::new(
             "tracking.gate.p",
@@ -238,6 +252,15 @@ pub(crate) fn check_gate(gate: &GateConfig) -> Result<(), Invalid> {
             gate.acquisition_grid,
             "must be 1 to 10 (starts per axis)",
         ));
+    }
+    if let Some(max) = gate.max_dropped_sensors {
+        if max >= sensors.max(1) {
+            return Err(Invalid::new(
+                "tracking.gate.max_dropped_sensors",
+                max,
+                format!("must be less than the rig's {sensors} sensor(s) (0: never drop one)"),
+            ));
+        }
     }
     Ok(())
 }

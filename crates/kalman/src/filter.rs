@@ -404,6 +404,7 @@ impl<'r> KalmanFilter<'r> {
                 cost,
                 dof: 3 * readings as u32,
                 sensors: readings as u32,
+                outliers: 0,
                 iterations: 1,
                 status,
                 acquired: false,
@@ -527,6 +528,14 @@ impl Estimator for KalmanFilter<'_> {
 
     fn acquisitions(&self) -> (u64, u64) {
         self.tracker.acquisitions()
+    }
+
+    fn outliers(&self) -> &[u64] {
+        self.tracker.outliers()
+    }
+
+    fn frame_outliers(&self) -> &[usize] {
+        self.tracker.frame_outliers()
     }
 
     fn gated(&self) -> u64 {

@@ -355,7 +355,7 @@ fn track_recovers_poses_from_samples_and_survives_bad_rows() {
     // The published layout: one row per magnet per frame.
     assert_eq!(
         headers.iter().collect::<Vec<_>>(),
-        "t,magnet,x,y,z,hx,hy,hz,moment,bgx,bgy,bgz,cost,dof,sensors,iterations,status,sigma_x,sigma_y,sigma_z,sigma_direction,sigma_moment,sigma_bgx,sigma_bgy,sigma_bgz"
+        "t,magnet,x,y,z,hx,hy,hz,moment,bgx,bgy,bgz,cost,dof,sensors,iterations,status,sigma_x,sigma_y,sigma_z,sigma_direction,sigma_moment,sigma_bgx,sigma_bgy,sigma_bgz,outliers"
             .split(',')
             .collect::<Vec<_>>()
     );

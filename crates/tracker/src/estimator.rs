@@ -38,6 +38,13 @@ pub trait Estimator {
     /// Frames acquisition ran on, and those it recovered.
     fn acquisitions(&self) -> (u64, u64);
 
+    /// Per sensor (rig order): frames that dropped its reading as an outlier (the frame refused
+    /// with it, accepted without it).
+    fn outliers(&self) -> &[u64];
+
+    /// The sensors (rig indices) the last frame dropped as outliers, in the order dropped.
+    fn frame_outliers(&self) -> &[usize];
+
     /// Frames a filter's innovation gate refused (0 for frame-by-frame tracking).
     fn gated(&self) -> u64 {
         0

@@ -19,6 +19,9 @@ use magtrack_core::{
     Termination,
 };
 use nalgebra::{Matrix3, Vector3};
+use outliers::Outliers;
+
+pub mod outliers;
 
 /// One magnet as the tracker holds it between frames (the last estimate, or fixed values).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -147,6 +150,8 @@ pub struct Tracker<'r> {
     /// Frames acquisition ran on, and those it recovered.
     acquisitions: u64,
     recovered: u64,
+    /// Outliers dropped: counts, the frame's, buffers.
+    outliers: Outliers,
 }
 
 impl<'r> Tracker<'r> {
@@ -195,6 +200,7 @@ impl<'r> Tracker<'r> {
             .collect();
         let starts: Vec<Vector3<f64>> = (0..count).map(|m| rig.start(m)).collect();
         let n = layout.dim();
+        let outliers = Outliers::new(rig, n, sensors.len(), count);
         let mut tracker = Tracker {
             rig,
             stages,
@@ -222,6 +228,7 @@ impl<'r> Tracker<'r> {
                 .collect(),
             acquisitions: 0,
             recovered: 0,
+            outliers,
         };
         tracker.restart();
         tracker
@@ -484,6 +491,7 @@ impl<'r> Tracker<'r> {
                 cost: chosen.cost,
                 dof,
                 sensors: self.corrected.len() as u32,
+                outliers: self.outliers.dropped_now(),
                 iterations: chosen.iterations,
                 status,
                 acquired,
@@ -696,10 +704,10 @@ impl<'r> Tracker<'r> {
         )
     }
 
-    /// Whether a solve converged to poses the data support: the joint cost passes the
-    /// chi-square test, and every magnet is in the tracked volume, away from the sensors and from
-    /// the other magnets.
-    fn verdict(&self, c: &Candidate) -> Verdict {
+    /// Whether a solve converged to poses the data support: the joint cost (`cost`, the
+    /// candidate's or another to test the rest alone) passes the chi-square test, and every
+    /// magnet is in the tracked volume, away from the sensors and from the other magnets.
+    fn gate_verdict(&self, c: &Candidate, cost: f64) -> Verdict {
         if !c.termination.is_success() {
             return Verdict::Misfit;
         }
@@ -711,7 +719,7 @@ impl<'r> Tracker<'r> {
                 .map(|o| c.magnets[o].position);
             let verdict = self.gate.check(
                 &c.magnets[m].position,
-                c.cost,
+                cost,
                 readings,
                 self.sensors.iter().map(|s| *s.position()).chain(others),
             );
@@ -761,14 +769,16 @@ impl<'r> Tracker<'r> {
     }
 
     /// Solves the frame [`correct_frame`](Self::correct_frame) prepared (warm, gated, acquiring
-    /// when the gate refuses), as [`Estimator::update`] does.
+    /// when the gate refuses, dropping a faulty sensor's reading: [`outliers`]), as
+    /// [`Estimator::update`] does.
     pub fn solve_corrected(&mut self, t_ns: u64) -> &[Pose] {
+        self.outliers.new_frame();
         if self.corrected.is_empty() {
             self.unsolved(t_ns, Termination::NoReadings);
         } else if 3 * self.corrected.len() < self.layout.dim() {
             self.unsolved(t_ns, Termination::Underdetermined);
         } else {
-            self.solve_frame(t_ns);
+            self.solve_dropping_outliers(t_ns);
         }
         &self.poses
     }
@@ -847,6 +857,14 @@ impl Estimator for Tracker<'_> {
 
     fn acquisitions(&self) -> (u64, u64) {
         Tracker::acquisitions(self)
+    }
+
+    fn outliers(&self) -> &[u64] {
+        Tracker::outliers(self)
+    }
+
+    fn frame_outliers(&self) -> &[usize] {
+        Tracker::frame_outliers(self)
     }
 
     fn strength(&self) -> f64 {

@@ -1,0 +1,482 @@
+//! A sensor that is off (stuck, saturated, its gain or offset wrong) makes every frame fail the
+//! chi-square test, or worse, drags the pose the test lets through. After each frame's solve the
+//! tracker asks whether one sensor's reading disagrees with the others' fit; if one does (or no
+//! pose passed the gate), it tries the frame without each sensor in turn, drops the one whose
+//! leaving out gives a supported pose that fits best, re-solves warm from it, and asks again: at
+//! most `tracking.gate.max_dropped_sensors` times a frame, and never below the readings that leave
+//! the chi-square test a degree of freedom (the rule of `underdetermined` and `untested`). Drops
+//! are counted per sensor.
+//!
+//! The statistic: for sensor k, D_k = e_k^T (I - H_kk)^-1 e_k, H = J (J^T J)^-1 J^T the hat
+//! matrix of the whitened Jacobian and e_k the sensor's whitened residual: the fall of the
+//! chi-square when k is left out (exactly, for a linear model). Not its share |e_k|^2 of the
+//! chi-square: a sensor the fit leans on (the magnet near it) pulls the pose to its own reading,
+//! its residual shrinks by about I - H_kk and the others' grow, so the largest share can name a
+//! good sensor beside the bad one. Under the mean-shift model (one reading off by an unknown
+//! vector) the largest D_k marks the maximum-likelihood outlier, and with none each D_k is
+//! chi-square with 3 degrees of freedom (Baarda's data snooping, the w-test for a 3-vector). So
+//! a drop must lower the chi-square by more than the chi-square(3) quantile at p / n (the gate's
+//! p shared over the frame's n sensors, Bonferroni), and its pose must pass the gate: with every
+//! sensor good, a frame loses one with probability p (1 - p), the rate the gate already refuses
+//! right poses at; a misfit no single sensor explains (a wrong model, a pose in the wrong basin)
+//! drops none. The test runs on frames the gate passed too: the chi-square over every reading has
+//! 3 n - k degrees of freedom to spread a bias over and lets through faults that the 3-degree test
+//! of the sensor itself sees. The linearised D_k ranks the sensors, but each drop is tried
+//! exactly (a sensor far off drags the fit of a few sensors to where its linearisation misleads).
+//! When two sensors' drops both give supported poses, fit within a likelihood ratio of 1000 of
+//! each other, and put the magnet more than 5 sigmas apart, the data cannot say which sensor is
+//! off: the frame is refused.
+
+use super::{Candidate, Tracker};
+use crate::gate::{chi_square_quantile, Verdict};
+use crate::pose_problem::PoseProblem;
+use crate::state::{DirectionChart, MAX_MAGNETS};
+use magtrack_core::linalg::{cholesky_in_place, cholesky_inverse, normal_equations};
+use magtrack_core::{Pose, Problem, SensorReading, StateCovariance, Termination};
+use nalgebra::{Matrix3, Vector3};
+
+/// The smallest eigenvalue of I - H_kk for which sensor k can be checked by the others: below
+/// it, the fit reproduces the sensor's reading whatever it is (the others cannot predict it),
+/// and its residual says nothing.
+const LEVERAGE_FLOOR: f64 = 1e-3;
+
+/// The leave-one-out statistics of one fit, in buffers sized once.
+#[derive(Debug, Clone)]
+pub struct LeaveOneOut {
+    /// A = J^T J plus any prior information (n x n), then its Cholesky factor.
+    a: Vec<f64>,
+    /// A^-1 (n x n).
+    inverse: Vec<f64>,
+    /// J^T r, then A^-1 J^T r (the step to the fit's minimum).
+    g: Vec<f64>,
+    /// One reading's three rows of J times A^-1 (3 x n).
+    t: Vec<f64>,
+    /// The residuals at the minimum (m).
+    e: Vec<f64>,
+}
+
+impl LeaveOneOut {
+    /// For fits of up to `n` parameters and `m` residuals (3 per reading).
+    pub fn new(n: usize, m: usize) -> LeaveOneOut {
+        LeaveOneOut {
+            a: vec![0.0; n * n],
+            inverse: vec![0.0; n * n],
+            g: vec![0.0; n],
+            t: vec![0.0; 3 * n],
+            e: vec![0.0; m],
+        }
+    }
+
+    /// Per reading (block of three whitened residuals) into `drops`: how much the chi-square
+    /// falls when it is left out, D_k = e_k^T (I - H_kk)^-1 e_k, with H = J A^-1 J^T,
+    /// A = J^T J + `prior` and e = r - J A^-1 J^T r the residuals at the linearised minimum; NaN
+    /// for a reading the others cannot check (I - H_kk nearly singular). `jac` is the m x n
+    /// row-major Jacobian of the residuals `r` (m = 3 per reading). `prior` is the information
+    /// the estimate has besides these readings (n x n): None for a least-squares fit (A = J^T J,
+    /// e = r at its minimum), a Kalman filter's P^-1 (then D_k is the fall of the innovation's
+    /// chi-square nu^T S^-1 nu, S^-1 = I - J A^-1 J^T). Exact for a linear model; for a nonlinear
+    /// one, to first order. False when A is singular.
+    pub fn drops(
+        &mut self,
+        jac: &[f64],
+        r: &[f64],
+        n: usize,
+        prior: Option<&[f64]>,
+        drops: &mut [f64],
+    ) -> bool {
+        let m = r.len();
+        let jac = &jac[..m * n];
+        normal_equations(jac, r, n, &mut self.a, &mut self.g);
+        if let Some(prior) = prior {
+            for (a, p) in self.a[..n * n].iter_mut().zip(prior) {
+                *a += p;
+            }
+        }
+        if !cholesky_in_place(&mut self.a, n) {
+            return false;
+        }
+        cholesky_inverse(&self.a, n, &mut self.inverse);
+        let inverse = &self.inverse[..n * n];
+        // The step A^-1 J^T r (formed in `t`, free until the readings' rows need it).
+        for i in 0..n {
+            self.t[i] = (0..n).map(|j| inverse[i * n + j] * self.g[j]).sum();
+        }
+        self.g[..n].copy_from_slice(&self.t[..n]);
+        for (row, (e, &ri)) in self.e[..m].iter_mut().zip(r).enumerate() {
+            let j = &jac[row * n..(row + 1) * n];
+            *e = ri - j.iter().zip(&self.g[..n]).map(|(a, b)| a * b).sum::<f64>();
+        }
+        for (k, drop) in drops.iter_mut().enumerate().take(m / 3) {
+            let rows = &jac[3 * k * n..3 * (k + 1) * n];
+            // t = J_k A^-1, then H_kk = t J_k^T.
+            for i in 0..3 {
+                for c in 0..n {
+                    self.t[i * n + c] = (0..n).map(|j| rows[i * n + j] * inverse[j * n + c]).sum();
+                }
+            }
+            let hat = Matrix3::from_fn(|i, j| {
+                (0..n)
+                    .map(|c| self.t[i * n + c] * rows[j * n + c])
+                    .sum::<f64>()
+            });
+            let rest = Matrix3::identity() - hat;
+            *drop = f64::NAN;
+            if !(rest.symmetric_eigenvalues().min() >= LEVERAGE_FLOOR) {
+                continue;
+            }
+            if let Some(factor) = rest.cholesky() {
+                let e = Vector3::new(self.e[3 * k], self.e[3 * k + 1], self.e[3 * k + 2]);
+                *drop = e.dot(&factor.solve(&e));
+            }
+        }
+        true
+    }
+}
+
+/// What the tracker keeps for dropping outliers: the counts, the frame's drops, and buffers.
+pub(super) struct Outliers {
+    /// Most sensors one frame may drop (0: never).
+    max: usize,
+    /// Indexed by the readings in the frame: the chi-square(3) quantile at p / readings that the
+    /// largest leave-one-out statistic must exceed.
+    thresholds: Vec<f64>,
+    /// Per sensor (rig order): frames that passed the gate only once it was dropped.
+    counts: Vec<u64>,
+    /// The sensors the frame in progress has dropped, in order.
+    frame: Vec<usize>,
+    /// The lowest-cost solve of the frame in progress that converged inside the tracked volume
+    /// and failed the chi-square test alone: where an outlier is looked for.
+    misfit: Option<Candidate>,
+    /// The lowest-cost solve that converged but lies outside the tracked volume or at a sensor:
+    /// where an outlier is looked for when there is no misfit (a sensor far off can drag the fit
+    /// of few sensors out of the volume, or to itself).
+    stray: Option<Candidate>,
+    /// The full frame's readings and poses, put back when dropping found no supported pose.
+    full: Vec<SensorReading>,
+    full_poses: Vec<Pose>,
+    full_covariance: Vec<f64>,
+    /// The readings worth dropping at the solve being diagnosed (index, D; NaN: unchecked).
+    ranked: Vec<(usize, f64)>,
+    /// The drops tried that counted: their solves and position covariances.
+    trials: Vec<(Candidate, [Matrix3<f64>; MAX_MAGNETS])>,
+    /// Per reading: its leave-one-out statistic.
+    drops: Vec<f64>,
+    /// Residuals and Jacobian at the solve being diagnosed.
+    r: Vec<f64>,
+    jac: Vec<f64>,
+    statistics: LeaveOneOut,
+}
+
+impl Outliers {
+    /// For a rig of `sensors` sensors, solves of `n` parameters and `magnets` poses.
+    pub(super) fn new(
+        rig: &magtrack_core::Rig,
+        n: usize,
+        sensors: usize,
+        magnets: usize,
+    ) -> Outliers {
+        let p = rig.tracking.gate.p;
+        Outliers {
+            max: rig.tracking.gate.max_dropped(sensors),
+            thresholds: (0..=sensors)
+                .map(|readings| chi_square_quantile(3, p / readings.max(1) as f64))
+                .collect(),
+            counts: vec![0; sensors],
+            frame: Vec::with_capacity(sensors),
+            misfit: None,
+            stray: None,
+            full: Vec::with_capacity(sensors),
+            full_poses: (0..magnets)
+                .map(|m| Pose::unsolved(0, m, Termination::NoReadings))
+                .collect(),
+            full_covariance: vec![f64::NAN; n * n],
+            ranked: Vec::with_capacity(sensors),
+            trials: Vec::with_capacity(sensors),
+            drops: vec![0.0; sensors],
+            r: vec![0.0; 3 * sensors],
+            jac: vec![0.0; 3 * sensors * n],
+            statistics: LeaveOneOut::new(n, 3 * sensors),
+        }
+    }
+
+    /// A new frame: nothing dropped yet.
+    pub(super) fn new_frame(&mut self) {
+        self.frame.clear();
+        self.misfit = None;
+        self.stray = None;
+    }
+
+    /// How many sensors the frame in progress has dropped.
+    pub(super) fn dropped_now(&self) -> u32 {
+        self.frame.len() as u32
+    }
+
+    /// Keeps `c`, a converged solve the gate refused (by the chi-square test alone when
+    /// `misfit`), if it fits best of its kind in the frame so far.
+    fn note(&mut self, c: &Candidate, misfit: bool) {
+        let slot = if misfit {
+            &mut self.misfit
+        } else {
+            &mut self.stray
+        };
+        if self.max > 0 && slot.is_none_or(|m| c.cost < m.cost) {
+            *slot = Some(*c);
+        }
+    }
+
+    /// Where to look for the frame's outlier: its best misfit, else its best stray solve; both
+    /// forgotten (the next solve of the frame finds its own).
+    fn take(&mut self) -> Option<Candidate> {
+        let (misfit, stray) = (self.misfit.take(), self.stray.take());
+        misfit.or(stray)
+    }
+}
+
+impl Tracker<'_> {
+    /// Per sensor (rig order): frames that dropped its reading as an outlier.
+    pub fn outliers(&self) -> &[u64] {
+        &self.outliers.counts
+    }
+
+    /// The sensors (rig indices) the last frame dropped as outliers, in the order dropped; empty
+    /// when it dropped none (or dropping found no pose either, and the full frame was reported).
+    pub fn frame_outliers(&self) -> &[usize] {
+        &self.outliers.frame
+    }
+
+    /// Solves the corrected frame, then drops outliers one at a time as the module says. When
+    /// dropping finds no supported pose, the full frame's result is what is reported and kept;
+    /// when two sensors' drops both give supported poses that disagree, the data cannot say
+    /// which sensor is off, and the frame is refused. Acquisition is counted once per frame.
+    pub(super) fn solve_dropping_outliers(&mut self, t_ns: u64) {
+        let (acquisitions, recovered) = (self.acquisitions, self.recovered);
+        self.solve_frame(t_ns);
+        if self.outliers.max == 0 {
+            return;
+        }
+        let full_supported = self.poses[0].status.is_success();
+        let mut start = if full_supported {
+            Some(self.chosen())
+        } else {
+            self.outliers.take()
+        };
+        if start.is_none() {
+            return;
+        }
+        self.outliers.full.clear();
+        self.outliers.full.extend_from_slice(&self.corrected);
+        self.outliers.full_poses.copy_from_slice(&self.poses);
+        self.outliers
+            .full_covariance
+            .copy_from_slice(&self.best_covariance);
+        let (now, background) = (self.now, self.background);
+        let dim = self.layout.dim();
+        let mut ambiguous = false;
+        while let Some(c) = start.take() {
+            if self.outliers.frame.len() >= self.outliers.max
+                || 3 * (self.corrected.len() - 1) <= dim
+            {
+                break;
+            }
+            // A supported pose is looked into only when some reading stands out; a refused one
+            // always.
+            let flagged = self.rank_readings(&c);
+            let supported_now = self.poses[0].status.is_success();
+            if supported_now && !flagged {
+                break;
+            }
+            let (choice, two_ways) = self.try_drops(&c);
+            if two_ways {
+                ambiguous = true;
+                break;
+            }
+            // The drop that gave a supported pose, solved again from it (the frame's usual solve:
+            // gate, covariance, poses); else the most significant one, from `c`, searching the
+            // tracked volume if need be.
+            let (k, from) = match choice {
+                Some((k, trial)) => (k, trial),
+                None => match self.outliers.ranked.iter().find(|(_, d)| !d.is_nan()) {
+                    Some(&(k, _)) => (k, c),
+                    None => break,
+                },
+            };
+            let dropped = self.corrected.remove(k);
+            self.outliers.frame.push(dropped.sensor);
+            self.now = from.magnets;
+            self.background = from.background;
+            self.outliers.take();
+            self.solve_frame(t_ns);
+            start = if self.poses[0].status.is_success() {
+                Some(self.chosen())
+            } else {
+                self.outliers.take()
+            };
+        }
+        let supported = self.poses[0].status.is_success() && !ambiguous;
+        if supported {
+            for &sensor in &self.outliers.frame {
+                self.outliers.counts[sensor] += 1;
+            }
+        } else {
+            self.corrected.clear();
+            self.corrected.extend_from_slice(&self.outliers.full);
+            self.poses.copy_from_slice(&self.outliers.full_poses);
+            self.best_covariance
+                .copy_from_slice(&self.outliers.full_covariance);
+            (self.now, self.background) = (now, background);
+            self.outliers.frame.clear();
+            if ambiguous && full_supported {
+                self.best_covariance.fill(f64::NAN);
+                for pose in &mut self.poses {
+                    pose.status = Termination::Rejected;
+                    pose.covariance = StateCovariance::from_element(f64::NAN);
+                }
+            }
+        }
+        let final_supported = self.poses[0].status.is_success();
+        let searched = self.acquisitions > acquisitions;
+        self.acquisitions = acquisitions + searched as u64;
+        self.recovered = recovered + (searched && final_supported) as u64;
+    }
+
+    /// The solve the frame's poses came from, as a candidate (the tracker holds it as where the
+    /// next solve starts).
+    fn chosen(&self) -> Candidate {
+        let pose = &self.poses[0];
+        Candidate {
+            magnets: self.now,
+            background: self.background,
+            cost: pose.cost,
+            iterations: pose.iterations,
+            termination: pose.status,
+            has_covariance: true,
+        }
+    }
+
+    /// Ranks the corrected readings at `c` into `ranked` (reading index, D): those whose
+    /// leave-one-out statistic exceeds the threshold for the frame's readings, largest first,
+    /// then those the others cannot check (D NaN). False when there is none of either.
+    fn rank_readings(&mut self, c: &Candidate) -> bool {
+        let n = self.layout.dim();
+        let count = self.layout.count();
+        self.outliers.ranked.clear();
+        for (term, magnet) in self.terms.iter_mut().zip(&c.magnets) {
+            term.chart = DirectionChart::at(&magnet.direction);
+        }
+        let mut problem = PoseProblem {
+            layout: self.layout,
+            magnets: &self.terms,
+            background: Vector3::zeros(),
+            sensors: &self.sensors,
+            readings: &self.corrected,
+        };
+        let mut x = [0.0; crate::state::MAX_PARAMETERS];
+        let x = &mut x[..n];
+        for (m, magnet) in c.magnets.iter().enumerate().take(count) {
+            problem.set_magnet(m, &magnet.position, magnet.strength, x);
+        }
+        problem.set_background(&c.background, x);
+        let m = problem.num_residuals();
+        let readings = m / 3;
+        let o = &mut self.outliers;
+        let (r, jac) = (&mut o.r[..m], &mut o.jac[..m * n]);
+        if !problem.evaluate(x, r, Some(jac)) {
+            return false;
+        }
+        let drops = &mut o.drops[..readings];
+        if !o.statistics.drops(jac, r, n, None, drops) {
+            return false;
+        }
+        let threshold = o.thresholds[readings];
+        o.ranked.extend(
+            drops
+                .iter()
+                .enumerate()
+                .filter(|(_, d)| **d > threshold)
+                .map(|(k, d)| (k, *d)),
+        );
+        o.ranked.sort_unstable_by(|a, b| b.1.total_cmp(&a.1));
+        o.ranked.extend(
+            drops
+                .iter()
+                .enumerate()
+                .filter(|(_, d)| d.is_nan())
+                .map(|(k, d)| (k, *d)),
+        );
+        !o.ranked.is_empty()
+    }
+
+    /// Each reading's hypothesis tried exactly (the linearised statistic only ranks them, and a
+    /// fault that drags the fit misleads it): the frame without it, solved from `c`. A drop
+    /// counts when its pose passes the gate and the chi-square fell by more than the threshold.
+    /// Returns the one that fits best, and whether another that counts fits almost as well
+    /// (within [`AMBIGUITY_COST`](super::AMBIGUITY_COST): the same likelihood ratio of 1000
+    /// that makes a frame of several magnets ambiguous) with a magnet more than 5 sigmas away
+    /// along some direction (d^T (C_a + C_b)^-1 d > 25, d their difference, C their position
+    /// covariances): then which sensor is off is not known.
+    fn try_drops(&mut self, c: &Candidate) -> (Option<(usize, Candidate)>, bool) {
+        let threshold = self.outliers.thresholds[self.corrected.len()];
+        let count = self.layout.count();
+        let n = self.layout.dim();
+        let mut best: Option<(usize, Candidate, [Matrix3<f64>; MAX_MAGNETS])> = None;
+        let mut two_ways = false;
+        // Each one that counts, its cost and covariance, to compare with the best at the end.
+        self.outliers.trials.clear();
+        for k in 0..self.corrected.len() {
+            let last = self.corrected.len() - 1;
+            let reading = self.corrected.swap_remove(k);
+            let trial = self.solve_from(&c.magnets);
+            let counts = trial.termination.is_success()
+                && c.cost - trial.cost > threshold
+                && self.gate_verdict(&trial, trial.cost) == Verdict::Supported;
+            let mut covariance = [Matrix3::from_element(f64::NAN); MAX_MAGNETS];
+            if let (true, Some(cov)) = (counts, self.solver.covariance()) {
+                for (m, block) in covariance.iter_mut().enumerate().take(count) {
+                    let p = self.layout.position_index(m);
+                    *block = Matrix3::from_fn(|i, j| cov[(p + i) * n + p + j]);
+                }
+            }
+            self.corrected.push(reading);
+            self.corrected.swap(k, last);
+            if !counts {
+                continue;
+            }
+            if self.outliers.trials.len() < self.outliers.trials.capacity() {
+                self.outliers.trials.push((trial, covariance));
+            }
+            if best.as_ref().is_none_or(|(_, b, _)| trial.cost < b.cost) {
+                best = Some((k, trial, covariance));
+            }
+        }
+        if let Some((_, b, b_covariance)) = &best {
+            two_ways = self
+                .outliers
+                .trials
+                .iter()
+                .any(|(other, other_covariance)| {
+                    other.cost <= b.cost + super::AMBIGUITY_COST
+                        && (0..count).any(|m| {
+                            let d = b.magnets[m].position - other.magnets[m].position;
+                            let apart = (b_covariance[m] + other_covariance[m])
+                                .cholesky()
+                                .map(|f| d.dot(&f.solve(&d)));
+                            // No covariance: not known to agree.
+                            apart.is_none_or(|a| !(a <= 25.0))
+                        })
+                });
+        }
+        (best.map(|(k, c, _)| (k, c)), two_ways)
+    }
+
+    /// The gate's verdict on `c`; a converged solve it refuses is kept as where an outlier may
+    /// be found.
+    pub(super) fn verdict(&mut self, c: &Candidate) -> Verdict {
+        let verdict = self.gate_verdict(c, c.cost);
+        if verdict != Verdict::Supported && c.termination.is_success() {
+            let misfit =
+                verdict == Verdict::Misfit && self.gate_verdict(c, 0.0) == Verdict::Supported;
+            self.outliers.note(c, misfit);
+        }
+        verdict
+    }
+}
