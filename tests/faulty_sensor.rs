@@ -374,3 +374,128 @@ fn the_estimator_seam_reports_the_drops() {
     let o = track(estimator.as_mut(), &data);
     assert!(o.drops[4] >= 45, "{o:?}");
 }
+
+/// The live tracker's pipeline (as `magtrack tracker` and `track` of a recording run it): its
+/// summary counts and names the sensor dropped, and the frame handed on with each pose (from
+/// which the pose payload's mask of contributing sensors is made) leaves it out.
+#[test]
+fn the_live_summary_names_the_sensor_dropped() {
+    let rig = cube(|t| t);
+    let data = random_frames(&rig, 40, 51, Some((6, Fault::Offset)));
+    let mut pipeline = magtrack_live::tracker_service::Pipeline::new(&rig).unwrap();
+    let (mut poses, mut without_it) = (0, 0);
+    let mut out = |pose: &magtrack_core::Pose, frame: &magtrack_live::Frame| {
+        poses += 1;
+        if pose.outliers == 1 && frame.readings.iter().all(|r| r.sensor != 6) {
+            without_it += 1;
+        }
+        assert_eq!(frame.readings.len(), pose.sensors as usize);
+    };
+    for (i, (_, readings)) in data.iter().enumerate() {
+        let t_ns = 1_000_000_000 + i as u64 * 8_000_000;
+        for r in readings {
+            let sample = magtrack_ipc::SamplePayload {
+                sensor: r.sensor as u32,
+                reserved: 0,
+                sequence: i as u64,
+                t_ns,
+                field: r.field.into(),
+            };
+            pipeline.on_sample(&sample, t_ns, &mut out);
+        }
+        pipeline.on_tick(t_ns, &mut out);
+    }
+    pipeline.finish(&mut out);
+    let summary = pipeline.summary().clone();
+    assert_eq!(poses, 40);
+    assert!(without_it >= 38, "{without_it}");
+    assert_eq!(summary.outliers[6], without_it as u64, "{summary:?}");
+    assert_eq!(summary.outliers.iter().sum::<u64>(), summary.outliers[6]);
+    assert_eq!(summary.frames, 40);
+    let text = summary.describe(&rig);
+    assert!(
+        text.contains("top3: 0 samples missing by sequence")
+            && text.contains(&format!("dropped as an outlier in {without_it} frames")),
+        "{text}"
+    );
+}
+
+/// The Kalman filters on a smooth path: sensor 3 goes 50 uT off a third of the way through. Each
+/// filter's innovation test drops it from the update, as the tracker does from its solve, and
+/// counts it; without dropping, the innovation gate refuses every such frame and re-acquisition
+/// through the tracker finds nothing either.
+#[test]
+fn the_kalman_filters_drop_the_faulty_sensor_too() {
+    let frames = 300;
+    let broken_from = 100;
+    for filter in ["ekf", "ukf"] {
+        for max in [None, Some(0)] {
+            let rig = cube(|t| {
+                let t = format!("{t}\n[estimator]\ntype = \"{filter}\"\n");
+                match max {
+                    Some(max) => with_gate(&format!("max_dropped_sensors = {max}"))(t),
+                    None => t,
+                }
+            });
+            let errors = ErrorModel::from_rig(&rig);
+            let magnet = &rig.magnets[0];
+            let mut rng = ChaCha8Rng::seed_from_u64(61);
+            let mut estimator = build_estimator(&rig, None, Tracker::new(&rig)).unwrap();
+            let (mut good, mut filtered_with_drop, mut beyond) = (0, 0, 0);
+            for i in 0..frames {
+                // A slow circle, 5 cm across, 2 s a turn at 125 Hz.
+                let phase = i as f64 * 0.008 * std::f64::consts::PI;
+                let position = Vector3::new(0.025 * phase.cos(), 0.025 * phase.sin(), 0.2);
+                let state = MagnetState {
+                    position,
+                    moment: magnet.direction * magnet.strength,
+                };
+                let readings: Vec<SensorReading> = (0..8)
+                    .map(|k| {
+                        let mut b = measure(
+                            &[(magnet.model.as_ref(), state)],
+                            errors.background,
+                            &rig.sensors[k].pose,
+                            &errors.sensors[k],
+                            &errors.noise[k],
+                            &mut rng,
+                        );
+                        if k == 3 && i >= broken_from {
+                            b.x += 50e-6;
+                        }
+                        SensorReading::new(k, b)
+                    })
+                    .collect();
+                let pose = estimator.update(i as u64 * 8_000_000, &readings)[0];
+                if i < broken_from || !pose.status.is_success() {
+                    continue;
+                }
+                good += 1;
+                filtered_with_drop += (pose.status == Termination::Filtered
+                    && pose.outliers == 1
+                    && estimator.frame_outliers() == [3])
+                    as usize;
+                let z = (pose.position - position).component_div(&pose.sigma());
+                beyond += (z.amax() > 5.0) as usize;
+            }
+            let after = frames - broken_from;
+            eprintln!(
+                "{filter}, max_dropped_sensors {max:?}: {good} of {after} frames after the fault good, {filtered_with_drop} filtered without sensor 3, drops {:?}, {beyond} beyond 5 sigma",
+                estimator.outliers()
+            );
+            if max == Some(0) {
+                assert!(good < after / 2, "{filter}: {good}");
+                assert_eq!(estimator.outliers().iter().sum::<u64>(), 0);
+            } else {
+                assert!(good as f64 >= 0.95 * after as f64, "{filter}: {good}");
+                assert!(filtered_with_drop as f64 >= 0.9 * after as f64, "{filter}");
+                assert_eq!(
+                    estimator.outliers()[3],
+                    estimator.outliers().iter().sum::<u64>()
+                );
+                assert!(estimator.outliers()[3] as usize >= filtered_with_drop);
+                assert_eq!(beyond, 0, "{filter}");
+            }
+        }
+    }
+}

@@ -309,3 +309,33 @@ fn a_kalman_filter_frame_does_not_allocate() {
         }
     }
 }
+
+/// A Kalman filter's frame with one sensor 50 uT off: the innovation refused, the leave-one-out
+/// statistics of the update, the update again without the sensor: no allocation either.
+#[test]
+fn a_kalman_filter_frame_that_drops_a_faulty_sensor_does_not_allocate() {
+    for (estimate, rig, truth, frame) in cube_layouts() {
+        let mut faulty = frame.clone();
+        faulty[3].field.x += 50e-6;
+        for name in ["ekf", "ukf"] {
+            let mut tracker = magtrack_tracker::Tracker::new(&rig);
+            tracker.set_guess(truth);
+            let mut filter = magtrack_tracker::build_estimator(&rig, Some(name), tracker).unwrap();
+            assert!(filter.update(0, &frame)[0].status.is_success());
+            assert_eq!(filter.update(8_000_000, &faulty)[0].outliers, 1);
+            let mut t_ns = 8_000_000;
+            let pose = assert_no_allocation(
+                &format!("{name} frame dropping a sensor, {estimate}"),
+                || {
+                    t_ns += 8_000_000;
+                    filter.update(t_ns, black_box(&faulty))[0]
+                },
+            );
+            assert_eq!(
+                (pose.status, pose.outliers),
+                (magtrack_core::Termination::Filtered, 1),
+                "{pose:?}"
+            );
+        }
+    }
+}

@@ -20,6 +20,8 @@ use magtrack_tracker::tracker::pose_covariance;
 use magtrack_tracker::{Estimator, Tracker};
 use nalgebra::Vector3;
 
+mod outliers;
+
 /// Where each magnet's states sit in the error state.
 #[derive(Debug, Clone, Default)]
 struct StateMap {
@@ -59,6 +61,8 @@ pub struct KalmanFilter<'r> {
     gated: u64,
     poses: Vec<Pose>,
     predicted: Vec<Pose>,
+    /// Sensors dropped as outliers: counts, the frame's, buffers.
+    outliers: outliers::Outliers,
 }
 
 /// The pose problem of one frame seen as a measurement of the error state.
@@ -170,6 +174,7 @@ impl<'r> KalmanFilter<'r> {
         }
         let (n, k, m) = (map.param_of.len(), layout.dim(), 3 * rig.sensors.len());
         let gate_p = config.gate_p.unwrap_or(rig.tracking.gate.p);
+        let outliers = outliers::Outliers::new(rig, n, rig.sensors.len(), gate_p);
         KalmanFilter {
             update,
             config: config.clone(),
@@ -193,6 +198,7 @@ impl<'r> KalmanFilter<'r> {
             gated: 0,
             poses: tracker.poses().to_vec(),
             predicted: tracker.poses().to_vec(),
+            outliers,
             map,
             tracker,
         }
@@ -282,6 +288,7 @@ impl<'r> KalmanFilter<'r> {
     fn acquire(&mut self, t_ns: u64) {
         self.tracker.solve_corrected(t_ns);
         self.poses.copy_from_slice(self.tracker.poses());
+        self.outliers.tracker_dropped(self.tracker.frame_outliers());
         self.start_from_tracker(t_ns);
     }
 
@@ -404,7 +411,7 @@ impl<'r> KalmanFilter<'r> {
                 cost,
                 dof: 3 * readings as u32,
                 sensors: readings as u32,
-                outliers: 0,
+                outliers: self.outliers.frame().len() as u32,
                 iterations: 1,
                 status,
                 acquired: false,
@@ -438,6 +445,7 @@ impl<'r> KalmanFilter<'r> {
 impl Estimator for KalmanFilter<'_> {
     fn update(&mut self, t_ns: u64, readings: &[SensorReading]) -> &[Pose] {
         self.tracker.correct_frame(readings);
+        self.outliers.new_frame();
         // A frame older than the mean (the clock stepped back, or frames out of order) cannot
         // be reached by the motion model: updating without predicting fuses it as if it were
         // now, and frames after a clock step would all be fused at a standstill. Start again
@@ -482,6 +490,8 @@ impl Estimator for KalmanFilter<'_> {
                 };
                 self.write_poses(t_ns, status, chi, count);
             }
+            // One sensor off: the update without it, if it passes.
+            _ if self.drop_outliers(t_ns) => {}
             _ => {
                 self.gated += 1;
                 self.gated_run += 1;
@@ -531,11 +541,11 @@ impl Estimator for KalmanFilter<'_> {
     }
 
     fn outliers(&self) -> &[u64] {
-        self.tracker.outliers()
+        self.outliers.counts()
     }
 
     fn frame_outliers(&self) -> &[usize] {
-        self.tracker.frame_outliers()
+        self.outliers.frame()
     }
 
     fn gated(&self) -> u64 {

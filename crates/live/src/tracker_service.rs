@@ -32,6 +32,9 @@ pub struct TrackerSummary {
     pub lost: Vec<u64>,
     /// Per sensor: readings dropped before the solve (not finite, or at or beyond its range).
     pub dropped: Vec<u64>,
+    /// Per sensor: frames that dropped its reading as an outlier (it disagreed with the others;
+    /// the frame solved without it).
+    pub outliers: Vec<u64>,
     /// Per sensor: samples that arrived after their frame had been solved (later than the
     /// latency budget), dropped.
     pub late: Vec<u64>,
@@ -61,8 +64,8 @@ impl TrackerSummary {
         );
         for (k, s) in rig.sensors.iter().enumerate() {
             text.push_str(&format!(
-                "\n  {}: {} samples missing by sequence, lost {} times, {} readings dropped as out of range or not finite, {} samples later than their frame and {} duplicates dropped",
-                s.id, self.gaps[k], self.lost[k], self.dropped[k], self.late[k], self.duplicate[k]
+                "\n  {}: {} samples missing by sequence, lost {} times, {} readings dropped as out of range or not finite, {} samples later than their frame and {} duplicates dropped, dropped as an outlier in {} frames",
+                s.id, self.gaps[k], self.lost[k], self.dropped[k], self.late[k], self.duplicate[k], self.outliers[k]
             ));
         }
         text
@@ -90,6 +93,8 @@ pub struct Pipeline<'r> {
     gap_reports: Vec<u64>,
     /// What its messages start with: the command running it.
     label: &'static str,
+    /// The last frame's poses (capacity: one per magnet).
+    poses: Vec<Pose>,
 }
 
 impl<'r> Pipeline<'r> {
@@ -113,10 +118,12 @@ impl<'r> Pipeline<'r> {
             timeout_ns: (crate::live(rig).sensor_timeout.si * 1e9) as u64,
             gap_reports: vec![0; n],
             label: "magtrack tracker",
+            poses: Vec::with_capacity(rig.magnets.len()),
             summary: TrackerSummary {
                 gaps: vec![0; n],
                 lost: vec![0; n],
                 dropped: vec![0; n],
+                outliers: vec![0; n],
                 late: vec![0; n],
                 duplicate: vec![0; n],
                 ..Default::default()
@@ -251,16 +258,27 @@ impl<'r> Pipeline<'r> {
         }
     }
 
-    fn solve(&mut self, frame: Frame, out: &mut impl FnMut(&Pose, &Frame)) {
+    fn solve(&mut self, mut frame: Frame, out: &mut impl FnMut(&Pose, &Frame)) {
         let poses = self.tracker.update(frame.t_ns, &frame.readings);
+        self.poses.clear();
+        self.poses.extend_from_slice(poses);
         // One joint solve: every magnet's pose carries the frame's status.
         self.summary.frames += 1;
         self.summary.partial += (frame.readings.len() < self.rig.sensors.len()) as u64;
-        self.summary.failed += (!poses[0].status.is_success()) as u64;
-        for pose in poses {
+        self.summary.failed += (!self.poses[0].status.is_success()) as u64;
+        // The frame as solved: without the readings dropped as outliers (the pose payload's
+        // mask of the sensors that contributed).
+        let outliers = self.tracker.frame_outliers();
+        if !outliers.is_empty() {
+            frame.readings.retain(|r| !outliers.contains(&r.sensor));
+        }
+        for pose in &self.poses {
             out(pose, &frame);
         }
         self.summary.dropped.copy_from_slice(self.tracker.dropped());
+        self.summary
+            .outliers
+            .copy_from_slice(self.tracker.outliers());
         (self.summary.acquisitions, self.summary.recovered) = self.tracker.acquisitions();
         self.summary.gated = self.tracker.gated();
         self.frames.recycle(frame);

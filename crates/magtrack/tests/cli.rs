@@ -185,6 +185,7 @@ fn rig_prints_the_gate_and_the_estimator_resolved() {
     assert_eq!(gate["volume_margin"], 0.02);
     assert_eq!(gate["keep_out"], 0.01);
     assert_eq!(gate["acquisition_grid"], 3);
+    assert_eq!(gate["max_dropped_sensors"], 0, "a quarter of one sensor");
     assert_eq!(
         rig["estimator"],
         serde_json::json!({"type": "frame-by-frame"})
@@ -400,6 +401,78 @@ fn track_recovers_poses_from_samples_and_survives_bad_rows() {
         d,
         &["short.csv", "missing column bz"],
     );
+}
+
+/// A sensor stuck at a wrong value: `track` solves every frame without it, says so in the
+/// poses (`outliers`, `sensors`) and names it in its summary with how often it was dropped.
+#[test]
+fn track_names_a_faulty_sensor_and_how_often_it_was_dropped() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = configs().join("cube-eight-sensors.toml");
+    magtrack::plugins::link();
+    let rig = magtrack_core::Rig::load(&config).unwrap();
+    let magnet = &rig.magnets[0];
+    let mut samples = String::from("t,sensor,bx,by,bz\n");
+    let frames = 20;
+    for frame in 0..frames {
+        let state = magtrack_core::MagnetState {
+            position: nalgebra::Vector3::new(0.002 * frame as f64, 0.01, 0.18),
+            moment: magnet.direction * magnet.strength,
+        };
+        for s in &rig.sensors {
+            let b = match s.id.as_str() {
+                "top2" => nalgebra::Vector3::new(2e-5, -1e-5, 3e-5),
+                _ => s
+                    .pose
+                    .to_sensor(&magnet.model.field(&state, &s.pose.position)),
+            };
+            samples.push_str(&format!(
+                "{},{},{:?},{:?},{:?}\n",
+                frame as f64 * 0.008,
+                s.id,
+                b.x,
+                b.y,
+                b.z
+            ));
+        }
+    }
+    std::fs::write(d.join("samples.csv"), samples).unwrap();
+    let out = magtrack(
+        &[
+            "track",
+            "--config",
+            config.to_str().unwrap(),
+            "--samples",
+            "samples.csv",
+            "--out",
+            "poses.csv",
+        ],
+        d,
+    );
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "sensor top2: dropped as an outlier in {frames} of {frames} frames"
+        )),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains(&format!("tracked {frames} frames (0 not converged")),
+        "{stderr}"
+    );
+    let mut reader = csv::Reader::from_path(d.join("poses.csv")).unwrap();
+    let headers = reader.headers().unwrap().clone();
+    let column = |name: &str| headers.iter().position(|h| h == name).unwrap();
+    for row in reader.records() {
+        let row = row.unwrap();
+        assert!(row[column("status")].starts_with("converged"), "{row:?}");
+        assert_eq!(
+            (&row[column("sensors")], &row[column("outliers")]),
+            ("7", "1")
+        );
+    }
 }
 
 #[test]

@@ -109,6 +109,14 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
     eprintln!(
         "magtrack: acquisition (the warm-started solve refused by the gate, the tracked volume searched) ran on {acquisitions} frames, recovered {recovered}"
     );
+    for (sensor, outliers) in rig.sensors.iter().zip(frames.tracker.outliers()) {
+        if *outliers > 0 {
+            eprintln!(
+                "magtrack: sensor {}: dropped as an outlier in {outliers} of {} frames (its reading disagreed with the others'; the frame solved without it)",
+                sensor.id, frames.poses
+            );
+        }
+    }
     for (sensor, dropped) in rig.sensors.iter().zip(frames.tracker.dropped()) {
         if *dropped > 0 {
             eprintln!(
