@@ -1,7 +1,8 @@
 //! The hot path allocates nothing: after one warm-up call, the dipole field and Jacobian, the
 //! position problem's residuals and Jacobian, a full Levenberg-Marquardt or Gauss-Newton solve
 //! through a reused `SolverInstance`, and a whole tracker frame (warm, or by
-//! acquisition, for every layout of estimated states) make zero heap allocations.
+//! acquisition, for every layout of estimated states, with a faulty sensor dropped or not) make
+//! zero heap allocations.
 //!
 //! The counting global allocator of `magtrack_fixtures::alloc` wraps `System` and counts per
 //! thread, so the test harness's other threads (other tests, output capture) cannot disturb a
@@ -208,6 +209,35 @@ fn a_tracker_frame_does_not_allocate_warm_or_by_acquisition() {
     }
 }
 
+/// A frame with one sensor's reading 50 uT off: the full frame refused, every sensor's drop
+/// tried, the frame solved again without the faulty one, and the gate; warm, and when the warm
+/// start is far off (the full frame searched first), for every layout on the eight-sensor cube.
+#[test]
+fn a_tracker_frame_that_drops_a_faulty_sensor_does_not_allocate() {
+    for (estimate, rig, truth, mut frame) in cube_layouts() {
+        frame[3].field.x += 50e-6;
+        let mut tracker = magtrack_tracker::Tracker::new(&rig);
+        tracker.set_guess(truth);
+        assert!(tracker.track(0, &frame).status.is_success());
+        assert_eq!(tracker.frame_outliers(), &[3]);
+        let pose =
+            assert_no_allocation(&format!("warm frame dropping a sensor, {estimate}"), || {
+                tracker.set_guess(truth + Vector3::new(1e-3, -1e-3, 1e-3));
+                tracker.track(0, black_box(&frame))
+            });
+        assert!(pose.status.is_success() && pose.outliers == 1, "{pose:?}");
+        let pose = assert_no_allocation(
+            &format!("acquisition dropping a sensor, {estimate}"),
+            || {
+                tracker.set_guess(Vector3::new(0.0, 0.0, -0.3));
+                tracker.track(0, black_box(&frame))
+            },
+        );
+        assert!(pose.status.is_success() && pose.outliers == 1, "{pose:?}");
+        assert_eq!(tracker.frame_outliers(), &[3]);
+    }
+}
+
 /// The same for two magnets tracked jointly: the joint solve, and the full search with the
 /// ambiguity check when the probe jumps.
 #[test]
@@ -274,6 +304,36 @@ fn a_kalman_filter_frame_does_not_allocate() {
             assert_eq!(
                 pose.status,
                 magtrack_core::Termination::Filtered,
+                "{pose:?}"
+            );
+        }
+    }
+}
+
+/// A Kalman filter's frame with one sensor 50 uT off: the innovation refused, the leave-one-out
+/// statistics of the update, the update again without the sensor: no allocation either.
+#[test]
+fn a_kalman_filter_frame_that_drops_a_faulty_sensor_does_not_allocate() {
+    for (estimate, rig, truth, frame) in cube_layouts() {
+        let mut faulty = frame.clone();
+        faulty[3].field.x += 50e-6;
+        for name in ["ekf", "ukf"] {
+            let mut tracker = magtrack_tracker::Tracker::new(&rig);
+            tracker.set_guess(truth);
+            let mut filter = magtrack_tracker::build_estimator(&rig, Some(name), tracker).unwrap();
+            assert!(filter.update(0, &frame)[0].status.is_success());
+            assert_eq!(filter.update(8_000_000, &faulty)[0].outliers, 1);
+            let mut t_ns = 8_000_000;
+            let pose = assert_no_allocation(
+                &format!("{name} frame dropping a sensor, {estimate}"),
+                || {
+                    t_ns += 8_000_000;
+                    filter.update(t_ns, black_box(&faulty))[0]
+                },
+            );
+            assert_eq!(
+                (pose.status, pose.outliers),
+                (magtrack_core::Termination::Filtered, 1),
                 "{pose:?}"
             );
         }
