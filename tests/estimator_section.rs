@@ -54,12 +54,77 @@ fn a_bad_value_names_its_key_and_the_value() {
     );
     refused(
         "type = \"ukf\"\ngate_p = 2.0",
-        &["`estimator.gate_p`", "(0, 1)", "(value: 2)"],
+        &["`estimator.gate_p`", "(0, 1)", "(value: 2.0)"],
     );
-    // Found while deserialising (a filter's keys name themselves inside the tagged table).
+    // Found while deserialising.
     refused(
         "type = \"ekf\"\ninitial_velocity = \"5 mG/s\"",
         &["`estimator.initial_velocity`", "5 mG/s"],
     );
-    refused("type = \"ekf\"\ngain = 2", &["`estimator`", "gain"]);
+    refused(
+        "type = \"ekf\"\ngain = 2",
+        &["`estimator.gain`", "unknown field", "(value: 2)"],
+    );
+}
+
+/// Every error inside `[estimator]`, found while reading the section or when checking its
+/// values, names the full key path and quotes the value as the file writes it, like every other
+/// section's errors; the registered estimators are listed only for the `type` key.
+#[test]
+fn errors_inside_the_section_name_the_full_key_and_the_value_as_written() {
+    let cases: &[(&str, &str, &str)] = &[
+        ("gate_p = \"x\"", "estimator.gate_p", "x"),
+        ("reacquire_after = -1", "estimator.reacquire_after", "-1"),
+        (
+            "motion = \"constant-acceleration\"",
+            "estimator.motion",
+            "constant-acceleration",
+        ),
+        ("initialise = \"now\"", "estimator.initialise", "now"),
+        (
+            "process_noise = { speed = 1 }",
+            "estimator.process_noise.speed",
+            "1",
+        ),
+        (
+            "initial_velocity = \"5 mG/s\"",
+            "estimator.initial_velocity",
+            "5 mG/s",
+        ),
+        (
+            "initial_velocity = \"-10 cm/s\"",
+            "estimator.initial_velocity",
+            "-10 cm/s",
+        ),
+        (
+            "process_noise = { direction = \"1 m/s^0.5\" }",
+            "estimator.process_noise.direction",
+            "1 m/s^0.5",
+        ),
+        (
+            "process_noise.direction = \"10 mrad/s\"",
+            "estimator.process_noise.direction",
+            "10 mrad/s",
+        ),
+    ];
+    for (line, key, value) in cases {
+        let message = parse(&format!("type = \"ekf\"\n{line}"))
+            .unwrap_err()
+            .to_string();
+        let want_key = format!("estimator.toml: key `{key}`: ");
+        let want_value = format!("(value: {value})");
+        assert!(message.contains(&want_key), "{line}: {message}");
+        assert!(message.ends_with(&want_value), "{line}: {message}");
+        assert!(!message.contains("at `"), "{line}: {message}");
+        assert!(!message.contains('\n'), "{line}: {message}");
+        assert!(!message.contains("registered"), "{line}: {message}");
+    }
+    // The value within the message is quoted whole, unit and all.
+    let message = parse("type = \"ekf\"\ninitial_velocity = \"5 mG/s\"")
+        .unwrap_err()
+        .to_string();
+    assert!(message.contains("\"5 mG/s\": "), "{message}");
+    // A type that is not a name is refused, not taken for frame-by-frame.
+    let message = parse("type = 3").unwrap_err().to_string();
+    assert!(message.contains("key `estimator.type`"), "{message}");
 }

@@ -18,6 +18,17 @@ pub enum Dimension {
 }
 
 impl Dimension {
+    /// The name with its article, for messages: "a length", "an angle".
+    pub fn a_name(self) -> String {
+        let name = self.name();
+        let article = if name.starts_with(['a', 'e', 'i', 'o', 'u']) {
+            "an"
+        } else {
+            "a"
+        };
+        format!("{article} {name}")
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Dimension::Length => "length",
@@ -84,15 +95,15 @@ const UNITS: &[(&str, Dimension, f64)] = &[
 /// Why a quantity string was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum UnitError {
-    #[error("{value:?} is not a number followed by a unit; expected a {} in {}", expected.name(), expected.units())]
+    #[error("{value:?} is not a number followed by a unit; expected {} in {}", expected.a_name(), expected.units())]
     Malformed { value: String, expected: Dimension },
-    #[error("{value:?} has unknown unit {unit:?}; expected a {} in {}", expected.name(), expected.units())]
+    #[error("{value:?} has unknown unit {unit:?}; expected {} in {}", expected.a_name(), expected.units())]
     UnknownUnit {
         value: String,
         unit: String,
         expected: Dimension,
     },
-    #[error("{value:?} is a {}, expected a {} in {}", found.name(), expected.name(), expected.units())]
+    #[error("{value:?} is {}, expected {} in {}", found.a_name(), expected.a_name(), expected.units())]
     WrongDimension {
         value: String,
         found: Dimension,

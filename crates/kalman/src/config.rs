@@ -49,8 +49,9 @@ impl<U> Density<U> {
         }
     }
 
-    /// Checks the value is finite and not negative, and a unit given is over s^`exponent`.
-    fn check(&self, key: &str, unit: &str, exponent: f64) -> Result<(), Invalid> {
+    /// Checks the value is finite and not negative, and a unit given is over s^`exponent`;
+    /// `what` says why that power ("with this motion model it is", "a velocity is").
+    fn check(&self, key: &str, unit: &str, exponent: f64, what: &str) -> Result<(), Invalid> {
         if !(self.si.is_finite() && self.si >= 0.0) {
             return Err(Invalid::new(
                 key,
@@ -58,11 +59,18 @@ impl<U> Density<U> {
                 "must be finite and not negative",
             ));
         }
+        let per = |e: f64| {
+            if e == 1.0 {
+                "/s".to_string()
+            } else {
+                format!("/s^{e}")
+            }
+        };
         match self.exponent {
             Some(e) if (e - exponent).abs() > 1e-12 => Err(Invalid::new(
                 key,
-                format!("{} {unit}/s^{e}", self.si),
-                format!("with this motion model it is in {unit}/s^{exponent}"),
+                format!("{} {unit}{}", self.si, per(e)),
+                format!("{what} in {unit}{}", per(exponent)),
             )),
             _ => Ok(()),
         }
@@ -133,51 +141,22 @@ impl<'de, U: Unit> Deserialize<'de> for Density<U> {
     }
 }
 
-/// A field's deserialiser whose error names its key: `[estimator]` is read through the estimator
-/// plugin's tag, which buffers the table, and the key path is lost on the way.
-macro_rules! keyed {
-    ($name:ident, $key:literal, $ty:ty) => {
-        fn $name<'de, D: Deserializer<'de>>(d: D) -> Result<$ty, D::Error> {
-            <$ty>::deserialize(d)
-                .map_err(|e| serde::de::Error::custom(format!("at `{}`: {e}", $key)))
-        }
-    };
-}
-
-keyed!(
-    position_key,
-    "process_noise.position",
-    Option<Density<LengthUnit>>
-);
-keyed!(direction_key, "process_noise.direction", Density<AngleUnit>);
-keyed!(strength_key, "process_noise.strength", Density<MomentUnit>);
-keyed!(
-    background_key,
-    "process_noise.background",
-    Density<FluxDensityUnit>
-);
-keyed!(
-    initial_velocity_key,
-    "initial_velocity",
-    Density<LengthUnit>
-);
-
 /// Process noise per state group: the density q of the white noise driving each (a random walk
 /// grows by q sqrt(dt) in dt; under constant velocity, position's q drives the acceleration).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ProcessNoise {
     /// m/s^0.5 (constant position) or m/s^1.5 (constant velocity: acceleration density).
-    #[serde(default, deserialize_with = "position_key")]
+    #[serde(default)]
     pub position: Option<Density<LengthUnit>>,
     /// rad/s^0.5, along each tangent direction.
-    #[serde(default = "defaults::direction", deserialize_with = "direction_key")]
+    #[serde(default = "defaults::direction")]
     pub direction: Density<AngleUnit>,
     /// A m^2/s^0.5.
-    #[serde(default = "defaults::strength", deserialize_with = "strength_key")]
+    #[serde(default = "defaults::strength")]
     pub strength: Density<MomentUnit>,
     /// T/s^0.5, per component.
-    #[serde(default = "defaults::background", deserialize_with = "background_key")]
+    #[serde(default = "defaults::background")]
     pub background: Density<FluxDensityUnit>,
 }
 
@@ -225,10 +204,7 @@ pub struct KalmanConfig {
     #[serde(default)]
     pub initialise: Initialise,
     /// 1-sigma of each velocity component when the filter (re)starts, m/s.
-    #[serde(
-        default = "defaults::initial_velocity",
-        deserialize_with = "initial_velocity_key"
-    )]
+    #[serde(default = "defaults::initial_velocity")]
     pub initial_velocity: Density<LengthUnit>,
 }
 
@@ -270,6 +246,9 @@ mod defaults {
     }
 }
 
+/// Why direction, strength and background densities are over s^0.5.
+const RANDOM_WALK: &str = "a random walk's density is";
+
 impl KalmanConfig {
     /// Position's noise and the gate as the filter runs with them (their defaults depend on the
     /// motion model and the rig), for the resolved rig's JSON.
@@ -287,18 +266,24 @@ impl KalmanConfig {
             MotionModel::ConstantVelocity => 1.5,
         };
         if let Some(p) = &self.process_noise.position {
-            p.check("process_noise.position", "m", position_exponent)?;
+            p.check(
+                "process_noise.position",
+                "m",
+                position_exponent,
+                "with this motion model it is",
+            )?;
         }
         self.process_noise
             .direction
-            .check("process_noise.direction", "rad", 0.5)?;
+            .check("process_noise.direction", "rad", 0.5, RANDOM_WALK)?;
         self.process_noise
             .strength
-            .check("process_noise.strength", "A m^2", 0.5)?;
+            .check("process_noise.strength", "A m^2", 0.5, RANDOM_WALK)?;
         self.process_noise
             .background
-            .check("process_noise.background", "T", 0.5)?;
-        self.initial_velocity.check("initial_velocity", "m", 1.0)?;
+            .check("process_noise.background", "T", 0.5, RANDOM_WALK)?;
+        self.initial_velocity
+            .check("initial_velocity", "m", 1.0, "a velocity is")?;
         if let Some(p) = self.gate_p {
             if !(p > 0.0 && p < 1.0) {
                 return Err(Invalid::new("gate_p", format!("{p}"), "must be in (0, 1)"));
@@ -405,31 +390,22 @@ mod tests {
         );
     }
 
+    /// The key path is the section reader's (`magtrack_core::parse::parse_section`, tested in
+    /// `tests/estimator_section.rs`); the value is quoted whole.
     #[test]
-    fn an_error_names_the_key_and_quotes_the_whole_value() {
+    fn an_error_quotes_the_whole_value() {
         let error = parse("initial_velocity = \"5 mG/s\"").unwrap_err();
-        assert!(
-            error.contains("`initial_velocity`") && error.contains("\"5 mG/s\""),
-            "{error}"
-        );
+        assert!(error.contains("\"5 mG/s\": "), "{error}");
         let error = parse("[process_noise]\nposition = \"5 mG/s^1.5\"").unwrap_err();
-        assert!(
-            error.contains("`process_noise.position`") && error.contains("\"5 mG/s^1.5\""),
-            "{error}"
-        );
+        assert!(error.contains("\"5 mG/s^1.5\": "), "{error}");
         // A unit over the wrong power: the value as given, in SI, not just its power.
         let c = parse("[process_noise]\nbackground = \"5 mG/s\"").unwrap();
         let invalid = c
             .process_noise
             .background
-            .check("process_noise.background", "T", 0.5)
+            .check("process_noise.background", "T", 0.5, RANDOM_WALK)
             .unwrap_err();
-        let si: f64 = invalid
-            .value
-            .strip_suffix(" T/s^1")
-            .unwrap()
-            .parse()
-            .unwrap();
+        let si: f64 = invalid.value.strip_suffix(" T/s").unwrap().parse().unwrap();
         assert!((si - 5e-7).abs() < 1e-20, "{}", invalid.value);
     }
 
@@ -445,11 +421,11 @@ mod tests {
         assert!(parse("gain = 1").unwrap_err().contains("unknown field"));
         // Constant velocity drives position by acceleration: m/s^1.5, not m/s^0.5.
         let c = parse("[process_noise]\nposition = \"5 cm/s^0.5\"").unwrap();
-        let rig_free = c
-            .process_noise
-            .position
-            .unwrap()
-            .check("process_noise.position", "m", 1.5);
+        let rig_free =
+            c.process_noise
+                .position
+                .unwrap()
+                .check("process_noise.position", "m", 1.5, "it is");
         assert!(rig_free.unwrap_err().message.contains("m/s^1.5"));
     }
 }

@@ -7,6 +7,7 @@
 
 use crate::Tracker;
 use magtrack_core::catalog::PluginKind;
+use magtrack_core::parse::written;
 use magtrack_core::rig::parse_section;
 use magtrack_core::{InputError, Invalid, Pose, Rig, SensorReading};
 use nalgebra::Vector3;
@@ -100,17 +101,25 @@ pub fn estimator_config(
         .table
         .clone()
         .unwrap_or_default();
-    let own = table
-        .get("type")
-        .and_then(|t| t.as_str())
-        .unwrap_or("frame-by-frame")
-        .to_string();
-    table.insert("type".into(), own.clone().into());
+    // A `type` that is not a name is left for the parse to refuse at its key.
+    let own = match table.get("type") {
+        Some(written) => written.as_str().unwrap_or_default().to_string(),
+        None => {
+            table.insert("type".into(), "frame-by-frame".into());
+            "frame-by-frame".to_string()
+        }
+    };
     let parse = |table: &toml::Table| -> Result<Box<dyn EstimatorConfig>, InputError> {
         let config: Box<dyn EstimatorConfig> = parse_section("estimator", table, &rig.source)?;
-        config.validate(rig).map_err(|invalid| InputError::Value {
-            file: rig.source.clone(),
-            invalid: invalid.within("estimator"),
+        config.validate(rig).map_err(|mut invalid| {
+            // The value as the file writes it ("10 cm/s"), not as the check saw it in SI.
+            if let Some(written) = written(table, &invalid.key) {
+                invalid.value = written;
+            }
+            InputError::Value {
+                file: rig.source.clone(),
+                invalid: invalid.within("estimator"),
+            }
         })?;
         Ok(config)
     };

@@ -20,9 +20,14 @@ impl RigSection for EstimatorSection {
     const KEY: &'static str = "estimator";
 
     fn check(&self, rig: &Rig) -> Result<(), Invalid> {
+        // Resolution names the full key path (`estimator.process_noise.position`) and the value
+        // as written.
         estimator_config(rig, None)
             .map(drop)
-            .map_err(|error| self.invalid(error))
+            .map_err(|error| match error {
+                InputError::Value { invalid, .. } => invalid,
+                other => Invalid::new(Self::KEY, "", other.to_string()),
+            })
     }
 
     /// The estimator resolved: its type and every key, defaults filled in, SI.
@@ -34,40 +39,6 @@ impl RigSection for EstimatorSection {
             }
             // Not reached for a checked rig.
             Err(_) => serde_json::to_value(&self.table).unwrap_or(serde_json::Value::Null),
-        }
-    }
-}
-
-impl EstimatorSection {
-    /// A resolution error as a check's: the key path out of the message ("key `estimator.type`:
-    /// ..."; a filter's keys say "at `process_noise.position`: ..." inside), the value as written.
-    fn invalid(&self, error: InputError) -> Invalid {
-        let message = match error {
-            InputError::Value { invalid, .. } => return invalid,
-            other => other.to_string(),
-        };
-        let message = message
-            .split_once("key `")
-            .map_or(message.as_str(), |(_, rest)| rest);
-        let (mut key, mut rest) = message.split_once("`: ").unwrap_or(("estimator", message));
-        if let Some((inner, after)) = rest.strip_prefix("at `").and_then(|r| r.split_once("`: ")) {
-            (key, rest) = (inner, after);
-        }
-        let key = key.strip_prefix("estimator.").unwrap_or(key);
-        let key = if key == "estimator" { "" } else { key };
-        Invalid::new(key, self.written(key), rest).within("estimator")
-    }
-
-    /// The value at `key` (dotted, within the section) as written, or "" when absent.
-    fn written(&self, key: &str) -> String {
-        let mut value = self.table.clone().map(toml::Value::Table);
-        for part in key.split('.').filter(|p| !p.is_empty()) {
-            value = value.and_then(|v| v.get(part).cloned());
-        }
-        match value {
-            Some(toml::Value::String(s)) => s,
-            Some(toml::Value::Table(_)) | None => String::new(),
-            Some(other) => other.to_string(),
         }
     }
 }
