@@ -1,10 +1,11 @@
 //! The live verbs' failures said at once and counted, not buried or passed off as success: a
 //! recording of nothing, an OpenIGTLink port already taken, a CSV sink on a full disk, a second
-//! driver of a sensor or tracker of a rig. Every step waits for an event (a line, a pose, an
-//! exit), never for a fixed delay.
+//! driver of a sensor or tracker of a rig, a replay of a rig that has drivers, two recorders of
+//! one file. Every step waits for an event (a line, a pose, a file's size, an exit), never for a
+//! fixed delay.
 
-use magtrack_fixtures::process::Watched;
-use magtrack_live::recording::RecordingWriter;
+use magtrack_fixtures::process::{wait_for_items, Watched};
+use magtrack_live::recording::{Recording, RecordingWriter};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -255,4 +256,132 @@ fn a_second_tracker_on_a_rig_is_refused_until_the_first_is_gone() {
     let again = start(&["tracker", "--config", c], d);
     again.wait_for("listening on");
     again.terminate();
+}
+
+/// A recording of `frames` noise-free frames of the rig at `config`, at 125 Hz, into `out`.
+fn write_recording(config: &Path, out: &Path, frames: u64) {
+    magtrack::plugins::link();
+    let rig = magtrack_core::Rig::load(config).unwrap();
+    let mut recording =
+        RecordingWriter::create(out, &std::fs::read_to_string(config).unwrap()).unwrap();
+    let magnet = &rig.magnets[0];
+    let truth = magtrack_core::MagnetState {
+        position: nalgebra::Vector3::new(0.01, -0.02, 0.15),
+        moment: magnet.direction * magnet.strength,
+    };
+    let t0 = 1_797_000_000_000_000_000u64;
+    for k in 0..frames {
+        for (index, sensor) in rig.sensors.iter().enumerate() {
+            let field = sensor
+                .pose
+                .to_sensor(&magnet.model.field(&truth, &sensor.pose.position));
+            recording
+                .write(&magtrack_payload::SamplePayload {
+                    sensor: index as u32,
+                    reserved: 0,
+                    sequence: k,
+                    t_ns: t0 + k * 8_000_000,
+                    field: field.into(),
+                })
+                .unwrap();
+        }
+    }
+    recording.finish().unwrap();
+}
+
+/// A replay publishes every sensor's samples of its rig, so it owns every sensor as a driver
+/// does its own: it is refused while one of them has a driver, and while it runs a driver, a
+/// `run` or a second replay of the rig is refused (exit 2) naming the replay's pid.
+#[test]
+fn a_replay_owns_every_sensor_of_its_rig() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = rig(d, "guard-replay", "");
+    let c = config.to_str().unwrap();
+    let name = format!("guard-replay-{}", std::process::id());
+    // A minute at recorded speed: it runs until it is stopped below.
+    write_recording(&config, &d.join("r.mtrec"), 7500);
+    let left = start(&["sensor", "--config", c, "--id", "left"], d);
+    left.wait_for("connected");
+    let (code, log) = exit_of(start(&["replay", "r.mtrec"], d));
+    assert_eq!(code, Some(2), "{log}");
+    assert!(
+        log.contains(&format!(
+            "sensor left of rig {name} already has a driver (pid {})",
+            left.child.id()
+        )),
+        "{log}"
+    );
+    assert!(!log.contains("publishing"), "{log}");
+    left.kill();
+
+    let replay = start(&["replay", "r.mtrec"], d);
+    replay.wait_for("magtrack replay: publishing 15000 samples");
+    let held = format!(
+        "of rig {name} already has a driver (pid {})",
+        replay.child.id()
+    );
+    for args in [
+        &["sensor", "--config", c, "--id", "right"][..],
+        &["run", "--config", c, "--seconds", "30"],
+        &["replay", "r.mtrec"],
+    ] {
+        let (code, log) = exit_of(start(args, d));
+        assert_eq!(code, Some(2), "{args:?}: {log}");
+        assert!(log.contains(&held), "{args:?}: {log}");
+    }
+    let (_, log) = replay.terminate();
+    assert!(log.contains("magtrack replay: "), "{log}");
+}
+
+/// Two recorders of one rig may run into two files, never into one: a second recorder of a file
+/// being written is refused (exit 2), with `--force` too, naming the writer's pid, and the
+/// first's recording is kept whole.
+#[test]
+fn two_recorders_of_one_rig_write_two_files_never_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = rig(d, "guard-record", "");
+    let c = config.to_str().unwrap();
+    let rig_text = std::fs::read_to_string(&config).unwrap();
+    let drivers: Vec<Watched> = ["left", "right"]
+        .iter()
+        .map(|id| start(&["sensor", "--config", c, "--id", id], d))
+        .collect();
+    for driver in &drivers {
+        driver.wait_for("connected");
+    }
+    let first = start(&["record", "--config", c, "--out", "a.mtrec"], d);
+    first.wait_for("recording");
+    let writing = format!("a.mtrec is being written by pid {}", first.child.id());
+    for force in [&[][..], &["--force"]] {
+        let mut args = vec!["record", "--config", c, "--out", "a.mtrec"];
+        args.extend_from_slice(force);
+        let (code, log) = exit_of(start(&args, d));
+        assert_eq!(code, Some(2), "{args:?}: {log}");
+        assert!(log.contains(&writing), "{args:?}: {log}");
+    }
+    let other = start(&["record", "--config", c, "--out", "b.mtrec"], d);
+    other.wait_for("recording");
+    // Samples on disk in both (a buffer written out past the header) before they are stopped.
+    for file in ["a.mtrec", "b.mtrec"] {
+        wait_for_items(&d.join(file), rig_text.len() + 100, PATIENCE, |p| {
+            std::fs::read(p).unwrap_or_default()
+        });
+    }
+    for (recorder, file) in [(first, "a.mtrec"), (other, "b.mtrec")] {
+        let (_, log) = recorder.terminate();
+        let recording = Recording::read(&d.join(file)).unwrap();
+        assert_eq!(recording.rig_text, rig_text);
+        assert!(
+            log.contains(&format!(
+                "magtrack record: {} samples into {file}",
+                recording.samples.len()
+            )),
+            "{log}"
+        );
+    }
+    for driver in drivers {
+        driver.terminate();
+    }
 }

@@ -160,10 +160,15 @@ pub fn monitor(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     Ok(())
 }
 
+/// Records the rig's samples into `out`. Two recorders of one rig may run, into two files: `out`
+/// is locked before it is truncated, so a second recorder of it (with `--force` too) is refused
+/// and the first's recording kept.
 pub fn record(config: Option<&Path>, out: &Path, seconds: Option<f64>, force: bool) -> Result<()> {
     crate::paths::refuse_output_over_input(Some(out), &[("--config", config)])?;
-    crate::paths::refuse_replacing(out, force, "a file")?;
     let rig = crate::load_rig(config)?;
+    let existed = out.exists();
+    let _writing = ownership::take_file(out)?;
+    crate::paths::refuse_replacing(out, force || !existed, "a file")?;
     let stop = stop_flag()?;
     stop_after(&stop, seconds);
     let mut writer =
@@ -210,11 +215,19 @@ pub fn replay(path: &Path, fast: bool) -> Result<()> {
         message,
     })?;
     let rig = recorded_rig(&recording, path)?;
+    // It publishes every sensor's samples: while it runs, it is every sensor's driver.
+    let _drivers = ownership::take_sensors(&rig)?;
     let stop = stop_flag()?;
     let node = Node::new().map_err(CliError::runtime)?;
     let sender = node
         .publisher::<SamplePayload>(&service_name(&rig.name, Topic::Samples))
         .map_err(CliError::runtime)?;
+    magtrack_live::say!(
+        "magtrack replay: publishing {} samples of rig {} on {}",
+        recording.samples.len(),
+        rig.name,
+        service_name(&rig.name, Topic::Samples)
+    );
     let (start, t0) = (
         Instant::now(),
         recording.samples.first().map_or(0, |s| s.t_ns),
