@@ -7,7 +7,9 @@ use crate::error::{CliError, Result};
 use magtrack_sim::{PointResult, Report};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use resvg::tiny_skia;
 use resvg::usvg::{self, fontdb};
 use std::path::Path;
@@ -249,53 +251,173 @@ pub fn sweep(path: &Path, title: &str, cases: &[(String, Report)]) -> Result<()>
             .x_desc("sensor-to-magnet distance, bin centre (cm)")
             .y_desc("RMS position error (mm)")
             .draw()?;
-        for (i, (name, report)) in cases.iter().enumerate() {
+        let lines: Vec<Vec<(f64, f64)>> = cases
+            .iter()
+            .map(|(_, report)| {
+                report
+                    .bins
+                    .iter()
+                    .filter(|b| b.rms_error.is_finite() && b.rms_error > 0.0)
+                    .map(|b| (bin_centre(b.lower, b.upper), b.rms_error * 1e3))
+                    .collect()
+            })
+            .collect();
+        for (i, (name, _)) in cases.iter().enumerate() {
             let colour = Palette99::pick(i).to_rgba();
-            let line: Vec<(f64, f64)> = report
-                .bins
-                .iter()
-                .filter(|b| b.rms_error.is_finite() && b.rms_error > 0.0)
-                .map(|b| (bin_centre(b.lower, b.upper), b.rms_error * 1e3))
-                .collect();
-            chart
-                .draw_series(LineSeries::new(line.clone(), colour.stroke_width(2)))?
-                .label(name.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
-            chart.draw_series(line.into_iter().map(|p| Circle::new(p, 3, colour.filled())))?;
+            let line = &lines[i];
+            // A line on an earlier one would hide it: dashed, so that the one under shows
+            // through, and the legend says whose it covers.
+            match (0..i).find(|&j| same_line(&lines[j], line)) {
+                None => chart
+                    .draw_series(LineSeries::new(line.clone(), colour.stroke_width(2)))?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                    }),
+                Some(j) => chart
+                    .draw_series(DashedLineSeries::new(
+                        line.clone(),
+                        6,
+                        6,
+                        colour.stroke_width(2),
+                    ))?
+                    .label(format!("{name} (= {}, drawn over it)", cases[j].0))
+                    .legend(move |(x, y)| {
+                        DashedPathElement::new(
+                            vec![(x, y), (x + 20, y)],
+                            4,
+                            4,
+                            colour.stroke_width(2),
+                        )
+                    }),
+            };
+            chart.draw_series(line.iter().map(|&p| Circle::new(p, 3, colour.filled())))?;
         }
         goal_line(&mut chart, 32.0, BLACK)?;
         legend(&mut chart)
     })
 }
 
+/// Whether two lines of the sweep plot would hide one another: the same bins, every value within
+/// 0.1 % (far less than a line's width on the log axis).
+fn same_line(a: &[(f64, f64)], b: &[(f64, f64)]) -> bool {
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(p, q)| p.0 == q.0 && (p.1 - q.1).abs() <= 1e-3 * p.1.abs().max(q.1.abs()))
+}
+
+/// A cell's colour in the design map, for its position sigma against `target`: green at zero
+/// through yellow at the target to red at twice it and beyond; black where the bound is
+/// singular.
+fn sigma_colour(sigma: f64, target: f64) -> RGBColor {
+    if !sigma.is_finite() {
+        return BLACK;
+    }
+    let t = (sigma / (2.0 * target)).clamp(0.0, 1.0);
+    let (r, g) = if t < 0.5 {
+        (2.0 * t, 1.0)
+    } else {
+        (1.0, 2.0 - 2.0 * t)
+    };
+    RGBColor((r * 230.0) as u8, (g * 200.0) as u8, 40)
+}
+
+/// A sensor drawn on the design map: its id and its position (m, rig frame).
+pub struct SensorMark<'a> {
+    pub id: &'a str,
+    pub position: [f64; 3],
+}
+
+/// The colour bar beside the design map, in `area`: sigma from 0 (bottom) to twice the target
+/// (top) in the map's colours, labelled in mm, the singular patch under it, and the key to the
+/// sensors' markers.
+fn colour_bar(area: &DrawingArea<SVGBackend, Shift>, target: f64) -> DrawResult {
+    let (top, bottom, left, width) = (90i32, 560i32, 10i32, 24i32);
+    let font = ("sans-serif", 14).into_font();
+    area.draw(&Text::new("position", (left, top - 42), font.clone()))?;
+    area.draw(&Text::new("sigma", (left, top - 26), font.clone()))?;
+    let strips = 94;
+    let height = f64::from(bottom - top) / f64::from(strips);
+    for k in 0..strips {
+        let sigma = 2.0 * target * (f64::from(k) + 0.5) / f64::from(strips);
+        let y0 = bottom - (f64::from(k + 1) * height).round() as i32;
+        let y1 = bottom - (f64::from(k) * height).round() as i32;
+        area.draw(&Rectangle::new(
+            [(left, y0), (left + width, y1)],
+            sigma_colour(sigma, target).filled(),
+        ))?;
+    }
+    area.draw(&Rectangle::new(
+        [(left, top), (left + width, bottom)],
+        BLACK.stroke_width(1),
+    ))?;
+    let mm = |v: f64| format!("{:.1} mm", v * 1e3);
+    for (sigma, label) in [
+        (0.0, "0 mm".to_string()),
+        (target, format!("{} (target)", mm(target))),
+        (2.0 * target, format!(">= {}", mm(2.0 * target))),
+    ] {
+        let y = bottom - ((sigma / (2.0 * target)) * f64::from(bottom - top)).round() as i32;
+        area.draw(&PathElement::new(
+            vec![(left + width, y), (left + width + 5, y)],
+            BLACK,
+        ))?;
+        area.draw(&Text::new(label, (left + width + 8, y - 7), font.clone()))?;
+    }
+    area.draw(&Rectangle::new(
+        [(left, bottom + 20), (left + width, bottom + 44)],
+        BLACK.filled(),
+    ))?;
+    area.draw(&Text::new(
+        "singular",
+        (left + width + 8, bottom + 25),
+        font.clone(),
+    ))?;
+    area.draw(&Text::new(
+        "blue triangles:",
+        (left, bottom + 62),
+        font.clone(),
+    ))?;
+    area.draw(&Text::new(
+        "sensors, seen",
+        (left, bottom + 78),
+        font.clone(),
+    ))?;
+    area.draw(&Text::new("along z", (left, bottom + 94), font))?;
+    Ok(())
+}
+
 /// One slice of the design map: each cell (x, y in m, its centre; `step` its size) coloured by
-/// its position sigma against `target` (m): green at zero through yellow at the target to red
-/// at twice it and beyond; black where the bound is singular.
+/// its position sigma against `target` (m) as [`sigma_colour`] says, with the colour bar beside
+/// it and every sensor drawn at its (x, y), seen along z (a blue triangle, its id beside it;
+/// sensors at one (x, y) share a label).
 pub fn bound_slice(
     path: &Path,
     title: &str,
     cells: &[([f64; 2], f64)],
     step: [f64; 2],
     target: f64,
+    sensors: &[SensorMark],
 ) -> Result<()> {
-    render(path, (760, 700), |root| {
+    render(path, (900, 700), |root| {
+        let (map, bar) = root.split_horizontally(740);
+        // The map reaches every sensor, 2 cm beyond it.
         let lo = |c: usize| {
             cells
                 .iter()
-                .map(|(p, _)| p[c])
+                .map(|(p, _)| p[c] - step[c] / 2.0)
+                .chain(sensors.iter().map(|s| s.position[c] - 0.02))
                 .fold(f64::INFINITY, f64::min)
-                - step[c] / 2.0
         };
         let hi = |c: usize| {
             cells
                 .iter()
-                .map(|(p, _)| p[c])
+                .map(|(p, _)| p[c] + step[c] / 2.0)
+                .chain(sensors.iter().map(|s| s.position[c] + 0.02))
                 .fold(f64::NEG_INFINITY, f64::max)
-                + step[c] / 2.0
         };
-        let mut chart = ChartBuilder::on(root)
+        let mut chart = ChartBuilder::on(&map)
             .caption(title, ("sans-serif", 20))
             .margin(15)
             .x_label_area_size(45)
@@ -308,34 +430,54 @@ pub fn bound_slice(
             .configure_mesh()
             .disable_mesh()
             .x_desc("x (cm)")
-            .y_desc(format!(
-                "y (cm); green 0, yellow {:.1} mm, red >= {:.1} mm",
-                target * 1e3,
-                2.0 * target * 1e3
-            ))
+            .y_desc("y (cm)")
             .draw()?;
         chart.draw_series(cells.iter().map(|([x, y], sigma)| {
-            let colour: RGBColor = if sigma.is_finite() {
-                let t = (sigma / (2.0 * target)).clamp(0.0, 1.0);
-                let (r, g) = if t < 0.5 {
-                    (2.0 * t, 1.0)
-                } else {
-                    (1.0, 2.0 - 2.0 * t)
-                };
-                RGBColor((r * 230.0) as u8, (g * 200.0) as u8, 40)
-            } else {
-                BLACK
-            };
             let (hx, hy) = (step[0] / 2.0, step[1] / 2.0);
             Rectangle::new(
                 [
                     ((x - hx) * 1e2, (y - hy) * 1e2),
                     ((x + hx) * 1e2, (y + hy) * 1e2),
                 ],
-                colour.filled(),
+                sigma_colour(*sigma, target).filled(),
             )
         }))?;
-        Ok(())
+        let at = |s: &SensorMark| (s.position[0] * 1e2, s.position[1] * 1e2);
+        // Blue: no cell has it (green to red, black).
+        chart.draw_series(
+            sensors
+                .iter()
+                .map(|s| TriangleMarker::new(at(s), 9, BLUE.filled())),
+        )?;
+        // One label per place: the ids of the sensors there (a box rig's upper and lower
+        // corners coincide seen along z).
+        let mut places: Vec<((f64, f64), Vec<&str>)> = Vec::new();
+        for s in sensors {
+            let p = at(s);
+            match places
+                .iter_mut()
+                .find(|(q, _)| (q.0 - p.0).abs() < 0.1 && (q.1 - p.1).abs() < 0.1)
+            {
+                Some((_, ids)) => ids.push(s.id),
+                None => places.push((p, vec![s.id])),
+            }
+        }
+        // Labels point inwards, off the colour bar and the page's edge.
+        let middle = (lo(0) + hi(0)) / 2.0 * 1e2;
+        let font = ("sans-serif", 14).into_font();
+        chart.draw_series(places.into_iter().map(|(p, ids)| {
+            let (h, dx) = if p.0 > middle {
+                (HPos::Right, -10)
+            } else {
+                (HPos::Left, 10)
+            };
+            let style = font
+                .clone()
+                .into_text_style(&map)
+                .pos(Pos::new(h, VPos::Center));
+            EmptyElement::at(p) + Text::new(ids.join(", "), (dx, 0), style)
+        }))?;
+        colour_bar(&bar, target)
     })
 }
 

@@ -59,6 +59,12 @@ fn design_writes_the_summary_and_the_grid() {
         // One cell per grid point of the middle layer (layer 3 of 6: the 6 x 6 cells at z = 22.5 cm).
         assert!(svg.contains("at z = 22.5 cm"), "{svg}");
         assert!(svg.matches("<rect").count() >= 36);
+        // The colour bar, labelled in mm against the target, and one marker per sensor.
+        for label in ["0 mm", "5.0 mm (target)", "&gt;= 10.0 mm", "singular"] {
+            assert!(svg.contains(label), "{config}: no {label:?} in slice.svg");
+        }
+        let sensors = if direction { 8 } else { 1 };
+        assert_eq!(svg.matches("<polygon").count(), sensors, "{config}");
         let mut grid = csv::Reader::from_path(out.join("grid.csv")).unwrap();
         let header: Vec<String> = grid.headers().unwrap().iter().map(String::from).collect();
         let mut expected = vec!["x", "y", "z", "sigma_position"];

@@ -230,6 +230,121 @@ fn sweep_png_matches_its_svg_and_has_text() {
     );
 }
 
+/// Two sweep cases with the same values would draw one line over the other: the legend says so,
+/// and the one drawn over is dashed.
+#[test]
+fn a_sweep_line_over_another_says_so_in_the_legend() {
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("sweep.svg");
+    let points = points();
+    let report = Report::from_points(&points);
+    let mut other = report.clone();
+    for bin in &mut other.bins {
+        bin.rms_error *= 3.0;
+    }
+    let cases = vec![
+        ("sensor position 1 mm".to_string(), report.clone()),
+        ("bias 5 mG".to_string(), other),
+        ("magnet position 1 mm".to_string(), report),
+    ];
+    plot::sweep(&svg, "test-rig", &cases).unwrap();
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(
+        text.contains("magnet position 1 mm (= sensor position 1 mm, drawn over it)"),
+        "{text}"
+    );
+    assert!(!text.contains("bias 5 mG (="), "{text}");
+    assert!(!text.contains("sensor position 1 mm (="), "{text}");
+}
+
+/// The design map's slice: its colour bar (the colours' scale in mm, the singular patch) and one
+/// marker per sensor with the sensors' ids, sensors at one (x, y) sharing a label; the map
+/// reaches a sensor outside the tracked volume.
+#[test]
+fn the_design_slice_has_a_colour_bar_and_its_sensors() {
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("slice.svg");
+    let step = 0.05;
+    let cells: Vec<([f64; 2], f64)> = (0..6)
+        .flat_map(|i| (0..6).map(move |j| (i, j)))
+        .map(|(i, j)| {
+            let (x, y) = (-0.125 + step * f64::from(i), -0.125 + step * f64::from(j));
+            let sigma = if i == 0 && j == 0 {
+                f64::INFINITY
+            } else {
+                0.002 * f64::from(i + j)
+            };
+            ([x, y], sigma)
+        })
+        .collect();
+    let sensors = [
+        plot::SensorMark {
+            id: "low",
+            position: [0.2, 0.2, 0.0],
+        },
+        plot::SensorMark {
+            id: "high",
+            position: [0.2, 0.2, 0.4],
+        },
+        plot::SensorMark {
+            id: "centre",
+            position: [0.0, 0.0, 0.0],
+        },
+    ];
+    plot::bound_slice(
+        &svg,
+        "test-rig: position sigma (CRLB) at z = 22.5 cm",
+        &cells,
+        [step, step],
+        0.005,
+        &sensors,
+    )
+    .unwrap();
+    check(
+        &svg,
+        (900, 700),
+        "test-rig: position sigma (CRLB) at z = 22.5 cm",
+        &[caption(200..540)],
+    );
+    let text = std::fs::read_to_string(&svg).unwrap();
+    for label in [
+        "position",
+        "sigma",
+        "0 mm",
+        "5.0 mm (target)",
+        "&gt;= 10.0 mm",
+        "singular",
+        "blue triangles:",
+        "\nlow, high\n",
+        "\ncentre\n",
+    ] {
+        assert!(text.contains(label), "no {label:?} in:\n{text}");
+    }
+    let markers: Vec<&str> = text
+        .split("<polygon")
+        .skip(1)
+        .map(|m| {
+            m.split("points=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(markers.len(), 3, "one marker per sensor");
+    // Every marker inside the map's plotting area (left of the colour bar, within the axes),
+    // the sensors at 20 cm too, beyond the cells' 15 cm.
+    for point in markers.iter().flat_map(|m| m.split_whitespace()) {
+        let (x, y) = point.split_once(',').unwrap();
+        let (x, y): (f64, f64) = (x.parse().unwrap(), y.parse().unwrap());
+        assert!(
+            (60.0..730.0).contains(&x) && (30.0..650.0).contains(&y),
+            "{point}"
+        );
+    }
+}
+
 #[test]
 fn measured_vs_modelled_png_matches_its_svg_and_has_text() {
     let dir = tempfile::tempdir().unwrap();

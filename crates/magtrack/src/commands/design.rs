@@ -320,7 +320,7 @@ fn write_map(
     extra: serde_json::Value,
 ) -> Result<()> {
     write_grid(&dir.join("grid.csv"), bound)?;
-    plot_slice(&dir.join("slice.svg"), &rig.name, bound, summary.target)?;
+    plot_slice(&dir.join("slice.svg"), rig, bound, summary.target)?;
     let mut json = serde_json::json!({
         "rig": rig.name,
         "magnet": rig.magnets[0].id,
@@ -769,21 +769,35 @@ fn states(bound: &BoundMap) -> Vec<&'static str> {
     states
 }
 
-/// The middle z layer of the map as a heat map (SVG, PNG beside it).
-fn plot_slice(path: &Path, rig: &str, bound: &BoundMap, target: f64) -> Result<()> {
+/// The middle z layer of the map as a heat map with its colour bar and the rig's sensors (SVG,
+/// PNG beside it).
+fn plot_slice(path: &Path, rig: &Rig, bound: &BoundMap, target: f64) -> Result<()> {
     let [nx, ny, nz] = bound.counts;
     let layer = &bound.points[(nz / 2) * nx * ny..(nz / 2 + 1) * nx * ny];
     let cells: Vec<([f64; 2], f64)> = layer
         .iter()
         .map(|p| ([p.position[0], p.position[1]], p.sigma_position))
         .collect();
+    let sensors: Vec<crate::plot::SensorMark> = rig
+        .sensors
+        .iter()
+        .map(|s| crate::plot::SensorMark {
+            id: &s.id,
+            position: s.pose.position.into(),
+        })
+        .collect();
     let z = layer[0].position[2];
     crate::plot::bound_slice(
         path,
-        &format!("{rig}: position sigma (CRLB) at z = {:.1} cm", z * 1e2),
+        &format!(
+            "{}: position sigma (CRLB) at z = {:.1} cm",
+            rig.name,
+            z * 1e2
+        ),
         &cells,
         [bound.steps[0], bound.steps[1]],
         target,
+        &sensors,
     )
 }
 
