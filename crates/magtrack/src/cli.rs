@@ -35,9 +35,16 @@ pub enum Command {
         #[arg(long)]
         sweep: bool,
         /// Also write calibration datasets (rotation data, peg-board data) from the simulated
-        /// truth into this folder, so the calibration flow runs without hardware.
+        /// truth into this folder, so the calibration flow runs without hardware. The rotation
+        /// data turns each sensor in `[simulation] background_field`, or without one in 0.5484 G
+        /// (15, -4, -52.6 uT, rig frame): `calibrate sensor --field-magnitude` takes that magnitude.
         #[arg(long, value_name = "DIR")]
         emit_calibration_data: Option<PathBuf>,
+        /// Also write the first trial's raw readings as a samples CSV (t,sensor,bx,by,bz), for
+        /// `track` and `calibrate background`: the magnet away first (what the rig's background
+        /// window learns from, else 10 s), then the trajectory.
+        #[arg(long, value_name = "FILE", conflicts_with_all = ["sweep", "estimator"])]
+        write_samples: Option<PathBuf>,
         /// The field model the readings come from, as a TOML inline table, when it is not the
         /// one the rig tracks with (overrides `[simulation] truth_model`), e.g.
         /// '{ type = "cylinder", remanence = "1.45 T", diameter = "0.75 in", height = "0.125 in" }'.

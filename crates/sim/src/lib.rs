@@ -18,6 +18,6 @@ pub use compare::{compare, Comparison};
 pub use config::{simulation, truth_model, SimulationConfig, TrajectoryConfig};
 pub use errors::{simulated_errors, ErrorModel, SimulatedDriver};
 pub use report::{BinSummary, Report};
-pub use run::{frame_time_ns, simulate, simulate_with, PointResult};
+pub use run::{frame_time_ns, simulate, simulate_recording_first, simulate_with, PointResult};
 pub use sweep::{default_sweep, SweepCase};
 pub use world::World;

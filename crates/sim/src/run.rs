@@ -1,6 +1,7 @@
 //! One simulation: Monte-Carlo trials of the whole trajectory, each tracked by the rig's estimator
 //! (or any other on the same readings).
 
+use crate::calibration_data::RawSample;
 use crate::config::{simulation, truth_model, SimulationConfig};
 use crate::errors::ErrorModel;
 use crate::trajectory::lissajous_at;
@@ -121,6 +122,47 @@ pub fn simulate_with(
     estimator: &dyn EstimatorConfig,
     on_trial_done: &(dyn Fn() + Sync),
 ) -> Vec<PointResult> {
+    simulate_trials(rig, errors, estimator, on_trial_done, false).0
+}
+
+/// The random stream of the magnet-away lead-in recorded for a rig that learns nothing from the
+/// stream (its trials have none), apart from the trial's own noise.
+const LEAD_IN_STREAM: u64 = 2;
+
+/// How long the magnet is away at the start of a recorded trial whose rig learns nothing from
+/// the stream: the seed study's background window, `calibrate background`'s default `--window`.
+pub const LEAD_IN_SECONDS: f64 = 10.0;
+
+/// As [`simulate`], and the first trial's raw readings as a session records them (time from 0 at
+/// the rig's rate, sensor index, field in the sensor frame, through every error source), in the
+/// order the tracker got them: first the magnet away, then the trajectory. The magnet-away part
+/// is the one the trial's stages learn from (a background window) when the rig has such stages,
+/// else [`LEAD_IN_SECONDS`] of its own, drawn from a stream of its own so that the poses are
+/// those of [`simulate`], to the bit; the trajectory's times then follow it.
+pub fn simulate_recording_first(
+    rig: &Rig,
+    errors: &ErrorModel,
+    on_trial_done: &(dyn Fn() + Sync),
+) -> Result<(Vec<PointResult>, Vec<RawSample>), InputError> {
+    let estimator = estimator_config(rig, None)?;
+    Ok(simulate_trials(
+        rig,
+        errors,
+        estimator.as_ref(),
+        on_trial_done,
+        true,
+    ))
+}
+
+/// The trials, and when `record_first`, the first trial's raw readings
+/// ([`simulate_recording_first`]).
+fn simulate_trials(
+    rig: &Rig,
+    errors: &ErrorModel,
+    estimator: &dyn EstimatorConfig,
+    on_trial_done: &(dyn Fn() + Sync),
+    record_first: bool,
+) -> (Vec<PointResult>, Vec<RawSample>) {
     // The bound for the nominal rig and the noise the simulation draws.
     let geometry = Tracker::uncalibrated(rig)
         .with_noise(&errors.noise)
@@ -169,9 +211,10 @@ pub fn simulate_with(
     };
 
     let calibrated = !rig.calibration.is_empty();
-    let trials: Vec<Vec<PointResult>> = (0..simulation(rig).trials as u32)
+    let trials: Vec<(Vec<PointResult>, Vec<RawSample>)> = (0..simulation(rig).trials as u32)
         .into_par_iter()
         .map(|trial| {
+            let mut recorded: Option<Vec<RawSample>> = (record_first && trial == 0).then(Vec::new);
             let path = trial_path(simulation(rig), &rig.tracking.volume, trial);
             let axes = trial_axes(simulation(rig), &moving.direction, trial);
             let mut rng = trial_rng(simulation(rig), trial, 0);
@@ -205,11 +248,26 @@ pub fn simulate_with(
                     let t_ns = frame_time_ns(first_frame, rate);
                     for k in 0..rig.sensors.len() {
                         let field = sample(&[], k, &mut rng);
+                        if let Some(recorded) = recorded.as_mut() {
+                            recorded.push((t_ns, k, field));
+                        }
                         wanted |= tracker.observe(k, t_ns, &field);
                     }
                     first_frame += 1;
                     if !wanted {
                         break;
+                    }
+                }
+            }
+            // A recording starts with the magnet away, also when nothing here learns from it.
+            let mut recorded_first = first_frame;
+            if let (Some(recorded), false) = (recorded.as_mut(), calibrated) {
+                let mut lead_in = trial_rng(simulation(rig), trial, LEAD_IN_STREAM);
+                recorded_first = (LEAD_IN_SECONDS * rate).round() as u64;
+                for frame in 0..recorded_first {
+                    for k in 0..rig.sensors.len() {
+                        let field = sample(&[], k, &mut lead_in);
+                        recorded.push((frame_time_ns(frame, rate), k, field));
                     }
                 }
             }
@@ -226,6 +284,10 @@ pub fn simulate_with(
                         *reading = SensorReading::new(k, sample(&truth, k, &mut rng));
                     }
                     let t_ns = frame_time_ns(first_frame + index as u64, rate);
+                    if let Some(recorded) = recorded.as_mut() {
+                        let t_ns = frame_time_ns(recorded_first + index as u64, rate);
+                        recorded.extend(readings.iter().map(|r| (t_ns, r.sensor, r.field)));
+                    }
                     let pose = tracker.update(t_ns, &readings)[0];
                     used.clear();
                     for (k, now) in tracker.dropped().iter().enumerate() {
@@ -256,10 +318,18 @@ pub fn simulate_with(
                 })
                 .collect();
             on_trial_done();
-            results
+            (results, recorded.unwrap_or_default())
         })
         .collect();
-    trials.into_iter().flatten().collect()
+    let mut first = Vec::new();
+    let mut points = Vec::with_capacity(trials.iter().map(|t| t.0.len()).sum());
+    for (results, recorded) in trials {
+        points.extend(results);
+        if first.is_empty() {
+            first = recorded;
+        }
+    }
+    (points, first)
 }
 
 /// One reading of a sensor nominally at `pose`, through

@@ -608,9 +608,12 @@ pub fn emit_data(rig: &Rig, dir: &Path) -> Result<()> {
         w.write_record(&row).map_err(CliError::runtime)?;
     }
     w.flush().map_err(CliError::runtime)?;
+    let field = magtrack_sim::calibration_data::calibration_background(&errors).norm();
     println!(
-        "calibration data: {} (1000 orientations per sensor), {} (10 x 10 x 2 positions, 4 s each)",
+        "calibration data: {} (1000 orientations per sensor in a uniform {:.4} G field: calibrate sensor --field-magnitude \"{:.4} G\"), {} (10 x 10 x 2 positions, 10 s of background then 4 s each)",
         rotation.display(),
+        field * 1e4,
+        field * 1e4,
         pegs.display()
     );
     Ok(())

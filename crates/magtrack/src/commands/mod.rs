@@ -24,6 +24,7 @@ pub fn run(cli: Cli) -> Result<()> {
             seed,
             sweep,
             emit_calibration_data,
+            write_samples,
             truth_model,
             estimator,
         } => simulate::run(
@@ -33,6 +34,7 @@ pub fn run(cli: Cli) -> Result<()> {
             seed,
             sweep,
             emit_calibration_data.as_deref(),
+            write_samples.as_deref(),
             truth_model.as_deref(),
             &estimator,
         ),

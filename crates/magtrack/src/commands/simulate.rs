@@ -5,9 +5,10 @@ use crate::output::output_dir;
 use crate::plot;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use magtrack_core::{Invalid, Pose, Rig};
+use magtrack_sim::calibration_data::RawSample;
 use magtrack_sim::{
-    compare, default_sweep, simulate, simulation, Comparison, ErrorModel, PointResult, Report,
-    SimulationConfig,
+    compare, default_sweep, simulate, simulate_recording_first, simulation, Comparison, ErrorModel,
+    PointResult, Report, SimulationConfig,
 };
 use std::io::{IsTerminal, Write};
 use std::path::Path;
@@ -22,9 +23,11 @@ pub fn run(
     seed: Option<u64>,
     sweep: bool,
     emit_calibration_data: Option<&Path>,
+    write_samples: Option<&Path>,
     truth_model: Option<&str>,
     estimators: &[String],
 ) -> Result<()> {
+    crate::paths::refuse_output_over_input(write_samples, &[("--config", config)])?;
     let mut rig = crate::load_rig(config)?;
     crate::warn_about(&rig);
     if let Some(text) = truth_model {
@@ -73,7 +76,7 @@ pub fn run(
     } else if !estimators.is_empty() {
         run_comparison(&rig, &dir, estimators)
     } else {
-        run_single(&rig, &dir)
+        run_single(&rig, &dir, write_samples)
     }
 }
 
@@ -128,14 +131,21 @@ fn progress(total: u64, label: &str) -> ProgressBar {
     bar
 }
 
-fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
+fn run_single(rig: &Rig, dir: &Path, write_samples: Option<&Path>) -> Result<()> {
     let start = Instant::now();
     let bar = progress(simulation(rig).trials as u64, "simulating");
     for stage in &rig.calibration {
         println!("calibration: {}", stage.describe());
     }
     let errors = ErrorModel::from_rig(rig);
-    let points = simulate(rig, &errors, &|| bar.inc(1))?;
+    let points = match write_samples {
+        None => simulate(rig, &errors, &|| bar.inc(1))?,
+        Some(path) => {
+            let (points, samples) = simulate_recording_first(rig, &errors, &|| bar.inc(1))?;
+            write_raw_samples(rig, path, &samples)?;
+            points
+        }
+    };
     bar.finish_and_clear();
     let seconds = start.elapsed().as_secs_f64();
     let report = Report::for_noise(&points, &errors.noise);
@@ -232,6 +242,37 @@ fn run_single(rig: &Rig, dir: &Path) -> Result<()> {
         "{} poses in {seconds:.2} s; wrote {}/summary.json, points.csv, error_vs_distance.svg, error_vs_distance.png",
         points.len(),
         dir.display()
+    );
+    Ok(())
+}
+
+/// The first trial's raw readings as a samples CSV (`t,sensor,bx,by,bz`: decimal seconds, the
+/// sensor's id, T in the sensor frame, shortest round-trip decimals), the format `track` and
+/// `calibrate background` read; says how long the magnet is away at its start.
+fn write_raw_samples(rig: &Rig, path: &Path, samples: &[RawSample]) -> Result<()> {
+    let fail = |e: &dyn std::fmt::Display| CliError::runtime(format!("{}: {e}", path.display()));
+    let mut w = csv::Writer::from_path(path).map_err(|e| fail(&e))?;
+    w.write_record(["t", "sensor", "bx", "by", "bz"])
+        .map_err(|e| fail(&e))?;
+    for (t_ns, k, b) in samples {
+        w.write_record([
+            magtrack_core::time::format_seconds(*t_ns),
+            rig.sensors[*k].id.clone(),
+            format!("{:?}", b.x),
+            format!("{:?}", b.y),
+            format!("{:?}", b.z),
+        ])
+        .map_err(|e| fail(&e))?;
+    }
+    w.flush().map_err(|e| fail(&e))?;
+    let frames = samples.len() / rig.sensors.len().max(1);
+    let away = frames.saturating_sub(simulation(rig).trajectory.points);
+    println!(
+        "samples: {} ({} samples of trial 0, {frames} frames at {} Hz: the magnet away for the first {away} frames ({:.1} s), then the trajectory)",
+        path.display(),
+        samples.len(),
+        simulation(rig).rate.si,
+        away as f64 / simulation(rig).rate.si
     );
     Ok(())
 }
