@@ -3,10 +3,7 @@
 
 mod common;
 
-use common::{
-    calibrate_rig, configs, edited, expect_input_error, json_file, magtrack, ok, text,
-    INJECTED_DRIVER,
-};
+use common::{configs, edited, expect_input_error, json_file, magtrack, ok, text};
 
 #[test]
 fn malformed_configs_name_file_key_and_value() {
@@ -582,49 +579,91 @@ fn simulate_names_the_bound_by_the_noise() {
     }
 }
 
-/// The whole calibration flow without hardware: simulate a rig with injected sensor and mount
-/// errors, emit its calibration data, calibrate the sensors (ellipsoid) and then the rig (Eq. 7-8),
-/// and simulate again with both calibrations applied: the error falls to the bound.
+/// The README's calibration flow without hardware, on `configs/calibration-demo.toml` (sensor and
+/// mount errors injected, the Earth's field as background), each command as the README writes
+/// it: simulate, emitting the calibration data and the first trial's samples; calibrate the
+/// sensors (ellipsoid) and the rig (Eq. 7-8); the background from the written samples; simulate
+/// and track the samples with all three stages: the error falls to the bound. Every figure the
+/// README quotes of it is held here.
 #[test]
 fn calibration_flow_recovers_the_injected_errors() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let injected = std::fs::read_to_string(configs().join("seed-two-sensors.toml"))
-        .unwrap()
-        .replace("white = \"0 mG\"", "white = \"1 mG\"")
-        .replacen("driver = { type = \"simulated\" }", INJECTED_DRIVER, 1);
-    std::fs::write(d.join("injected.toml"), &injected).unwrap();
-    let ok = |args: &[&str]| ok(args, d);
-    ok(&[
-        "simulate",
-        "--config",
-        "injected.toml",
-        "--out",
-        "before",
-        "--emit-calibration-data",
-        "data",
-    ]);
-    let sensor = ok(&[
-        "calibrate",
-        "sensor",
-        "--samples",
-        "data/rotation.csv",
-        "--field-magnitude",
-        "0.5484 G",
-        "--out",
-        "sensor.toml",
-    ]);
+    let readme = std::fs::read_to_string(configs().join("../README.md")).unwrap();
+    let readme_flat = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+    let demo = std::fs::read_to_string(configs().join("calibration-demo.toml")).unwrap();
+    std::fs::create_dir(d.join("configs")).unwrap();
+    std::fs::write(d.join("configs/calibration-demo.toml"), &demo).unwrap();
+    // A command of the README's flow, run as written there.
+    let step = |command: &str| -> std::process::Output {
+        assert!(
+            readme.contains(&format!("\nmagtrack {command}\n")),
+            "the README's flow no longer says `magtrack {command}`"
+        );
+        let mut args = Vec::new();
+        let mut quoted: Option<String> = None;
+        for word in command.split(' ') {
+            match (&mut quoted, word.strip_prefix('"')) {
+                (None, Some(rest)) if rest.ends_with('"') => {
+                    args.push(rest.trim_end_matches('"').to_string())
+                }
+                (None, Some(rest)) => quoted = Some(rest.to_string()),
+                (Some(q), _) => {
+                    q.push(' ');
+                    q.push_str(word.trim_end_matches('"'));
+                    if word.ends_with('"') {
+                        args.push(quoted.take().unwrap());
+                    }
+                }
+                (None, None) => args.push(word.to_string()),
+            }
+        }
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let out = magtrack(&args, d);
+        assert!(out.status.success(), "{command}: {}", text(&out.stderr));
+        out
+    };
+    let stdout = |out: std::process::Output| text(&out.stdout);
+
+    // 1. The data: rotation and peg-board data, and the samples of a session.
+    let emitted = stdout(step(
+        "simulate --config configs/calibration-demo.toml --trials 1 --out before --emit-calibration-data data --write-samples data/samples.csv",
+    ));
+    for said in [
+        "1000 orientations per sensor in a uniform 0.5484 G field: calibrate sensor --field-magnitude \"0.5484 G\"",
+        "samples: data/samples.csv (8500 samples of trial 0, 4250 frames at 125 Hz: the magnet away for the first 1250 frames (10.0 s), then the trajectory)",
+    ] {
+        assert!(emitted.contains(said), "{said:?} not in:\n{emitted}");
+    }
+    let samples = std::fs::read_to_string(d.join("data/samples.csv")).unwrap();
+    assert!(
+        samples.starts_with("t,sensor,bx,by,bz\n0,left,"),
+        "{}",
+        &samples[..80]
+    );
+    assert_eq!(samples.lines().count(), 1 + 8500);
+
+    // 2. The sensors.
+    let sensor = stdout(step(
+        "calibrate sensor --samples data/rotation.csv --field-magnitude \"0.5484 G\" --out sensor.toml",
+    ));
     assert!(
         sensor.contains("left: 1000 samples, bias (19.9"),
         "{sensor}"
     );
 
+    // 3. The rig, after the sensor calibration.
+    let stage = |kind: &str, file: &str| {
+        format!("\n[[calibration]]\ntype = \"{kind}\"\nfile = \"{file}\"\n")
+    };
     std::fs::write(
         d.join("with-sensor.toml"),
-        format!("{injected}\n[[calibration]]\ntype = \"ellipsoid\"\nfile = \"sensor.toml\"\n"),
+        format!("{demo}{}", stage("ellipsoid", "sensor.toml")),
     )
     .unwrap();
-    let table_text = calibrate_rig(d, "with-sensor.toml", "rig.toml");
+    let table_text = stdout(step(
+        "calibrate rig --config with-sensor.toml --measurements data/pegboard.csv --out rig.toml",
+    ));
     assert!(
         table_text.contains("sensor left") && table_text.contains("magnet strength"),
         "{table_text}"
@@ -648,18 +687,21 @@ fn calibration_flow_recovers_the_injected_errors() {
     // --solver: Levenberg-Marquardt by name is the default; Gauss-Newton reaches the same
     // minimum; an unknown name lists the registered solvers.
     let rig_with = |solver: &str, out: &str| {
-        ok(&[
-            "calibrate",
-            "rig",
-            "--config",
-            "with-sensor.toml",
-            "--measurements",
-            "data/pegboard.csv",
-            "--solver",
-            solver,
-            "--out",
-            out,
-        ])
+        ok(
+            &[
+                "calibrate",
+                "rig",
+                "--config",
+                "with-sensor.toml",
+                "--measurements",
+                "data/pegboard.csv",
+                "--solver",
+                solver,
+                "--out",
+                out,
+            ],
+            d,
+        )
     };
     let file = |name: &str| std::fs::read_to_string(d.join(name)).unwrap();
     rig_with("levenberg-marquardt", "rig-lm.toml");
@@ -701,15 +743,77 @@ fn calibration_flow_recovers_the_injected_errors() {
     );
     assert!(message.contains("did you mean `gauss-newton`"), "{message}");
 
+    // 4. The background, from the first 10 s of the samples (magnet away), sensor-calibrated:
+    // the Earth's field in each sensor's frame.
+    let background = stdout(step(
+        "calibrate background --config with-sensor.toml --samples data/samples.csv --out background.toml",
+    ));
+    let stored: toml::Value =
+        toml::from_str(&std::fs::read_to_string(d.join("background.toml")).unwrap()).unwrap();
+    let right: Vec<f64> = stored["sensors"][1]["field"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_float().unwrap())
+        .collect();
+    for (got, want) in right.iter().zip([15e-6, -4e-6, -52.6e-6]) {
+        assert!((got - want).abs() < 0.5e-7, "right's background {right:?}");
+    }
+    assert_eq!(stored["sensors"][1]["samples"].as_integer(), Some(1250));
+
+    // 5. All three stages: simulate, and track the samples.
     std::fs::write(
         d.join("calibrated.toml"),
-        format!("{injected}\n[[calibration]]\ntype = \"ellipsoid\"\nfile = \"sensor.toml\"\n\n[[calibration]]\ntype = \"rig\"\nfile = \"rig.toml\"\n"),
+        format!(
+            "{demo}{}{}{}",
+            stage("ellipsoid", "sensor.toml"),
+            stage("background", "background.toml"),
+            stage("rig", "rig.toml")
+        ),
     )
     .unwrap();
-    let tracked = ok(&["simulate", "--config", "calibrated.toml", "--out", "after"]);
-    // The README quotes this run: its table, and each figure in the sentence before it
-    // (README wording, then what the commands print), to the digit printed.
-    let readme = std::fs::read_to_string(configs().join("../README.md")).unwrap();
+    let tracked = stdout(step("simulate --config calibrated.toml --out after"));
+    let track = step("track --config calibrated.toml --samples data/samples.csv --out poses.csv");
+    let track_said = text(&track.stderr);
+    let poses: Vec<csv::StringRecord> = csv::Reader::from_path(d.join("poses.csv"))
+        .unwrap()
+        .records()
+        .map(Result::unwrap)
+        .collect();
+    assert_eq!(poses.len(), 4250);
+    // Converged (frame by frame): the only statuses of a good pose here.
+    let good = |p: &csv::StringRecord| p[16].starts_with("converged");
+    let (away, path) = poses.split_at(1250);
+    assert!(
+        away.iter().all(|p| !good(p)),
+        "a pose good with the magnet away"
+    );
+    assert!(path.iter().all(good), "a pose of the path refused");
+    // The path's poses against the first trial's truth: the error of the simulation.
+    let truth: Vec<csv::StringRecord> = csv::Reader::from_path(d.join("after/points.csv"))
+        .unwrap()
+        .records()
+        .map(Result::unwrap)
+        .filter(|r| &r[0] == "0")
+        .collect();
+    let rms = |error: &dyn Fn(usize) -> f64| {
+        ((0..3000).map(|i| error(i).powi(2)).sum::<f64>() / 3000.0).sqrt()
+    };
+    let value = |r: &csv::StringRecord, i: usize| r[i].parse::<f64>().unwrap();
+    let tracked_rms = rms(&|i| {
+        (0..3)
+            .map(|c| (value(&path[i], 2 + c) - value(&truth[i], 2 + c)).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    });
+    let simulated_rms = rms(&|i| value(&truth[i], 9));
+    assert!(
+        (tracked_rms / simulated_rms - 1.0).abs() < 0.05,
+        "track {tracked_rms} m, simulate's first trial {simulated_rms} m"
+    );
+
+    // The README quotes this run: its table, and each figure in the sentences before and after
+    // it (README wording, then what the commands print), to the digit printed.
     let start = readme
         .find("the bound:\n\n```text\n")
         .expect("the flow's table in the README")
@@ -719,7 +823,8 @@ fn calibration_flow_recovers_the_injected_errors() {
         tracked.contains(table),
         "README table:\n{table}\nsimulate printed:\n{tracked}"
     );
-    for (quoted, printed) in [
+    let printed = format!("{emitted}{sensor}{table_text}{background}{track_said}");
+    for (quoted, said) in [
         (
             "bias as 19.94/-10.04/5.00 mG",
             "bias (19.94, -10.04, 5.00) mG",
@@ -729,23 +834,34 @@ fn calibration_flow_recovers_the_injected_errors() {
             "sphericity RMS 14.584 mG before, 1.331 mG after",
         ),
         (
-            "offset as -0.472/-0.079/0.560 mm",
-            "-0.472 ± 0.001, -0.079 ± 0.001, 0.560 ± 0.001",
+            "offset as -0.471/-0.079/0.558 mm",
+            "-0.471 ± 0.001, -0.079 ± 0.001, 0.558 ± 0.001",
         ),
         (
-            "rotation as -0.083/0.343/-0.069 deg",
-            "-0.083 ± 0.001, 0.343 ± 0.001, -0.069 ± 0.001",
+            "rotation as -0.083/0.344/-0.069 deg",
+            "-0.083 ± 0.001, 0.344 ± 0.001, -0.069 ± 0.001",
         ),
-        ("chi-square 1.63", "(reduced 1.630)"),
+        ("chi-square 1.67", "(reduced 1.671)"),
+        (
+            "(149.89, -39.91, -525.69) mG for `right`",
+            "right: background (149.89, -39.91, -525.69) mG from 1250 samples",
+        ),
+        (
+            "(153.27, -39.01, -525.24) mG for `left`",
+            "left: background (153.27, -39.01, -525.24) mG from 1250 samples",
+        ),
+        (
+            "\"tracked 4250 frames (1250 not converged\"",
+            "tracked 4250 frames (1250 not converged",
+        ),
     ] {
-        let readme_flat = readme.split_whitespace().collect::<Vec<_>>().join(" ");
         assert!(
             readme_flat.contains(quoted),
             "the README no longer says {quoted:?}"
         );
         assert!(
-            sensor.contains(printed) || table_text.contains(printed),
-            "{quoted:?}: {printed:?} not printed:\n{sensor}\n{table_text}"
+            printed.contains(said),
+            "{quoted:?}: {said:?} not printed:\n{printed}"
         );
     }
     let summary = json_file(&d.join("after/summary.json"));
