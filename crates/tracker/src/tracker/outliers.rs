@@ -176,8 +176,14 @@ impl Outliers {
         magnets: usize,
     ) -> Outliers {
         let p = rig.tracking.gate.p;
+        // Two or more magnets can fit one frame's readings in more than one way, and a dropped
+        // sensor can be the one that tells them apart: by default they drop none.
+        let max = match (magnets, rig.tracking.gate.max_dropped_sensors) {
+            (2.., None) => 0,
+            _ => rig.tracking.gate.max_dropped(sensors),
+        };
         Outliers {
-            max: rig.tracking.gate.max_dropped(sensors),
+            max,
             thresholds: (0..=sensors)
                 .map(|readings| chi_square_quantile(3, p / readings.max(1) as f64))
                 .collect(),
