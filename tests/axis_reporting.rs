@@ -4,41 +4,28 @@
 //! centred on the reported axis, not on where the solve started, so that its sigma agrees with
 //! the spread of the estimates.
 
-use magtrack_core::{MagnetState, Rig, SensorReading};
-use magtrack_sim::run::measure;
+use magtrack_core::{MagnetState, Rig};
+use magtrack_fixtures::rigs::{self, exact_readings, measured_readings};
 use magtrack_sim::ErrorModel;
 use magtrack_tracker::state::{axis_rotation, DirectionChart};
 use magtrack_tracker::{build_estimator, Estimator, Tracker};
 use nalgebra::{Matrix2, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::path::Path;
 
 /// The turning cube (eight sensors, position and axis) with `estimate`, white noise only, and
 /// `extra` appended.
 fn rig(estimate: &str, extra: &str) -> Rig {
     magtrack::plugins::link();
-    let path =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors-turning.toml");
-    let text = std::fs::read_to_string(&path)
-        .unwrap()
-        .replace("resolution = \"3 mG\"", "resolution = \"0 mG\"")
-        .replace(
-            "estimate = [\"position\", \"direction\"]",
-            &format!("estimate = {estimate}"),
-        );
-    Rig::parse(&format!("{text}\n{extra}"), &path).unwrap()
-}
-
-fn exact(rig: &Rig, magnet: &MagnetState) -> Vec<SensorReading> {
-    rig.sensors
-        .iter()
-        .enumerate()
-        .map(|(k, s)| {
-            let b = rig.magnets[0].model.field(magnet, &s.pose.position);
-            SensorReading::new(k, s.pose.to_sensor(&b))
-        })
-        .collect()
+    let estimate = format!("estimate = {estimate}");
+    rigs::config(
+        "cube-eight-sensors-turning.toml",
+        &[
+            ("resolution = \"3 mG\"", "resolution = \"0 mG\""),
+            ("estimate = [\"position\", \"direction\"]", &estimate),
+        ],
+        extra,
+    )
 }
 
 /// A unit axis `degrees` from +z, the rig's nominal axis (where the first solve starts).
@@ -65,7 +52,7 @@ fn an_axis_far_from_the_start_is_reported_with_the_strength_positive() {
             };
             let mut e = build_estimator(&rig, None, Tracker::new(&rig)).unwrap();
             for k in 0..5u64 {
-                let pose = e.update(k * 8_000_000, &exact(&rig, &magnet))[0];
+                let pose = e.update(k * 8_000_000, &exact_readings(&rig, &magnet))[0];
                 let name = format!("{estimator:?} at {degrees} deg, frame {k}");
                 assert!(pose.status.is_success(), "{name}: {pose:?}");
                 // Exact readings: within 1.4 mrad and 1 % (a filter moves from its prior by steps).
@@ -85,7 +72,7 @@ fn an_axis_far_from_the_start_is_reported_with_the_strength_positive() {
             };
             let mut last = None;
             for k in 5..20u64 {
-                last = Some(e.update(k * 8_000_000, &exact(&rig, &turned))[0]);
+                last = Some(e.update(k * 8_000_000, &exact_readings(&rig, &turned))[0]);
             }
             let pose = last.unwrap();
             assert!(pose.status.is_success(), "{estimator:?}: {pose:?}");
@@ -132,22 +119,7 @@ fn the_reported_angle_sigma_agrees_with_the_spread_after_acquisitions_from_far()
         ) * truth;
         let (mut nees, mut angle_sq, mut sigma_sq) = (0.0, 0.0, 0.0);
         for trial in 0..n {
-            let readings: Vec<SensorReading> = rig
-                .sensors
-                .iter()
-                .enumerate()
-                .map(|(k, s)| {
-                    let b = measure(
-                        &[(rig.magnets[0].model.as_ref(), magnet)],
-                        errors.background,
-                        &s.pose,
-                        &errors.sensors[k],
-                        &errors.noise[k],
-                        &mut rng,
-                    );
-                    SensorReading::new(k, b)
-                })
-                .collect();
+            let readings = measured_readings(&rig, &magnet, &errors, &mut rng);
             let mut tracker = Tracker::new(&rig);
             tracker.hold(0, magnet.position + Vector3::repeat(0.003), away, strength);
             let pose = tracker.update(trial, &readings)[0];

@@ -3,8 +3,8 @@
 //! with the axis tilted far from its nominal direction, and random poses with random axes are
 //! found and never reported wrong.
 
-use magtrack_core::{MagnetState, Rig, SensorErrors, SensorReading};
-use magtrack_sim::run::measure;
+use magtrack_core::{MagnetState, Rig, SensorReading};
+use magtrack_fixtures::rigs;
 use magtrack_tracker::pose_problem::crlb;
 use magtrack_tracker::state::{Layout, MagnetStates};
 use magtrack_tracker::Tracker;
@@ -17,38 +17,27 @@ use std::path::Path;
 /// bound is attainable), estimating `estimate`.
 fn cube(estimate: &str) -> Rig {
     magtrack::plugins::link();
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors.toml");
-    let text = std::fs::read_to_string(&path)
-        .unwrap()
-        .replace(
+    let estimate = format!("[tracking]\nestimate = [{estimate}]\n");
+    let edits = [
+        (
             "noise = { white = \"1 mG\", resolution = \"3 mG\" }",
             "noise = { white = \"1 mG\", resolution = \"0 mG\" }",
-        )
-        .replacen(
-            "[tracking]\n",
-            &format!("[tracking]\nestimate = [{estimate}]\n"),
-            1,
-        );
+        ),
+        ("[tracking]\n", estimate.as_str()),
+    ];
+    let text = rigs::config_text("cube-eight-sensors.toml", &edits);
     assert!(text.contains("estimate = [") && !text.contains("3 mG\" }"));
-    Rig::parse(&text, &path).unwrap()
+    rigs::config("cube-eight-sensors.toml", &edits, "")
 }
 
+/// Every sensor's reading of the magnet: white noise, no background, no sensor errors.
 fn readings(rig: &Rig, magnet: &MagnetState, rng: &mut ChaCha8Rng) -> Vec<SensorReading> {
-    rig.sensors
-        .iter()
-        .enumerate()
-        .map(|(k, s)| {
-            let b = measure(
-                &[(rig.magnets[0].model.as_ref(), *magnet)],
-                Vector3::zeros(),
-                &s.pose,
-                &SensorErrors::default(),
-                &s.noise,
-                rng,
-            );
-            SensorReading::new(k, b)
-        })
-        .collect()
+    rigs::measured_readings(
+        rig,
+        magnet,
+        &rigs::nominal_errors(rig, Vector3::zeros()),
+        rng,
+    )
 }
 
 const TRIALS: usize = 4000;
@@ -244,22 +233,8 @@ fn a_turning_uniform_background_is_estimated_with_the_pose() {
     let (mut position_sq, mut background_sq) = (0.0, 0.0);
     for _ in 0..TRIALS {
         let earth = Vector3::from_fn(|_, _| rng.random::<f64>() - 0.5).normalize() * 0.5e-4;
-        let frame: Vec<_> = rig
-            .sensors
-            .iter()
-            .enumerate()
-            .map(|(k, s)| {
-                let b = measure(
-                    &[(rig.magnets[0].model.as_ref(), magnet)],
-                    earth,
-                    &s.pose,
-                    &SensorErrors::default(),
-                    &s.noise,
-                    &mut rng,
-                );
-                SensorReading::new(k, b)
-            })
-            .collect();
+        let frame =
+            rigs::measured_readings(&rig, &magnet, &rigs::nominal_errors(&rig, earth), &mut rng);
         tracker.set_guess(truth + Vector3::new(2e-3, -1e-3, 1e-3));
         let pose = tracker.track(0, &frame);
         assert!(pose.status.is_success(), "{pose:?}");

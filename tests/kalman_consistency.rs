@@ -14,7 +14,6 @@ use nalgebra::{DMatrix, DVector, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use std::path::Path;
 
 const PERIOD_NS: u64 = 8_000_000;
 const DT: f64 = 0.008;
@@ -26,16 +25,17 @@ const Q_BACKGROUND: f64 = 2e-7;
 
 fn rig() -> Rig {
     magtrack::plugins::link();
-    let path =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cube-eight-sensors-turning.toml");
-    let text = std::fs::read_to_string(&path)
-        .unwrap()
-        .replace("resolution = \"3 mG\"", "resolution = \"0 mG\"")
-        .replace(
-            "estimate = [\"position\", \"direction\"]",
-            "estimate = [\"position\", \"direction\", \"strength\", \"background\"]",
-        );
-    Rig::parse(&text, &path).unwrap()
+    magtrack_fixtures::rigs::config(
+        "cube-eight-sensors-turning.toml",
+        &[
+            ("resolution = \"3 mG\"", "resolution = \"0 mG\""),
+            (
+                "estimate = [\"position\", \"direction\"]",
+                "estimate = [\"position\", \"direction\", \"strength\", \"background\"]",
+            ),
+        ],
+        "",
+    )
 }
 
 fn config() -> KalmanConfig {

@@ -4,25 +4,18 @@
 //! converged. Readings carry 1 mG white noise and 3 mG resolution.
 
 use magtrack_core::{MagnetState, Rig, SensorReading};
-use magtrack_sim::run::measure;
+use magtrack_fixtures::rigs;
 use magtrack_sim::ErrorModel;
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
 use magtrack_tracker::{position_crlb, Tracker, WeightedSensor};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::path::Path;
 
 /// The rig in `configs/` with 1 mG white noise.
 fn rig(name: &str) -> Rig {
     magtrack::plugins::link();
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("configs")
-        .join(name);
-    let text = std::fs::read_to_string(&path)
-        .unwrap()
-        .replace("white = \"0 mG\"", "white = \"1 mG\"");
-    Rig::parse(&text, &path).unwrap()
+    rigs::config(name, &[("white = \"0 mG\"", "white = \"1 mG\"")], "")
 }
 
 /// A magnet at a uniformly random position in the workspace, and every sensor's reading of it.
@@ -37,20 +30,7 @@ fn random_frame(
         position: min + (max - min).component_mul(&u),
         moment: rig.magnets[0].direction * rig.magnets[0].strength,
     };
-    let readings = (0..rig.sensors.len())
-        .map(|k| {
-            let s = &rig.sensors[k];
-            let b = measure(
-                &[(rig.magnets[0].model.as_ref(), magnet)],
-                errors.background,
-                &s.pose,
-                &errors.sensors[k],
-                &errors.noise[k],
-                rng,
-            );
-            SensorReading::new(k, b)
-        })
-        .collect();
+    let readings = rigs::measured_readings(rig, &magnet, errors, rng);
     (magnet, readings)
 }
 

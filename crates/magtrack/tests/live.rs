@@ -17,24 +17,20 @@ fn exe() -> &'static str {
     env!("CARGO_BIN_EXE_magtrack")
 }
 
-fn configs() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs")
-}
-
 /// A two-sensor rig named `name` and this test process's id (its channels are its own, also
 /// when another run of the suite shares the machine), noise-free so the truth is exact.
 fn rig(dir: &Path, name: &str, live: &str) -> PathBuf {
     let name = format!("{name}-{}", std::process::id());
-    let text = std::fs::read_to_string(configs().join("seed-two-sensors.toml"))
-        .unwrap()
-        .replace("name = \"seed-two-sensors\"", &format!("name = \"{name}\""))
-        .replace(
+    magtrack_fixtures::rigs::renamed_copy(
+        dir,
+        "seed-two-sensors.toml",
+        &name,
+        &[(
             "noise = { white = \"0 mG\", resolution = \"3 mG\" }",
             "noise = { white = \"0 mG\", resolution = \"0 mG\" }",
-        );
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(&path, format!("{text}\n[live]\n{live}\n")).unwrap();
-    path
+        )],
+        &format!("[live]\n{live}\n"),
+    )
 }
 
 fn python_with(module: &str) -> Option<String> {
@@ -121,18 +117,13 @@ fn run_on_eight_sensors_gives_one_pose_per_frame_time() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let name = format!("eight-{}", std::process::id());
-    let text = std::fs::read_to_string(configs().join("cube-eight-sensors-turning.toml"))
-        .unwrap()
-        .replace(
-            "name = \"cube-eight-sensors-turning\"",
-            &format!("name = \"{name}\""),
-        );
-    let config = d.join(format!("{name}.toml"));
-    std::fs::write(
-        &config,
-        format!("{text}\n[live]\nsinks = [{{ type = \"csv\", path = \"poses.csv\" }}]\n"),
-    )
-    .unwrap();
+    let config = magtrack_fixtures::rigs::renamed_copy(
+        d,
+        "cube-eight-sensors-turning.toml",
+        &name,
+        &[],
+        "[live]\nsinks = [{ type = \"csv\", path = \"poses.csv\" }]\n",
+    );
     let run = start(&["run", "--config", config.to_str().unwrap()], d);
     let poses = wait_for_poses(&d.join("poses.csv"), 400);
     let (_, stderr) = run.terminate();

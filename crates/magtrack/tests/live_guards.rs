@@ -15,37 +15,14 @@ const PATIENCE: Duration = Duration::from_secs(60);
 /// The two-sensor rig, named for this test and process (its channels are its own), with `live`.
 fn rig(dir: &Path, name: &str, live: &str) -> PathBuf {
     let name = format!("{name}-{}", std::process::id());
-    let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
-    let text = std::fs::read_to_string(configs.join("seed-two-sensors.toml"))
-        .unwrap()
-        .replace("name = \"seed-two-sensors\"", &format!("name = \"{name}\""));
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(&path, format!("{text}\n[live]\n{live}\n")).unwrap();
-    path
+    let live = format!("[live]\n{live}\n");
+    magtrack_fixtures::rigs::renamed_copy(dir, "seed-two-sensors.toml", &name, &[], &live)
 }
 
 fn start(args: &[&str], dir: &Path) -> Watched {
     let mut command = Command::new(env!("CARGO_BIN_EXE_magtrack"));
     command.args(args).current_dir(dir).stdout(Stdio::null());
     Watched::spawn(command, format!("magtrack {}", args[0]), PATIENCE)
-}
-
-/// Waits for `watched` to exit by itself; its exit code and standard error.
-fn exit_of(mut watched: Watched) -> (Option<i32>, String) {
-    let deadline = Instant::now() + PATIENCE;
-    let status = loop {
-        if let Some(status) = watched.child.try_wait().unwrap() {
-            break status;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "did not exit:\n{}",
-            watched.log()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    };
-    let (_, log) = watched.wait_exit();
-    (status.code(), log)
 }
 
 #[test]
@@ -65,7 +42,7 @@ fn a_recording_of_nothing_fails_and_leaves_no_file() {
         ],
         d,
     );
-    let (code, log) = exit_of(recorder);
+    let (code, log) = recorder.exit_code();
     assert_eq!(code, Some(1), "{log}");
     assert!(
         log.contains("no samples recorded") && log.contains("not written"),
@@ -95,7 +72,7 @@ fn a_taken_openigtlink_port_is_said_before_any_sensor_starts() {
         ],
         d,
     );
-    let (code, log) = exit_of(run);
+    let (code, log) = run.exit_code();
     assert_eq!(code, Some(1), "{log}");
     assert!(
         log.contains(&format!("port {port} in use (another magtrack run?)")),
@@ -116,34 +93,7 @@ fn a_csv_sink_on_a_full_disk_is_reported_once_counted_and_fails_the_run() {
     magtrack::plugins::link();
     let rig = magtrack_core::Rig::load(&config).unwrap();
     let frames = 30u64;
-    let mut recording = RecordingWriter::create(
-        &d.join("r.mtrec"),
-        &std::fs::read_to_string(&config).unwrap(),
-    )
-    .unwrap();
-    let magnet = &rig.magnets[0];
-    let truth = magtrack_core::MagnetState {
-        position: nalgebra::Vector3::new(0.01, -0.02, 0.15),
-        moment: magnet.direction * magnet.strength,
-    };
-    let t0 = 1_797_000_000_000_000_000u64;
-    for k in 0..frames {
-        for (index, sensor) in rig.sensors.iter().enumerate() {
-            let field = sensor
-                .pose
-                .to_sensor(&magnet.model.field(&truth, &sensor.pose.position));
-            recording
-                .write(&magtrack_payload::SamplePayload {
-                    sensor: index as u32,
-                    reserved: 0,
-                    sequence: k,
-                    t_ns: t0 + k * 8_000_000,
-                    field: field.into(),
-                })
-                .unwrap();
-        }
-    }
-    recording.finish().unwrap();
+    let t0 = write_recording(&config, &d.join("r.mtrec"), frames);
 
     let tracker = start(&["tracker", "--config", config.to_str().unwrap()], d);
     tracker.wait_for("listening on");
@@ -182,7 +132,7 @@ fn a_csv_sink_on_a_full_disk_is_reported_once_counted_and_fails_the_run() {
     unsafe {
         libc::kill(tracker.child.id() as libc::pid_t, libc::SIGTERM);
     }
-    let (code, log) = exit_of(tracker);
+    let (code, log) = tracker.exit_code();
     assert_eq!(code, Some(1), "{log}");
     let errors = log.lines().filter(|l| l.contains("sink:")).count();
     assert_eq!(errors, 1, "one error line, not one per pose:\n{log}");
@@ -209,10 +159,10 @@ fn a_second_driver_of_a_sensor_is_refused_until_the_first_is_gone() {
         "sensor left of rig {name} already has a driver (pid {})",
         first.child.id()
     );
-    let (code, log) = exit_of(start(&left, d));
+    let (code, log) = start(&left, d).exit_code();
     assert_eq!(code, Some(2), "{log}");
     assert!(log.contains(&held), "{log}");
-    let (code, log) = exit_of(start(&["run", "--config", c, "--seconds", "30"], d));
+    let (code, log) = start(&["run", "--config", c, "--seconds", "30"], d).exit_code();
     assert_eq!(code, Some(2), "{log}");
     assert!(log.contains(&held), "{log}");
     assert!(!log.contains("magtrack sensor"), "no driver started: {log}");
@@ -245,10 +195,10 @@ fn a_second_tracker_on_a_rig_is_refused_until_the_first_is_gone() {
         "rig {name} already has a tracker (pid {})",
         first.child.id()
     );
-    let (code, log) = exit_of(start(&["tracker", "--config", c], d));
+    let (code, log) = start(&["tracker", "--config", c], d).exit_code();
     assert_eq!(code, Some(2), "{log}");
     assert!(log.contains(&held), "{log}");
-    let (code, log) = exit_of(start(&["run", "--config", c, "--seconds", "30"], d));
+    let (code, log) = start(&["run", "--config", c, "--seconds", "30"], d).exit_code();
     assert_eq!(code, Some(2), "{log}");
     assert!(log.contains(&held), "{log}");
     assert!(!log.contains("magtrack sensor"), "no driver started: {log}");
@@ -258,8 +208,9 @@ fn a_second_tracker_on_a_rig_is_refused_until_the_first_is_gone() {
     again.terminate();
 }
 
-/// A recording of `frames` noise-free frames of the rig at `config`, at 125 Hz, into `out`.
-fn write_recording(config: &Path, out: &Path, frames: u64) {
+/// A recording of `frames` noise-free frames of the rig at `config`, at 125 Hz, into `out`; the
+/// first frame's time (ns).
+fn write_recording(config: &Path, out: &Path, frames: u64) -> u64 {
     magtrack::plugins::link();
     let rig = magtrack_core::Rig::load(config).unwrap();
     let mut recording =
@@ -287,6 +238,7 @@ fn write_recording(config: &Path, out: &Path, frames: u64) {
         }
     }
     recording.finish().unwrap();
+    t0
 }
 
 /// A replay publishes every sensor's samples of its rig, so it owns every sensor as a driver
@@ -303,7 +255,7 @@ fn a_replay_owns_every_sensor_of_its_rig() {
     write_recording(&config, &d.join("r.mtrec"), 7500);
     let left = start(&["sensor", "--config", c, "--id", "left"], d);
     left.wait_for("connected");
-    let (code, log) = exit_of(start(&["replay", "r.mtrec"], d));
+    let (code, log) = start(&["replay", "r.mtrec"], d).exit_code();
     assert_eq!(code, Some(2), "{log}");
     assert!(
         log.contains(&format!(
@@ -326,7 +278,7 @@ fn a_replay_owns_every_sensor_of_its_rig() {
         &["run", "--config", c, "--seconds", "30"],
         &["replay", "r.mtrec"],
     ] {
-        let (code, log) = exit_of(start(args, d));
+        let (code, log) = start(args, d).exit_code();
         assert_eq!(code, Some(2), "{args:?}: {log}");
         assert!(log.contains(&held), "{args:?}: {log}");
     }
@@ -357,7 +309,7 @@ fn two_recorders_of_one_rig_write_two_files_never_one() {
     for force in [&[][..], &["--force"]] {
         let mut args = vec!["record", "--config", c, "--out", "a.mtrec"];
         args.extend_from_slice(force);
-        let (code, log) = exit_of(start(&args, d));
+        let (code, log) = start(&args, d).exit_code();
         assert_eq!(code, Some(2), "{args:?}: {log}");
         assert!(log.contains(&writing), "{args:?}: {log}");
     }
