@@ -174,7 +174,7 @@ impl<'r> KalmanFilter<'r> {
         }
         let (n, k, m) = (map.param_of.len(), layout.dim(), 3 * rig.sensors.len());
         let gate_p = config.gate_p.unwrap_or(rig.tracking.gate.p);
-        let outliers = outliers::Outliers::new(rig, n, rig.sensors.len(), gate_p);
+        let outliers = outliers::Outliers::new(rig, n, k, rig.sensors.len(), gate_p);
         KalmanFilter {
             update,
             config: config.clone(),

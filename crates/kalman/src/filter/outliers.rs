@@ -6,8 +6,11 @@
 //! good). The largest, if it exceeds the chi-square(3) quantile at gate_p / n, is dropped and
 //! the update run again on the rest, gated again; at most `tracking.gate.max_dropped_sensors`
 //! times, and never below the readings that leave the tracker's chi-square test a degree of
-//! freedom. Frames the gate passes are not tested further (the tracker does that on the frames
-//! it solves: the first, and re-acquisitions).
+//! freedom. But first the frame is fitted without the prior (one Gauss-Newton step of the pose
+//! problem from the prediction): if some state fits every reading (that chi-square passes the
+//! tracker's test), the prediction is what is off (the magnet jumped, or the filter lags), not a
+//! sensor, and the frame is gated as before. Frames the gate passes are not tested further (the
+//! tracker does that on the frames it solves: the first, and re-acquisitions).
 
 use super::{KalmanFilter, PoseObservation};
 use magtrack_core::linalg::spd_inverse;
@@ -22,6 +25,8 @@ pub(super) struct Outliers {
     max: usize,
     /// Indexed by readings: the chi-square(3) quantile at gate_p / readings.
     thresholds: Vec<f64>,
+    /// Indexed by readings: the tracker's chi-square limit (3 per reading minus the unknowns).
+    fits: Vec<f64>,
     /// Per sensor: frames that dropped it (the filter's own and the tracker's acquisitions').
     counts: Vec<u64>,
     /// The sensors the last frame dropped.
@@ -38,9 +43,24 @@ pub(super) struct Outliers {
 }
 
 impl Outliers {
-    /// For a rig of `sensors` sensors, an error state of `n`, a gate at `p`.
-    pub(super) fn new(rig: &magtrack_core::Rig, n: usize, sensors: usize, p: f64) -> Outliers {
+    /// For a rig of `sensors` sensors, an error state of `n` over `unknowns` parameters of the
+    /// pose problem, a gate at `p`.
+    pub(super) fn new(
+        rig: &magtrack_core::Rig,
+        n: usize,
+        unknowns: usize,
+        sensors: usize,
+        p: f64,
+    ) -> Outliers {
         Outliers {
+            fits: (0..=sensors)
+                .map(|readings| {
+                    chi_square_quantile(
+                        (3 * readings).saturating_sub(unknowns),
+                        rig.tracking.gate.p,
+                    )
+                })
+                .collect(),
             max: rig.tracking.gate.max_dropped(sensors),
             thresholds: (0..=sensors)
                 .map(|readings| chi_square_quantile(3, p / readings.max(1) as f64))
@@ -116,9 +136,17 @@ impl KalmanFilter<'_> {
                 break;
             }
             let drops = &mut o.drops[..readings];
-            if !o
+            // Some state fits every reading: the prediction is off, not a sensor.
+            let k = self.layout.dim();
+            let fitted = o
                 .statistics
+                .drops(&self.param_jac[..m * k], &o.r[..m], k, None, drops);
+            if fitted.is_none_or(|chi| chi <= o.fits[readings]) {
+                break;
+            }
+            if o.statistics
                 .drops(&o.h[..m * n], &o.r[..m], n, Some(&o.information), drops)
+                .is_none()
             {
                 break;
             }

@@ -75,7 +75,8 @@ impl LeaveOneOut {
     /// the estimate has besides these readings (n x n): None for a least-squares fit (A = J^T J,
     /// e = r at its minimum), a Kalman filter's P^-1 (then D_k is the fall of the innovation's
     /// chi-square nu^T S^-1 nu, S^-1 = I - J A^-1 J^T). Exact for a linear model; for a nonlinear
-    /// one, to first order. False when A is singular.
+    /// one, to first order. Returns the chi-square r^T e (the minimum's, or with a prior the
+    /// innovation's); None when A is singular.
     pub fn drops(
         &mut self,
         jac: &[f64],
@@ -83,7 +84,7 @@ impl LeaveOneOut {
         n: usize,
         prior: Option<&[f64]>,
         drops: &mut [f64],
-    ) -> bool {
+    ) -> Option<f64> {
         let m = r.len();
         let jac = &jac[..m * n];
         normal_equations(jac, r, n, &mut self.a, &mut self.g);
@@ -93,7 +94,7 @@ impl LeaveOneOut {
             }
         }
         if !cholesky_in_place(&mut self.a, n) {
-            return false;
+            return None;
         }
         cholesky_inverse(&self.a, n, &mut self.inverse);
         let inverse = &self.inverse[..n * n];
@@ -129,7 +130,7 @@ impl LeaveOneOut {
                 *drop = e.dot(&factor.solve(&e));
             }
         }
-        true
+        Some(r.iter().zip(&self.e[..m]).map(|(a, b)| a * b).sum())
     }
 }
 
@@ -250,11 +251,14 @@ impl Tracker<'_> {
     /// which sensor is off, and the frame is refused. Acquisition is counted once per frame.
     pub(super) fn solve_dropping_outliers(&mut self, t_ns: u64) {
         let (acquisitions, recovered) = (self.acquisitions, self.recovered);
+        let (last, last_background) = (self.now, self.background);
         self.solve_frame(t_ns);
-        if self.outliers.max == 0 {
+        // Refused though some pose passed the gate (ambiguous, or unlocated): every reading fits,
+        // no sensor is off, and fewer would only leave more ways to fit them.
+        let full_supported = self.poses[0].status.is_success();
+        if self.outliers.max == 0 || !full_supported && !self.supported.is_empty() {
             return;
         }
-        let full_supported = self.poses[0].status.is_success();
         let mut start = if full_supported {
             Some(self.chosen())
         } else {
@@ -291,10 +295,12 @@ impl Tracker<'_> {
                 break;
             }
             // The drop that gave a supported pose, solved again from it (the frame's usual solve:
-            // gate, covariance, poses); else the most significant one, from `c`, searching the
-            // tracked volume if need be.
+            // gate, covariance, poses); else, for a refused frame (two sensors off, or one that
+            // drags the fit away from where the others' would start), the most significant one,
+            // from `c`, searching the tracked volume if need be.
             let (k, from) = match choice {
                 Some((k, trial)) => (k, trial),
+                None if supported_now => break,
                 None => match self.outliers.ranked.iter().find(|(_, d)| !d.is_nan()) {
                     Some(&(k, _)) => (k, c),
                     None => break,
@@ -302,8 +308,13 @@ impl Tracker<'_> {
             };
             let dropped = self.corrected.remove(k);
             self.outliers.frame.push(dropped.sensor);
-            self.now = from.magnets;
-            self.background = from.background;
+            // Several magnets fit a frame in more than one way: solved from where they were,
+            // as any frame is (a jump then searches, and refuses an ambiguous frame).
+            (self.now, self.background) = if self.layout.count() > 1 {
+                (last, last_background)
+            } else {
+                (from.magnets, from.background)
+            };
             self.outliers.take();
             self.solve_frame(t_ns);
             start = if self.poses[0].status.is_success() {
@@ -384,7 +395,7 @@ impl Tracker<'_> {
             return false;
         }
         let drops = &mut o.drops[..readings];
-        if !o.statistics.drops(jac, r, n, None, drops) {
+        if o.statistics.drops(jac, r, n, None, drops).is_none() {
             return false;
         }
         let threshold = o.thresholds[readings];
