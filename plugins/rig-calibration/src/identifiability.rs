@@ -6,8 +6,8 @@ use crate::options::Thresholds;
 use crate::params::{
     sensor_offset, sensor_rotation, sensor_scale, DIRECTION, MAGNET_OFFSET, STRENGTH,
 };
+use crate::block_arrow::{column_map, hessian, jacobian_factor};
 use crate::problem::RigProblem;
-use magtrack_core::Problem;
 use nalgebra::DMatrix;
 
 /// The identifiability of the parameters at the solution.
@@ -39,23 +39,6 @@ impl Analysis {
     }
 }
 
-/// The gradient J^T r of half the cost at solver variables `y`.
-fn gradient(problem: &mut RigProblem, y: &[f64], m: usize) -> Option<Vec<f64>> {
-    let p = y.len();
-    let mut r = vec![0.0; m];
-    let mut jac = vec![0.0; m * p];
-    if !problem.evaluate(y, &mut r, Some(&mut jac)) {
-        return None;
-    }
-    let mut g = vec![0.0; p];
-    for (row, ri) in jac.chunks_exact(p).zip(&r) {
-        for (gj, jij) in g.iter_mut().zip(row) {
-            *gj += jij * ri;
-        }
-    }
-    Some(g)
-}
-
 /// Identifiability in two steps, both in column-normalised coordinates (each column of J scaled
 /// to unit norm, so units do not matter):
 ///
@@ -70,14 +53,15 @@ fn gradient(problem: &mut RigProblem, y: &[f64], m: usize) -> Option<Vec<f64>> {
 ///    `flat` marks such a direction; rho < 0 a direction along which the cost still falls.
 ///    For a determined direction at a fit to noise, rho is 1 to within the residual-to-signal
 ///    ratio.
-pub(crate) fn analyse(
-    problem: &mut RigProblem,
-    jac: &[f64],
-    m: usize,
-    p: usize,
-    thresholds: &Thresholds,
-) -> Analysis {
-    let mut j = DMatrix::from_row_slice(m, p, jac);
+pub(crate) fn analyse(problem: &RigProblem, thresholds: &Thresholds) -> Option<Analysis> {
+    // At y = 0, through the structure: J A = Q (S A), S with 18 rows per sensor (see
+    // [`crate::block_arrow`]), so the SVD is of S A, not of the 3 K N rows of J A.
+    let x = problem.base().to_vec();
+    let columns = problem.columns();
+    let p = columns.len();
+    let factor = jacobian_factor(problem, &x)?;
+    let full_norms: Vec<f64> = factor.column_iter().map(|c| c.norm()).collect();
+    let mut j = &factor * column_map(columns, x.len());
     let column_norms: Vec<f64> = (0..p).map(|c| j.column(c).norm()).collect();
     for (c, &norm) in column_norms.iter().enumerate() {
         if norm > 0.0 {
@@ -106,27 +90,10 @@ pub(crate) fn analyse(
     };
 
     // The Hessian by central differences of the gradient, steps that move the residuals by
-    // 1e-4 (whitened units) each.
+    // 1e-4 (whitened units) each (per full parameter; see [`crate::block_arrow::hessian`]).
     let mut flat = Vec::new();
     let mut directions = basis.clone();
-    let hessian = (|| {
-        let mut h = DMatrix::zeros(p, p);
-        for c in 0..p {
-            if column_norms[c] == 0.0 {
-                continue;
-            }
-            let step = 1e-4 / column_norms[c];
-            let mut y = vec![0.0; p];
-            y[c] = step;
-            let plus = gradient(problem, &y, m)?;
-            y[c] = -step;
-            let minus = gradient(problem, &y, m)?;
-            for a in 0..p {
-                h[(a, c)] = (plus[a] - minus[a]) / (2.0 * step);
-            }
-        }
-        Some(h)
-    })();
+    let hessian = hessian(problem, &x, columns, &full_norms);
     if let Some(mut h) = hessian {
         h = (&h + h.transpose()) * 0.5;
         for a in 0..p {
@@ -176,13 +143,13 @@ pub(crate) fn analyse(
             };
         }
     }
-    Analysis {
+    Some(Analysis {
         column_norms,
         null,
         flat,
         undetermined,
         covariance,
-    }
+    })
 }
 
 /// Covariance of the full parameter vector, A C A^T; parameters that depend on an undetermined
@@ -193,12 +160,7 @@ pub(crate) fn full_covariance(
     undetermined: &[bool],
     n_full: usize,
 ) -> DMatrix<f64> {
-    let mut a = DMatrix::zeros(n_full, columns.len());
-    for (c, column) in columns.iter().enumerate() {
-        for &(i, coefficient) in column {
-            a[(i, c)] = coefficient;
-        }
-    }
+    let a = column_map(columns, n_full);
     let mut determined = covariance_y.clone();
     for (c, &flag) in undetermined.iter().enumerate() {
         if flag {

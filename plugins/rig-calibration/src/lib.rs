@@ -45,6 +45,7 @@
 //! positive scales (a single negative scale, an inverted axis, is kept and warned about).
 
 mod assemble;
+mod block_arrow;
 mod checks;
 mod error;
 pub mod gauge;

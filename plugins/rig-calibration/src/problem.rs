@@ -40,7 +40,7 @@ use crate::params::{
 use crate::PegMeasurement;
 use magtrack_core::{FieldModel, Geometry, MagnetState, Problem, SensorPose};
 use magtrack_tracker::state::axis_rotation;
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Matrix3x2, Rotation3, Vector3};
 
 /// Skew-symmetric matrix `[v]_x`: `[v]_x u = v x u`.
 #[inline]
@@ -102,6 +102,8 @@ pub struct RigProblem<'a> {
     rotations: Vec<(Matrix3<f64>, Matrix3<f64>)>,
     /// Per rig axis: the mean over positions of one sensor's residuals and Jacobian rows.
     means: Vec<f64>,
+    /// Per sensor: the columns its rows depend on (see [`columns_by_sensor`]).
+    sensor_columns: Vec<Vec<(usize, usize, f64)>>,
 }
 
 impl<'a> RigProblem<'a> {
@@ -158,7 +160,9 @@ impl<'a> RigProblem<'a> {
             columns,
             rotations: vec![(Matrix3::identity(), Matrix3::identity()); n],
             means: Vec::new(),
+            sensor_columns: Vec::new(),
         }
+        .with_columns_indexed()
     }
 
     /// The chart of the moment's direction in the magnet's frame (around +z).
@@ -239,11 +243,32 @@ impl<'a> RigProblem<'a> {
     /// when `gauge` is Some (see [`crate::gauge`]).
     pub fn set_free(&mut self, groups: &[ParamGroup], gauge: Option<ScaleGauge>) {
         let turning = turning(self.measurements);
-        self.columns = free_columns(self.sensors.len(), groups, gauge, turning);
+        self.set_columns(free_columns(self.sensors.len(), groups, gauge, turning));
     }
 
     pub(crate) fn set_columns(&mut self, columns: Vec<Column>) {
+        self.sensor_columns = columns_by_sensor(&columns, self.sensors.len());
         self.columns = columns;
+    }
+
+    fn with_columns_indexed(mut self) -> Self {
+        self.sensor_columns = columns_by_sensor(&self.columns, self.sensors.len());
+        self
+    }
+
+    /// The solver's columns: x = base + A y, one column of A each.
+    pub(crate) fn columns(&self) -> &[Column] {
+        &self.columns
+    }
+
+    /// The point y = 0 stands for.
+    pub(crate) fn base(&self) -> &[f64] {
+        &self.base
+    }
+
+    /// Number of rows (positions).
+    pub(crate) fn num_positions(&self) -> usize {
+        self.measurements.len()
     }
 
     /// The full parameter vector at solver variables `y`.
@@ -267,10 +292,14 @@ fn apply_columns(columns: &[Column], y: &[f64], x: &mut [f64]) {
     }
 }
 
+/// Width of one (position, sensor) pair's local Jacobian: the globals, then the sensor's own
+/// parameters. A row depends on nothing else (the block-arrow structure the analysis uses).
+pub(crate) const LOCAL: usize = GLOBALS + PER_SENSOR;
+
 /// Position of full index `index` in the local columns of sensor `sensor` (6 globals, then the
 /// sensor's 12), None when the residuals of that sensor do not depend on it.
 #[inline]
-fn local_index(index: usize, sensor: usize) -> Option<usize> {
+pub(crate) fn local_index(index: usize, sensor: usize) -> Option<usize> {
     if index < GLOBALS {
         return Some(index);
     }
@@ -278,6 +307,164 @@ fn local_index(index: usize, sensor: usize) -> Option<usize> {
     (first..first + PER_SENSOR)
         .contains(&index)
         .then(|| GLOBALS + index - first)
+}
+
+/// Full index of local column `local` of sensor `sensor` (the inverse of [`local_index`]).
+#[inline]
+pub(crate) fn full_index(local: usize, sensor: usize) -> usize {
+    match local < GLOBALS {
+        true => local,
+        false => sensor_offset(sensor) + local - GLOBALS,
+    }
+}
+
+/// Per sensor, the solver columns its rows depend on: (column, local index, coefficient), in
+/// column order and, within a column, in its entries' order (so sums come out as a scan over
+/// every column would give them).
+fn columns_by_sensor(columns: &[Column], sensors: usize) -> Vec<Vec<(usize, usize, f64)>> {
+    (0..sensors)
+        .map(|i| {
+            columns
+                .iter()
+                .enumerate()
+                .flat_map(|(col, column)| {
+                    column
+                        .iter()
+                        .filter_map(move |&(index, a)| local_index(index, i).map(|l| (col, l, a)))
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// What every row shares at one full parameter vector.
+struct Shared {
+    strength: f64,
+    /// H in the magnet's frame and its derivatives by (a, b).
+    h0: Vector3<f64>,
+    dh0: Matrix3x2<f64>,
+    e_mag: Vector3<f64>,
+}
+
+impl Shared {
+    fn at(frame: &DirectionChart, x: &[f64]) -> Self {
+        let (a, b) = (x[DIRECTION], x[DIRECTION + 1]);
+        Shared {
+            strength: x[STRENGTH],
+            h0: frame.direction(a, b),
+            dh0: frame.jacobian(a, b),
+            e_mag: vec3(x, MAGNET_OFFSET),
+        }
+    }
+}
+
+impl RigProblem<'_> {
+    /// Sensor `i`'s rotation R_i = R0_i Exp(w_i) and J_r(w_i) at full parameters `x`.
+    fn rotation_at(&self, x: &[f64], i: usize) -> (Matrix3<f64>, Matrix3<f64>) {
+        let w = vec3(x, sensor_offset(i) + 3);
+        (self.sensors[i].rotation * exp_rotation(&w), right_jacobian(&w))
+    }
+
+    /// The weighted residual of (row k, sensor i) at full parameters `x`, and when `local` is
+    /// given its Jacobian by the globals and the sensor's own parameters (3 x [`LOCAL`]).
+    #[inline]
+    fn pair(
+        &self,
+        x: &[f64],
+        shared: &Shared,
+        rotation: &(Matrix3<f64>, Matrix3<f64>),
+        k: usize,
+        i: usize,
+        local: Option<&mut [[f64; LOCAL]; 3]>,
+    ) -> Vector3<f64> {
+        let measurement = &self.measurements[k];
+        let f = self.frames[k];
+        let h = f * shared.h0;
+        let strength = shared.strength;
+        let state = MagnetState {
+            position: measurement.magnet_position + f * shared.e_mag,
+            moment: h * strength,
+        };
+        let first = sensor_offset(i);
+        let point = self.sensors[i].position + vec3(x, first);
+        let scale = vec3(x, first + 6);
+        let reading = measurement.readings[i] - vec3(x, first + 9);
+        let scaled = scale.component_mul(&reading);
+        let (rotation, jr) = rotation;
+        let corrected = rotation * scaled;
+        let weight = self.weight(k, i);
+        let field = match local {
+            Some(local) => {
+                let (dh_a, dh_b) = (f * shared.dh0.column(0), f * shared.dh0.column(1));
+                let (field, fj) = self.model.field_and_jacobian(&state, &point);
+                let d_strength = -(fj.d_moment * h) * weight;
+                let d_a = -(fj.d_moment * dh_a) * (strength * weight);
+                let d_b = -(fj.d_moment * dh_b) * (strength * weight);
+                let d_magnet = -fj.d_position * f * weight;
+                let d_offset = fj.d_position * weight;
+                let d_rotation = -(rotation * skew(&scaled) * jr) * weight;
+                let d_scale = rotation * Matrix3::from_diagonal(&reading) * weight;
+                let d_field = -(rotation * Matrix3::from_diagonal(&scale)) * weight;
+                for (c, local_row) in local.iter_mut().enumerate() {
+                    local_row[0] = d_strength[c];
+                    local_row[1] = d_a[c];
+                    local_row[2] = d_b[c];
+                    for j in 0..3 {
+                        local_row[3 + j] = d_magnet[(c, j)];
+                        local_row[6 + j] = d_offset[(c, j)];
+                        local_row[9 + j] = d_rotation[(c, j)];
+                        local_row[12 + j] = d_scale[(c, j)];
+                        local_row[15 + j] = d_field[(c, j)];
+                    }
+                }
+                field
+            }
+            None => self.model.field(&state, &point),
+        };
+        (corrected - field) * weight
+    }
+
+    /// Sensor `i`'s rows at full parameters `x`, whitened and decorrelated as [`Problem::evaluate`]
+    /// gives them: `r` (3 per position, positions outermost) and their Jacobian by the full
+    /// parameters the rows depend on, `jac` row-major with [`LOCAL`] columns (the globals, then
+    /// the sensor's own; see [`full_index`]). False when anything is not finite.
+    pub(crate) fn sensor_rows(&self, x: &[f64], i: usize, r: &mut [f64], jac: &mut [f64]) -> bool {
+        let positions = self.measurements.len();
+        debug_assert_eq!(r.len(), 3 * positions);
+        debug_assert_eq!(jac.len(), 3 * positions * LOCAL);
+        let shared = Shared::at(&self.frame, x);
+        let rotation = self.rotation_at(x, i);
+        let mut local = [[0.0; LOCAL]; 3];
+        for k in 0..positions {
+            let residual = self.pair(x, &shared, &rotation, k, i, Some(&mut local));
+            r[3 * k..3 * k + 3].copy_from_slice(residual.as_slice());
+            for c in 0..3 {
+                jac[(3 * k + c) * LOCAL..(3 * k + c + 1) * LOCAL].copy_from_slice(&local[c]);
+            }
+        }
+        let gamma = self.whitening[i].1;
+        if gamma != 0.0 && positions > 0 {
+            let per_position = 1.0 / positions as f64;
+            for c in 0..3 {
+                let mut means = [0.0; 1 + LOCAL];
+                for k in 0..positions {
+                    let row = 3 * k + c;
+                    means[0] += r[row] * per_position;
+                    for (m, v) in means[1..].iter_mut().zip(&jac[row * LOCAL..(row + 1) * LOCAL]) {
+                        *m += v * per_position;
+                    }
+                }
+                for k in 0..positions {
+                    let row = 3 * k + c;
+                    r[row] -= gamma * means[0];
+                    for (v, m) in jac[row * LOCAL..(row + 1) * LOCAL].iter_mut().zip(&means[1..]) {
+                        *v -= gamma * m;
+                    }
+                }
+            }
+        }
+        r.iter().chain(jac.iter()).all(|v| v.is_finite())
+    }
 }
 
 impl Problem for RigProblem<'_> {
@@ -294,82 +481,37 @@ impl Problem for RigProblem<'_> {
         debug_assert_eq!(self.full.len(), num_params(n_sensors));
         self.full.copy_from_slice(&self.base);
         apply_columns(&self.columns, y, &mut self.full);
-        let x = &self.full;
-        if !x.iter().all(|v| v.is_finite()) {
+        if !self.full.iter().all(|v| v.is_finite()) {
             return false;
         }
-        let strength = x[STRENGTH];
-        let (a, b) = (x[DIRECTION], x[DIRECTION + 1]);
-        let (h0, dh0) = (self.frame.direction(a, b), self.frame.jacobian(a, b));
-        let e_mag = vec3(x, MAGNET_OFFSET);
-        for (i, sensor) in self.sensors.iter().enumerate() {
-            let w = vec3(x, sensor_offset(i) + 3);
-            self.rotations[i] = (sensor.rotation * exp_rotation(&w), right_jacobian(&w));
+        let shared = Shared::at(&self.frame, &self.full);
+        for i in 0..n_sensors {
+            self.rotations[i] = self.rotation_at(&self.full, i);
         }
         let n_cols = self.columns.len();
         let mut jac = jac;
         // Local Jacobian of one (position, sensor) pair: 3 rows x (6 globals + 12 sensor).
-        let mut local = [[0.0; GLOBALS + PER_SENSOR]; 3];
-        for (k, measurement) in self.measurements.iter().enumerate() {
-            let f = self.frames[k];
-            let h = f * h0;
-            let (dh_a, dh_b) = (f * dh0.column(0), f * dh0.column(1));
-            let state = MagnetState {
-                position: measurement.magnet_position + f * e_mag,
-                moment: h * strength,
-            };
+        let mut local = [[0.0; LOCAL]; 3];
+        for k in 0..self.measurements.len() {
             for i in 0..n_sensors {
-                let first = sensor_offset(i);
-                let point = self.sensors[i].position + vec3(x, first);
-                let scale = vec3(x, first + 6);
-                let reading = measurement.readings[i] - vec3(x, first + 9);
-                let scaled = scale.component_mul(&reading);
-                let (rotation, jr) = &self.rotations[i];
-                let corrected = rotation * scaled;
-                let weight = self.weight(k, i);
                 let row = 3 * (k * n_sensors + i);
-                let field = match jac.as_deref_mut() {
+                let x = &self.full;
+                let residual = match jac.as_deref_mut() {
                     Some(jac) => {
-                        let (field, fj) = self.model.field_and_jacobian(&state, &point);
-                        let d_strength = -(fj.d_moment * h) * weight;
-                        let d_a = -(fj.d_moment * dh_a) * (strength * weight);
-                        let d_b = -(fj.d_moment * dh_b) * (strength * weight);
-                        let d_magnet = -fj.d_position * f * weight;
-                        let d_offset = fj.d_position * weight;
-                        let d_rotation = -(rotation * skew(&scaled) * jr) * weight;
-                        let d_scale = rotation * Matrix3::from_diagonal(&reading) * weight;
-                        let d_field = -(rotation * Matrix3::from_diagonal(&scale)) * weight;
-                        for (c, local_row) in local.iter_mut().enumerate() {
-                            local_row[0] = d_strength[c];
-                            local_row[1] = d_a[c];
-                            local_row[2] = d_b[c];
-                            for j in 0..3 {
-                                local_row[3 + j] = d_magnet[(c, j)];
-                                local_row[6 + j] = d_offset[(c, j)];
-                                local_row[9 + j] = d_rotation[(c, j)];
-                                local_row[12 + j] = d_scale[(c, j)];
-                                local_row[15 + j] = d_field[(c, j)];
-                            }
-                        }
+                        let residual =
+                            self.pair(x, &shared, &self.rotations[i], k, i, Some(&mut local));
                         let out = &mut jac[row * n_cols..(row + 3) * n_cols];
-                        for (col, column) in self.columns.iter().enumerate() {
-                            let mut sums = [0.0; 3];
-                            for &(index, a) in column {
-                                if let Some(l) = local_index(index, i) {
-                                    for c in 0..3 {
-                                        sums[c] += a * local[c][l];
-                                    }
-                                }
-                            }
+                        out.fill(0.0);
+                        // Only the columns this sensor's rows depend on; the rest stay zero.
+                        for &(col, l, a) in &self.sensor_columns[i] {
                             for c in 0..3 {
-                                out[c * n_cols + col] = sums[c];
+                                out[c * n_cols + col] += a * local[c][l];
                             }
                         }
-                        field
+                        residual
                     }
-                    None => self.model.field(&state, &point),
+                    None => self.pair(x, &shared, &self.rotations[i], k, i, None),
                 };
-                let residual = (corrected - field) * weight;
                 if !residual.iter().all(|v| v.is_finite()) {
                     return false;
                 }

@@ -329,18 +329,17 @@ fn analyse_fit(problem: &mut RigProblem, solution: &Solution, thresholds: &Thres
     problem.set_columns(solution.columns.clone());
     let (m, p) = (problem.num_residuals(), problem.num_params());
     let mut r = vec![0.0; m];
-    let mut jac = vec![0.0; m * p];
-    let evaluated = problem.evaluate(&vec![0.0; p], &mut r, Some(&mut jac));
+    let analysis = problem
+        .evaluate(&vec![0.0; p], &mut r, None)
+        .then(|| analyse(problem, thresholds))
+        .flatten();
+    let evaluated = analysis.is_some();
     let cost = if evaluated {
         sum_of_squares(&r)
     } else {
         solution.report.cost
     };
-    let analysis = if evaluated {
-        analyse(problem, &jac, m, p, thresholds)
-    } else {
-        Analysis::undetermined(p)
-    };
+    let analysis = analysis.unwrap_or_else(|| Analysis::undetermined(p));
     let covariance_y = match &solution.solver_covariance {
         Some(c) if analysis.null.is_empty() && analysis.flat.is_empty() => {
             DMatrix::from_row_slice(p, p, c)

@@ -1,0 +1,168 @@
+//! The block-arrow structure of the calibration's Jacobian, for the analysis at the solution.
+//!
+//! Every row (one sensor's reading at one pose) depends on the globals (m, H, e_mag) and on that
+//! sensor's own 12 parameters only. So the Jacobian by the full parameters, rows grouped by
+//! sensor, is J = blockdiag(Q_i) S with one thin QR per sensor, M_i = Q_i R_i (3K x 18), and S the
+//! R_i stacked (18 rows each, placed at the globals' and the sensor's columns). In the solver's
+//! coordinates (x = base + A y) J A = blockdiag(Q_i) (S A): S A has the singular values, right
+//! singular vectors and column norms of J A, with 18 N rows instead of 3 K N.
+//!
+//! The Hessian is block-arrow as well, so its central differences need not move one parameter
+//! at a time: one step of the same parameter of every sensor at once changes each sensor's own
+//! gradient only through its own step (18 + 6 pairs of evaluations instead of 2 p).
+
+use crate::gauge::Column;
+use crate::params::{num_params, GLOBALS, PER_SENSOR};
+use crate::problem::{full_index, RigProblem, LOCAL};
+use nalgebra::DMatrix;
+
+/// Relative move of the residuals (whitened units) by each difference step of the Hessian.
+const HESSIAN_STEP: f64 = 1e-4;
+
+/// The matrix A of the solver's columns (full parameters x columns).
+pub(crate) fn column_map(columns: &[Column], n_full: usize) -> DMatrix<f64> {
+    let mut a = DMatrix::zeros(n_full, columns.len());
+    for (c, column) in columns.iter().enumerate() {
+        for &(i, coefficient) in column {
+            a[(i, c)] = coefficient;
+        }
+    }
+    a
+}
+
+/// One sensor's rows at a point: residuals and their local Jacobian (see
+/// [`RigProblem::sensor_rows`]), buffers reused from sensor to sensor.
+struct SensorRows {
+    r: Vec<f64>,
+    jac: Vec<f64>,
+}
+
+impl SensorRows {
+    fn new(positions: usize) -> Self {
+        SensorRows {
+            r: vec![0.0; 3 * positions],
+            jac: vec![0.0; 3 * positions * LOCAL],
+        }
+    }
+
+    fn at(&mut self, problem: &RigProblem, x: &[f64], i: usize) -> bool {
+        problem.sensor_rows(x, i, &mut self.r, &mut self.jac)
+    }
+
+    /// M_i^T r_i: sensor i's part of the gradient of half the cost, by its local columns.
+    fn gradient(&self) -> [f64; LOCAL] {
+        let mut g = [0.0; LOCAL];
+        for (row, ri) in self.jac.chunks_exact(LOCAL).zip(&self.r) {
+            for (gj, jij) in g.iter_mut().zip(row) {
+                *gj += jij * ri;
+            }
+        }
+        g
+    }
+}
+
+/// S: the stacked R factors of every sensor's rows at full parameters `x`, with the full
+/// parameters as columns (`J^T J = S^T S`). None when a residual or derivative is not finite.
+pub(crate) fn jacobian_factor(problem: &RigProblem, x: &[f64]) -> Option<DMatrix<f64>> {
+    let sensors = problem.num_sensors();
+    let positions = problem.num_positions();
+    let rows_each = (3 * positions).min(LOCAL);
+    let mut s = DMatrix::zeros(rows_each * sensors, num_params(sensors));
+    let mut rows = SensorRows::new(positions);
+    for i in 0..sensors {
+        if !rows.at(problem, x, i) {
+            return None;
+        }
+        let block = DMatrix::from_row_slice(3 * positions, LOCAL, &rows.jac);
+        let r = block.qr().r();
+        for a in 0..rows_each {
+            for l in 0..LOCAL {
+                s[(rows_each * i + a, full_index(l, i))] = r[(a, l)];
+            }
+        }
+    }
+    Some(s)
+}
+
+/// The Hessian of half the cost (H = J^T J + sum r_i d2r_i, central differences of the gradient
+/// J^T r) in the solver's coordinates at full parameters `x`; `full_norms` are the norms of J's
+/// columns by the full parameters, which size the steps. None when an evaluation is not finite.
+pub(crate) fn hessian(
+    problem: &RigProblem,
+    x: &[f64],
+    columns: &[Column],
+    full_norms: &[f64],
+) -> Option<DMatrix<f64>> {
+    let sensors = problem.num_sensors();
+    let n_full = num_params(sensors);
+    let mut used = vec![false; n_full];
+    for &(i, _) in columns.iter().flatten() {
+        used[i] = full_norms[i] > 0.0;
+    }
+    let mut h = DMatrix::zeros(n_full, n_full);
+    let mut rows = SensorRows::new(problem.num_positions());
+    let mut moved = x.to_vec();
+    // Each sensor's gradient at `moved` with `steps` (full index, step) applied, sign `sign`.
+    let mut gradients = |steps: &[(usize, f64)], sign: f64| -> Option<Vec<[f64; LOCAL]>> {
+        for &(j, step) in steps {
+            moved[j] = x[j] + sign * step;
+        }
+        let out = (0..sensors)
+            .map(|i| rows.at(problem, &moved, i).then(|| rows.gradient()))
+            .collect();
+        for &(j, _) in steps {
+            moved[j] = x[j];
+        }
+        out
+    };
+    // A global moves every sensor's gradient.
+    for j in (0..GLOBALS).filter(|&j| used[j]) {
+        let step = HESSIAN_STEP / full_norms[j];
+        let plus = gradients(&[(j, step)], 1.0)?;
+        let minus = gradients(&[(j, step)], -1.0)?;
+        for (i, (p, m)) in plus.iter().zip(&minus).enumerate() {
+            for l in 0..LOCAL {
+                h[(full_index(l, i), j)] += (p[l] - m[l]) / (2.0 * step);
+            }
+        }
+    }
+    // A sensor's own parameter moves its own gradient only: the same one of every sensor at once.
+    for own in 0..PER_SENSOR {
+        let steps: Vec<(usize, f64)> = (0..sensors)
+            .map(|i| full_index(GLOBALS + own, i))
+            .filter(|&j| used[j])
+            .map(|j| (j, HESSIAN_STEP / full_norms[j]))
+            .collect();
+        if steps.is_empty() {
+            continue;
+        }
+        let plus = gradients(&steps, 1.0)?;
+        let minus = gradients(&steps, -1.0)?;
+        for (i, (p, m)) in plus.iter().zip(&minus).enumerate() {
+            let j = full_index(GLOBALS + own, i);
+            if !used[j] {
+                continue;
+            }
+            let step = HESSIAN_STEP / full_norms[j];
+            for l in 0..LOCAL {
+                h[(full_index(l, i), j)] = (p[l] - m[l]) / (2.0 * step);
+            }
+        }
+    }
+    // Only the columns stepped are differences; the symmetric half fills the rest.
+    for a in 0..n_full {
+        for b in 0..a {
+            let (ab, ba) = (h[(a, b)], h[(b, a)]);
+            let value = match (used[a], used[b]) {
+                (true, true) => 0.5 * (ab + ba),
+                (false, true) => ab,
+                (true, false) => ba,
+                (false, false) => 0.0,
+            };
+            h[(a, b)] = value;
+            h[(b, a)] = value;
+        }
+    }
+    let a = column_map(columns, n_full);
+    Some(a.transpose() * h * a)
+}
