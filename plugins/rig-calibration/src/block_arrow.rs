@@ -166,3 +166,117 @@ pub(crate) fn hessian(
     let a = column_map(columns, n_full);
     Some(a.transpose() * h * a)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gauge::{free_columns, ScaleGauge};
+    use crate::noise::ReadingNoise;
+    use crate::params::{ParamGroup, RigParams};
+    use crate::PegMeasurement;
+    use magtrack_core::{Geometry, Problem, SensorPose};
+    use magtrack_dipole::Dipole;
+    use nalgebra::{Rotation3, Vector3};
+
+    /// Three sensors, a 4 x 4 grid at two heights with turning axes, readings off the model by a
+    /// few percent (so that the Hessian's second-order term is not zero), a common background
+    /// error (decorrelated rows), the mean-scale gauge (columns on two sensors) and the board's
+    /// height (a column on every sensor): every way a column can cross the blocks.
+    fn case() -> (Geometry, Vec<ReadingNoise>, Vec<PegMeasurement>) {
+        let sensors: Vec<SensorPose> = (0..3)
+            .map(|i| {
+                let turn = Rotation3::from_euler_angles(0.1 * i as f64, 0.0, 0.7 * i as f64);
+                SensorPose::new(Vector3::new(0.03 * i as f64 - 0.03, 0.01, 0.0), turn.into_inner())
+            })
+            .collect();
+        let nominal = Geometry {
+            sensors: sensors.clone(),
+            moment: Vector3::new(0.0, 0.0, 0.2),
+            magnet_offset: Vector3::zeros(),
+            noise: vec![magtrack_core::NoiseModel::white(1e-7, 0.0); 3],
+        };
+        let model = Dipole::with_moment(0.2);
+        let mut rows = Vec::new();
+        for (k, (x, y, z)) in (0..32)
+            .map(|k| ((k % 4) as f64, ((k / 4) % 4) as f64, (k / 16) as f64))
+            .enumerate()
+        {
+            let position = Vector3::new(0.02 * x - 0.03, 0.02 * y - 0.03, 0.06 + 0.03 * z);
+            let axis = Vector3::new(0.2 * (k % 3) as f64, -0.1, 1.0).normalize();
+            let state = magtrack_core::MagnetState { position, moment: axis * 0.21 };
+            let readings = sensors
+                .iter()
+                .map(|s| {
+                    let field = magtrack_core::FieldModel::field(&model, &state, &s.position);
+                    s.rotation.transpose() * field * (1.0 + 0.01 * (k % 5) as f64)
+                })
+                .collect();
+            rows.push(PegMeasurement { magnet_position: position, axis: Some(axis), readings });
+        }
+        let noise = vec![ReadingNoise { position: 1e-7, background: 3e-8 }; 3];
+        (nominal, noise, rows)
+    }
+
+    #[test]
+    fn the_factor_and_hessian_match_the_dense_jacobians() {
+        let (nominal, noise, rows) = case();
+        let model = Dipole::with_moment(0.2);
+        let mut problem = RigProblem::with_noise(&model, &nominal, &noise, &rows);
+        let groups = [
+            ParamGroup::Strength,
+            ParamGroup::Direction,
+            ParamGroup::MagnetOffset,
+            ParamGroup::SensorRotation,
+            ParamGroup::Scale,
+            ParamGroup::SensorField,
+            ParamGroup::BoardHeight,
+        ];
+        let columns = free_columns(3, &groups, Some(ScaleGauge::MeanScale), true);
+        let mut x = RigParams::nominal(0.2, 3).to_vec();
+        x[crate::params::sensor_offset(1) + 2] = 1e-3;
+        problem.set_base(&x);
+        problem.set_columns(columns.clone());
+        let (m, p) = (problem.num_residuals(), problem.num_params());
+
+        // The dense Jacobian: J^T J = (S A)^T (S A), and the same singular values.
+        let mut r = vec![0.0; m];
+        let mut jac = vec![0.0; m * p];
+        assert!(problem.evaluate(&vec![0.0; p], &mut r, Some(&mut jac)));
+        let dense = DMatrix::from_row_slice(m, p, &jac);
+        let factor = jacobian_factor(&problem, &x).unwrap();
+        let structured = &factor * column_map(&columns, x.len());
+        let (sd, ss) = (dense.singular_values(), structured.singular_values());
+        for (a, b) in sd.iter().zip(ss.iter()) {
+            // Both to rounding of the largest (relative 1e-16 per operation over ~1e3 terms).
+            assert!((a - b).abs() <= 1e-12 * sd[0], "singular value {a} against {b}");
+        }
+
+        // The Hessian against central differences of the dense gradient J^T r, one solver
+        // column at a time (the two differ by the steps' truncation, relative ~1e-8).
+        let norms: Vec<f64> = factor.column_iter().map(|c| c.norm()).collect();
+        let h = hessian(&problem, &x, &columns, &norms).unwrap();
+        let mut gradient = |y: &[f64]| {
+            assert!(problem.evaluate(y, &mut r, Some(&mut jac)));
+            DMatrix::from_row_slice(m, p, &jac).transpose() * nalgebra::DVector::from_column_slice(&r)
+        };
+        let largest = h.amax();
+        for c in 0..p {
+            let step = HESSIAN_STEP / dense.column(c).norm();
+            let mut y = vec![0.0; p];
+            y[c] = step;
+            let plus = gradient(&y);
+            y[c] = -step;
+            let minus = gradient(&y);
+            let column = (plus - minus) / (2.0 * step);
+            for a in 0..p {
+                let d = 0.5 * (column[a] + h[(a, c)]);
+                assert!(
+                    (column[a] - h[(a, c)]).abs() <= 1e-6 * largest + 1e-6 * d.abs(),
+                    "H[{a}, {c}]: {} dense, {} structured",
+                    column[a],
+                    h[(a, c)]
+                );
+            }
+        }
+    }
+}
