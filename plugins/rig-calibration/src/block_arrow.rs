@@ -186,7 +186,10 @@ mod tests {
         let sensors: Vec<SensorPose> = (0..3)
             .map(|i| {
                 let turn = Rotation3::from_euler_angles(0.1 * i as f64, 0.0, 0.7 * i as f64);
-                SensorPose::new(Vector3::new(0.03 * i as f64 - 0.03, 0.01, 0.0), turn.into_inner())
+                SensorPose::new(
+                    Vector3::new(0.03 * i as f64 - 0.03, 0.01, 0.0),
+                    turn.into_inner(),
+                )
             })
             .collect();
         let nominal = Geometry {
@@ -203,7 +206,10 @@ mod tests {
         {
             let position = Vector3::new(0.02 * x - 0.03, 0.02 * y - 0.03, 0.06 + 0.03 * z);
             let axis = Vector3::new(0.2 * (k % 3) as f64, -0.1, 1.0).normalize();
-            let state = magtrack_core::MagnetState { position, moment: axis * 0.21 };
+            let state = magtrack_core::MagnetState {
+                position,
+                moment: axis * 0.21,
+            };
             let readings = sensors
                 .iter()
                 .map(|s| {
@@ -211,9 +217,19 @@ mod tests {
                     s.rotation.transpose() * field * (1.0 + 0.01 * (k % 5) as f64)
                 })
                 .collect();
-            rows.push(PegMeasurement { magnet_position: position, axis: Some(axis), readings });
+            rows.push(PegMeasurement {
+                magnet_position: position,
+                axis: Some(axis),
+                readings,
+            });
         }
-        let noise = vec![ReadingNoise { position: 1e-7, background: 3e-8 }; 3];
+        let noise = vec![
+            ReadingNoise {
+                position: 1e-7,
+                background: 3e-8
+            };
+            3
+        ];
         (nominal, noise, rows)
     }
 
@@ -248,7 +264,10 @@ mod tests {
         let (sd, ss) = (dense.singular_values(), structured.singular_values());
         for (a, b) in sd.iter().zip(ss.iter()) {
             // Both to rounding of the largest (relative 1e-16 per operation over ~1e3 terms).
-            assert!((a - b).abs() <= 1e-12 * sd[0], "singular value {a} against {b}");
+            assert!(
+                (a - b).abs() <= 1e-12 * sd[0],
+                "singular value {a} against {b}"
+            );
         }
 
         // The Hessian against central differences of the dense gradient J^T r, one solver
@@ -257,7 +276,8 @@ mod tests {
         let h = hessian(&problem, &x, &columns, &norms).unwrap();
         let mut gradient = |y: &[f64]| {
             assert!(problem.evaluate(y, &mut r, Some(&mut jac)));
-            DMatrix::from_row_slice(m, p, &jac).transpose() * nalgebra::DVector::from_column_slice(&r)
+            DMatrix::from_row_slice(m, p, &jac).transpose()
+                * nalgebra::DVector::from_column_slice(&r)
         };
         let largest = h.amax();
         for c in 0..p {

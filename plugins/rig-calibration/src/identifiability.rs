@@ -1,12 +1,12 @@
 //! The identifiability analysis at the solution (the Jacobian's SVD and the Hessian), the
 //! covariance of the parameters, and which of them are poorly determined.
 
+use crate::block_arrow::{column_map, hessian, jacobian_factor};
 use crate::gauge::Column;
 use crate::options::Thresholds;
 use crate::params::{
     sensor_offset, sensor_rotation, sensor_scale, DIRECTION, MAGNET_OFFSET, STRENGTH,
 };
-use crate::block_arrow::{column_map, hessian, jacobian_factor};
 use crate::problem::RigProblem;
 use nalgebra::DMatrix;
 

@@ -362,7 +362,10 @@ impl RigProblem<'_> {
     /// Sensor `i`'s rotation R_i = R0_i Exp(w_i) and J_r(w_i) at full parameters `x`.
     fn rotation_at(&self, x: &[f64], i: usize) -> (Matrix3<f64>, Matrix3<f64>) {
         let w = vec3(x, sensor_offset(i) + 3);
-        (self.sensors[i].rotation * exp_rotation(&w), right_jacobian(&w))
+        (
+            self.sensors[i].rotation * exp_rotation(&w),
+            right_jacobian(&w),
+        )
     }
 
     /// The weighted residual of (row k, sensor i) at full parameters `x`, and when `local` is
@@ -450,14 +453,20 @@ impl RigProblem<'_> {
                 for k in 0..positions {
                     let row = 3 * k + c;
                     means[0] += r[row] * per_position;
-                    for (m, v) in means[1..].iter_mut().zip(&jac[row * LOCAL..(row + 1) * LOCAL]) {
+                    for (m, v) in means[1..]
+                        .iter_mut()
+                        .zip(&jac[row * LOCAL..(row + 1) * LOCAL])
+                    {
                         *m += v * per_position;
                     }
                 }
                 for k in 0..positions {
                     let row = 3 * k + c;
                     r[row] -= gamma * means[0];
-                    for (v, m) in jac[row * LOCAL..(row + 1) * LOCAL].iter_mut().zip(&means[1..]) {
+                    for (v, m) in jac[row * LOCAL..(row + 1) * LOCAL]
+                        .iter_mut()
+                        .zip(&means[1..])
+                    {
                         *v -= gamma * m;
                     }
                 }
