@@ -118,7 +118,9 @@ mod tests {
     fn a_linear_drift_gives_drift_times_tau_over_root_two() {
         // y = 5e-5 T + d t: consecutive means differ by d tau exactly.
         let (drift, interval) = (2e-9, 0.01);
-        let y: Vec<f64> = (0..4096).map(|k| 5e-5 + drift * k as f64 * interval).collect();
+        let y: Vec<f64> = (0..4096)
+            .map(|k| 5e-5 + drift * k as f64 * interval)
+            .collect();
         for point in overlapping_allan_deviation(&y, interval) {
             let expected = drift * point.tau / 2f64.sqrt();
             assert!(

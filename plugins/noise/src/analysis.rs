@@ -47,7 +47,11 @@ pub fn analyse_axis(readings: &[f64], interval: f64) -> AxisNoise {
 
 /// One sensor's recording at rest: its samples' times (ns, increasing) and readings (T,
 /// sensor frame, raw). Refused below [`MIN_SAMPLES`], or when an axis never changes.
-pub fn analyse_sensor(id: &str, t_ns: &[u64], readings: &[[f64; 3]]) -> Result<SensorNoise, String> {
+pub fn analyse_sensor(
+    id: &str,
+    t_ns: &[u64],
+    readings: &[[f64; 3]],
+) -> Result<SensorNoise, String> {
     if readings.len() < MIN_SAMPLES {
         return Err(format!(
             "sensor {id:?} has {} samples; at least {MIN_SAMPLES} are needed (record longer at rest)",

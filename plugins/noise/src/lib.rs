@@ -12,7 +12,6 @@ pub use analysis::{analyse_sensor, MIN_SAMPLES};
 pub use file::{AllanRow, NoiseFile, SensorNoise};
 
 use magtrack_core::catalog::{KeyInfo, PluginKind};
-use magtrack_core::sensor::NoiseModel;
 use magtrack_core::{Calibrator, Geometry, Invalid};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -68,16 +67,21 @@ impl Calibrator for NoiseStage {
         self.measured = sensor_ids
             .iter()
             .map(|id| {
-                stored.sensors.iter().find(|s| s.id == *id).cloned().ok_or_else(|| {
-                    Invalid::new(
-                        "file",
-                        path.display(),
-                        format!(
+                stored
+                    .sensors
+                    .iter()
+                    .find(|s| s.id == *id)
+                    .cloned()
+                    .ok_or_else(|| {
+                        Invalid::new(
+                            "file",
+                            path.display(),
+                            format!(
                             "has no noise for sensor {id:?}: record every sensor at rest and run \
                              `magtrack calibrate noise` again"
                         ),
-                    )
-                })
+                        )
+                    })
             })
             .collect::<Result<_, _>>()?;
         Ok(())
@@ -98,12 +102,11 @@ impl Calibrator for NoiseStage {
 }
 
 impl NoiseStage {
-    /// The noise model each sensor gets (rig order), from a rig's noise models.
-    pub fn models(&self, rig_noise: &[NoiseModel]) -> Vec<NoiseModel> {
-        rig_noise
-            .iter()
-            .zip(&self.measured)
-            .map(|(rig, measured)| measured.noise_model(rig.relative))
-            .collect()
+    /// The stage reading `file` (relative to the rig file's folder), to be prepared.
+    pub fn new(file: impl Into<PathBuf>) -> NoiseStage {
+        NoiseStage {
+            file: file.into(),
+            measured: Vec::new(),
+        }
     }
 }
