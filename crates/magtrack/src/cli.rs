@@ -61,7 +61,8 @@ pub enum Command {
         )]
         estimator: Vec<String>,
     },
-    /// Calibrate: a sensor's hard and soft iron, the background field, or the whole rig.
+    /// Calibrate: a sensor's hard and soft iron, its noise at rest, the background field, or the
+    /// whole rig.
     Calibrate {
         #[command(subcommand)]
         what: CalibrateCommand,
@@ -219,6 +220,20 @@ pub enum CalibrateCommand {
         #[arg(long)]
         learn_noise: bool,
         /// Calibration file to write; the Figure-3 plot goes beside it (same name, .svg and .png).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Measure each sensor's noise from a recording at rest (magnet away or still): per axis the
+    /// white noise, the quantisation step, and the overlapping Allan deviation over octave
+    /// averaging times with its minimum (bias instability); a rig uses the file with
+    /// [[calibration]] type = "noise", file = "...".
+    Noise {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Samples CSV (t,sensor,bx,by,bz), raw readings of every sensor of the rig at rest, at
+        /// least 1000 per sensor.
+        #[arg(long)]
+        samples: PathBuf,
         #[arg(long)]
         out: PathBuf,
     },

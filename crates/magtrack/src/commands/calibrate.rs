@@ -60,6 +60,11 @@ pub fn run(what: CalibrateCommand) -> Result<()> {
             window,
             out,
         } => background(config.as_deref(), &samples, &window, &out),
+        CalibrateCommand::Noise {
+            config,
+            samples,
+            out,
+        } => super::noise::run(config.as_deref(), &samples, &out),
     }
 }
 

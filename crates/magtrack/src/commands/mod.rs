@@ -5,6 +5,7 @@ pub(crate) mod design;
 pub(crate) mod evaluate;
 mod field;
 mod live;
+mod noise;
 mod plugins;
 mod rig;
 mod simulate;
