@@ -234,6 +234,11 @@ pub enum CalibrateCommand {
         /// least 1000 per sensor.
         #[arg(long)]
         samples: PathBuf,
+        /// Only the first window of each sensor's samples, with a unit (e.g. "10 s": the magnet
+        /// away at the start of a recording, as `simulate --write-samples` writes it); default:
+        /// every sample.
+        #[arg(long)]
+        window: Option<String>,
         #[arg(long)]
         out: PathBuf,
     },

@@ -266,3 +266,94 @@ fn a_rig_whose_noise_file_lacks_a_sensor_is_refused() {
         assert!(stderr.contains(needle), "{needle} in {stderr}");
     }
 }
+
+/// The README's figure: the simulated cube rig's first 10 s (magnet away: 1 mG white noise
+/// under a 3 mG step) through `calibrate noise`. The step is found exactly; the per-sample
+/// sigma agrees with the readings' plain standard deviation (an independent estimator: at rest
+/// there is no drift to inflate it), and the lines the README quotes are the ones printed.
+#[test]
+fn the_readmes_simulated_recording_at_rest() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = configs().join("cube-eight-sensors.toml");
+    let config = config.to_str().unwrap();
+    ok(
+        &[
+            "simulate",
+            "--config",
+            config,
+            "--trials",
+            "1",
+            "--write-samples",
+            "rec.csv",
+        ],
+        d,
+    );
+    let stdout = ok(
+        &[
+            "calibrate",
+            "noise",
+            "--config",
+            config,
+            "--samples",
+            "rec.csv",
+            "--window",
+            "10 s",
+            "--out",
+            "noise.toml",
+        ],
+        d,
+    );
+    let file = NoiseFile::read(&d.join("noise.toml")).unwrap();
+    assert_eq!(file.sensors.len(), 8);
+    // The first 10 s of each sensor, read back independently.
+    let mut reader = csv::Reader::from_path(d.join("rec.csv")).unwrap();
+    let rows: Vec<csv::StringRecord> = reader.records().map(|r| r.unwrap()).collect();
+    let n: f64 = 1250.0;
+    // Both estimators of one sigma: first differences (sd sqrt(3 / (4 N))) and the plain
+    // standard deviation (sd 1 / sqrt(2 N)); their difference is within the sum of the two.
+    let bound = Z * ((3.0 / (4.0 * n)).sqrt() + (1.0 / (2.0 * n)).sqrt());
+    for sensor in &file.sensors {
+        assert_eq!(sensor.samples, 1250);
+        for k in 0..3 {
+            assert!(
+                (sensor.resolution[k] - 3e-7).abs() < 1e-9 * 3e-7,
+                "{sensor:?}"
+            );
+            let values: Vec<f64> = rows
+                .iter()
+                .filter(|r| r[1] == *sensor.id && r[0].parse::<f64>().unwrap() < 10.0)
+                .map(|r| r[2 + k].parse().unwrap())
+                .collect();
+            assert_eq!(values.len(), 1250);
+            let mean = values.iter().sum::<f64>() / n;
+            let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+            assert!(
+                (sensor.measured[k] / sd - 1.0).abs() <= bound,
+                "{} axis {k}: {:e} against the standard deviation {sd:e}",
+                sensor.id,
+                sensor.measured[k]
+            );
+        }
+        // The model's sigma is the largest axis's measured one: white and step from it.
+        let sigma = sensor.noise_model(0.0).sigma();
+        let largest = sensor.measured.iter().copied().fold(0.0, f64::max);
+        assert!(
+            sigma >= largest * (1.0 - 1e-12),
+            "{sigma:e} below {largest:e}"
+        );
+    }
+    let readme =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../README.md"))
+            .unwrap();
+    let start = readme
+        .find("bottom1: 1250 samples every 8.000 ms")
+        .expect("the README quotes the output");
+    let quoted = &readme[start..readme[start..].find("```").unwrap() + start];
+    for line in quoted.lines().filter(|l| !l.trim().is_empty()) {
+        assert!(
+            stdout.contains(line),
+            "the README's line {line:?} is not in the output:\n{stdout}"
+        );
+    }
+}

@@ -63,8 +63,9 @@ pub fn run(what: CalibrateCommand) -> Result<()> {
         CalibrateCommand::Noise {
             config,
             samples,
+            window,
             out,
-        } => super::noise::run(config.as_deref(), &samples, &out),
+        } => super::noise::run(config.as_deref(), &samples, window.as_deref(), &out),
     }
 }
 

@@ -3,6 +3,8 @@
 
 use crate::csv_io::{finite, seconds_ns, Table};
 use crate::error::{CliError, InputError, Result};
+use magtrack_core::units::Dimension;
+use magtrack_core::Invalid;
 use magtrack_noise::{analyse_sensor, NoiseFile, SensorNoise};
 use std::path::Path;
 
@@ -17,13 +19,33 @@ struct Recording {
     readings: Vec<[f64; 3]>,
 }
 
-pub fn run(config: Option<&Path>, samples: &Path, out: &Path) -> Result<()> {
+pub fn run(config: Option<&Path>, samples: &Path, window: Option<&str>, out: &Path) -> Result<()> {
     crate::paths::refuse_output_over_input(
         Some(out),
         &[("--samples", Some(samples)), ("--config", config)],
     )?;
     let rig = crate::load_rig(config)?;
-    let recordings = read_recordings(&rig, samples)?;
+    let window_ns = window
+        .map(|text| {
+            let seconds = super::calibrate::argument("window", text, Dimension::Time)?;
+            crate::duration::check_seconds(seconds).map_err(|message| InputError::Value {
+                file: "--window".into(),
+                invalid: Invalid::new("window", format!("{text:?} ({seconds} s)"), message),
+            })?;
+            Ok::<u64, CliError>((seconds * 1e9).round() as u64)
+        })
+        .transpose()?;
+    let mut recordings = read_recordings(&rig, samples)?;
+    if let Some(window_ns) = window_ns {
+        for recording in &mut recordings {
+            let Some(&first) = recording.t_ns.first() else {
+                continue;
+            };
+            let keep = recording.t_ns.partition_point(|&t| t - first < window_ns);
+            recording.t_ns.truncate(keep);
+            recording.readings.truncate(keep);
+        }
+    }
     let refuse = |message: String| -> CliError {
         InputError::Data {
             file: samples.to_path_buf(),
@@ -133,13 +155,24 @@ fn print_sensor(noise: &SensorNoise, relative: f64) {
             noise.bias_instability[k] * MG,
             noise.bias_instability_tau[k]
         );
-        if noise.white[k] == 0.0 {
-            println!(
-                "        (axis {}: the readings dither less than uniform quantisation would; \
-                 the step's q / sqrt(12) stands for their noise)",
-                AXES[k]
-            );
-        }
+    }
+    let longest = noise.allan.last().map_or(0.0, |row| row.tau);
+    let axes = |flagged: &dyn Fn(usize) -> bool| -> Option<String> {
+        let names: Vec<&str> = (0..3).filter(|&k| flagged(k)).map(|k| AXES[k]).collect();
+        (!names.is_empty()).then(|| names.join(", "))
+    };
+    if let Some(names) = axes(&|k| noise.bias_instability_tau[k] == longest) {
+        println!(
+            "  ({names}: still falling at the longest averaging time, no floor seen: the bias \
+             instability is below the figure; record longer to see it)"
+        );
+    }
+    if let Some(names) = axes(&|k| noise.white[k] < noise.resolution[k] / 2.0) {
+        println!(
+            "  ({names}: white noise under half the step: the readings do not dither uniformly, \
+             so the q^2 / 12 split is approximate, and readings held on a step hide noise; the \
+             tracker gets the sigma measured here)"
+        );
     }
     println!("  overlapping Allan deviation (slope -1/2: white noise; 0: flicker floor; +1/2: random walk)");
     println!("      tau s        x mG      y mG      z mG   slope x/y/z");
@@ -154,13 +187,14 @@ fn print_sensor(noise: &SensorNoise, relative: f64) {
                 .collect();
             s.join("/")
         });
-        println!(
+        let line = format!(
             "  {:>10.3}  {:>9.4} {:>9.4} {:>9.4}   {slope}",
             row.tau,
             row.deviation[0] * MG,
             row.deviation[1] * MG,
             row.deviation[2] * MG
         );
+        println!("{}", line.trim_end());
         previous = Some(row);
     }
     let model = noise.noise_model(relative);
