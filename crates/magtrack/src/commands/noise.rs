@@ -8,7 +8,7 @@ use magtrack_core::Invalid;
 use magtrack_noise::{analyse_sensor, NoiseFile, SensorNoise};
 use std::path::Path;
 
-/// Millgauss per tesla, the unit the other calibrations print fields in.
+/// Milligauss per tesla, the unit the other calibrations print fields in.
 const MG: f64 = 1e7;
 const AXES: [&str; 3] = ["x", "y", "z"];
 
