@@ -60,6 +60,12 @@ pub fn run(what: CalibrateCommand) -> Result<()> {
             window,
             out,
         } => background(config.as_deref(), &samples, &window, &out),
+        CalibrateCommand::Noise {
+            config,
+            samples,
+            window,
+            out,
+        } => super::noise::run(config.as_deref(), &samples, window.as_deref(), &out),
     }
 }
 
