@@ -91,37 +91,40 @@ impl Bin {
     }
 }
 
-#[test]
-fn the_board_calibrated_on_half_its_rows_tracks_the_other_half_as_the_readme_says() {
-    let dir = tempfile::tempdir().unwrap();
-    let work = dir.path();
-    let example = root().join("examples/permatracks-41");
-    run(Command::new("python3")
-        .arg(example.join("prepare.py"))
-        .arg(work));
-    let calibration = run(Command::new(exe())
-        .current_dir(work)
-        .args(["calibrate", "rig", "--config"])
-        .arg(root().join("configs/permatracks-41.toml"))
-        .args(["--measurements", "calibration.csv", "--averaged", "1"])
-        .args(["--estimate", ESTIMATE, "--learn-noise"])
-        .args(["--out", "calibration.toml"]));
-    assert!(
-        calibration.contains("warnings: none"),
-        "the calibration warns:\n{calibration}"
-    );
+/// The example prepared and calibrated once for every test here: the folder, and what
+/// `calibrate rig` printed.
+fn calibrated() -> &'static (tempfile::TempDir, String) {
+    static CALIBRATED: std::sync::OnceLock<(tempfile::TempDir, String)> =
+        std::sync::OnceLock::new();
+    CALIBRATED.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let work = dir.path();
+        let example = root().join("examples/permatracks-41");
+        run(Command::new("python3")
+            .arg(example.join("prepare.py"))
+            .arg(work));
+        let calibration = run(Command::new(exe())
+            .current_dir(work)
+            .args(["calibrate", "rig", "--config"])
+            .arg(root().join("configs/permatracks-41.toml"))
+            .args(["--measurements", "calibration.csv", "--averaged", "1"])
+            .args(["--estimate", ESTIMATE, "--learn-noise"])
+            .args(["--out", "calibration.toml"]));
+        (dir, calibration)
+    })
+}
+
+/// `magtrack track` of `samples` into `poses` in the calibrated example's folder: what it printed.
+fn track(work: &Path, samples: &str, poses: &str) -> String {
     run(Command::new(exe())
         .current_dir(work)
-        .args([
-            "track",
-            "--config",
-            "calibrated.toml",
-            "--samples",
-            "samples.csv",
-        ])
-        .args(["--out", "poses.csv"]));
+        .args(["track", "--config", "calibrated.toml", "--samples", samples])
+        .args(["--out", poses]))
+}
 
-    let poses: BTreeMap<String, BTreeMap<String, String>> = read_csv(&work.join("poses.csv"))
+/// The figures per height of the poses in `poses` against the truth.
+fn bins(work: &Path, poses: &str) -> BTreeMap<i64, Bin> {
+    let poses: BTreeMap<String, BTreeMap<String, String>> = read_csv(&work.join(poses))
         .into_iter()
         .map(|p| (p["t"].clone(), p))
         .collect();
@@ -168,6 +171,27 @@ fn the_board_calibrated_on_half_its_rows_tracks_the_other_half_as_the_readme_say
             bin.wrong += 1;
         }
     }
+    bins
+}
+
+#[test]
+fn the_board_calibrated_on_half_its_rows_tracks_the_other_half_as_the_readme_says() {
+    let (dir, calibration) = calibrated();
+    let work = dir.path();
+    assert!(
+        calibration.contains("warnings: none"),
+        "the calibration warns:\n{calibration}"
+    );
+    // The rows' poses fitted again, as the README quotes them.
+    for quoted in [
+        "points moved RMS x/y/z 5.563/3.689/1.118 mm against their own sigmas 1.291/1.183/0.367 mm",
+        "axes turned 5.904 deg RMS against 1.204 deg",
+        "noise at the fitted poses (the recorded poses' error left out): model error 0.936 %",
+    ] {
+        assert!(calibration.contains(quoted), "{quoted}\n{calibration}");
+    }
+    track(work, "samples.csv", "poses.csv");
+    let bins = bins(work, "poses.csv");
     let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
     let table: String = bins.iter().map(|(h, b)| b.row(*h) + "\n").collect();
     for (height, bin) in &bins {
@@ -234,11 +258,89 @@ fn the_board_calibrated_on_half_its_rows_tracks_the_other_half_as_the_readme_say
         }
     }
     // The RMS position error per height against the independent pipeline's x 1.2.
-    for (height, limit_mm) in [(6, 1.1), (9, 1.3), (12, 1.8), (15, 3.6)] {
+    for (height, limit_mm) in RMS_LIMITS_MM {
         let rms = 1e3 * Bin::rms(&bins[&height].squared_position);
         assert!(
             rms <= limit_mm,
             "{height} cm: {rms:.2} mm against {limit_mm} mm\n{table}"
+        );
+    }
+}
+
+/// The RMS position error limits per height, mm: the independent pipeline's x 1.2.
+const RMS_LIMITS_MM: [(i64, f64); 4] = [(6, 1.1), (9, 1.3), (12, 1.8), (15, 3.6)];
+
+/// `samples.csv` with sensor `id`'s readings made faulty by `fault` (the reading, the sensor's
+/// first reading), written as `name`.
+fn faulty_samples(
+    work: &Path,
+    id: &str,
+    name: &str,
+    fault: impl Fn([f64; 3], [f64; 3]) -> [f64; 3],
+) {
+    let text = std::fs::read_to_string(work.join("samples.csv")).unwrap();
+    let mut first = None;
+    let mut out = String::new();
+    for (n, line) in text.lines().enumerate() {
+        let fields: Vec<&str> = line.split(',').collect();
+        if n == 0 || fields[1] != id {
+            out += line;
+        } else {
+            let b: [f64; 3] = [2, 3, 4].map(|c| fields[c].parse().unwrap());
+            let first = *first.get_or_insert(b);
+            let f = fault(b, first);
+            out += &format!("{},{},{:e},{:e},{:e}", fields[0], id, f[0], f[1], f[2]);
+        }
+        out.push('\n');
+    }
+    std::fs::write(work.join(name), out).unwrap();
+}
+
+#[test]
+fn one_faulty_sensor_in_the_evaluated_rows_is_dropped_named_and_costs_no_target() {
+    let (dir, _) = calibrated();
+    let work = dir.path();
+    // A sensor near the board's middle, which every pose leans on: an MMC5983MA stuck at its
+    // first reading, and a LIS3MDL whose raw reading (its constant field included) reads 20 %
+    // high.
+    let faults: [(&str, &str, fn([f64; 3], [f64; 3]) -> [f64; 3]); 2] = [
+        ("s12", "stuck", |_, first| first),
+        ("s31", "gain", |b, _| b.map(|v| 1.2 * v)),
+    ];
+    for (id, fault, apply) in faults {
+        let samples = format!("samples-{fault}.csv");
+        let poses = format!("poses-{fault}.csv");
+        faulty_samples(work, id, &samples, apply);
+        let printed = track(work, &samples, &poses);
+        let bins = bins(work, &poses);
+        let table: String = bins.iter().map(|(h, b)| b.row(*h) + "\n").collect();
+        println!("{id} {fault}:\n{table}{printed}");
+        for (height, limit_mm) in RMS_LIMITS_MM {
+            let bin = &bins[&height];
+            let row = bin.row(height);
+            assert!(
+                bin.converged as f64 >= 0.95 * bin.frames as f64,
+                "{id} {fault}: {row}"
+            );
+            assert_eq!(bin.wrong, 0, "{id} {fault}: {row}");
+            let rms = 1e3 * Bin::rms(&bin.squared_position);
+            assert!(rms <= limit_mm, "{id} {fault}: {row}");
+        }
+        // Named, and for most of the frames: track's summary line for the sensor.
+        let named = printed
+            .lines()
+            .find(|l| l.contains(&format!("sensor {id}: dropped as an outlier in ")))
+            .unwrap_or_else(|| panic!("{id} {fault} not named:\n{printed}"));
+        let dropped: usize = named
+            .split("outlier in ")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap();
+        let frames: usize = bins.values().map(|b| b.frames).sum();
+        assert!(
+            dropped as f64 >= 0.9 * frames as f64,
+            "{id} {fault}: {named}"
         );
     }
 }

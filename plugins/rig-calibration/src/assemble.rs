@@ -9,8 +9,9 @@ use crate::params::{
     sensor_field, sensor_offset, sensor_rotation, sensor_scale, vec3, DirectionChart, ParamGroup,
     DIRECTION, MAGNET_OFFSET, STRENGTH,
 };
+use crate::pose_free::PoseFittedNoise;
 use crate::problem::exp_rotation;
-use crate::report::{RigCalibration, SensorCalibration, StageCost};
+use crate::report::{PoseFit, RigCalibration, SensorCalibration, StageCost};
 use crate::residual_noise::LearnedNoise;
 use magtrack_core::SolveReport;
 use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
@@ -64,7 +65,8 @@ pub(crate) struct Assembly<'a> {
     pub(crate) groups: &'a [ParamGroup],
     /// The rows' axes differ: no translation gauge.
     pub(crate) turning: bool,
-    pub(crate) learned: Option<&'a LearnedNoise>,
+    /// The noise at the recorded poses (the rows weighed by it) and with the poses fitted.
+    pub(crate) learned: Option<(&'a LearnedNoise, &'a PoseFittedNoise)>,
     pub(crate) sensor_ids: &'a [String],
     pub(crate) schedule: Schedule,
     pub(crate) gauge: Option<ScaleGauge>,
@@ -128,7 +130,8 @@ pub(crate) fn assemble(a: Assembly) -> RigCalibration {
                 background_sigma: a.noise[i].background,
                 field: arr(&vec3(x, sensor_field(i))),
                 field_sigma: sigma3(sensor_field(i)),
-                learned_white: a.learned.map(|l| l.white[i]),
+                learned_white: a.learned.map(|(recorded, _)| recorded.white[i]),
+                fitted_white: a.learned.map(|(_, fitted)| fitted.noise.white[i]),
             }
         })
         .collect();
@@ -163,6 +166,16 @@ pub(crate) fn assemble(a: Assembly) -> RigCalibration {
         stages: a.stages,
         learned_after: None,
         estimated: a.groups.iter().map(|g| g.key().to_string()).collect(),
-        learned_relative: a.learned.map(|l| l.relative),
+        learned_relative: a.learned.map(|(recorded, _)| recorded.relative),
+        pose_fit: a.learned.map(|(_, fitted)| PoseFit {
+            point_moved: fitted.point_moved,
+            point_sigma: fitted.point_sigma,
+            recorded_point_error: fitted.recorded_point_error,
+            axis_turned: fitted.axis_turned,
+            axis_sigma: fitted.axis_sigma,
+            recorded_axis_error: fitted.recorded_axis_error,
+            failed: fitted.failed,
+            fitted_relative: fitted.noise.relative,
+        }),
     }
 }

@@ -53,6 +53,7 @@ pub mod noise;
 mod options;
 pub mod params;
 mod plugin;
+mod pose_free;
 mod problem;
 mod report;
 mod residual_noise;
@@ -64,8 +65,9 @@ pub use noise::ReadingNoise;
 pub use options::{CalibrationOptions, Schedule, Thresholds, SEED_SATURATION};
 pub use params::{DirectionChart, ParamGroup, RigParams, SensorParams, PAPER_ORDER};
 pub use plugin::{NoiseSource, RigCalibrationStage};
+pub use pose_free::PoseFittedNoise;
 pub use problem::{exp_rotation, right_jacobian, RigProblem};
-pub use report::{RigCalibration, SensorCalibration, StageCost};
+pub use report::{PoseFit, RigCalibration, SensorCalibration, StageCost};
 pub use residual_noise::LearnedNoise;
 pub use solve::{
     calibrate_rig, calibrate_rig_with, calibrate_rig_with_noise, calibrate_rig_with_solver,

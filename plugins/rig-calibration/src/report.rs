@@ -42,9 +42,40 @@ pub struct SensorCalibration {
     #[serde(default)]
     pub field_sigma: [f64; 3],
     /// The white noise per axis (sensor frame, T) the residuals showed, when the calibration
-    /// learned the noise.
+    /// learned the noise: at the rows' recorded poses, the noise the rows were weighed by and
+    /// the rig's with `noise = "calibrated"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learned_white: Option<[f64; 3]>,
+    /// The same with every row's pose fitted again (see [`PoseFit`]): the recorded poses' own
+    /// error no longer counted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fitted_white: Option<[f64; 3]>,
+}
+
+/// The calibration rows' poses fitted again one by one, the calibration held (`--learn-noise`):
+/// what the recorded poses are worth, and the noise learned either way.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseFit {
+    /// RMS over the rows of the fitted minus the recorded point, per rig axis, m.
+    pub point_moved: [f64; 3],
+    /// RMS over the rows of the fitted point's own 1-sigma, per rig axis, m.
+    pub point_sigma: [f64; 3],
+    /// The recorded points' error this implies, sqrt(moved^2 - sigma^2) per rig axis (0 where the
+    /// fits moved less than their sigmas), m.
+    pub recorded_point_error: [f64; 3],
+    /// RMS over the rows of the angle between the fitted and the recorded axis, rad (0 when the
+    /// rows record no axis).
+    pub axis_turned: f64,
+    /// RMS over the rows of the fitted axis's own 1-sigma angle, rad.
+    pub axis_sigma: f64,
+    /// The recorded axes' error this implies, sqrt(turned^2 - sigma^2), rad.
+    pub recorded_axis_error: f64,
+    /// Rows whose fit did not converge, left at their recorded pose.
+    pub failed: usize,
+    /// The model error relative to the magnet's field with the poses fitted (`learned_relative`
+    /// is at the recorded ones).
+    pub fitted_relative: f64,
 }
 
 /// Cost after one stage of the schedule.
@@ -117,6 +148,9 @@ pub struct RigCalibration {
     /// learned the noise (with each sensor's `learned_white`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learned_relative: Option<f64>,
+    /// The rows' poses fitted again, when the noise was learned.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose_fit: Option<PoseFit>,
 }
 
 impl SensorCalibration {
@@ -399,27 +433,51 @@ impl RigCalibration {
                 fields.join("; ")
             );
         }
-        if let Some(relative) = self.learned_relative {
-            let learned: Vec<String> = self
+        let white = |w: Option<[f64; 3]>, id: &str| {
+            w.map(|w| {
+                format!(
+                    "{id} {:.3}/{:.3}/{:.3} uT",
+                    w[0] * 1e6,
+                    w[1] * 1e6,
+                    w[2] * 1e6
+                )
+            })
+        };
+        if let (Some(relative), Some(fit)) = (self.learned_relative, &self.pose_fit) {
+            let recorded: Vec<String> = self
                 .sensors
                 .iter()
-                .filter_map(|s| {
-                    s.learned_white.map(|w| {
-                        format!(
-                            "{} {:.3}/{:.3}/{:.3} uT",
-                            s.id,
-                            w[0] * 1e6,
-                            w[1] * 1e6,
-                            w[2] * 1e6
-                        )
-                    })
-                })
+                .filter_map(|s| white(s.learned_white, &s.id))
                 .collect();
             let _ = writeln!(
                 out,
-                "noise learned from the residuals: model error {:.3} % of the magnet's field; white x/y/z: {}",
+                "noise learned at the recorded poses (the rows weighed by it; the file's learned noise): model error {:.3} % of the magnet's field; white x/y/z: {}",
                 relative * 100.0,
-                learned.join("; ")
+                recorded.join("; ")
+            );
+            let mm =
+                |v: [f64; 3]| format!("{:.3}/{:.3}/{:.3} mm", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3);
+            let _ = writeln!(
+                out,
+                "rows' poses fitted again (the calibration held): points moved RMS x/y/z {} against their own sigmas {}, so the recorded points are off by {} (1 sigma, weighted to the rows fitted best); axes turned {:.3} deg RMS against {:.3} deg, so the recorded axes are off by {:.3} deg; {} fits failed",
+                mm(fit.point_moved),
+                mm(fit.point_sigma),
+                mm(fit.recorded_point_error),
+                fit.axis_turned.to_degrees(),
+                fit.axis_sigma.to_degrees(),
+                fit.recorded_axis_error.to_degrees(),
+                fit.failed
+            );
+            let fitted: Vec<String> = self
+                .sensors
+                .iter()
+                .filter_map(|s| white(s.fitted_white, &s.id))
+                .collect();
+            let _ = writeln!(
+                out,
+                "noise at the fitted poses (the recorded poses' error left out): model error {:.3} % of the magnet's field; white x/y/z: {}",
+                fit.fitted_relative * 100.0,
+                fitted.join("; ")
             );
         }
         let _ = writeln!(

@@ -85,10 +85,28 @@ impl LearnedNoise {
 /// The noise of `problem`'s readings from its residuals at full parameters `x`, a fit of
 /// `parameters` parameters.
 pub fn learn(problem: &RigProblem, x: &[f64], parameters: usize) -> LearnedNoise {
+    learn_with_leverage(problem, x, parameters, None)
+}
+
+/// [`learn`] for residuals that further fits took degrees of freedom from unevenly: `leverage`
+/// per reading (rows outermost), the mean over its axes of the hat matrix's diagonal of those
+/// fits (a reading the fit leans on keeps less of its error: E r^2 = (1 - h) sigma^2).
+pub fn learn_with_leverage(
+    problem: &RigProblem,
+    x: &[f64],
+    parameters: usize,
+    leverage: Option<&[f64]>,
+) -> LearnedNoise {
     let n_sensors = problem.num_sensors();
     let residuals = problem.raw_residuals(x);
     let n = 3 * residuals.len();
-    let dof_factor = n as f64 / n.saturating_sub(parameters).max(1) as f64;
+    let spread = parameters as f64 / n.max(1) as f64;
+    // The fit's degrees of freedom, spread evenly, and the further fits' where they fell; a
+    // reading kept below a tenth of its error tells nothing and weighs as if it kept that tenth.
+    let dof_factor = |j: usize| {
+        let h = leverage.map_or(0.0, |l| l[j]);
+        1.0 / (1.0 - spread - h).max(0.1)
+    };
     // Per reading: the squared residual per sensor axis and the squared modelled field.
     let samples: Vec<([f64; 3], f64)> = residuals
         .iter()
@@ -96,7 +114,7 @@ pub fn learn(problem: &RigProblem, x: &[f64], parameters: usize) -> LearnedNoise
         .map(|(j, (r, field))| {
             let r = problem.sensor_rotation(j % n_sensors).transpose() * r;
             (
-                [0, 1, 2].map(|c| r[c] * r[c] * dof_factor),
+                [0, 1, 2].map(|c| r[c] * r[c] * dof_factor(j)),
                 field.norm_squared(),
             )
         })

@@ -150,6 +150,18 @@ pub fn calibrate_rig_with_solver(
             solution.report = report;
         }
     }
+    // What tracking will see: each row's pose fitted again, the calibration held.
+    let pose_fitted = learned.as_ref().map(|_| {
+        crate::pose_free::learn_pose_fitted(
+            model,
+            nominal,
+            noise,
+            &problem,
+            measurements,
+            &solution.x,
+            solution.columns.len(),
+        )
+    });
     warnings.extend(sign_warnings(&solution.x, sensor_ids));
     let fit = analyse_fit(&mut problem, &solution, &options.thresholds);
 
@@ -183,7 +195,7 @@ pub fn calibrate_rig_with_solver(
         nominal_frame: problem.nominal_frame(),
         groups: &options.groups,
         turning,
-        learned: learned.as_ref(),
+        learned: learned.as_ref().zip(pose_fitted.as_ref()),
         sensor_ids,
         schedule: options.schedule,
         gauge,

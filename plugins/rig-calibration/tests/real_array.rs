@@ -280,3 +280,108 @@ fn the_noise_learned_from_the_residuals_is_each_sensors_own() {
     let noise = c.learned_noise().unwrap();
     assert!(noise[1].white > 2.0 * noise[0].white);
 }
+
+#[test]
+fn the_noise_tracking_sees_leaves_out_the_recorded_poses_own_error() {
+    let mut rng = ChaCha8Rng::seed_from_u64(43);
+    let board = board(&mut rng);
+    let truth = rows(&board, &mut rng, 1.0);
+    // The poses as an optical tracker records them: each point 0.5 mm off per axis, each axis
+    // turned by 0.5 deg per tangent direction.
+    let (point_error, axis_error) = (0.5 * MM, 0.5f64.to_radians());
+    let normal = Normal::new(0.0, 1.0).unwrap();
+    let recorded: Vec<PegMeasurement> = truth
+        .iter()
+        .map(|r| {
+            let axis = r.axis.unwrap();
+            let chart = magtrack_tracker::state::DirectionChart::at(&axis);
+            PegMeasurement {
+                magnet_position: r.magnet_position
+                    + Vector3::from_fn(|_, _| point_error * normal.sample(&mut rng)),
+                axis: Some(chart.direction(
+                    axis_error * normal.sample(&mut rng),
+                    axis_error * normal.sample(&mut rng),
+                )),
+                readings: r.readings.clone(),
+            }
+        })
+        .collect();
+    // The datasheet says a third of the truth, as above.
+    let stated: Vec<f64> = board.sigma.iter().map(|s| s / 3.0).collect();
+    let c = calibrate_rig_with(
+        &Dipole::with_moment(STRENGTH),
+        &board.nominal,
+        &board.ids,
+        &stated,
+        &recorded,
+        &options(true),
+    )
+    .unwrap();
+    assert!(c.converged, "{}", c.table());
+    let fit = c
+        .pose_fit
+        .clone()
+        .expect("the poses are fitted when the noise is learned");
+    assert_eq!(fit.failed, 0);
+    let k = recorded.len() as f64;
+    // At the recorded poses their error shows as a model error relative to the field (0.5 mm at
+    // 6 cm changes the field by about 2.5 %); with the poses fitted it is gone (no model error
+    // was injected), and each sensor's white noise is its own, as without pose errors.
+    let recorded = c.learned_relative.unwrap();
+    assert!(
+        recorded > 5e-3,
+        "at the recorded poses: relative {recorded}"
+    );
+    assert!(
+        fit.fitted_relative < 1e-3,
+        "at the fitted poses: relative {}",
+        fit.fitted_relative
+    );
+    let tolerance = 4.0 / (2.0 * k).sqrt();
+    let off = |w: [f64; 3], sigma: f64| w.iter().any(|w| (w / sigma - 1.0).abs() > tolerance);
+    assert!(
+        c.sensors
+            .iter()
+            .zip(&board.sigma)
+            .any(|(s, sigma)| off(s.learned_white.unwrap(), *sigma)),
+        "at the recorded poses, every white noise came out right: the test shows nothing"
+    );
+    for (s, sigma) in c.sensors.iter().zip(&board.sigma) {
+        for (a, w) in s.fitted_white.unwrap().iter().enumerate() {
+            assert!(
+                (w / sigma - 1.0).abs() <= tolerance,
+                "{} axis {a}: learned {w:e}, true {sigma:e}",
+                s.id
+            );
+        }
+    }
+    // The fits moved the points by the recorded error and their own noise: per axis,
+    // moved^2 = error^2 + sigma^2, a mean over K rows of a chi-square(1) times that, known to
+    // sqrt(2 / K) of itself; 4 of those, carried to the error's square root.
+    for a in 0..3 {
+        let moved2 = fit.point_moved[a].powi(2);
+        let estimate2 = fit.recorded_point_error[a].powi(2);
+        let band = 4.0 * (2.0 / k).sqrt() * moved2;
+        assert!(
+            (estimate2 - point_error.powi(2)).abs() <= band,
+            "axis {a}: recorded points off by {:.3} mm, injected {:.3} mm (moved {:.3} mm, sigma {:.3} mm)",
+            fit.recorded_point_error[a] / MM,
+            point_error / MM,
+            fit.point_moved[a] / MM,
+            fit.point_sigma[a] / MM
+        );
+    }
+    // The axes: two tangent components of 0.5 deg each, an angle^2 of mean 2 x (0.5 deg)^2 plus
+    // the fit's own, a mean over K rows of two chi-square(1) terms: known to sqrt(1 / K) of
+    // itself.
+    let turned2 = fit.axis_turned.powi(2);
+    assert!(
+        (fit.recorded_axis_error.powi(2) - 2.0 * axis_error.powi(2)).abs()
+            <= 4.0 * (1.0 / k).sqrt() * turned2,
+        "recorded axes off by {:.3} deg, injected {:.3} deg (turned {:.3}, sigma {:.3})",
+        fit.recorded_axis_error.to_degrees(),
+        (2f64.sqrt() * axis_error).to_degrees(),
+        fit.axis_turned.to_degrees(),
+        fit.axis_sigma.to_degrees()
+    );
+}

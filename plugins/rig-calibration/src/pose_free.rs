@@ -1,0 +1,292 @@
+//! The noise a tracker sees: the calibration rows' residuals with each row's pose fitted again.
+//!
+//! A row's recorded pose has an error of its own (an optical tracker's, a tool calibration's, a
+//! peg's play). Held at the recorded pose, the calibration's residuals show that error as noise,
+//! growing with the field's gradient; a tracker fits the pose and never sees it. So the noise a
+//! rig tracks with is learned from the rows re-fitted one by one, the calibration held: the
+//! magnet's point, and its axis when the rows record one (five parameters a row, or three), the
+//! squared residuals scaled for them as for the calibration's own (see [`crate::residual_noise`]).
+//! How far the fitted poses moved from the recorded ones, beyond what their own sigmas allow, is
+//! what the recorded poses are worth: per axis, the moved^2 of row k has mean t + s_k (t the
+//! recorded error's variance, s_k the fit's) and variance 2 (t + s_k)^2, so t is estimated by
+//! least squares weighted by 1 / (t + s_k)^2, iterated: the rows the data pin best count most.
+
+use crate::noise::ReadingNoise;
+use crate::problem::RigProblem;
+use crate::residual_noise::{learn_with_leverage, LearnedNoise};
+use crate::PegMeasurement;
+use magtrack_core::{FieldModel, Geometry, Problem, Solver};
+use magtrack_lm::LevenbergMarquardt;
+use magtrack_tracker::state::DirectionChart;
+use nalgebra::Vector3;
+
+/// Central-difference steps: m for the point, rad for the axis (the model's error in the
+/// derivative is then ~1e-12 of it, far below the readings' noise).
+const POINT_STEP: f64 = 1e-7;
+const AXIS_STEP: f64 = 1e-6;
+
+/// The noise learned with every row's pose fitted, and how far the fits moved the poses.
+#[derive(Debug, Clone)]
+pub struct PoseFittedNoise {
+    /// The noise of the residuals at the fitted poses.
+    pub noise: LearnedNoise,
+    /// RMS over the rows of (fitted - recorded) point per rig axis, m.
+    pub point_moved: [f64; 3],
+    /// RMS over the rows of the fitted point's own 1-sigma per rig axis (what the row's noise
+    /// alone would move it by), m.
+    pub point_sigma: [f64; 3],
+    /// RMS over the rows of the angle between the fitted and recorded axis, rad (0 for rows
+    /// without an axis: theirs is not fitted).
+    pub axis_turned: f64,
+    /// RMS over the rows of the fitted axis's own 1-sigma angle, rad.
+    pub axis_sigma: f64,
+    /// The recorded points' error, 1-sigma per rig axis, m, and the axes' (the angle's RMS,
+    /// both tangent directions), rad: see the module's note.
+    pub recorded_point_error: [f64; 3],
+    pub recorded_axis_error: f64,
+    /// Rows whose fit did not converge (left at the recorded pose).
+    pub failed: usize,
+}
+
+/// Rounds of fitting the rows and learning their noise: the fits are weighed by the noise the
+/// last round learned (the first by the calibration's), so that the fits' own sigmas, which the
+/// recorded error is told from, are those of the noise they show.
+const ROUNDS: usize = 4;
+
+/// Re-fits each row of `measurements` at full calibration parameters `x` (first weighed as
+/// `problem`, the calibration's, weighs them), and learns the noise of the residuals there;
+/// `parameters` is the number the calibration fitted.
+pub fn learn_pose_fitted(
+    model: &dyn FieldModel,
+    nominal: &Geometry,
+    noise: &[ReadingNoise],
+    problem: &RigProblem,
+    measurements: &[PegMeasurement],
+    x: &[f64],
+    parameters: usize,
+) -> PoseFittedNoise {
+    let n_sensors = nominal.sensors.len();
+    let mut weights: Vec<f64> = (0..measurements.len())
+        .flat_map(|k| (0..n_sensors).map(move |i| (k, i)))
+        .map(|(k, i)| problem.weight(k, i))
+        .collect();
+    let mut last: Option<PoseFittedNoise> = None;
+    for _ in 0..ROUNDS {
+        let (rows, fitted) = fit_rows(model, nominal, noise, measurements, x, &weights, parameters);
+        let settled = last
+            .as_ref()
+            .is_some_and(|l| l.noise.settled(&fitted.noise));
+        let refitted = RigProblem::with_noise(model, nominal, noise, &rows);
+        weights = fitted.noise.row_weights(&refitted.raw_residuals(x));
+        last = Some(fitted);
+        if settled {
+            break;
+        }
+    }
+    last.expect("at least one round")
+}
+
+/// One round: every row fitted with `weights` (1 / sigma per row and sensor, rows outermost),
+/// the fitted rows and what they show.
+fn fit_rows(
+    model: &dyn FieldModel,
+    nominal: &Geometry,
+    noise: &[ReadingNoise],
+    measurements: &[PegMeasurement],
+    x: &[f64],
+    weights: &[f64],
+    parameters: usize,
+) -> (Vec<PegMeasurement>, PoseFittedNoise) {
+    let solver = LevenbergMarquardt::default();
+    let n_sensors = nominal.sensors.len();
+    let mut rows = Vec::with_capacity(measurements.len());
+    // Per row: (moved^2, the fit's variance) per rig axis, then the axis angle's.
+    let mut spread: Vec<[(f64, f64); 4]> = Vec::with_capacity(measurements.len());
+    let mut failed = 0;
+    // Per row and sensor: the mean over its axes of the row fit's hat matrix diagonal.
+    let mut leverage = Vec::with_capacity(weights.len());
+    for (k, row) in measurements.iter().enumerate() {
+        let mut fit = RowPose {
+            model,
+            nominal,
+            noise,
+            row,
+            chart: row.axis.map(|a| DirectionChart::at(&a)),
+            weights: weights[k * n_sensors..(k + 1) * n_sensors].to_vec(),
+            x,
+        };
+        let per_row = fit.num_params();
+        let mut y = vec![0.0; per_row];
+        let mut instance = solver.instance(per_row, fit.num_residuals());
+        let report = instance.solve(&mut fit, &mut y);
+        let covariance = instance.covariance().map(<[f64]>::to_vec);
+        let fitted = match covariance {
+            Some(c) if report.termination.is_success() => {
+                let fitted = fit.at(&y);
+                let moved = fitted.magnet_position - row.magnet_position;
+                let mut row_spread = [(0.0, 0.0); 4];
+                for a in 0..3 {
+                    row_spread[a] = (moved[a] * moved[a], c[a * per_row + a]);
+                }
+                if let (Some(a), Some(b)) = (row.axis, fitted.axis) {
+                    // The chart's (a, b) are angles to first order at its centre.
+                    row_spread[3] = (a.angle(&b).powi(2), c[3 * per_row + 3] + c[4 * per_row + 4]);
+                }
+                spread.push(row_spread);
+                leverage.extend(fit.leverage(&y, &c));
+                fitted
+            }
+            _ => {
+                failed += 1;
+                leverage.extend(std::iter::repeat_n(0.0, n_sensors));
+                row.clone()
+            }
+        };
+        rows.push(fitted);
+    }
+    let count = spread.len().max(1) as f64;
+    let rms = |c: usize, second: bool| {
+        (spread
+            .iter()
+            .map(|s| if second { s[c].1 } else { s[c].0 })
+            .sum::<f64>()
+            / count)
+            .sqrt()
+    };
+    let excess = |c: usize, components: f64| {
+        let rows: Vec<(f64, f64)> = spread.iter().map(|s| s[c]).collect();
+        (excess_variance(&rows) / components).sqrt()
+    };
+    let refitted = RigProblem::with_noise(model, nominal, noise, &rows);
+    let fitted = PoseFittedNoise {
+        noise: learn_with_leverage(&refitted, x, parameters, Some(&leverage)),
+        point_moved: [0, 1, 2].map(|c| rms(c, false)),
+        point_sigma: [0, 1, 2].map(|c| rms(c, true)),
+        recorded_point_error: [0, 1, 2].map(|c| excess(c, 1.0)),
+        axis_turned: rms(3, false),
+        axis_sigma: rms(3, true),
+        recorded_axis_error: excess(3, 2.0) * 2f64.sqrt(),
+        failed,
+    };
+    (rows, fitted)
+}
+
+/// The variance T that rows' squared moves d_k carry beyond their fits' own s_k (d_k has mean
+/// T + s_k and a variance proportional to (T + s_k)^2): weighted least squares, iterated; 0 when
+/// the rows moved no more than their sigmas.
+fn excess_variance(rows: &[(f64, f64)]) -> f64 {
+    let mean = |w: &dyn Fn(f64) -> f64| {
+        let (num, den) = rows.iter().fold((0.0, 0.0), |(n, d), &(moved, own)| {
+            let w = w(own);
+            (n + w * (moved - own), d + w)
+        });
+        if den > 0.0 {
+            (num / den).max(0.0)
+        } else {
+            0.0
+        }
+    };
+    let mut t = mean(&|_| 1.0);
+    for _ in 0..20 {
+        let t_now = t;
+        t = mean(&|own| 1.0 / (t_now + own).powi(2).max(f64::MIN_POSITIVE));
+    }
+    t
+}
+
+/// One row's pose as the unknown, the calibration held: y = (point shift, m; axis tangent
+/// coordinates at the recorded axis, when there is one).
+struct RowPose<'a> {
+    model: &'a dyn FieldModel,
+    nominal: &'a Geometry,
+    noise: &'a [ReadingNoise],
+    row: &'a PegMeasurement,
+    chart: Option<DirectionChart>,
+    /// Per sensor: 1 / sigma of this row's reading.
+    weights: Vec<f64>,
+    x: &'a [f64],
+}
+
+impl RowPose<'_> {
+    /// The row at pose y.
+    fn at(&self, y: &[f64]) -> PegMeasurement {
+        PegMeasurement {
+            magnet_position: self.row.magnet_position + Vector3::new(y[0], y[1], y[2]),
+            axis: self.chart.map(|c| c.direction(y[3], y[4])),
+            readings: self.row.readings.clone(),
+        }
+    }
+
+    /// The weighed residuals of the row at pose y.
+    fn residuals(&self, y: &[f64], r: &mut [f64]) {
+        let row = [self.at(y)];
+        let problem = RigProblem::with_noise(self.model, self.nominal, self.noise, &row);
+        for (i, (residual, _)) in problem.raw_residuals(self.x).iter().enumerate() {
+            for c in 0..3 {
+                r[3 * i + c] = residual[c] * self.weights[i];
+            }
+        }
+    }
+}
+
+impl RowPose<'_> {
+    /// Per sensor, the mean over its three residuals of the hat matrix's diagonal
+    /// J (J^T J)^-1 J^T at pose y, `covariance` = (J^T J)^-1 (n x n, row-major).
+    fn leverage(&mut self, y: &[f64], covariance: &[f64]) -> Vec<f64> {
+        let (n, m) = (self.num_params(), self.num_residuals());
+        let (mut r, mut jac) = (vec![0.0; m], vec![0.0; m * n]);
+        self.evaluate(y, &mut r, Some(&mut jac));
+        (0..m / 3)
+            .map(|i| {
+                (3 * i..3 * i + 3)
+                    .map(|row| {
+                        let j = &jac[row * n..(row + 1) * n];
+                        (0..n)
+                            .map(|a| {
+                                (0..n)
+                                    .map(|b| j[a] * covariance[a * n + b] * j[b])
+                                    .sum::<f64>()
+                            })
+                            .sum::<f64>()
+                    })
+                    .sum::<f64>()
+                    / 3.0
+            })
+            .collect()
+    }
+}
+
+impl Problem for RowPose<'_> {
+    fn num_params(&self) -> usize {
+        if self.chart.is_some() {
+            5
+        } else {
+            3
+        }
+    }
+
+    fn num_residuals(&self) -> usize {
+        3 * self.row.readings.len()
+    }
+
+    fn evaluate(&mut self, y: &[f64], r: &mut [f64], jac: Option<&mut [f64]>) -> bool {
+        self.residuals(y, r);
+        if let Some(jac) = jac {
+            let (n, m) = (self.num_params(), self.num_residuals());
+            let (mut plus, mut minus) = (vec![0.0; m], vec![0.0; m]);
+            let mut step = y.to_vec();
+            for j in 0..n {
+                let h = if j < 3 { POINT_STEP } else { AXIS_STEP };
+                step[j] = y[j] + h;
+                self.residuals(&step, &mut plus);
+                step[j] = y[j] - h;
+                self.residuals(&step, &mut minus);
+                step[j] = y[j];
+                for i in 0..m {
+                    jac[i * n + j] = (plus[i] - minus[i]) / (2.0 * h);
+                }
+            }
+        }
+        r.iter().all(|v| v.is_finite())
+    }
+}
