@@ -46,7 +46,15 @@ impl BackgroundFile {
     /// NaN makes every frame NaN.
     pub fn read(path: &Path) -> Result<BackgroundFile, InputError> {
         let file: BackgroundFile = data_file::read_toml(path)?;
+        let mut ids = std::collections::HashSet::new();
         for (k, s) in file.sensors.iter().enumerate() {
+            // A second table for one sensor would silently replace the first.
+            if !ids.insert(s.id.as_str()) {
+                return Err(InputError::Data {
+                    file: path.to_path_buf(),
+                    message: format!("key `sensors[{k}].id`: sensor id {:?} appears twice", s.id),
+                });
+            }
             for (key, values) in [("field", &s.field), ("std", &s.std)] {
                 if !values.iter().all(|v| v.is_finite()) {
                     return Err(InputError::Data {
@@ -89,6 +97,10 @@ pub struct Background {
     /// What the stored file says it was learned after.
     #[serde(skip)]
     learned_after: Option<Vec<String>>,
+    /// Rig sensors a stored file does not name: their readings pass uncorrected, which the
+    /// stage's description says.
+    #[serde(skip)]
+    uncorrected: Vec<String>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -156,6 +168,12 @@ impl Calibrator for Background {
                         })?;
                     self.state[index].value = Some(Vector3::from(entry.field));
                 }
+                self.uncorrected = sensor_ids
+                    .iter()
+                    .zip(&self.state)
+                    .filter(|(_, state)| state.value.is_none())
+                    .map(|(id, _)| id.clone())
+                    .collect();
                 self.learned_after = stored.learned_after;
                 self.from_file = true;
             }
@@ -198,7 +216,14 @@ impl Calibrator for Background {
                 "background averaged over the first {} s of each sensor, subtracted",
                 w.si
             ),
-            (_, Some(f)) => format!("background from {}, subtracted", f.display()),
+            (_, Some(f)) if self.uncorrected.is_empty() => {
+                format!("background from {}, subtracted", f.display())
+            }
+            (_, Some(f)) => format!(
+                "background from {}, subtracted; not in the file, uncorrected: {}",
+                f.display(),
+                self.uncorrected.join(", ")
+            ),
             _ => "background (unprepared)".into(),
         }
     }
@@ -293,6 +318,59 @@ mod tests {
             ..Background::default()
         };
         assert!(neither.prepare(&ids(), &dir).is_err());
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn a_sensor_twice_in_a_stored_background_is_refused_and_one_missing_named() {
+        let dir = std::env::temp_dir().join(format!("magtrack-bg-twice-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let entry = |id: &str| StoredBackground {
+            id: id.into(),
+            field: [1e-5, 2e-5, 3e-5],
+            std: [0.0; 3],
+            samples: 10,
+            window: 1.0,
+        };
+        let stage = |file: &str| Background {
+            window: None,
+            file: Some(file.into()),
+            ..Background::default()
+        };
+        BackgroundFile {
+            learned_after: None,
+            sensors: vec![entry("a"), entry("a")],
+        }
+        .write(&dir.join("twice.toml"))
+        .unwrap();
+        let error = stage("twice.toml")
+            .prepare(&ids(), &dir)
+            .unwrap_err()
+            .message;
+        for needle in ["twice.toml", "sensors[1].id", "\"a\"", "appears twice"] {
+            assert!(error.contains(needle), "{needle:?} not in {error}");
+        }
+
+        BackgroundFile {
+            learned_after: None,
+            sensors: vec![entry("a")],
+        }
+        .write(&dir.join("one.toml"))
+        .unwrap();
+        let mut one = stage("one.toml");
+        one.prepare(&ids(), &dir).unwrap();
+        assert!(
+            one.describe().ends_with("not in the file, uncorrected: b"),
+            "{}",
+            one.describe()
+        );
+        let mut field = Vector3::new(1e-5, 2e-5, 3e-5);
+        one.instance().correct(1, &mut field);
+        assert_eq!(
+            field,
+            Vector3::new(1e-5, 2e-5, 3e-5),
+            "sensor b passes uncorrected"
+        );
         std::fs::remove_dir_all(dir).ok();
     }
 
