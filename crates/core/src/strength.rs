@@ -17,8 +17,16 @@ pub fn moment(moment: Option<Moment>, remanence: Option<FluxDensity>, volume: Op
     }
 }
 
-/// Checks that exactly one of `moment` and `remanence` is given, positive, and that a remanence
-/// comes with a volume (`volume_hint` says which keys give it, for the message).
+/// No permanent magnet material reaches this remanence (N52 neodymium: 1.45 T), T: above it the
+/// value is in another unit (a bare number is tesla; 14500 meant gauss).
+pub const MAX_REMANENCE: f64 = 2.0;
+/// About a 1 m neodymium cube's moment, A m^2: above it the value is in another unit, and the
+/// squared fields the tracker and the bound compute overflow.
+pub const MAX_MOMENT: f64 = 1e6;
+
+/// Checks that exactly one of `moment` and `remanence` is given, positive and within what a
+/// permanent magnet can have, and that a remanence comes with a volume (`volume_hint` says which
+/// keys give it, for the message).
 pub fn check(
     moment: Option<Moment>,
     remanence: Option<FluxDensity>,
@@ -27,6 +35,20 @@ pub fn check(
 ) -> Result<(), Invalid> {
     positive("moment", moment.map(|q| q.si))?;
     positive("remanence", remanence.map(|q| q.si))?;
+    if let Some(br) = remanence.filter(|br| br.si > MAX_REMANENCE) {
+        return Err(Invalid::new(
+            "remanence",
+            format!("{} T", br.si),
+            format!("is above {MAX_REMANENCE} T, more than any permanent magnet's (N52: 1.45 T): a value in G or mT given as tesla?"),
+        ));
+    }
+    if let Some(m) = moment.filter(|m| m.si > MAX_MOMENT) {
+        return Err(Invalid::new(
+            "moment",
+            format!("{:e} A m^2", m.si),
+            format!("is above {MAX_MOMENT:e} A m^2, about a 1 m neodymium cube's: a value in another unit?"),
+        ));
+    }
     match (moment, remanence) {
         (Some(m), Some(_)) => Err(Invalid::new(
             "moment",

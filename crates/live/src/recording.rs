@@ -74,8 +74,10 @@ pub struct Recording {
 }
 
 impl Recording {
+    /// Reads the recording at `path`. The error says what is wrong with it, not which file: the
+    /// caller's error names the file (once).
     pub fn read(path: &Path) -> Result<Recording, String> {
-        let fail = |what: &str| format!("{}: {what}", path.display());
+        let fail = |what: &str| what.to_owned();
         let mut input =
             BufReader::new(std::fs::File::open(path).map_err(|e| fail(&e.to_string()))?);
         let mut head = [0u8; 16];

@@ -48,6 +48,9 @@ pub struct Table {
     reader: csv::Reader<std::fs::File>,
     /// Per wanted column, its index in the file; None for an optional column the file lacks.
     columns: Vec<Option<usize>>,
+    /// The header's number of fields: a row with more is damaged (two rows run together, a
+    /// stray separator), not one whose extra fields may be ignored.
+    width: usize,
 }
 
 impl Table {
@@ -73,6 +76,7 @@ impl Table {
             message: format!("cannot read the header line: {e}"),
         })?;
         let names: Vec<&str> = headers.iter().collect();
+        let width = names.len();
         let find = |wanted: &str| names.iter().position(|n| *n == wanted);
         let mut columns = Vec::new();
         let mut missing = Vec::new();
@@ -96,7 +100,14 @@ impl Table {
         }
         let found: Vec<bool> = optional.iter().map(|o| find(o).is_some()).collect();
         columns.extend(optional.iter().map(|o| find(o)));
-        Ok((Table { reader, columns }, found))
+        Ok((
+            Table {
+                reader,
+                columns,
+                width,
+            },
+            found,
+        ))
     }
 
     /// Calls `row` with (line number, the required fields in order) for every record. Rows it
@@ -109,6 +120,17 @@ impl Table {
                 Ok(false) => break,
                 Ok(true) => {
                     let line = record.position().map_or(0, |p| p.line());
+                    if record.len() > self.width {
+                        bad.add(
+                            format!(
+                                "{} fields where the header has {}",
+                                record.len(),
+                                self.width
+                            ),
+                            line,
+                        );
+                        continue;
+                    }
                     let fields: Vec<&str> = self
                         .columns
                         .iter()

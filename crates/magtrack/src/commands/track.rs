@@ -99,6 +99,19 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
     if consumed > 0 {
         eprintln!("magtrack: {consumed} samples went to calibration (background window)");
     }
+    if frames.poses == 0 && bad.total() == 0 {
+        // Nothing tracked is not a successful run: a file cut after its header, or one that the
+        // background window took whole.
+        return Err(InputError::Data {
+            file: samples.to_path_buf(),
+            message: if consumed == 0 {
+                "no sample rows after the header: nothing to track".into()
+            } else {
+                format!("all {consumed} samples went to calibration (background window): nothing left to track")
+            },
+        }
+        .into());
+    }
     eprintln!(
         "magtrack: tracked {} frames ({} not converged, {} gated by the filter)",
         frames.poses,
