@@ -72,6 +72,34 @@ pub fn check_ports(rig: &Rig) -> Result<(), String> {
     Ok(())
 }
 
+/// Checks, without creating or truncating anything, that every CSV sink's path can be a file: not
+/// a folder, in a folder that exists. `run` checks it before it starts a driver, so that a sink
+/// that cannot open is said first, as a bad value of the rig file.
+pub fn check_csv_paths(rig: &Rig) -> Result<(), magtrack_core::Invalid> {
+    for (i, sink) in crate::live(rig).sinks.iter().enumerate() {
+        let SinkConfig::Csv { path } = sink else {
+            continue;
+        };
+        let key = format!("live.sinks[{i}].path");
+        if path.is_dir() {
+            return Err(magtrack_core::Invalid::new(
+                key,
+                path.display(),
+                "is a folder: a CSV sink writes a file",
+            ));
+        }
+        let folder = path.parent().filter(|f| !f.as_os_str().is_empty());
+        if let Some(folder) = folder.filter(|f| !f.is_dir()) {
+            return Err(magtrack_core::Invalid::new(
+                key,
+                path.display(),
+                format!("its folder {} does not exist", folder.display()),
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl Sink {
     /// Opens a configured sink; a relative CSV path is relative to the working directory, like
     /// every output file.

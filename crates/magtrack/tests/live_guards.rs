@@ -337,3 +337,69 @@ fn two_recorders_of_one_rig_write_two_files_never_one() {
         driver.terminate();
     }
 }
+
+/// The pid of `run`'s driver of sensor `id`: a child of its main thread whose arguments name it.
+fn driver_pid(run: u32, id: &str) -> u32 {
+    let children = std::fs::read_to_string(format!("/proc/{run}/task/{run}/children")).unwrap();
+    children
+        .split_whitespace()
+        .map(|pid| pid.parse::<u32>().unwrap())
+        .find(|pid| {
+            let args = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+            let args: Vec<&[u8]> = args.split(|&b| b == 0).collect();
+            args.windows(2)
+                .any(|w| w[0] == b"--id" && w[1] == id.as_bytes())
+        })
+        .unwrap_or_else(|| panic!("no driver of {id} among {children}"))
+}
+
+#[test]
+fn a_driver_that_dies_while_the_rig_runs_is_said_at_once_and_fails_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = rig(d, "guard-dying-driver", "sensor_timeout = \"0.5 s\"");
+    let c = config.to_str().unwrap();
+    let run = start(&["run", "--config", c, "--seconds", "120"], d);
+    run.wait_for("sensor left joined");
+    run.wait_for("sensor right joined");
+    let left = driver_pid(run.child.id(), "left");
+    // SAFETY: kill(2) on a grandchild this test found by its pid, still running.
+    unsafe {
+        libc::kill(left as libc::pid_t, libc::SIGKILL);
+    }
+    // Said while the rig runs, not only when it stops.
+    run.wait_for("the driver of left ended (signal 9) while the rig ran");
+    run.wait_for("sensor left lost");
+    // SAFETY: kill(2) on our own child, not yet reaped.
+    unsafe {
+        libc::kill(run.child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let (code, log) = run.exit_code();
+    assert_eq!(code, Some(1), "{log}");
+    assert!(
+        log.contains("driver ended while the rig ran: left (signal 9)"),
+        "{log}"
+    );
+    assert!(!log.contains("right (signal"), "{log}");
+}
+
+#[test]
+fn a_csv_sink_that_cannot_be_a_file_is_said_before_any_driver_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::create_dir(d.join("poses")).unwrap();
+    for (path, said) in [
+        ("poses", "is a folder: a CSV sink writes a file"),
+        ("absent/poses.csv", "its folder absent does not exist"),
+    ] {
+        let live = format!("sinks = [{{ type = \"csv\", path = \"{path}\" }}]");
+        let config = rig(d, "guard-sink-path", &live);
+        let c = config.to_str().unwrap();
+        let (code, log) = start(&["run", "--config", c, "--seconds", "30"], d).exit_code();
+        assert_eq!(code, Some(2), "{log}");
+        for needle in ["live.sinks[0].path", path, said] {
+            assert!(log.contains(needle), "{needle:?} not in {log}");
+        }
+        assert!(!log.contains("magtrack sensor"), "no driver started: {log}");
+    }
+}

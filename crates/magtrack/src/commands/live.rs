@@ -353,11 +353,16 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     let rig = crate::load_rig(config)?;
     crate::warn_about(&rig);
     let _tracker = ownership::take(&rig, Role::Tracker)?;
+    magtrack_live::sinks::check_csv_paths(&rig).map_err(|invalid| InputError::Value {
+        file: rig.source.clone(),
+        invalid,
+    })?;
     magtrack_live::sinks::check_ports(&rig).map_err(CliError::runtime)?;
     check_sensors_free(&rig)?;
     let stop = stop_flag()?;
     let exe = std::env::current_exe().map_err(CliError::runtime)?;
     let mut children = Vec::new();
+    let watch = super::driver_watch::DriverWatch::default();
     for s in &rig.sensors {
         let mut command = std::process::Command::new(&exe);
         command.arg("sensor").arg("--id").arg(&s.id);
@@ -368,10 +373,12 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
         let child = command
             .spawn()
             .map_err(|e| CliError::runtime(format!("cannot start the driver of {}: {e}", s.id)))?;
+        watch.watch(&s.id, child.id());
         children.push((s.id.clone(), child));
     }
     stop_after(&stop, seconds);
     let result = magtrack_live::tracker_service::run(&rig, &stop, |_| {});
+    watch.stopping();
     for (id, child) in &mut children {
         // SAFETY: kill(2) on a child this process started and has not reaped.
         unsafe {
@@ -385,5 +392,13 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     }
     let summary = result.map_err(CliError::runtime)?;
     magtrack_live::say!("magtrack run: {}", summary.describe(&rig));
-    lost_poses()
+    lost_poses()?;
+    match watch.died() {
+        died if died.is_empty() => Ok(()),
+        died => Err(CliError::runtime(format!(
+            "driver{} ended while the rig ran: {}; the poses after that used fewer sensors",
+            if died.len() == 1 { "" } else { "s" },
+            died.join(", ")
+        ))),
+    }
 }

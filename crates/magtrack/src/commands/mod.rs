@@ -2,6 +2,7 @@
 
 mod calibrate;
 pub(crate) mod design;
+mod driver_watch;
 pub(crate) mod evaluate;
 mod field;
 mod live;
