@@ -233,6 +233,11 @@ fn field_matches_the_on_axis_closed_form() {
     // The embedded rig's magnet sits at (0, 0, 0.2) with m along z.
     std::fs::write(d.join("points.csv"), "x,y,z\n0,0,0.3\n0.1,0,0.2\n").unwrap();
     ok(&["field", "--points", "points.csv", "--out", "b.csv"], d);
+    let written = std::fs::read_to_string(d.join("b.csv")).unwrap();
+    assert!(
+        written.lines().nth(1).unwrap().starts_with("0.0,0.0,0.3,") && !written.contains("e0"),
+        "numbers as plain shortest decimals, not 0e0: {written}"
+    );
     let mut reader = csv::Reader::from_path(d.join("b.csv")).unwrap();
     assert_eq!(
         reader.headers().unwrap(),

@@ -37,7 +37,9 @@ pub fn run(config: Option<&Path>, points: &Path, out: Option<&Path>) -> Result<(
         if !b.iter().all(|v| v.is_finite()) {
             return Err("field is not finite at this point (on the magnet?)".into());
         }
-        let row = [p[0], p[1], p[2], b.x, b.y, b.z].map(|v| format!("{v:e}"));
+        // The shortest decimal that reads back to the same value ("0.0", "0.3", "2.6e-5"), as the
+        // poses CSV writes them; `{:e}` wrote "0e0" and "3e-1".
+        let row = [p[0], p[1], p[2], b.x, b.y, b.z].map(|v| format!("{v:?}"));
         if let Err(e) = writer.write_record(&row) {
             write_error.get_or_insert(e);
         }
