@@ -231,6 +231,18 @@ fn a_replay_in_domain_a_is_tracked_in_domain_b_bit_identical_to_domain_a() {
         assert_eq!(r, l, "pose {i}: domain B vs domain A");
         assert_eq!(r, &offline[i], "pose {i}: domain B vs offline");
     }
+    // One pose per frame time across the two bridges (the rig has one magnet): no frame split
+    // into several by the order samples arrived in (before frames were time slots, 2303 poses
+    // came out for 959 frame times this way).
+    let mut times: Vec<&str> = remote_lines
+        .iter()
+        .skip(1)
+        .map(|line| line.split(',').next().unwrap())
+        .collect();
+    let poses = times.len();
+    times.sort_unstable();
+    times.dedup();
+    assert_eq!(times.len(), poses, "poses in domain B sharing a frame time");
     // Every sample crossed once, none came back, nothing was lost.
     let samples: u64 = log
         .lines()
