@@ -16,7 +16,16 @@ fn resolved_features(edges: &str, cli_only: bool) -> BTreeSet<(String, String)> 
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let output = Command::new(cargo)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(["tree", "--workspace", "--frozen", "--no-dedupe", "--prefix", "depth", "-e", edges])
+        .args([
+            "tree",
+            "--workspace",
+            "--frozen",
+            "--no-dedupe",
+            "--prefix",
+            "depth",
+            "-e",
+            edges,
+        ])
         // The trailing `|` keeps cargo's "(*)" and "(proc-macro)" marks out of the features.
         .args(["-f", "{p}|{f}|"])
         .output()
@@ -46,7 +55,11 @@ fn resolved_features(edges: &str, cli_only: bool) -> BTreeSet<(String, String)> 
 fn the_cli_build_compiles_every_dependency_as_the_test_build_does() {
     let cli = resolved_features("normal,build", true);
     let tests = resolved_features("normal,build,dev", false);
-    assert!(cli.len() > 100, "cargo tree listed only {} packages", cli.len());
+    assert!(
+        cli.len() > 100,
+        "cargo tree listed only {} packages",
+        cli.len()
+    );
     let built_twice: Vec<_> = cli.difference(&tests).collect();
     assert!(
         built_twice.is_empty(),
