@@ -403,3 +403,28 @@ fn a_csv_sink_that_cannot_be_a_file_is_said_before_any_driver_starts() {
         assert!(!log.contains("magtrack sensor"), "no driver started: {log}");
     }
 }
+
+#[test]
+fn ctrl_c_to_the_whole_process_group_is_a_stop_not_a_driver_death() {
+    use std::os::unix::process::CommandExt;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = rig(d, "guard-group-stop", "sensor_timeout = \"0.5 s\"");
+    let mut command = Command::new(env!("CARGO_BIN_EXE_magtrack"));
+    command
+        .args(["run", "--config", config.to_str().unwrap(), "--seconds", "120"])
+        .current_dir(d)
+        .stdout(Stdio::null())
+        // Its own group, as a terminal's foreground job: Ctrl-C reaches run and every driver.
+        .process_group(0);
+    let run = Watched::spawn(command, "magtrack run", PATIENCE);
+    run.wait_for("sensor left joined");
+    run.wait_for("sensor right joined");
+    // SAFETY: kill(2) on the process group of our own child, not yet reaped.
+    unsafe {
+        libc::kill(-(run.child.id() as libc::pid_t), libc::SIGINT);
+    }
+    let (code, log) = run.exit_code();
+    assert_eq!(code, Some(0), "{log}");
+    assert!(!log.contains("while the rig ran"), "{log}");
+}

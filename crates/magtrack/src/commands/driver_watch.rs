@@ -6,13 +6,24 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// The drivers that exited before `run` stopped them, with how they ended.
-#[derive(Clone, Default)]
+#[derive(Clone)]
 pub struct DriverWatch {
+    /// `run`'s stop flag: once it is set (Ctrl-C reaches the drivers too, from the terminal's
+    /// process group), a driver's end is part of the stop.
+    stop: Arc<AtomicBool>,
     stopping: Arc<AtomicBool>,
     died: Arc<Mutex<Vec<String>>>,
 }
 
 impl DriverWatch {
+    pub fn new(stop: &Arc<AtomicBool>) -> Self {
+        DriverWatch {
+            stop: Arc::clone(stop),
+            stopping: Arc::default(),
+            died: Arc::default(),
+        }
+    }
+
     /// Elsewhere than on Linux a driver's end is said only when `run` stops.
     #[cfg(not(target_os = "linux"))]
     pub fn watch(&self, _id: &str, _pid: u32) {}
@@ -33,7 +44,9 @@ impl DriverWatch {
                     libc::WEXITED | libc::WNOWAIT,
                 )
             };
-            if waited != 0 || watch.stopping.load(Ordering::SeqCst) {
+            let stopped =
+                watch.stop.load(Ordering::SeqCst) || watch.stopping.load(Ordering::SeqCst);
+            if waited != 0 || stopped {
                 return;
             }
             // SAFETY: waitid filled `info` for an exited child: si_status is its field to read.

@@ -362,7 +362,7 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     let stop = stop_flag()?;
     let exe = std::env::current_exe().map_err(CliError::runtime)?;
     let mut children = Vec::new();
-    let watch = super::driver_watch::DriverWatch::default();
+    let watch = super::driver_watch::DriverWatch::new(&stop);
     for s in &rig.sensors {
         let mut command = std::process::Command::new(&exe);
         command.arg("sensor").arg("--id").arg(&s.id);
