@@ -12,13 +12,15 @@
 //! least squares weighted by 1 / (t + s_k)^2, iterated: the rows the data pin best count most.
 
 use crate::noise::ReadingNoise;
+use crate::params::RigParams;
+use crate::problem::exp_rotation;
 use crate::problem::RigProblem;
 use crate::residual_noise::{learn_with_leverage, LearnedNoise};
 use crate::PegMeasurement;
-use magtrack_core::{FieldModel, Geometry, Problem, Solver};
+use magtrack_core::{FieldModel, Geometry, MagnetState, Problem, Solver};
 use magtrack_lm::LevenbergMarquardt;
-use magtrack_tracker::state::DirectionChart;
-use nalgebra::Vector3;
+use magtrack_tracker::state::{axis_rotation, DirectionChart};
+use nalgebra::{Matrix3, Vector3};
 
 /// Central-difference steps: m for the point, rad for the axis (the model's error in the
 /// derivative is then ~1e-12 of it, far below the readings' noise).
@@ -70,9 +72,19 @@ pub fn learn_pose_fitted(
         .flat_map(|k| (0..n_sensors).map(move |i| (k, i)))
         .map(|(k, i)| problem.weight(k, i))
         .collect();
+    let held = Held::new(model, nominal, problem, x);
     let mut last: Option<PoseFittedNoise> = None;
     for _ in 0..ROUNDS {
-        let (rows, fitted) = fit_rows(model, nominal, noise, measurements, x, &weights, parameters);
+        let (rows, fitted) = fit_rows(
+            &held,
+            model,
+            nominal,
+            noise,
+            measurements,
+            x,
+            &weights,
+            parameters,
+        );
         let settled = last
             .as_ref()
             .is_some_and(|l| l.noise.settled(&fitted.noise));
@@ -88,7 +100,9 @@ pub fn learn_pose_fitted(
 
 /// One round: every row fitted with `weights` (1 / sigma per row and sensor, rows outermost),
 /// the fitted rows and what they show.
+#[allow(clippy::too_many_arguments)]
 fn fit_rows(
+    held: &Held,
     model: &dyn FieldModel,
     nominal: &Geometry,
     noise: &[ReadingNoise],
@@ -107,13 +121,11 @@ fn fit_rows(
     let mut leverage = Vec::with_capacity(weights.len());
     for (k, row) in measurements.iter().enumerate() {
         let mut fit = RowPose {
-            model,
-            nominal,
-            noise,
+            held,
             row,
+            corrected: held.corrected(&row.readings),
             chart: row.axis.map(|a| DirectionChart::at(&a)),
             weights: weights[k * n_sensors..(k + 1) * n_sensors].to_vec(),
-            x,
         };
         let per_row = fit.num_params();
         let mut y = vec![0.0; per_row];
@@ -194,17 +206,75 @@ fn excess_variance(rows: &[(f64, f64)]) -> f64 {
     t
 }
 
+/// The calibration held while a row's pose is fitted: what each sensor's corrected reading and
+/// modelled field depend on, taken from the parameters once.
+struct Held<'a> {
+    model: &'a dyn FieldModel,
+    /// Per sensor: its calibrated position, m, rig frame.
+    positions: Vec<Vector3<f64>>,
+    /// Per sensor: R_i diag(s_i) and f_i, a reading b corrected to R_i diag(s_i) (b - f_i).
+    corrections: Vec<(Matrix3<f64>, Vector3<f64>)>,
+    /// The moment m H and the magnet's offset e_mag, both in the magnet's frame.
+    moment: Vector3<f64>,
+    offset: Vector3<f64>,
+    /// The magnet's frame of rows that record no axis.
+    nominal_frame: Matrix3<f64>,
+}
+
+impl<'a> Held<'a> {
+    fn new(
+        model: &'a dyn FieldModel,
+        nominal: &Geometry,
+        problem: &RigProblem,
+        x: &[f64],
+    ) -> Held<'a> {
+        let p = RigParams::from_slice(x);
+        let h = problem
+            .direction_frame()
+            .direction(p.direction[0], p.direction[1]);
+        Held {
+            model,
+            positions: nominal
+                .sensors
+                .iter()
+                .zip(&p.sensors)
+                .map(|(s, sp)| s.position + sp.offset)
+                .collect(),
+            corrections: nominal
+                .sensors
+                .iter()
+                .zip(&p.sensors)
+                .map(|(s, sp)| {
+                    let rotation = s.rotation * exp_rotation(&sp.rotation);
+                    (rotation * Matrix3::from_diagonal(&sp.scale), sp.field)
+                })
+                .collect(),
+            moment: h * p.strength,
+            offset: p.magnet_offset,
+            nominal_frame: problem.nominal_frame(),
+        }
+    }
+
+    /// A row's readings corrected, rig frame.
+    fn corrected(&self, readings: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+        readings
+            .iter()
+            .zip(&self.corrections)
+            .map(|(b, (m, f))| m * (b - f))
+            .collect()
+    }
+}
+
 /// One row's pose as the unknown, the calibration held: y = (point shift, m; axis tangent
 /// coordinates at the recorded axis, when there is one).
 struct RowPose<'a> {
-    model: &'a dyn FieldModel,
-    nominal: &'a Geometry,
-    noise: &'a [ReadingNoise],
+    held: &'a Held<'a>,
     row: &'a PegMeasurement,
+    /// The row's readings corrected by the held calibration, rig frame.
+    corrected: Vec<Vector3<f64>>,
     chart: Option<DirectionChart>,
     /// Per sensor: 1 / sigma of this row's reading.
     weights: Vec<f64>,
-    x: &'a [f64],
 }
 
 impl RowPose<'_> {
@@ -217,14 +287,24 @@ impl RowPose<'_> {
         }
     }
 
-    /// The weighed residuals of the row at pose y.
+    /// The weighed residuals of the row at pose y (as [`RigProblem::raw_residuals`] has them).
     fn residuals(&self, y: &[f64], r: &mut [f64]) {
-        let row = [self.at(y)];
-        let problem = RigProblem::with_noise(self.model, self.nominal, self.noise, &row);
-        for (i, (residual, _)) in problem.raw_residuals(self.x).iter().enumerate() {
-            for c in 0..3 {
-                r[3 * i + c] = residual[c] * self.weights[i];
-            }
+        let held = self.held;
+        let frame = match &self.chart {
+            Some(c) => axis_rotation(&c.direction(y[3], y[4]))
+                .to_rotation_matrix()
+                .into_inner(),
+            None => held.nominal_frame,
+        };
+        let state = MagnetState {
+            position: self.row.magnet_position
+                + Vector3::new(y[0], y[1], y[2])
+                + frame * held.offset,
+            moment: frame * held.moment,
+        };
+        for (i, (position, corrected)) in held.positions.iter().zip(&self.corrected).enumerate() {
+            let residual = (corrected - held.model.field(&state, position)) * self.weights[i];
+            r[3 * i..3 * i + 3].copy_from_slice(residual.as_slice());
         }
     }
 }
@@ -266,7 +346,7 @@ impl Problem for RowPose<'_> {
     }
 
     fn num_residuals(&self) -> usize {
-        3 * self.row.readings.len()
+        3 * self.corrected.len()
     }
 
     fn evaluate(&mut self, y: &[f64], r: &mut [f64], jac: Option<&mut [f64]>) -> bool {
