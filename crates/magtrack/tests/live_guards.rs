@@ -412,7 +412,13 @@ fn ctrl_c_to_the_whole_process_group_is_a_stop_not_a_driver_death() {
     let config = rig(d, "guard-group-stop", "sensor_timeout = \"0.5 s\"");
     let mut command = Command::new(env!("CARGO_BIN_EXE_magtrack"));
     command
-        .args(["run", "--config", config.to_str().unwrap(), "--seconds", "120"])
+        .args([
+            "run",
+            "--config",
+            config.to_str().unwrap(),
+            "--seconds",
+            "120",
+        ])
         .current_dir(d)
         .stdout(Stdio::null())
         // Its own group, as a terminal's foreground job: Ctrl-C reaches run and every driver.
