@@ -323,25 +323,6 @@ fn magnet(rig: &Rig, id: &str) -> std::result::Result<usize, String> {
     })
 }
 
-/// Refuses a file with bad rows, one line per reason on stderr, the whole as exit 2.
-fn refuse_bad_rows(file: &Path, bad: &BadRows) -> Result<()> {
-    if bad.total() == 0 {
-        return Ok(());
-    }
-    for line in bad.describe(file) {
-        eprintln!("magtrack: {line}");
-    }
-    Err(InputError::Data {
-        file: file.to_path_buf(),
-        message: format!(
-            "{} bad row{}: nothing evaluated",
-            bad.total(),
-            if bad.total() == 1 { "" } else { "s" }
-        ),
-    }
-    .into())
-}
-
 /// Why a second row at one time and magnet is refused.
 fn once(
     seen: &mut HashSet<(u64, usize)>,
@@ -417,7 +398,7 @@ fn read_truth(rig: &Rig, path: &Path) -> Result<Vec<Truth>> {
         });
         Ok(())
     });
-    refuse_bad_rows(path, &bad)?;
+    super::track::refuse_bad_rows(path, &bad, ": nothing evaluated")?;
     if truth.is_empty() {
         return Err(refuse("no truth rows".into()));
     }
@@ -497,7 +478,7 @@ fn read_poses(rig: &Rig, path: &Path) -> Result<Vec<Tracked>> {
         });
         Ok(())
     });
-    refuse_bad_rows(path, &bad)?;
+    super::track::refuse_bad_rows(path, &bad, ": nothing evaluated")?;
     Ok(poses)
 }
 

@@ -144,6 +144,12 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
 
 /// Bad rows are reported one line per reason; the run then exits 2 (the good rows were processed).
 pub fn report_bad_rows(file: &Path, bad: &BadRows) -> Result<()> {
+    refuse_bad_rows(file, bad, " skipped; the good rows were processed")
+}
+
+/// Bad rows reported one line per reason on stderr, then exit 2 saying what became of the file:
+/// `outcome`, right after "N bad rows".
+pub fn refuse_bad_rows(file: &Path, bad: &BadRows, outcome: &str) -> Result<()> {
     if bad.total() == 0 {
         return Ok(());
     }
@@ -153,8 +159,9 @@ pub fn report_bad_rows(file: &Path, bad: &BadRows) -> Result<()> {
     Err(InputError::Data {
         file: file.to_path_buf(),
         message: format!(
-            "{} bad rows skipped; the good rows were processed",
-            bad.total()
+            "{} bad row{}{outcome}",
+            bad.total(),
+            if bad.total() == 1 { "" } else { "s" }
         ),
     }
     .into())
