@@ -18,10 +18,11 @@ fn calibrate(root: &Path, work: &Path) -> Cli {
                 averaged: 1,
                 background_averaged: None,
                 solver: None,
-                estimate: "sensor_field,strength,magnet_offset,board_height,direction,scale"
-                    .split(',')
-                    .map(String::from)
-                    .collect(),
+                estimate:
+                    "sensor_field,strength,magnet_offset,board_height,direction,scale,row_field"
+                        .split(',')
+                        .map(String::from)
+                        .collect(),
                 learn_noise: true,
                 out: work.join("calibration.toml"),
             },

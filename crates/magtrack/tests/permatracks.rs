@@ -184,9 +184,10 @@ fn the_board_calibrated_on_half_its_rows_tracks_the_other_half_as_the_readme_say
     );
     // The rows' poses fitted again, as the README quotes them.
     for quoted in [
-        "points moved RMS x/y/z 5.563/3.689/1.118 mm against their own sigmas 1.291/1.183/0.367 mm",
-        "axes turned 5.904 deg RMS against 1.204 deg",
-        "noise at the fitted poses (the recorded poses' error left out): model error 0.936 %",
+        "uniform field per row about its mean (rig frame): RMS x/y/z 167.0/130.9/86.4 nT",
+        "points moved RMS x/y/z 1.510/2.098/0.494 mm against their own sigmas 1.569/1.563/0.362 mm",
+        "axes turned 2.189 deg RMS against 1.841 deg",
+        "noise at the fitted poses (the recorded poses' error left out): model error 0.764 %",
     ] {
         assert!(calibration.contains(quoted), "{quoted}\n{calibration}");
     }
@@ -346,4 +347,4 @@ fn one_faulty_sensor_in_the_evaluated_rows_is_dropped_named_and_costs_no_target(
 }
 
 /// The parameter groups the README's example estimates.
-const ESTIMATE: &str = "sensor_field,strength,magnet_offset,board_height,direction,scale";
+const ESTIMATE: &str = "sensor_field,strength,magnet_offset,board_height,direction,scale,row_field";

@@ -11,7 +11,7 @@ use crate::params::{
 };
 use crate::pose_free::PoseFittedNoise;
 use crate::problem::exp_rotation;
-use crate::report::{PoseFit, RigCalibration, SensorCalibration, StageCost};
+use crate::report::{PoseFit, RigCalibration, RowFields, SensorCalibration, StageCost};
 use crate::residual_noise::LearnedNoise;
 use magtrack_core::SolveReport;
 use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
@@ -78,6 +78,8 @@ pub(crate) struct Assembly<'a> {
     pub(crate) report: &'a SolveReport,
     pub(crate) warnings: Vec<String>,
     pub(crate) stages: Vec<StageCost>,
+    /// Per row, its fitted uniform field (T, rig frame) when the rows' fields were estimated.
+    pub(crate) row_fields: Option<&'a [Vector3<f64>]>,
 }
 
 fn arr(v: &Vector3<f64>) -> [f64; 3] {
@@ -177,5 +179,6 @@ pub(crate) fn assemble(a: Assembly) -> RigCalibration {
             failed: fitted.failed,
             fitted_relative: fitted.noise.relative,
         }),
+        row_field: a.row_fields.map(RowFields::of),
     }
 }

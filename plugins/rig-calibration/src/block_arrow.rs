@@ -10,6 +10,11 @@
 //! The Hessian is block-arrow as well, so its central differences need not move one parameter
 //! at a time: one step of the same parameter of every sensor at once changes each sensor's own
 //! gradient only through its own step (18 + 6 pairs of evaluations instead of 2 p).
+//!
+//! With row fields projected out (see [`crate::problem`]), the projected Jacobian is P J, P
+//! constant: J^T P J = S^T S - U^T U, U one row per row and rig axis (the weighted sum of that
+//! row's Jacobian rows), and the Hessian is J^T P J + sum (P r)_i d2r_i, whose second part is
+//! block-arrow again: central differences of J(x)^T c with c = P r held at the solution.
 
 use crate::gauge::Column;
 use crate::params::{num_params, GLOBALS, PER_SENSOR};
@@ -51,8 +56,13 @@ impl SensorRows {
 
     /// M_i^T r_i: sensor i's part of the gradient of half the cost, by its local columns.
     fn gradient(&self) -> [f64; LOCAL] {
+        self.gradient_against(&self.r)
+    }
+
+    /// M_i^T c for residuals `c` held fixed.
+    fn gradient_against(&self, c: &[f64]) -> [f64; LOCAL] {
         let mut g = [0.0; LOCAL];
-        for (row, ri) in self.jac.chunks_exact(LOCAL).zip(&self.r) {
+        for (row, ri) in self.jac.chunks_exact(LOCAL).zip(c) {
             for (gj, jij) in g.iter_mut().zip(row) {
                 *gj += jij * ri;
             }
@@ -64,6 +74,100 @@ impl SensorRows {
 /// S: the stacked R factors of every sensor's rows at full parameters `x`, with the full
 /// parameters as columns (`J^T J = S^T S`). None when a residual or derivative is not finite.
 pub(crate) fn jacobian_factor(problem: &RigProblem, x: &[f64]) -> Option<DMatrix<f64>> {
+    let s = unprojected_factor(problem, x)?;
+    if !problem.row_fields() {
+        return Some(s);
+    }
+    // A square root of J^T P J, by its eigenvectors in column-normalised coordinates (the
+    // parameters' units differ by orders of magnitude).
+    let normal = projected_normal(problem, x, &s)?;
+    let norms: Vec<f64> = (0..normal.nrows())
+        .map(|i| normal[(i, i)].max(0.0).sqrt())
+        .collect();
+    let scaled = DMatrix::from_fn(normal.nrows(), normal.ncols(), |a, b| {
+        match norms[a] * norms[b] {
+            d if d > 0.0 => normal[(a, b)] / d,
+            _ => 0.0,
+        }
+    });
+    let eigen = scaled.symmetric_eigen();
+    let mut root = eigen.eigenvectors.transpose();
+    for (k, &value) in eigen.eigenvalues.iter().enumerate() {
+        root.row_mut(k).scale_mut(value.max(0.0).sqrt());
+    }
+    for (b, &norm) in norms.iter().enumerate() {
+        root.column_mut(b).scale_mut(norm);
+    }
+    Some(root)
+}
+
+/// J^T P J = S^T S - U^T U at full parameters `x`, `s` the unprojected factor.
+fn projected_normal(problem: &RigProblem, x: &[f64], s: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let u = row_field_rows(problem, x)?;
+    Some(s.transpose() * s - u.transpose() * &u)
+}
+
+/// U: per row k and rig axis c, sum_i w_ik J_(k,i,c) / sqrt(sum_i w_ik^2) by the full
+/// parameters (the Jacobian's part along that row's uniform field).
+fn row_field_rows(problem: &RigProblem, x: &[f64]) -> Option<DMatrix<f64>> {
+    let sensors = problem.num_sensors();
+    let positions = problem.num_positions();
+    let totals: Vec<f64> = (0..positions)
+        .map(|k| {
+            (0..sensors)
+                .map(|i| problem.weight(k, i).powi(2))
+                .sum::<f64>()
+        })
+        .collect();
+    let mut u = DMatrix::zeros(3 * positions, num_params(sensors));
+    let mut rows = SensorRows::new(positions);
+    for i in 0..sensors {
+        if !rows.at(problem, x, i) {
+            return None;
+        }
+        for k in 0..positions {
+            let w = problem.weight(k, i) / totals[k].sqrt();
+            for c in 0..3 {
+                let row = &rows.jac[(3 * k + c) * LOCAL..(3 * k + c + 1) * LOCAL];
+                for (l, v) in row.iter().enumerate() {
+                    u[(3 * k + c, full_index(l, i))] += w * v;
+                }
+            }
+        }
+    }
+    Some(u)
+}
+
+/// Per sensor, its rows' residuals with each row's fitted uniform field taken out (P r, in
+/// [`RigProblem::sensor_rows`]' order).
+fn projected_residuals(problem: &RigProblem, x: &[f64]) -> Option<Vec<Vec<f64>>> {
+    let sensors = problem.num_sensors();
+    let positions = problem.num_positions();
+    let mut rows = SensorRows::new(positions);
+    let mut r = Vec::with_capacity(sensors);
+    for i in 0..sensors {
+        if !rows.at(problem, x, i) {
+            return None;
+        }
+        r.push(rows.r.clone());
+    }
+    for k in 0..positions {
+        let total: f64 = (0..sensors).map(|i| problem.weight(k, i).powi(2)).sum();
+        for c in 0..3 {
+            let mean = (0..sensors)
+                .map(|i| problem.weight(k, i) * r[i][3 * k + c])
+                .sum::<f64>()
+                / total;
+            for (i, ri) in r.iter_mut().enumerate() {
+                ri[3 * k + c] -= problem.weight(k, i) * mean;
+            }
+        }
+    }
+    Some(r)
+}
+
+/// S of the residuals before any row field is taken out.
+fn unprojected_factor(problem: &RigProblem, x: &[f64]) -> Option<DMatrix<f64>> {
     let sensors = problem.num_sensors();
     let positions = problem.num_positions();
     let rows_each = (3 * positions).min(LOCAL);
@@ -102,13 +206,23 @@ pub(crate) fn hessian(
     let mut h = DMatrix::zeros(n_full, n_full);
     let mut rows = SensorRows::new(problem.num_positions());
     let mut moved = x.to_vec();
+    // With row fields, the differences are of J(x)^T c, c = P r held (the module's note).
+    let held = match problem.row_fields() {
+        true => Some(projected_residuals(problem, x)?),
+        false => None,
+    };
     // Each sensor's gradient at `moved` with `steps` (full index, step) applied, sign `sign`.
     let mut gradients = |steps: &[(usize, f64)], sign: f64| -> Option<Vec<[f64; LOCAL]>> {
         for &(j, step) in steps {
             moved[j] = x[j] + sign * step;
         }
         let out = (0..sensors)
-            .map(|i| rows.at(problem, &moved, i).then(|| rows.gradient()))
+            .map(|i| {
+                rows.at(problem, &moved, i).then(|| match &held {
+                    Some(c) => rows.gradient_against(&c[i]),
+                    None => rows.gradient(),
+                })
+            })
             .collect();
         for &(j, _) in steps {
             moved[j] = x[j];
@@ -162,6 +276,10 @@ pub(crate) fn hessian(
             h[(a, b)] = value;
             h[(b, a)] = value;
         }
+    }
+    if held.is_some() {
+        let s = unprojected_factor(problem, x)?;
+        h += projected_normal(problem, x, &s)?;
     }
     let a = column_map(columns, n_full);
     Some(a.transpose() * h * a)
@@ -235,9 +353,21 @@ mod tests {
 
     #[test]
     fn the_factor_and_hessian_match_the_dense_jacobians() {
+        factor_and_hessian_match_the_dense_jacobians(false);
+    }
+
+    /// The dense Jacobian projects each row's field out itself (in `evaluate`); the structured
+    /// analysis builds J^T P J from the unprojected blocks.
+    #[test]
+    fn with_row_fields_the_factor_and_hessian_match_the_dense_projected_jacobians() {
+        factor_and_hessian_match_the_dense_jacobians(true);
+    }
+
+    fn factor_and_hessian_match_the_dense_jacobians(row_fields: bool) {
         let (nominal, noise, rows) = case();
         let model = Dipole::with_moment(0.2);
         let mut problem = RigProblem::with_noise(&model, &nominal, &noise, &rows);
+        problem.set_row_fields(row_fields);
         let groups = [
             ParamGroup::Strength,
             ParamGroup::Direction,
@@ -263,11 +393,21 @@ mod tests {
         let structured = &factor * column_map(&columns, x.len());
         let (sd, ss) = (dense.singular_values(), structured.singular_values());
         for (a, b) in sd.iter().zip(ss.iter()) {
-            // Both to rounding of the largest (relative 1e-16 per operation over ~1e3 terms).
-            assert!(
-                (a - b).abs() <= 1e-12 * sd[0],
-                "singular value {a} against {b}"
-            );
+            if row_fields {
+                // J^T P J is formed, so its square root keeps the squares to rounding of the
+                // largest; both still tell the null directions alike.
+                assert!(
+                    (a * a - b * b).abs() <= 1e-13 * sd[0] * sd[0],
+                    "singular value {a} against {b}"
+                );
+                assert_eq!(*a < 1e-7 * sd[0], *b < 1e-7 * sd[0], "{a} against {b}");
+            } else {
+                // Both to rounding of the largest (relative 1e-16 per operation over ~1e3 terms).
+                assert!(
+                    (a - b).abs() <= 1e-12 * sd[0],
+                    "singular value {a} against {b}"
+                );
+            }
         }
 
         // The Hessian against central differences of the dense gradient J^T r, one solver

@@ -23,13 +23,21 @@
 //! average, which the mean-scale gauge makes true; with the nominal-strength gauge and a nominal m
 //! 10 % off, every scale and the chi-square carry that error (20 % on the chi-square).
 //!
+//!
+//! With a uniform field per row (`row_field`) a third: a field u added to every row's and taken
+//! from every sensor's constant field (f_i -= (R_i diag(s_i))^-1 u) changes no residual. Gauge:
+//! **the sum of the constant fields (sensor frames) is held**, the last sensor's following the
+//! others; the solution is then moved so that the rows' mean field is zero
+//! ([`crate::RigProblem::to_row_gauge`]), which puts the ambient field's mean into the f_i.
+//!
 //! Both are applied only where they matter: a stage that frees e_mag alone, or the scales alone,
 //! is well posed and runs without constraint; when e_mag and the sensor offsets (or m and the
 //! scales) are free together, the values are first moved into the gauge (an exact symmetry for the
 //! translation, a rescaling for the scale) and the constraint is imposed by elimination.
 
 use crate::params::{
-    num_params, sensor_offset, sensor_scale, ParamGroup, MAGNET_OFFSET, PER_SENSOR, STRENGTH,
+    num_params, sensor_field, sensor_offset, sensor_scale, ParamGroup, MAGNET_OFFSET, PER_SENSOR,
+    STRENGTH,
 };
 use serde::{Deserialize, Serialize};
 
@@ -96,7 +104,13 @@ pub fn free_columns(
         && !has(ParamGroup::SensorOffset)
         && sensors > 0;
     let mut dependent_scale = None;
+    let mut dependent_field = None;
     if let Some(gauge) = gauge {
+        if has(ParamGroup::RowField) && has(ParamGroup::SensorField) && sensors > 0 {
+            let last = sensor_field(sensors - 1);
+            free[last..last + 3].fill(false);
+            dependent_field = Some(last);
+        }
         let translation = has(ParamGroup::SensorOffset) || board || height;
         if has(ParamGroup::MagnetOffset) && translation && sensors > 0 && !turning {
             free[MAGNET_OFFSET..MAGNET_OFFSET + 3].fill(false);
@@ -112,14 +126,21 @@ pub fn free_columns(
             }
         }
     }
-    let is_scale =
-        |i: usize| i >= sensor_offset(0) && (6..9).contains(&((i - sensor_offset(0)) % PER_SENSOR));
+    let within = |i: usize, range: std::ops::Range<usize>| {
+        i >= sensor_offset(0) && range.contains(&((i - sensor_offset(0)) % PER_SENSOR))
+    };
     let mut columns: Vec<Column> = free
         .iter()
         .enumerate()
         .filter(|(_, &f)| f)
-        .map(|(i, _)| match dependent_scale {
-            Some(last) if is_scale(i) => vec![(i, 1.0), (last, -1.0)],
+        .map(|(i, _)| match (dependent_scale, dependent_field) {
+            (Some(last), _) if within(i, 6..9) => vec![(i, 1.0), (last, -1.0)],
+            (_, Some(last)) if within(i, 9..12) => {
+                vec![
+                    (i, 1.0),
+                    (last + (i - sensor_offset(0)) % PER_SENSOR - 9, -1.0),
+                ]
+            }
             _ => vec![(i, 1.0)],
         })
         .collect();

@@ -68,7 +68,7 @@ pub use params::{DirectionChart, ParamGroup, RigParams, SensorParams, PAPER_ORDE
 pub use plugin::{NoiseSource, RigCalibrationStage};
 pub use pose_free::PoseFittedNoise;
 pub use problem::{exp_rotation, right_jacobian, RigProblem};
-pub use report::{PoseFit, RigCalibration, SensorCalibration, StageCost};
+pub use report::{PoseFit, RigCalibration, RowFields, SensorCalibration, StageCost};
 pub use residual_noise::LearnedNoise;
 pub use solve::{
     calibrate_rig, calibrate_rig_with, calibrate_rig_with_noise, calibrate_rig_with_solver,

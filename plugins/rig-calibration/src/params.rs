@@ -81,6 +81,12 @@ pub enum ParamGroup {
     /// board's drawing leaves out; its x and y trade off with the magnet's offset along an axis
     /// the tilts turn about).
     BoardHeight,
+    /// A uniform field per row, rig frame: the ambient field's change between rows (the Earth's
+    /// field drifting, a distant part of the holder), which a constant field per sensor cannot
+    /// hold and a tracker estimating its `background` takes out frame by frame. Not in the
+    /// parameter vector: each row's three are fitted in closed form and projected out (see
+    /// [`crate::problem`]), their degrees of freedom counted.
+    RowField,
 }
 
 /// The seed study's order: magnet strength, sensor scaling, magnet position error, magnet
@@ -107,6 +113,7 @@ impl ParamGroup {
             ParamGroup::SensorField => "f_sensor",
             ParamGroup::BoardOffset => "e_board",
             ParamGroup::BoardHeight => "z_board",
+            ParamGroup::RowField => "f_row",
         }
     }
 
@@ -122,13 +129,15 @@ impl ParamGroup {
             ParamGroup::SensorField => "sensor_field",
             ParamGroup::BoardOffset => "board_offset",
             ParamGroup::BoardHeight => "board_height",
+            ParamGroup::RowField => "row_field",
         }
     }
 
     /// Every group, in the order a staged schedule frees them: the constant fields first (they
     /// dwarf everything else in raw readings), then the seed study's order, the board's offset
-    /// before the sensors' own.
-    pub const ALL: [ParamGroup; 9] = [
+    /// before the sensors' own; the rows' fields are no stage (they are projected out of every
+    /// stage's residuals).
+    pub const ALL: [ParamGroup; 10] = [
         ParamGroup::SensorField,
         ParamGroup::Strength,
         ParamGroup::Scale,
@@ -138,6 +147,7 @@ impl ParamGroup {
         ParamGroup::BoardOffset,
         ParamGroup::SensorOffset,
         ParamGroup::SensorRotation,
+        ParamGroup::RowField,
     ];
 
     /// The group `--estimate` names `key`, or an error listing the known ones.
@@ -169,6 +179,7 @@ impl ParamGroup {
             // The e_i it moves together (its columns are built by the gauge's `free_columns`).
             ParamGroup::BoardOffset => per_sensor(sensor_offset),
             ParamGroup::BoardHeight => (0..sensors).map(|i| sensor_offset(i) + 2).collect(),
+            ParamGroup::RowField => Vec::new(),
         }
     }
 }

@@ -10,6 +10,8 @@
 //! what the recorded poses are worth: per axis, the moved^2 of row k has mean t + s_k (t the
 //! recorded error's variance, s_k the fit's) and variance 2 (t + s_k)^2, so t is estimated by
 //! least squares weighted by 1 / (t + s_k)^2, iterated: the rows the data pin best count most.
+//! When the calibration fitted a uniform field per row, each row's fit frees it too, as a
+//! tracker estimating its background does.
 
 use crate::noise::ReadingNoise;
 use crate::params::RigParams;
@@ -26,6 +28,10 @@ use nalgebra::{Matrix3, Vector3};
 /// derivative is then ~1e-12 of it, far below the readings' noise).
 const POINT_STEP: f64 = 1e-7;
 const AXIS_STEP: f64 = 1e-6;
+
+/// The unit of a row's uniform field in the fit's variables, T (so that its steps and the
+/// point's are of a size).
+const FIELD_UNIT: f64 = 1e-6;
 
 /// The noise learned with every row's pose fitted, and how far the fits moved the poses.
 #[derive(Debug, Clone)]
@@ -214,6 +220,8 @@ struct Held<'a> {
     positions: Vec<Vector3<f64>>,
     /// Per sensor: R_i diag(s_i) and f_i, a reading b corrected to R_i diag(s_i) (b - f_i).
     corrections: Vec<(Matrix3<f64>, Vector3<f64>)>,
+    /// Whether each row's uniform field is fitted with its pose.
+    row_fields: bool,
     /// The moment m H and the magnet's offset e_mag, both in the magnet's frame.
     moment: Vector3<f64>,
     offset: Vector3<f64>,
@@ -252,6 +260,7 @@ impl<'a> Held<'a> {
             moment: h * p.strength,
             offset: p.magnet_offset,
             nominal_frame: problem.nominal_frame(),
+            row_fields: problem.row_fields(),
         }
     }
 
@@ -278,12 +287,33 @@ struct RowPose<'a> {
 }
 
 impl RowPose<'_> {
-    /// The row at pose y.
+    /// The row at pose y, its fitted uniform field (if any) taken out of its readings.
     fn at(&self, y: &[f64]) -> PegMeasurement {
+        let field = self.field(y);
         PegMeasurement {
             magnet_position: self.row.magnet_position + Vector3::new(y[0], y[1], y[2]),
             axis: self.chart.map(|c| c.direction(y[3], y[4])),
-            readings: self.row.readings.clone(),
+            readings: self
+                .row
+                .readings
+                .iter()
+                .zip(&self.held.corrections)
+                .map(|(b, (m, _))| match m.try_inverse() {
+                    Some(inverse) => b - inverse * field,
+                    None => *b,
+                })
+                .collect(),
+        }
+    }
+
+    /// The row's uniform field at y, T, rig frame (zero when it is not fitted).
+    fn field(&self, y: &[f64]) -> Vector3<f64> {
+        match self.held.row_fields {
+            true => {
+                let first = if self.chart.is_some() { 5 } else { 3 };
+                Vector3::new(y[first], y[first + 1], y[first + 2]) * FIELD_UNIT
+            }
+            false => Vector3::zeros(),
         }
     }
 
@@ -302,8 +332,10 @@ impl RowPose<'_> {
                 + frame * held.offset,
             moment: frame * held.moment,
         };
+        let uniform = self.field(y);
         for (i, (position, corrected)) in held.positions.iter().zip(&self.corrected).enumerate() {
-            let residual = (corrected - held.model.field(&state, position)) * self.weights[i];
+            let modelled = held.model.field(&state, position) + uniform;
+            let residual = (corrected - modelled) * self.weights[i];
             r[3 * i..3 * i + 3].copy_from_slice(residual.as_slice());
         }
     }
@@ -338,11 +370,8 @@ impl RowPose<'_> {
 
 impl Problem for RowPose<'_> {
     fn num_params(&self) -> usize {
-        if self.chart.is_some() {
-            5
-        } else {
-            3
-        }
+        let pose = if self.chart.is_some() { 5 } else { 3 };
+        pose + if self.held.row_fields { 3 } else { 0 }
     }
 
     fn num_residuals(&self) -> usize {
@@ -356,6 +385,7 @@ impl Problem for RowPose<'_> {
             let (mut plus, mut minus) = (vec![0.0; m], vec![0.0; m]);
             let mut step = y.to_vec();
             for j in 0..n {
+                // The field's columns are linear: any step is exact; the axis step serves.
                 let h = if j < 3 { POINT_STEP } else { AXIS_STEP };
                 step[j] = y[j] + h;
                 self.residuals(&step, &mut plus);

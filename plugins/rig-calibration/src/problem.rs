@@ -21,6 +21,13 @@
 //! subtracted before dividing by the independent part sigma_i; the Jacobian rows likewise. The
 //! background error is taken as isotropic, so whitening in the rig frame equals whitening in the
 //! sensor frame.
+//! With a uniform field per row (`row_field`), row k's model gains + g_k (rig frame) for every
+//! sensor. g_k enters linearly, so it is fitted in closed form and projected out (variable
+//! projection): per row and rig axis, the whitened residuals and Jacobian rows lose their
+//! weighted mean, rho_ik -= w_ik sum_j w_jk rho_jk / sum_j w_jk^2. The weights are fixed during
+//! a solve, so the projection is constant and the projected problem exact. A field common to
+//! every sensor's constant f_i is then undetermined (it trades with the g_k): see
+//! [`crate::gauge`].
 //! Derivatives (before the weight), with (B, dB/dp, dB/dM) from
 //! [`FieldModel::field_and_jacobian`] at magnet position p_mag_k + F_k e_mag, moment M = m F_k H
 //! and point p_i + e_i:
@@ -104,6 +111,8 @@ pub struct RigProblem<'a> {
     means: Vec<f64>,
     /// Per sensor: the columns its rows depend on (see [`columns_by_sensor`]).
     sensor_columns: Vec<Vec<(usize, usize, f64)>>,
+    /// A uniform field per row is fitted and projected out of the residuals.
+    row_fields: bool,
 }
 
 impl<'a> RigProblem<'a> {
@@ -161,6 +170,7 @@ impl<'a> RigProblem<'a> {
             rotations: vec![(Matrix3::identity(), Matrix3::identity()); n],
             means: Vec::new(),
             sensor_columns: Vec::new(),
+            row_fields: false,
         }
         .with_columns_indexed()
     }
@@ -188,6 +198,16 @@ impl<'a> RigProblem<'a> {
         self.row_weights = weights;
     }
 
+    /// Fits a uniform field per row (rig frame) and projects it out of the residuals, or not.
+    pub fn set_row_fields(&mut self, on: bool) {
+        self.row_fields = on;
+    }
+
+    /// Whether a uniform field per row is fitted.
+    pub fn row_fields(&self) -> bool {
+        self.row_fields
+    }
+
     /// The 1 / sigma the reading of (row k, sensor i) is weighed by.
     pub fn weight(&self, k: usize, i: usize) -> f64 {
         match self.row_weights.is_empty() {
@@ -197,8 +217,82 @@ impl<'a> RigProblem<'a> {
     }
 
     /// The residual (T, rig frame, not whitened) and the modelled field of every (row, sensor)
-    /// at full parameters `x`, rows outermost.
+    /// at full parameters `x`, rows outermost; with row fields, less the row's fitted field.
     pub fn raw_residuals(&self, x: &[f64]) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+        let mut out = self.unprojected_residuals(x);
+        if self.row_fields {
+            let n = self.sensors.len();
+            for (k, g) in self.fitted_row_fields(&out).iter().enumerate() {
+                for (r, _) in &mut out[k * n..(k + 1) * n] {
+                    *r -= g;
+                }
+            }
+        }
+        out
+    }
+
+    /// Per row, the uniform field (T, rig frame) that fits the row's residuals `residuals`
+    /// ([`RigProblem::unprojected_residuals`]) best: their mean weighed by 1 / sigma^2.
+    fn fitted_row_fields(&self, residuals: &[(Vector3<f64>, Vector3<f64>)]) -> Vec<Vector3<f64>> {
+        let n = self.sensors.len();
+        (0..self.measurements.len())
+            .map(|k| {
+                let (sum, weight) = (0..n).fold((Vector3::zeros(), 0.0), |(sum, weight), i| {
+                    let w2 = self.weight(k, i).powi(2);
+                    (sum + residuals[k * n + i].0 * w2, weight + w2)
+                });
+                sum / weight
+            })
+            .collect()
+    }
+
+    /// Per row, the uniform field (T, rig frame) fitted at full parameters `x` (zeros without
+    /// row fields).
+    pub fn row_field_values(&self, x: &[f64]) -> Vec<Vector3<f64>> {
+        match self.row_fields {
+            true => self.fitted_row_fields(&self.unprojected_residuals(x)),
+            false => vec![Vector3::zeros(); self.measurements.len()],
+        }
+    }
+
+    /// Per (row, sensor) reading, rows outermost, the leverage of its row's fitted field: the
+    /// hat matrix's diagonal w_ik^2 / sum_j w_jk^2 (the same on each axis); zeros without row
+    /// fields.
+    pub fn row_field_leverage(&self) -> Vec<f64> {
+        let n = self.sensors.len();
+        (0..self.measurements.len())
+            .flat_map(|k| {
+                let total: f64 = (0..n).map(|i| self.weight(k, i).powi(2)).sum();
+                (0..n).map(move |i| match self.row_fields {
+                    true => self.weight(k, i).powi(2) / total,
+                    false => 0.0,
+                })
+            })
+            .collect()
+    }
+
+    /// Moves `x` into the row fields' gauge: the rows' mean fitted field is put into every
+    /// sensor's constant field, f_i += (R_i diag(s_i))^-1 g (exact: each corrected reading and
+    /// each row's field move by -g together), so that the rows' fields are the changes about it.
+    pub fn to_row_gauge(&self, x: &mut [f64]) {
+        if !self.row_fields || self.measurements.is_empty() {
+            return;
+        }
+        let fields = self.row_field_values(x);
+        let mean = fields.iter().sum::<Vector3<f64>>() / fields.len() as f64;
+        for i in 0..self.sensors.len() {
+            let (rotation, _) = self.rotation_at(x, i);
+            let scale = Matrix3::from_diagonal(&vec3(x, sensor_offset(i) + 6));
+            if let Some(inverse) = (rotation * scale).try_inverse() {
+                let first = sensor_offset(i) + 9;
+                let f = vec3(x, first) + inverse * mean;
+                x[first..first + 3].copy_from_slice(f.as_slice());
+            }
+        }
+    }
+
+    /// [`RigProblem::raw_residuals`] before the row fields are taken out.
+    fn unprojected_residuals(&self, x: &[f64]) -> Vec<(Vector3<f64>, Vector3<f64>)> {
         let p = RigParams::from_slice(x);
         let h = self.frame.direction(p.direction[0], p.direction[1]);
         let mut out = Vec::with_capacity(self.measurements.len() * self.sensors.len());
@@ -528,6 +622,9 @@ impl Problem for RigProblem<'_> {
             }
         }
         self.decorrelate(r, jac.as_deref_mut());
+        if self.row_fields {
+            self.project_row_fields(r, jac.as_deref_mut());
+        }
         match jac {
             Some(jac) => jac[..3 * n_sensors * self.measurements.len() * n_cols]
                 .iter()
@@ -538,6 +635,52 @@ impl Problem for RigProblem<'_> {
 }
 
 impl RigProblem<'_> {
+    /// Takes each row's fitted uniform field out of the whitened residuals `r` and the Jacobian
+    /// rows (the module's note): per row and rig axis, w_ik sum_j w_jk v_jk / sum_j w_jk^2 is
+    /// subtracted from every v_ik.
+    fn project_row_fields(&mut self, r: &mut [f64], mut jac: Option<&mut [f64]>) {
+        let n_sensors = self.sensors.len();
+        let n_cols = self.columns.len();
+        let width = 1 + if jac.is_some() { n_cols } else { 0 };
+        self.means.clear();
+        self.means.resize(width, 0.0);
+        for k in 0..self.measurements.len() {
+            let total: f64 = (0..n_sensors).map(|i| self.weight(k, i).powi(2)).sum();
+            if total <= 0.0 {
+                continue;
+            }
+            for c in 0..3 {
+                self.means.fill(0.0);
+                for i in 0..n_sensors {
+                    let row = 3 * (k * n_sensors + i) + c;
+                    let w = self.weight(k, i) / total;
+                    self.means[0] += r[row] * w;
+                    if let Some(jac) = jac.as_deref() {
+                        for (m, v) in self.means[1..]
+                            .iter_mut()
+                            .zip(&jac[row * n_cols..(row + 1) * n_cols])
+                        {
+                            *m += v * w;
+                        }
+                    }
+                }
+                for i in 0..n_sensors {
+                    let row = 3 * (k * n_sensors + i) + c;
+                    let w = self.weight(k, i);
+                    r[row] -= w * self.means[0];
+                    if let Some(jac) = jac.as_deref_mut() {
+                        for (v, m) in jac[row * n_cols..(row + 1) * n_cols]
+                            .iter_mut()
+                            .zip(&self.means[1..])
+                        {
+                            *v -= w * m;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     /// The common-error part of the whitening: per sensor and rig axis, subtracts gamma_i times
     /// the mean over the positions from the (already 1 / sigma_i-scaled) residuals and Jacobian
     /// rows.

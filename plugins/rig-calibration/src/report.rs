@@ -151,6 +151,33 @@ pub struct RigCalibration {
     /// The rows' poses fitted again, when the noise was learned.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pose_fit: Option<PoseFit>,
+    /// The uniform field fitted per row, when `row_field` was estimated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub row_field: Option<RowFields>,
+}
+
+/// The uniform fields the rows showed (`row_field`): the ambient field's change from row to row
+/// about its mean, which the sensors' constant fields hold. A tracker of this rig estimates its
+/// `background` to follow it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RowFields {
+    /// RMS over the rows, per rig axis, T.
+    pub rms: [f64; 3],
+    /// The largest magnitude, T.
+    pub largest: f64,
+}
+
+impl RowFields {
+    /// From the fields of every row (T, rig frame).
+    pub fn of(fields: &[Vector3<f64>]) -> Self {
+        let count = fields.len().max(1) as f64;
+        RowFields {
+            rms: [0, 1, 2]
+                .map(|c| (fields.iter().map(|g| g[c] * g[c]).sum::<f64>() / count).sqrt()),
+            largest: fields.iter().map(|g| g.norm()).fold(0.0, f64::max),
+        }
+    }
 }
 
 impl SensorCalibration {
@@ -431,6 +458,17 @@ impl RigCalibration {
                 out,
                 "constant field per sensor (sensor frame): {}",
                 fields.join("; ")
+            );
+        }
+        if let Some(row) = &self.row_field {
+            let _ = writeln!(
+                out,
+                "uniform field per row about its mean (rig frame): RMS x/y/z {:.1}/{:.1}/{:.1} nT, \
+                 largest {:.1} nT; track with `background` estimated to follow it",
+                row.rms[0] * 1e9,
+                row.rms[1] * 1e9,
+                row.rms[2] * 1e9,
+                row.largest * 1e9
             );
         }
         let white = |w: Option<[f64; 3]>, id: &str| {

@@ -83,13 +83,8 @@ impl LearnedNoise {
 }
 
 /// The noise of `problem`'s readings from its residuals at full parameters `x`, a fit of
-/// `parameters` parameters.
-pub fn learn(problem: &RigProblem, x: &[f64], parameters: usize) -> LearnedNoise {
-    learn_with_leverage(problem, x, parameters, None)
-}
-
-/// [`learn`] for residuals that further fits took degrees of freedom from unevenly: `leverage`
-/// per reading (rows outermost), the mean over its axes of the hat matrix's diagonal of those
+/// `parameters` parameters spread evenly, and of further fits that took degrees of freedom
+/// unevenly (a row's uniform field, its pose refitted): `leverage` per reading (rows outermost), the mean over its axes of the hat matrix's diagonal of those
 /// fits (a reading the fit leans on keeps less of its error: E r^2 = (1 - h) sigma^2).
 pub fn learn_with_leverage(
     problem: &RigProblem,
@@ -234,7 +229,7 @@ mod tests {
         };
         let problem = RigProblem::new(&model, &nominal, &[1e-7; 4], &rows);
         let x = crate::RigParams::nominal(0.3, 4).to_vec();
-        let learned = learn(&problem, &x, 0);
+        let learned = learn_with_leverage(&problem, &x, 0, None);
         // 2000 rows: each sigma is known to about 1 / sqrt(2 * 2000) = 1.6 %; 5 % is 3 of those.
         for (i, w) in white.iter().enumerate() {
             for c in 0..3 {

@@ -110,6 +110,7 @@ pub fn calibrate_rig_with_solver(
     let gauge = options.apply_gauge.then_some(options.scale_gauge);
     let nominal_strength = nominal.moment.norm();
     let mut problem = RigProblem::with_noise(model, nominal, noise, measurements);
+    problem.set_row_fields(options.groups.contains(&ParamGroup::RowField));
     let turning = crate::problem::turning(measurements);
     let mut solution = run_schedule(
         &mut problem,
@@ -126,7 +127,12 @@ pub fn calibrate_rig_with_solver(
         // until the learned noise settles (a few rounds: the weights move the solution little).
         for round in 0..MAX_NOISE_ROUNDS {
             let parameters = solution.columns.len();
-            let noise = crate::residual_noise::learn(&problem, &solution.x, parameters);
+            let noise = crate::residual_noise::learn_with_leverage(
+                &problem,
+                &solution.x,
+                parameters,
+                Some(&problem.row_field_leverage()),
+            );
             problem.set_row_weights(noise.row_weights(&problem.raw_residuals(&solution.x)));
             let settled = learned
                 .as_ref()
@@ -150,6 +156,8 @@ pub fn calibrate_rig_with_solver(
             solution.report = report;
         }
     }
+    problem.to_row_gauge(&mut solution.x);
+    let row_fields = problem.row_field_values(&solution.x);
     // What tracking will see: each row's pose fitted again, the calibration held.
     let pose_fitted = learned.as_ref().map(|_| {
         crate::pose_free::learn_pose_fitted(
@@ -207,6 +215,7 @@ pub fn calibrate_rig_with_solver(
         report: &solution.report,
         warnings,
         stages: solution.stages,
+        row_fields: problem.row_fields().then_some(row_fields.as_slice()),
     }))
 }
 
@@ -261,7 +270,10 @@ fn run_schedule(
         termination: "-".into(),
     }];
     if schedule == Schedule::Staged {
-        for group in ParamGroup::ALL.into_iter().filter(|g| groups.contains(g)) {
+        for group in ParamGroup::ALL
+            .into_iter()
+            .filter(|&g| groups.contains(&g) && g != ParamGroup::RowField)
+        {
             let report = solve_stage(
                 problem,
                 solver.as_mut(),
@@ -364,9 +376,15 @@ fn analyse_fit(problem: &mut RigProblem, solution: &Solution, thresholds: &Thres
         &analysis.undetermined,
         solution.x.len(),
     );
+    // Each row's fitted field took three degrees of freedom.
+    let row_parameters = if problem.row_fields() {
+        3 * problem.num_positions()
+    } else {
+        0
+    };
     Fit {
         residuals: m,
-        parameters: p,
+        parameters: p + row_parameters,
         cost,
         evaluated,
         analysis,

@@ -81,6 +81,17 @@ fn board(rng: &mut ChaCha8Rng) -> Board {
 
 /// Raw readings at tool points on a grid at 6-15 cm, each at one of three recorded axes.
 fn rows(board: &Board, rng: &mut ChaCha8Rng, noise_scale: f64) -> Vec<PegMeasurement> {
+    rows_in_ambient(board, rng, noise_scale, &|_| Vector3::zeros())
+}
+
+/// [`rows`] with the ambient field of row k changed by `ambient(k)` (T, uniform over the board),
+/// which each sensor reads through its gain as it reads the magnet's field.
+fn rows_in_ambient(
+    board: &Board,
+    rng: &mut ChaCha8Rng,
+    noise_scale: f64,
+    ambient: &dyn Fn(usize) -> Vector3<f64>,
+) -> Vec<PegMeasurement> {
     let model = Dipole::with_moment(STRENGTH);
     let normal = Normal::new(0.0, 1.0).unwrap();
     let axes = [
@@ -100,6 +111,7 @@ fn rows(board: &Board, rng: &mut ChaCha8Rng, noise_scale: f64) -> Vec<PegMeasure
                         + Vector3::new(5.0 * t as f64, 0.0, 0.0))
                         * MM;
                     let frame = axis_rotation(axis);
+                    let uniform = ambient(out.len());
                     let state = MagnetState {
                         position: tool + frame * board.offset,
                         moment: frame * board.tilt * STRENGTH,
@@ -111,7 +123,7 @@ fn rows(board: &Board, rng: &mut ChaCha8Rng, noise_scale: f64) -> Vec<PegMeasure
                         .enumerate()
                         .map(|(i, s)| {
                             let at = s.position + Vector3::z() * board.height;
-                            let field = model.field(&state, &at);
+                            let field = model.field(&state, &at) + uniform;
                             // corrected = diag(s) (b - f) = B  =>  b = B / s + f.
                             field.component_div(&board.scales[i])
                                 + board.fields[i]
@@ -238,6 +250,95 @@ fn every_injected_parameter_is_recovered_within_its_reported_sigma() {
     assert!(z.abs() < 4.0, "chi-square {} for {} dof", c.cost, c.dof);
     // The board's height and the magnet's offset along z are told apart (the axes turn it).
     assert!(c.sensors[0].position_offset_sigma[2] < 0.1 * MM);
+}
+
+/// The ambient field wanders from row to row (a slow drift and a jump between tilts, a few
+/// hundred nT): with `row_field` every parameter is still recovered within its sigmas, the
+/// constant fields holding the rows' mean ambient field, and the rows' fields are found; without
+/// it the fit's chi-square refuses the model.
+#[test]
+fn an_ambient_field_that_changes_between_rows_is_fitted_per_row() {
+    let mut rng = ChaCha8Rng::seed_from_u64(43);
+    let mut board = board(&mut rng);
+    let ambient = |k: usize| {
+        let t = k as f64 / 64.0;
+        Vector3::new(
+            200.0 * (t * 2.1).sin(),
+            150.0 * (t * 1.3).cos(),
+            80.0 * t - 100.0,
+        ) * 1e-9
+    };
+    let data = rows_in_ambient(&board, &mut rng, 1.0, &ambient);
+    let mut with_rows = options(false);
+    with_rows.groups.push(ParamGroup::RowField);
+    let model = Dipole::with_moment(STRENGTH);
+    let c = calibrate_rig_with(
+        &model,
+        &board.nominal,
+        &board.ids,
+        &board.sigma,
+        &data,
+        &with_rows,
+    )
+    .unwrap();
+    assert!(c.converged, "{}", c.table());
+    assert!(c.warnings.is_empty(), "{:?}", c.warnings);
+    // The gauge: the constant fields hold the rows' mean ambient field, read through the gains.
+    let fields: Vec<Vector3<f64>> = (0..data.len()).map(ambient).collect();
+    let mean = fields.iter().sum::<Vector3<f64>>() / data.len() as f64;
+    for (f, s) in board.fields.iter_mut().zip(&board.scales) {
+        *f += mean.component_div(s);
+    }
+    let deviations = deviations(&c, &board);
+    let p = deviations.len();
+    for (name, error, sigma) in &deviations {
+        assert!(
+            error.abs() <= 4.0 * sigma,
+            "{name}: error {error:e}, sigma {sigma:e}"
+        );
+    }
+    let rms = (deviations
+        .iter()
+        .map(|(_, e, s)| (e / s).powi(2))
+        .sum::<f64>()
+        / p as f64)
+        .sqrt();
+    let band = 3.0 / (2.0 * p as f64).sqrt();
+    assert!(
+        (rms - 1.0).abs() <= band,
+        "RMS error / sigma {rms:.3} over {p} parameters"
+    );
+    let z = (c.cost - c.dof as f64) / (2.0 * c.dof as f64).sqrt();
+    assert!(z.abs() < 4.0, "chi-square {} for {} dof", c.cost, c.dof);
+    // The rows' fields about their mean: each row's field is a weighted mean of 16 readings per
+    // axis, known to s^2 = 1 / sum(1 / sigma_i^2), so the RMS^2 found is the truth's plus s^2,
+    // to within 4 standard errors over K rows (sqrt((2 truth s)^2 / K + 2 s^4 / K)).
+    let s2 = 1.0 / board.sigma.iter().map(|s| s.powi(-2)).sum::<f64>();
+    let k = fields.len() as f64;
+    let row = c.row_field.as_ref().expect("the rows' fields are reported");
+    for a in 0..3 {
+        let truth2 = fields.iter().map(|g| (g[a] - mean[a]).powi(2)).sum::<f64>() / k;
+        let error = 4.0 * ((4.0 * truth2 * s2 + 2.0 * s2 * s2) / k).sqrt();
+        assert!(
+            (row.rms[a].powi(2) - truth2 - s2).abs() <= error,
+            "axis {a}: rows' field RMS {:e} against {:e} and {:e} of noise",
+            row.rms[a],
+            truth2.sqrt(),
+            s2.sqrt()
+        );
+    }
+    // Without the rows' fields the same rows do not fit.
+    let c = calibrate_rig_with(
+        &model,
+        &board.nominal,
+        &board.ids,
+        &board.sigma,
+        &data,
+        &options(false),
+    )
+    .unwrap();
+    let z = (c.cost - c.dof as f64) / (2.0 * c.dof as f64).sqrt();
+    assert!(z > 10.0, "chi-square {} for {} dof", c.cost, c.dof);
 }
 
 #[test]

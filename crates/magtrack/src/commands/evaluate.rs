@@ -3,7 +3,7 @@
 //! distance (the figures: `crate::evaluation`). A file with a bad row is refused as a whole:
 //! figures over part of the frames would be taken for figures over all of them.
 
-use crate::csv_io::{finite, seconds_ns, BadRows, Table};
+use crate::csv_io::{finite, seconds_ns, Table};
 use crate::error::{CliError, InputError, Result};
 use crate::evaluation::{
     evaluate, mean_z, millimetres, BinBy, BinStats, Class, Evaluation, Options, Tracked, Truth,
