@@ -5,7 +5,10 @@
 //! hence `extern "system"` here: C on every 64-bit target and on Linux, stdcall on 32-bit
 //! Windows), `src/class/magnetometer.gen.h`, `src/phidget.gen.h`, `src/types.gen.h` (the
 //! `PhidgetReturnCode` and `Phidget_ErrorEventCode` enums) and `src/constants.gen.h`
-//! (`PHIDGET_SERIALNUMBER_ANY`), libphidget22 1.10.20220530 and a 2022 `phidget22.h`.
+//! (`PHIDGET_SERIALNUMBER_ANY`), libphidget22 1.10.20220530 and a 2022 `phidget22.h`. The
+//! vendor's phidget22 1.26.20260821 wheel (PyPI; it ships the library, no header) is the one
+//! `tests/real_library.rs` loads: every symbol resolves there, and the code tables below are
+//! compared with its `Phidget22/ErrorCode.py` and `ErrorEventCode.py`.
 //!
 //! C enums are passed as 32-bit integers (GCC gives an enum without negative values the type
 //! `unsigned int`; either way the value travels in a 32-bit register), so return codes are `u32`.
@@ -45,7 +48,8 @@ pub const EEPHIDGET_OK: u32 = 0x1000;
 /// `PUNK_DBL`: the library's "unknown value" double.
 pub const PUNK_DBL: f64 = 1e300;
 
-/// Names of the return codes (`PhidgetReturnCode`, types.gen.h) for messages.
+/// Names of the return codes (`PhidgetReturnCode`, types.gen.h; all of phidget22 1.26's) for
+/// messages.
 pub fn return_code_name(code: ReturnCode) -> &'static str {
     match code {
         0x00 => "EPHIDGET_OK",
@@ -58,25 +62,56 @@ pub fn return_code_name(code: ReturnCode) -> &'static str {
         0x07 => "EPHIDGET_ACCESS",
         0x08 => "EPHIDGET_FAULT",
         0x09 => "EPHIDGET_BUSY",
+        0x0a => "EPHIDGET_EXIST",
+        0x0b => "EPHIDGET_NOTDIR",
+        0x0c => "EPHIDGET_ISDIR",
         0x0d => "EPHIDGET_INVALID",
+        0x0e => "EPHIDGET_NFILE",
+        0x0f => "EPHIDGET_MFILE",
+        0x10 => "EPHIDGET_NOSPC",
+        0x11 => "EPHIDGET_FBIG",
+        0x12 => "EPHIDGET_ROFS",
+        0x13 => "EPHIDGET_RO",
         0x14 => "EPHIDGET_UNSUPPORTED",
         0x15 => "EPHIDGET_INVALIDARG",
         0x16 => "EPHIDGET_AGAIN",
+        0x1a => "EPHIDGET_NOTEMPTY",
+        0x1b => "EPHIDGET_DUPLICATE",
         0x1c => "EPHIDGET_UNEXPECTED",
+        0x1f => "EPHIDGET_EOF",
+        0x23 => "EPHIDGET_CONNREF",
+        0x25 => "EPHIDGET_BADPASSWORD",
         0x28 => "EPHIDGET_NODEV",
+        0x29 => "EPHIDGET_PIPE",
+        0x2c => "EPHIDGET_RESOLV",
+        0x2d => "EPHIDGET_NETUNAVAIL",
+        0x2e => "EPHIDGET_CONNRESET",
+        0x30 => "EPHIDGET_HOSTUNREACH",
         0x32 => "EPHIDGET_WRONGDEVICE",
         0x33 => "EPHIDGET_UNKNOWNVAL",
         0x34 => "EPHIDGET_NOTATTACHED",
+        0x35 => "EPHIDGET_INVALIDPACKET",
+        0x36 => "EPHIDGET_2BIG",
         0x37 => "EPHIDGET_BADVERSION",
         0x38 => "EPHIDGET_CLOSED",
         0x39 => "EPHIDGET_NOTCONFIGURED",
+        0x3a => "EPHIDGET_KEEPALIVE",
+        0x3b => "EPHIDGET_FAILSAFE",
         0x3c => "EPHIDGET_UNKNOWNVALHIGH",
         0x3d => "EPHIDGET_UNKNOWNVALLOW",
+        0x3e => "EPHIDGET_BADPOWER",
+        0x3f => "EPHIDGET_POWERCYCLE",
+        0x40 => "EPHIDGET_HALLSENSOR",
+        0x41 => "EPHIDGET_BADCURRENT",
+        0x42 => "EPHIDGET_BADCONNECTION",
+        0x43 => "EPHIDGET_NACK",
+        0x44 => "EPHIDGET_REJECTED",
         _ => "PhidgetReturnCode",
     }
 }
 
-/// Names of the error event codes (`Phidget_ErrorEventCode`, types.gen.h) for messages.
+/// Names of the error event codes (`Phidget_ErrorEventCode`, types.gen.h; all of phidget22
+/// 1.26's) for messages.
 pub fn error_event_name(code: u32) -> &'static str {
     match code {
         0x0001 => "EEPHIDGET_BADVERSION",
@@ -102,6 +137,9 @@ pub fn error_event_name(code: u32) -> &'static str {
         0x1011 => "EEPHIDGET_BADCONNECTION",
         0x1012 => "EEPHIDGET_OUTOFRANGEHIGH",
         0x1013 => "EEPHIDGET_OUTOFRANGELOW",
+        0x1014 => "EEPHIDGET_FAULT",
+        0x1015 => "EEPHIDGET_ESTOP",
+        0x1016 => "EEPHIDGET_BADCURRENT",
         _ => "error event",
     }
 }
@@ -150,6 +188,8 @@ pub struct Api {
     /// `Phidget_getErrorDescription(PhidgetReturnCode errorCode, const char **errorString)`
     pub get_error_description:
         unsafe extern "system" fn(ReturnCode, *mut *const c_char) -> ReturnCode,
+    /// `Phidget_getLibraryVersion(const char **libraryVersion)`
+    pub get_library_version: unsafe extern "system" fn(*mut *const c_char) -> ReturnCode,
 }
 
 impl Api {
@@ -169,6 +209,22 @@ impl Api {
         };
         format!("{description} ({} 0x{code:02x})", return_code_name(code))
     }
+
+    /// The library's own version text (`Phidget_getLibraryVersion`), or why there is none.
+    pub fn library_version(&self) -> String {
+        let mut text: *const c_char = std::ptr::null();
+        // SAFETY: the library writes a pointer to a static string into `text`.
+        let status = unsafe { (self.get_library_version)(&mut text) };
+        if status == EPHIDGET_OK && !text.is_null() {
+            // SAFETY: a NUL-terminated string owned by the library, valid for its lifetime.
+            unsafe { CStr::from_ptr(text) }
+                .to_string_lossy()
+                .trim()
+                .to_string()
+        } else {
+            format!("unknown version ({})", self.describe(status))
+        }
+    }
 }
 
 /// A library that was loaded, by the name or path it was loaded from.
@@ -185,6 +241,7 @@ fn loaded() -> &'static Mutex<Vec<Loaded>> {
 }
 
 /// Why a library could not be used.
+#[derive(Debug)]
 pub enum LoadError {
     /// The loader could not open it (absent, wrong architecture...): the loader's message.
     Open(String),
@@ -193,6 +250,18 @@ pub enum LoadError {
         symbol: &'static str,
         message: String,
     },
+}
+
+/// The library that `name`'s loading needed and the dynamic loader could not find, read from the
+/// loader's message; None when the file itself was not found or the failure was another.
+///
+/// glibc's `dlopen` says `<file>: cannot open shared object file: <reason>` of the first file it
+/// could not open: `name` itself (as given) when that is missing, the dependency's soname
+/// (`libusb-1.0.so.0` for libphidget22) when the library was found but needs what is absent.
+pub fn missing_dependency<'m>(name: &str, loader_message: &'m str) -> Option<&'m str> {
+    let (file, _) = loader_message.split_once(": cannot open shared object file")?;
+    let file = file.trim();
+    (!file.is_empty() && file != name).then_some(file)
 }
 
 /// Loads `name` (a file name the dynamic loader searches for, or a path) and resolves every
@@ -250,5 +319,6 @@ fn resolve(library: &'static Library) -> Result<Api, LoadError> {
         set_data_interval: get!("PhidgetMagnetometer_setDataInterval"),
         reset_correction_parameters: get!("PhidgetMagnetometer_resetCorrectionParameters"),
         get_error_description: get!("Phidget_getErrorDescription"),
+        get_library_version: get!("Phidget_getLibraryVersion"),
     })
 }

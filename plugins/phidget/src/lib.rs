@@ -15,7 +15,9 @@
 //! driver = { type = "phidget", serial_number = 424242, data_interval = "8 ms" }
 //! ```
 
-mod ffi;
+/// The raw phidget22 calls and the loader, public so that tests can make each call against the
+/// real library and check its return code.
+pub mod ffi;
 mod source;
 
 use magtrack_core::catalog::{KeyInfo, PluginKind};
@@ -173,6 +175,32 @@ impl Phidget {
     }
 }
 
+/// The message for a phidget22 library that was found but needs a library the loader could not
+/// find (`loader_message` is the loader's own words).
+fn dependency_missing(
+    sensor_id: &str,
+    library: &str,
+    dependency: &str,
+    loader_message: &str,
+) -> String {
+    // libphidget22 talks to USB devices through libusb-1.0 (its only dependency beyond libc).
+    let fix = if dependency.starts_with("libusb-1.0") {
+        "install libusb-1.0: on Debian or Ubuntu `apt-get install libusb-1.0-0`, on Fedora \
+         `dnf install libusb1`"
+            .to_string()
+    } else {
+        format!(
+            "install the package that provides `{dependency}` (on Debian `apt-file search \
+             {dependency}` names it)"
+        )
+    };
+    format!(
+        "sensor `{sensor_id}`: the phidget22 library `{library}` was found but cannot be loaded: \
+         it needs `{dependency}`, which the dynamic loader could not find ({loader_message}). To \
+         fix: {fix}"
+    )
+}
+
 #[typetag::serde(name = "phidget")]
 impl Sensor for Phidget {
     fn validate(&self) -> Result<(), Invalid> {
@@ -228,10 +256,18 @@ impl Sensor for Phidget {
         for name in self.library_candidates(cx.base_dir) {
             match ffi::load(&name) {
                 Ok(found) => {
-                    api = Some(found);
+                    api = Some((name, found));
                     break;
                 }
-                Err(ffi::LoadError::Open(why)) => tried.push((name, why)),
+                Err(ffi::LoadError::Open(why)) => {
+                    // Found, but something it needs is not: that, not the search, is the fault.
+                    if let Some(dependency) = ffi::missing_dependency(&name, &why) {
+                        return Err(DriverError::new(dependency_missing(
+                            &sensor_id, &name, dependency, &why,
+                        )));
+                    }
+                    tried.push((name, why))
+                }
                 Err(ffi::LoadError::Symbol { symbol, message }) => {
                     return Err(DriverError::new(format!(
                         "sensor `{sensor_id}`: `{name}` loaded but is not a usable phidget22 \
@@ -241,8 +277,9 @@ impl Sensor for Phidget {
                 }
             }
         }
-        let api = api.ok_or_else(|| self.missing_library(&sensor_id, &tried))?;
+        let (library, api) = api.ok_or_else(|| self.missing_library(&sensor_id, &tried))?;
         let selection = source::Selection {
+            library: format!("{} from `{library}`", api.library_version()),
             sensor_id,
             serial_number: self.serial_number,
             channel: self.channel,
@@ -279,6 +316,40 @@ mod tests {
         assert_eq!(whole_ms(&Time::new(0.0085)), None);
         assert_eq!(whole_ms(&Time::new(0.0)), None);
         assert_eq!(whole_ms(&Time::new(-0.008)), None);
+    }
+
+    #[test]
+    fn a_missing_libusb_is_named_with_its_package() {
+        // dlopen's words when libphidget22 from the phidget22 wheel is loaded where libusb-1.0
+        // is not installed (seen on Debian 12, glibc 2.36, before `apt-get install libusb-1.0-0`).
+        let path = "/repo/.venv/lib/python3.11/site-packages/Phidget22/.libs/libphidget22.so";
+        let loader = "libusb-1.0.so.0: cannot open shared object file: No such file or directory";
+        let dependency = ffi::missing_dependency(path, loader);
+        assert_eq!(dependency, Some("libusb-1.0.so.0"));
+        let message = dependency_missing("mag", path, "libusb-1.0.so.0", loader);
+        for part in [
+            "sensor `mag`",
+            path,
+            "was found but cannot be loaded",
+            "needs `libusb-1.0.so.0`",
+            loader,
+            "apt-get install libusb-1.0-0",
+        ] {
+            assert!(message.contains(part), "{part:?} missing from: {message}");
+        }
+        // The library itself missing is not a missing dependency, by path or by name.
+        let absent = format!("{path}: cannot open shared object file: No such file or directory");
+        assert_eq!(ffi::missing_dependency(path, &absent), None);
+        let by_name =
+            "libphidget22.so.0: cannot open shared object file: No such file or directory";
+        assert_eq!(ffi::missing_dependency("libphidget22.so.0", by_name), None);
+        // Another failure (wrong architecture) names no dependency.
+        let elf = format!("{path}: wrong ELF class: ELFCLASS32");
+        assert_eq!(ffi::missing_dependency(path, &elf), None);
+        // Another dependency: named, with no libusb advice.
+        let other = dependency_missing("mag", path, "libfoo.so.1", "libfoo.so.1: cannot open");
+        assert!(other.contains("provides `libfoo.so.1`"), "{other}");
+        assert!(!other.contains("libusb"), "{other}");
     }
 
     #[test]

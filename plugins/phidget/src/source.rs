@@ -253,6 +253,8 @@ unsafe extern "system" fn on_field(_ch: Handle, ctx: *mut c_void, field: *const 
 #[derive(Debug, Clone)]
 pub(crate) struct Selection {
     pub sensor_id: String,
+    /// The library's version and where it was loaded from.
+    pub library: String,
     pub serial_number: Option<i32>,
     pub channel: i32,
     pub hub_port: Option<i32>,
@@ -390,16 +392,17 @@ impl PhidgetSource {
             let code = (api.open_wait_for_attachment)(h, attach_timeout_ms);
             if code == ffi::EPHIDGET_TIMEOUT {
                 return Err(DriverError::new(format!(
-                    "sensor `{}`: no PhidgetSpatial magnetometer ({}) attached within {} ms: {}. \
-                     Check that it is plugged in, that no other program (the Phidget Control \
-                     Panel, another magtrack) has it open, that `serial_number`, `channel` and \
-                     `hub_port` match the device, and that this user may open the USB device \
-                     (on Linux: udev rules, see the vendor's Linux instructions); a longer \
-                     `attach_timeout` helps with network Phidgets",
+                    "sensor `{}`: no PhidgetSpatial magnetometer ({}) attached within {} ms: {} \
+                     (phidget22: {}). Check that it is plugged in, that no other program (the \
+                     Phidget Control Panel, another magtrack) has it open, that `serial_number`, \
+                     `channel` and `hub_port` match the device, and that this user may open the \
+                     USB device (on Linux: udev rules, see the vendor's Linux instructions); a \
+                     longer `attach_timeout` helps with network Phidgets",
                     self.selection.sensor_id,
                     self.selection.describe(),
                     attach_timeout_ms,
-                    api.describe(code)
+                    api.describe(code),
+                    self.selection.library
                 )));
             }
             self.check(code, "Phidget_openWaitForAttachment")?;
@@ -519,8 +522,8 @@ impl PhidgetSource {
                 DriverEvent::Connected {
                     description: format!(
                         "PhidgetSpatial magnetometer attached ({who}, channel {}) via \
-                         phidget22{note}",
-                        self.selection.channel
+                         phidget22 ({}){note}",
+                        self.selection.channel, self.selection.library
                     ),
                 }
             }

@@ -21,31 +21,41 @@ fn link_plugins() {
     let _ = std::hint::black_box(magtrack_lm::LevenbergMarquardt::default());
 }
 
+/// Builds the shared library `out` from the C file `source` with the system C compiler; `extra`
+/// goes last on the command line (libraries to link).
+fn compile(source: &Path, out: &Path, extra: &[&str]) {
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".to_string());
+    let result = Command::new(&cc)
+        .args([
+            "-shared", "-fPIC", "-O2", "-pthread", "-Wall", "-Wextra", "-Werror", "-o",
+        ])
+        .arg(out)
+        .arg(source)
+        .args(extra)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run the C compiler `{cc}`: {e}"));
+    assert!(
+        result.status.success(),
+        "building {} failed:\n{}",
+        out.display(),
+        String::from_utf8_lossy(&result.stderr)
+    );
+}
+
+fn stand_in_source() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/stand_in/phidget22_stand_in.c")
+}
+
 /// Builds the stand-in once per test run and keeps the library's bytes (the build folder goes).
 fn built() -> &'static [u8] {
     static BUILT: OnceLock<Vec<u8>> = OnceLock::new();
     BUILT.get_or_init(|| {
-        let source =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/stand_in/phidget22_stand_in.c");
         let dir = tempfile::Builder::new()
             .prefix("phidget22-stand-in-")
             .tempdir_in(env!("CARGO_TARGET_TMPDIR"))
             .unwrap();
         let out = dir.path().join("libphidget22_stand_in.so");
-        let cc = std::env::var("CC").unwrap_or_else(|_| "cc".to_string());
-        let result = Command::new(&cc)
-            .args([
-                "-shared", "-fPIC", "-O2", "-pthread", "-Wall", "-Wextra", "-Werror", "-o",
-            ])
-            .arg(&out)
-            .arg(&source)
-            .output()
-            .unwrap_or_else(|e| panic!("cannot run the C compiler `{cc}`: {e}"));
-        assert!(
-            result.status.success(),
-            "building the stand-in failed:\n{}",
-            String::from_utf8_lossy(&result.stderr)
-        );
+        compile(&stand_in_source(), &out, &[]);
         std::fs::read(&out).unwrap()
     })
 }
@@ -241,7 +251,13 @@ fn readings_in_tesla_on_the_device_clock_events_in_order_and_clean_shutdown() {
 
     match next(&mut *source) {
         DriverEvent::Connected { description } => {
-            assert!(description.contains("424242"), "{description}")
+            assert!(description.contains("424242"), "{description}");
+            // Phidget_getLibraryVersion's text and where the library came from.
+            let library = format!(
+                "phidget22 stand-in (magtrack tests) from `{}`",
+                stand_in.path.display()
+            );
+            assert!(description.contains(&library), "{description}");
         }
         other => panic!("expected Connected first, got {other:?}"),
     }
@@ -399,6 +415,7 @@ fn no_matching_device_times_out_with_the_selection_and_cleans_up() {
         "within 100 ms",
         "Timed Out",
         "EPHIDGET_TIMEOUT",
+        "phidget22 stand-in (magtrack tests)",
         "attach_timeout",
     ] {
         assert!(message.contains(part), "{part:?} missing from: {message}");
@@ -563,6 +580,40 @@ fn a_missing_library_says_what_is_missing_and_how_to_install_it() {
         } else {
             eprintln!("a phidget22 library is installed here: {}", e.message);
         }
+    }
+}
+
+#[test]
+fn a_library_whose_dependency_is_missing_names_the_dependency() {
+    // The stand-in linked against a library that is then removed, as libphidget22 is against
+    // libusb-1.0 where that is not installed: the dynamic loader finds the file but not what it
+    // needs.
+    let stand_in = StandIn::new(Device::default());
+    let dir = stand_in.dir.path();
+    let empty = dir.join("gone.c");
+    std::fs::write(&empty, "int magtrack_gone;\n").unwrap();
+    let gone = dir.join("libmagtrack_gone.so");
+    compile(&empty, &gone, &[]);
+    let library = dir.join("needs-gone/libphidget22.so.0");
+    std::fs::create_dir_all(library.parent().unwrap()).unwrap();
+    let search = format!("-L{}", dir.display());
+    compile(
+        &stand_in_source(),
+        &library,
+        &["-Wl,--no-as-needed", &search, "-lmagtrack_gone"],
+    );
+    std::fs::remove_file(&gone).unwrap();
+    let rig = stand_in.rig_with_library(&format!("{:?}", library.to_str().unwrap()), "");
+    let message = error_message(open(&rig));
+    for part in [
+        "sensor `mag`",
+        library.to_str().unwrap(),
+        "was found but cannot be loaded",
+        "needs `libmagtrack_gone.so`",
+        "cannot open shared object file",
+        "provides `libmagtrack_gone.so`",
+    ] {
+        assert!(message.contains(part), "{part:?} missing from: {message}");
     }
 }
 

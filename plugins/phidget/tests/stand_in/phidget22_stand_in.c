@@ -487,3 +487,10 @@ PhidgetReturnCode Phidget_getErrorDescription(PhidgetReturnCode code, const char
 	}
 	return EPHIDGET_OK;
 }
+
+PhidgetReturnCode Phidget_getLibraryVersion(const char **version) {
+	if (version == NULL)
+		return EPHIDGET_INVALIDARG;
+	*version = "phidget22 stand-in (magtrack tests)";
+	return EPHIDGET_OK;
+}
