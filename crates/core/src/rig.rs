@@ -117,6 +117,13 @@ pub struct NoiseConfig {
     /// errors), added in quadrature.
     #[serde(default)]
     pub relative: Ratio,
+    /// The field at which `relative` holds (needed when `relative_power` is not 1).
+    #[serde(default)]
+    pub relative_at: Option<FluxDensity>,
+    /// How the model error grows with the magnet's field |b|: relative |b| (|b| /
+    /// relative_at)^(relative_power - 1); default 1, in proportion.
+    #[serde(default)]
+    pub relative_power: Option<f64>,
 }
 
 /// The resolved magnet.
@@ -283,6 +290,33 @@ impl Rig {
                     "a model error is a fraction of the magnet's field: at least 0 and below 100 %",
                 ));
             }
+            let relative_power = sensor.noise.relative_power.unwrap_or(1.0);
+            if !(1.0..=3.0).contains(&relative_power) {
+                return Err(Invalid::new(
+                    key("noise.relative_power"),
+                    format!("{relative_power}"),
+                    "a model error grows with the field's power 1 (in proportion) to 3",
+                ));
+            }
+            let relative_at = match (sensor.noise.relative_at, relative_power == 1.0) {
+                (Some(at), _) if !(at.si > 0.0 && at.si.is_finite()) => {
+                    return Err(Invalid::new(
+                        key("noise.relative_at"),
+                        format!("{:e} T", at.si),
+                        "must be positive and finite",
+                    ));
+                }
+                (Some(at), _) => at.si,
+                (None, true) => 1.0,
+                (None, false) => {
+                    return Err(Invalid::new(
+                        key("noise.relative_at"),
+                        "missing".to_string(),
+                        "a relative_power other than 1 needs the field at which `relative` holds \
+                         (relative_at = \"10 uT\")",
+                    ));
+                }
+            };
             if let Some(range) = sensor.range {
                 if !(range.si > 0.0 && range.si.is_finite()) {
                     return Err(Invalid::new(
@@ -304,6 +338,8 @@ impl Rig {
                     white: sensor.noise.white.si,
                     resolution: sensor.noise.resolution.si,
                     relative,
+                    relative_at,
+                    relative_power,
                 },
                 range: sensor.range.map(|r| r.si),
                 driver: sensor.driver,

@@ -192,6 +192,15 @@ impl dyn Sensor + '_ {
     }
 }
 
+/// A model error of `relative` of the field at field `at` (T), growing as the field's power
+/// `power`: relative |b| (|b| / at)^(power - 1), T.
+pub fn model_error(relative: f64, at: f64, power: f64, field: f64) -> f64 {
+    match power == 1.0 {
+        true => relative * field,
+        false => relative * field * (field / at).powf(power - 1.0),
+    }
+}
+
 /// What the tracker assumes about a sensor's measurement noise.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct NoiseModel {
@@ -199,8 +208,15 @@ pub struct NoiseModel {
     pub white: f64,
     /// Quantisation step (resolution), T.
     pub resolution: f64,
-    /// Model error, a fraction of the magnet's field at the sensor (0 for none).
+    /// Model error, a fraction of the magnet's field at the sensor (0 for none), at the field
+    /// `relative_at`; it grows as the field's power `relative_power` (1: in proportion).
     pub relative: f64,
+    /// The field magnitude at which `relative` holds, T (unused when `relative_power` is 1).
+    pub relative_at: f64,
+    /// How the model error grows with the field |b|: relative |b| (|b| / relative_at)^(power - 1).
+    /// 1 for a gain-like error; a dipole's error for a finite magnet or a sensor's misplacement
+    /// grow faster (5/3 and 4/3 for a field falling as r^-3).
+    pub relative_power: f64,
 }
 
 impl NoiseModel {
@@ -210,7 +226,14 @@ impl NoiseModel {
             white,
             resolution,
             relative: 0.0,
+            relative_at: 1.0,
+            relative_power: 1.0,
         }
+    }
+
+    /// The model error's 1 sigma per axis at a magnet field of magnitude `field` (T).
+    pub fn model_error(&self, field: f64) -> f64 {
+        model_error(self.relative, self.relative_at, self.relative_power, field)
     }
 
     /// Per-axis sigma without the magnet: white noise plus quantisation treated as uniform noise
@@ -220,9 +243,34 @@ impl NoiseModel {
     }
 
     /// Per-axis sigma of a reading whose magnet field has magnitude `field` (T): [`sigma`](Self::sigma)
-    /// and the model error `relative * field` in quadrature.
+    /// and the model error ([`model_error`](Self::model_error)) in quadrature.
     pub fn sigma_at(&self, field: f64) -> f64 {
-        let model = self.relative * field;
+        let model = self.model_error(field);
         (self.white * self.white + self.resolution * self.resolution / 12.0 + model * model).sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_model_error_grows_as_the_fields_power_from_where_it_is_stated() {
+        let noise = NoiseModel {
+            relative: 0.01,
+            relative_at: 10e-6,
+            relative_power: 2.0,
+            ..NoiseModel::white(3e-7, 0.0)
+        };
+        // 1 % at 10 uT; at 20 uT 1 % of 20 uT times (20 / 10)^1.
+        assert!((noise.model_error(10e-6) - 1e-7).abs() < 1e-20);
+        assert!((noise.model_error(20e-6) - 4e-7).abs() < 1e-20);
+        assert!((noise.sigma_at(20e-6) - 5e-7).abs() < 1e-20);
+        // In proportion, wherever it is stated.
+        let proportional = NoiseModel {
+            relative: 0.01,
+            ..NoiseModel::white(0.0, 0.0)
+        };
+        assert!((proportional.model_error(20e-6) - 2e-7).abs() < 1e-20);
     }
 }

@@ -186,7 +186,11 @@ fn the_noise_stage_weighs_the_tracker_by_the_measured_noise() {
     let ratios: Vec<f64> = file
         .sensors
         .iter()
-        .map(|s| s.noise_model(0.0).sigma() / rig_sigma)
+        .map(|s| {
+            s.noise_model(&magtrack_core::NoiseModel::white(0.0, 0.0))
+                .sigma()
+                / rig_sigma
+        })
         .collect();
     let (low, high) = (ratios[0].min(ratios[1]), ratios[0].max(ratios[1]));
     assert!(
@@ -336,7 +340,9 @@ fn the_readmes_simulated_recording_at_rest() {
             );
         }
         // The model's sigma is the largest axis's measured one: white and step from it.
-        let sigma = sensor.noise_model(0.0).sigma();
+        let sigma = sensor
+            .noise_model(&magtrack_core::NoiseModel::white(0.0, 0.0))
+            .sigma();
         let largest = sensor.measured.iter().copied().fold(0.0, f64::max);
         assert!(
             sigma >= largest * (1.0 - 1e-12),

@@ -68,6 +68,28 @@ fn malformed_configs_name_file_key_and_value() {
             ],
         ),
         (
+            "power.toml",
+            "white = \"0 mG\"",
+            "white = \"0 mG\", relative = \"1 %\", relative_power = 1.5",
+            &[
+                "power.toml",
+                "sensors[0].noise.relative_at",
+                "missing",
+                "10 uT",
+            ],
+        ),
+        (
+            "power-range.toml",
+            "white = \"0 mG\"",
+            "white = \"0 mG\", relative = \"1 %\", relative_power = 5",
+            &[
+                "power-range.toml",
+                "sensors[0].noise.relative_power",
+                "5",
+                "1 (in proportion) to 3",
+            ],
+        ),
+        (
             "duplicate.toml",
             "id = \"right\"",
             "id = \"left\"",

@@ -184,10 +184,13 @@ fn the_board_calibrated_on_half_its_rows_tracks_the_other_half_as_the_readme_say
     );
     // The rows' poses fitted again, as the README quotes them.
     for quoted in [
-        "uniform field per row about its mean (rig frame): RMS x/y/z 167.0/130.9/86.4 nT",
-        "points moved RMS x/y/z 1.510/2.098/0.494 mm against their own sigmas 1.569/1.563/0.362 mm",
-        "axes turned 2.189 deg RMS against 1.841 deg",
-        "noise at the fitted poses (the recorded poses' error left out): model error 0.764 %",
+        "uniform field per row about its mean (rig frame): RMS x/y/z 169.3/132.6/89.5 nT",
+        "noise learned at the recorded poses (the rows weighed by it; the file's learned noise): \
+         model error 0.499 % of the magnet's field at 8.33 uT, growing as the field's power 1.55",
+        "points moved RMS x/y/z 1.460/2.111/0.514 mm against their own sigmas 1.348/1.340/0.307 mm",
+        "axes turned 2.173 deg RMS against 1.580 deg",
+        "noise at the fitted poses (the recorded poses' error left out): model error 0.306 % of \
+         the magnet's field at 8.34 uT, growing as the field's power 1.65",
     ] {
         assert!(calibration.contains(quoted), "{quoted}\n{calibration}");
     }

@@ -52,13 +52,13 @@ pub struct AllanRow {
 impl SensorNoise {
     /// The noise model the tracker weighs this sensor by: one white noise and one step for all
     /// three axes (the model has one of each), the largest axis's, so that no axis is weighed
-    /// as better than it measured; `relative` (the model error) kept from the rig.
-    pub fn noise_model(&self, relative: f64) -> NoiseModel {
+    /// as better than it measured; the model error kept from the rig's `noise`.
+    pub fn noise_model(&self, rig: &NoiseModel) -> NoiseModel {
         let largest = |v: &[f64; 3]| v.iter().copied().fold(0.0, f64::max);
         NoiseModel {
             white: largest(&self.white),
             resolution: largest(&self.resolution),
-            relative,
+            ..*rig
         }
     }
 }
@@ -85,7 +85,7 @@ impl NoiseFile {
                     )));
                 }
             }
-            if s.noise_model(0.0).sigma() <= 0.0 {
+            if s.noise_model(&NoiseModel::white(0.0, 0.0)).sigma() <= 0.0 {
                 return Err(refuse(format!(
                     "key `sensors[{k}]` (sensor {:?}): white and resolution are zero on every axis: \
                      a reading without noise would get an infinite weight",

@@ -89,7 +89,7 @@ impl Calibrator for NoiseStage {
 
     fn adjust(&self, geometry: &mut Geometry) {
         for (noise, measured) in geometry.noise.iter_mut().zip(&self.measured) {
-            *noise = measured.noise_model(noise.relative);
+            *noise = measured.noise_model(&*noise);
         }
     }
 

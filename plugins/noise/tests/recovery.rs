@@ -290,6 +290,8 @@ fn the_stage_sets_each_sensors_noise_from_the_file_and_keeps_the_model_error() {
         white: 1e-6,
         resolution: 3e-7,
         relative: 0.02,
+        relative_at: 1.0,
+        relative_power: 1.0,
     };
     let mut geometry = Geometry {
         sensors: vec![SensorPose::from_euler(

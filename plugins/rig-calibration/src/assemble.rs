@@ -169,6 +169,8 @@ pub(crate) fn assemble(a: Assembly) -> RigCalibration {
         learned_after: None,
         estimated: a.groups.iter().map(|g| g.key().to_string()).collect(),
         learned_relative: a.learned.map(|(recorded, _)| recorded.relative),
+        learned_relative_at: a.learned.map(|(recorded, _)| recorded.relative_at),
+        learned_relative_power: a.learned.map(|(recorded, _)| recorded.relative_power),
         pose_fit: a.learned.map(|(_, fitted)| PoseFit {
             point_moved: fitted.point_moved,
             point_sigma: fitted.point_sigma,
@@ -178,6 +180,8 @@ pub(crate) fn assemble(a: Assembly) -> RigCalibration {
             recorded_axis_error: fitted.recorded_axis_error,
             failed: fitted.failed,
             fitted_relative: fitted.noise.relative,
+            fitted_relative_power: fitted.noise.relative_power,
+            fitted_relative_at: fitted.noise.relative_at,
         }),
         row_field: a.row_fields.map(RowFields::of),
     }

@@ -76,6 +76,17 @@ pub struct PoseFit {
     /// The model error relative to the magnet's field with the poses fitted (`learned_relative`
     /// is at the recorded ones).
     pub fitted_relative: f64,
+    /// Its power of the field (at the recorded poses' `learned_relative_at`); absent in older
+    /// files: 1.
+    #[serde(default = "one")]
+    pub fitted_relative_power: f64,
+    /// The field at which `fitted_relative` holds, T; absent in older files (then unused).
+    #[serde(default = "one")]
+    pub fitted_relative_at: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// Cost after one stage of the schedule.
@@ -148,6 +159,12 @@ pub struct RigCalibration {
     /// learned the noise (with each sensor's `learned_white`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learned_relative: Option<f64>,
+    /// The field at which `learned_relative` holds, T, and how the model error grows with the
+    /// field (the magnet's field's power: 1 in proportion); absent in older files: 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned_relative_at: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned_relative_power: Option<f64>,
     /// The rows' poses fitted again, when the noise was learned.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pose_fit: Option<PoseFit>,
@@ -206,6 +223,8 @@ impl RigCalibration {
     /// white sigma (RMS over the axes) and the relative model error.
     pub fn learned_noise(&self) -> Option<Vec<magtrack_core::NoiseModel>> {
         let relative = self.learned_relative?;
+        let relative_at = self.learned_relative_at.unwrap_or(1.0);
+        let relative_power = self.learned_relative_power.unwrap_or(1.0);
         self.sensors
             .iter()
             .map(|s| {
@@ -215,6 +234,8 @@ impl RigCalibration {
                     white,
                     resolution: 0.0,
                     relative,
+                    relative_at,
+                    relative_power,
                 })
             })
             .collect()
@@ -481,6 +502,14 @@ impl RigCalibration {
                 )
             })
         };
+        let model = |relative: f64, at: f64, power: f64| {
+            format!(
+                "model error {:.3} % of the magnet's field at {:.2} uT, growing as the field's power {:.2}",
+                relative * 100.0,
+                at * 1e6,
+                power
+            )
+        };
         if let (Some(relative), Some(fit)) = (self.learned_relative, &self.pose_fit) {
             let recorded: Vec<String> = self
                 .sensors
@@ -489,8 +518,12 @@ impl RigCalibration {
                 .collect();
             let _ = writeln!(
                 out,
-                "noise learned at the recorded poses (the rows weighed by it; the file's learned noise): model error {:.3} % of the magnet's field; white x/y/z: {}",
-                relative * 100.0,
+                "noise learned at the recorded poses (the rows weighed by it; the file's learned noise): {}; white x/y/z: {}",
+                model(
+                    relative,
+                    self.learned_relative_at.unwrap_or(1.0),
+                    self.learned_relative_power.unwrap_or(1.0)
+                ),
                 recorded.join("; ")
             );
             let mm =
@@ -513,8 +546,8 @@ impl RigCalibration {
                 .collect();
             let _ = writeln!(
                 out,
-                "noise at the fitted poses (the recorded poses' error left out): model error {:.3} % of the magnet's field; white x/y/z: {}",
-                fit.fitted_relative * 100.0,
+                "noise at the fitted poses (the recorded poses' error left out): {}; white x/y/z: {}",
+                model(fit.fitted_relative, fit.fitted_relative_at, fit.fitted_relative_power),
                 fitted.join("; ")
             );
         }

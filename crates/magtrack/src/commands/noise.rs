@@ -73,7 +73,7 @@ pub fn run(config: Option<&Path>, samples: &Path, window: Option<&str>, out: &Pa
     for (spec, recording) in rig.sensors.iter().zip(&recordings) {
         let noise =
             analyse_sensor(&spec.id, &recording.t_ns, &recording.readings).map_err(refuse)?;
-        print_sensor(&noise, spec.noise.relative);
+        print_sensor(&noise, &spec.noise);
         sensors.push(noise);
     }
     NoiseFile { sensors }
@@ -125,7 +125,7 @@ fn read_recordings(rig: &magtrack_core::Rig, path: &Path) -> Result<Vec<Recordin
     Ok(recordings)
 }
 
-fn print_sensor(noise: &SensorNoise, relative: f64) {
+fn print_sensor(noise: &SensorNoise, rig: &magtrack_core::NoiseModel) {
     println!(
         "{}: {} samples every {:.3} ms{}",
         noise.id,
@@ -197,7 +197,7 @@ fn print_sensor(noise: &SensorNoise, relative: f64) {
         println!("{}", line.trim_end());
         previous = Some(row);
     }
-    let model = noise.noise_model(relative);
+    let model = noise.noise_model(rig);
     println!(
         "  the noise stage gives it noise = {{ white = \"{:.4} mG\", resolution = \"{:.4} mG\" }} \
          (largest axis; sigma {:.4} mG per axis)",
