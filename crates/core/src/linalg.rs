@@ -36,7 +36,61 @@ pub const fn dim<const N: usize>(n: usize) -> usize {
 /// A = J^T J and g = J^T r for a row-major `m x n` Jacobian.
 #[inline]
 pub fn normal_equations(jac: &[f64], r: &[f64], n: usize, a: &mut [f64], g: &mut [f64]) {
+    if n > WIDE {
+        return normal_equations_wide(jac, r, n, a, g);
+    }
     specialise!(n, normal_equations_n(jac, r, n, a, g))
+}
+
+/// Above this many columns the normal equations take four rows at a time.
+const WIDE: usize = 16;
+
+/// [`normal_equations`] for wide problems (a calibration's hundreds of parameters): four rows at
+/// a time, so that each entry of A is loaded and stored once for four products (A no longer
+/// fits in the first cache level), and a column that is zero in all four is passed over (block-
+/// structured problems, each row depending on a few of the parameters).
+fn normal_equations_wide(jac: &[f64], r: &[f64], n: usize, a: &mut [f64], g: &mut [f64]) {
+    let (a, g) = (&mut a[..n * n], &mut g[..n]);
+    a.fill(0.0);
+    g.fill(0.0);
+    let quads = r.len() / 4;
+    for q in 0..quads {
+        let rows = &jac[4 * q * n..4 * (q + 1) * n];
+        let (j0, rest) = rows.split_at(n);
+        let (j1, rest) = rest.split_at(n);
+        let (j2, j3) = rest.split_at(n);
+        let [r0, r1, r2, r3] = [r[4 * q], r[4 * q + 1], r[4 * q + 2], r[4 * q + 3]];
+        for i in 0..n {
+            let (x0, x1, x2, x3) = (j0[i], j1[i], j2[i], j3[i]);
+            if x0 == 0.0 && x1 == 0.0 && x2 == 0.0 && x3 == 0.0 {
+                continue;
+            }
+            g[i] += x0 * r0 + x1 * r1 + x2 * r2 + x3 * r3;
+            let row = &mut a[i * n + i..(i + 1) * n];
+            for (((aik, &y0), (&y1, &y2)), &y3) in row
+                .iter_mut()
+                .zip(&j0[i..])
+                .zip(j1[i..].iter().zip(&j2[i..]))
+                .zip(&j3[i..])
+            {
+                *aik += x0 * y0 + x1 * y1 + x2 * y2 + x3 * y3;
+            }
+        }
+    }
+    for (row, &ri) in jac[4 * quads * n..].chunks_exact(n).zip(&r[4 * quads..]) {
+        for i in 0..n {
+            let ji = row[i];
+            g[i] += ji * ri;
+            for k in i..n {
+                a[i * n + k] += ji * row[k];
+            }
+        }
+    }
+    for i in 0..n {
+        for k in 0..i {
+            a[i * n + k] = a[k * n + i];
+        }
+    }
 }
 
 #[inline(always)]
@@ -324,5 +378,34 @@ mod tests {
         normal_equations(&jac, &r, 2, &mut a, &mut g);
         assert_eq!(a, [35.0, 44.0, 44.0, 56.0]);
         assert_eq!(g, [8.0, 10.0]);
+    }
+
+    /// The wide path (four rows at a time, zero columns passed over) against the direct sums,
+    /// for a row count that leaves a remainder and a Jacobian with zero blocks.
+    #[test]
+    fn wide_normal_equations_match_the_direct_sums() {
+        let (m, n) = (23, 40);
+        let jac: Vec<f64> = (0..m * n)
+            .map(|e| {
+                let (i, k) = (e / n, e % n);
+                // Each row sees the first four columns and a block of eight of its own.
+                if k < 4 || (k - 4) / 8 == i % 4 {
+                    ((e * 7919) % 101) as f64 / 50.0 - 1.0
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let r: Vec<f64> = (0..m).map(|i| (i as f64 * 0.37).sin()).collect();
+        let (mut a, mut g) = (vec![0.0; n * n], vec![0.0; n]);
+        normal_equations(&jac, &r, n, &mut a, &mut g);
+        for i in 0..n {
+            let gi: f64 = (0..m).map(|row| jac[row * n + i] * r[row]).sum();
+            assert!((g[i] - gi).abs() <= 1e-12, "g[{i}]");
+            for k in 0..n {
+                let aik: f64 = (0..m).map(|row| jac[row * n + i] * jac[row * n + k]).sum();
+                assert!((a[i * n + k] - aik).abs() <= 1e-12, "a[{i}, {k}]");
+            }
+        }
     }
 }
