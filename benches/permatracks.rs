@@ -1,5 +1,5 @@
 //! The worked example on the real 41-sensor permatracks board (`examples/permatracks-41/`), as
-//! the README runs it: `calibrate rig` with the README's groups and `--learn-noise` (250
+//! `docs/calibration.md` runs it: `calibrate rig` with that page's groups and `--learn-noise` (250
 //! parameters, 19 926 residuals), then `track` of the 162 evaluated frames on the calibrated rig.
 //! The rows are split by the example's own `prepare.py` into a temporary folder first.
 
@@ -8,7 +8,7 @@ use magtrack::cli::{CalibrateCommand, Cli, Command};
 use std::path::{Path, PathBuf};
 use std::process;
 
-/// The README's `magtrack calibrate rig` of the board.
+/// `docs/calibration.md`'s `magtrack calibrate rig` of the board.
 fn calibrate(root: &Path, work: &Path) -> Cli {
     Cli {
         command: Command::Calibrate {
@@ -30,7 +30,7 @@ fn calibrate(root: &Path, work: &Path) -> Cli {
     }
 }
 
-/// The README's `magtrack track` of the evaluated frames on the calibrated rig.
+/// `docs/calibration.md`'s `magtrack track` of the evaluated frames on the calibrated rig.
 fn track(work: &Path) -> Cli {
     Cli {
         command: Command::Track {

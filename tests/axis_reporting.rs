@@ -142,10 +142,10 @@ fn the_reported_angle_sigma_agrees_with_the_spread_after_acquisitions_from_far()
         );
         means.push(format!("{mean:.2}"));
     }
-    // The README quotes them as printed (the trials are seeded).
+    // docs/tracking.md quotes them as printed (the trials are seeded).
     let quoted = format!("mean NEES is {} against 2 +- 0.25", means.join(", "));
     assert!(
-        magtrack_fixtures::readme::text().contains(&quoted),
-        "README: {quoted}"
+        magtrack_fixtures::readme::docs("tracking.md").contains(&quoted),
+        "docs/tracking.md: {quoted}"
     );
 }

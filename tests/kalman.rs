@@ -175,8 +175,8 @@ fn the_ekf_is_consistent_on_constant_velocity_motion() {
         100.0 * (1.0 - outside)
     );
     assert!(
-        magtrack_fixtures::readme::text().contains(&quoted),
-        "README: {quoted}"
+        magtrack_fixtures::readme::docs("estimators.md").contains(&quoted),
+        "docs/estimators.md: {quoted}"
     );
 }
 
@@ -227,18 +227,18 @@ fn with_the_right_process_noise_the_filters_beat_frame_by_frame() {
         rms[3] > rms[1],
         "a filter too stiff for the motion did not do worse"
     );
-    // The README quotes these figures as printed (the runs are seeded).
+    // docs/estimators.md quotes these figures as printed (the runs are seeded).
     let quoted = format!(
         "EKF and UKF reach {:.2} mm RMS where frame-by-frame LM has {:.2} mm, and a filter told 1/100 of the\nprocess noise does worse ({:.2} mm",
         rms[1], rms[0], rms[3]
     );
     assert!(
         (rms[1] - rms[2]).abs() < 0.005,
-        "the README gives one figure for both"
+        "docs/estimators.md gives one figure for both"
     );
     assert!(
-        magtrack_fixtures::readme::text().contains(&quoted),
-        "README: {quoted}"
+        magtrack_fixtures::readme::docs("estimators.md").contains(&quoted),
+        "docs/estimators.md: {quoted}"
     );
 }
 

@@ -62,7 +62,7 @@ fn cylinder_field_matches_magpylib() {
             hard_points(magnet, diameter / 2.0, height / 2.0)
         }));
     }
-    // The README's measured worst: 1.4e-12 at random points, 2.0e-10 at hard ones.
+    // docs/field-models.md's measured worst: 1.4e-12 at random points, 2.0e-10 at hard ones.
     compare_with_magpylib(
         "magpylib_axial.py",
         &all,

@@ -92,7 +92,7 @@ fn ring_field_matches_magpylib() {
             hard_points(magnet, outer / 2.0, inner / 2.0, height / 2.0)
         }));
     }
-    // The README's measured worst: 2.0e-11 at random points, 1.7e-10 at hard ones.
+    // docs/plugins.md's measured worst: 2.0e-11 at random points, 1.7e-10 at hard ones.
     compare_with_magpylib(
         "magpylib_axial.py",
         &all,

@@ -122,7 +122,9 @@ fn two_and_eight_sensor_rigs_find_random_poses_and_never_report_a_wrong_one() {
 /// can fail.
 #[test]
 fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
-    // The README quotes these rates, as printed.
+    // docs/tracking.md quotes these rates, as printed.
+    let page = magtrack_fixtures::readme::docs("tracking.md").replace('\n', " ");
+    let mut rates = Vec::new();
     for (name, quoted) in [
         ("seed-two-sensors.toml", "56.6"),
         ("cube-eight-sensors.toml", "7.3"),
@@ -162,8 +164,14 @@ fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
             "{name}: only {wrong_but_converged} wrong but converged without the gate"
         );
         let rate = format!("{:.1}", 100.0 * wrong_but_converged as f64 / frames as f64);
-        assert_eq!(rate, quoted, "{name}: the README's rate");
+        assert_eq!(rate, quoted, "{name}: the rate docs/tracking.md quotes");
+        rates.push(rate);
     }
+    let sentence = format!(
+        "wrong but converged in {} % of frames with two sensors and {} % with eight",
+        rates[0], rates[1]
+    );
+    assert!(page.contains(&sentence), "docs/tracking.md: {sentence}");
 }
 
 /// One sensor has no degrees of freedom left for a chi-square test (3 readings, 3 unknowns), and

@@ -1,14 +1,15 @@
-//! Every simulation figure the README states, held to what the code computes.
+//! Every simulation figure the README and the `docs/` pages state (the simulate report, the
+//! estimators, what was tested), held to what the code computes.
 //!
-//! The tests read the README's tables and sentences themselves, so a figure changed in the README
-//! without the code, or the code without the README, fails here. They run the library calls
+//! The tests read the pages' tables and sentences themselves, so a figure changed on a page
+//! without the code, or the code without the page, fails here. They run the library calls
 //! `magtrack simulate` makes (`load_rig`, `ErrorModel::from_rig` or `default_sweep`, `simulate`,
 //! `Report::for_noise`, `print_table`).
 //!
 //! Two kinds of check, kept apart:
 //! - Pins. A seeded simulation is deterministic, so a figure is pinned to its last printed digit:
-//!   the value the code computes, rounded to as many decimals as the README prints, must read the
-//!   same. That says the README is what the command prints, not that the figure is right.
+//!   the value the code computes, rounded to as many decimals as the page prints, must read the
+//!   same. That says the page is what the command prints, not that the figure is right.
 //! - Physics. Where the readings carry random noise, the RMS error must lie within the statistical
 //!   band of the Cramér-Rao bound (`within_band_of_the_bound`); exact data must obey closed forms
 //!   (a mount offset shifts every pose rigidly; a dipole's bound scales as the fourth power of the
@@ -19,7 +20,7 @@ mod common;
 
 use magtrack::commands::print_table;
 use magtrack_core::{Rig, SensorReading, Solver};
-use magtrack_fixtures::readme::{table, text as readme};
+use magtrack_fixtures::readme::{docs, table, text as readme};
 use magtrack_sim::report::Bound;
 use magtrack_sim::{compare, default_sweep, simulate, ErrorModel, PointResult, Report};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
@@ -32,7 +33,7 @@ const SIGMAS: f64 = 4.0;
 /// One milligauss, T.
 const MILLIGAUSS: f64 = 1e-7;
 
-/// Whether `printed` (a number, as the README prints it) is `value` rounded to as many decimals.
+/// Whether `printed` (a number, as a page prints it) is `value` rounded to as many decimals.
 fn pinned(printed: &str, value: f64) -> bool {
     let decimals = printed.split_once('.').map_or(0, |(_, d)| d.len());
     printed.parse::<f64>().is_ok() && format!("{value:.decimals$}") == printed
@@ -255,20 +256,25 @@ fn rigs_with_white_noise_track_at_their_cramer_rao_bound() {
 
 #[test]
 fn the_sweep_table_is_what_simulate_sweep_prints() {
-    let readme = readme();
-    let rows = table(&readme, "| case | 5-10 cm |");
+    let page = docs("simulate-report.md");
+    let rows = table(&page, "| case | 5-10 cm |");
     let results = sweep(&magtrack::load_rig(None).unwrap());
     assert_eq!(
         rows.len() - 1,
         results.len(),
-        "one README row per sweep case"
+        "one docs/simulate-report.md row per sweep case"
     );
     let header = &rows[0];
     for row in &rows[1..] {
         let (_, _, report) = results
             .iter()
             .find(|(name, _, _)| *name == row[0])
-            .unwrap_or_else(|| panic!("README case {:?} is not in the sweep", row[0]));
+            .unwrap_or_else(|| {
+                panic!(
+                    "docs/simulate-report.md case {:?} is not in the sweep",
+                    row[0]
+                )
+            });
         for (label, cell) in header[1..].iter().zip(&row[1..]) {
             let bin = report
                 .bins
@@ -277,7 +283,7 @@ fn the_sweep_table_is_what_simulate_sweep_prints() {
                 .unwrap_or_else(|| panic!("no bin {label}"));
             assert!(
                 pinned(cell, bin.rms_error * 1e3),
-                "{}, {label}: RMS {} mm vs README {cell}",
+                "{}, {label}: RMS {} mm vs docs/simulate-report.md {cell}",
                 row[0],
                 bin.rms_error * 1e3
             );
@@ -322,8 +328,8 @@ fn sweep_physics_white_noise_at_the_bound_offsets_rigid_systematics_near_noise_f
             .fold(0.0, f64::max);
         assert!(worst < 1e-6, "{name}: an error is {worst} m off 1 mm");
     }
-    // The README: systematic errors (scale, rotations) dominate near the sensor, noise and bias
-    // far from it.
+    // docs/simulate-report.md: systematic errors (scale, rotations) dominate near the sensor,
+    // noise and bias far from it.
     let rms = |name: &str, bin: usize| case(name).2.bins[bin].rms_error;
     let systematic = ["scale", "sensor rotation", "magnet rotation"];
     let random_or_bias = ["white noise", "bias"];
@@ -370,18 +376,18 @@ fn one_sensor_crosses_five_millimetres_past_25_cm_and_its_bound_grows_as_r_to_th
     }
 }
 
-/// The README's sentence on Gauss-Newton from a poor start: "GN runs off to about 1eN m and
-/// reports `status`, while LM converges to the truth". The data are exact, so the run is
-/// deterministic; the README states the distance to its order of magnitude.
+/// docs/testing.md's sentence on Gauss-Newton from a poor start: "GN runs off to about 1eN m
+/// and reports `status`, while LM converges to the truth". The data are exact, so the run is
+/// deterministic; the page states the distance to its order of magnitude.
 #[test]
 fn the_gauss_newton_sentence_holds() {
-    let readme = readme();
+    let page = docs("testing.md");
     let intro = "from a poor start\n  GN runs off to about ";
-    let start = readme
+    let start = page
         .find(intro)
-        .unwrap_or_else(|| panic!("{intro:?} not in the README"))
+        .unwrap_or_else(|| panic!("{intro:?} not in docs/testing.md"))
         + intro.len();
-    let rest = &readme[start..];
+    let rest = &page[start..];
     let exponent: i32 = rest[rest.find("1e").unwrap() + 2..rest.find(" m").unwrap()]
         .parse()
         .unwrap();
@@ -423,7 +429,7 @@ fn the_gauss_newton_sentence_holds() {
     assert_eq!(
         magnitude,
         exponent,
-        "GN stopped {} m out; README says about 1e{exponent} m",
+        "GN stopped {} m out; docs/testing.md says about 1e{exponent} m",
         x_gn.norm()
     );
     assert_eq!(gn.as_str(), status, "GN's termination");
@@ -434,12 +440,12 @@ fn the_gauss_newton_sentence_holds() {
 }
 
 /// The estimator tables: what `simulate --estimator` computes for each rig (the third with the
-/// `[estimator]` the README names appended), pinned cell by cell.
+/// `[estimator]` docs/estimators.md names appended), pinned cell by cell.
 #[test]
 fn the_estimator_tables_are_what_simulate_compares() {
-    let readme = readme();
+    let page = docs("estimators.md");
     let stiff = "\n[estimator]\ntype = \"ekf\"\nprocess_noise.position = \"1 cm/s^1.5\"\n";
-    assert!(readme.contains("`process_noise.position = \"1 cm/s^1.5\"`"));
+    assert!(page.contains("`process_noise.position = \"1 cm/s^1.5\"`"));
     for (header, config, extra) in [
         ("| seed-two-sensors |", "seed-two-sensors.toml", ""),
         ("| cube-eight-sensors |", "cube-eight-sensors.toml", ""),
@@ -453,7 +459,7 @@ fn the_estimator_tables_are_what_simulate_compares() {
         let text = std::fs::read_to_string(&path).unwrap() + extra;
         magtrack::plugins::link();
         let rig = Rig::parse(&text, &path).unwrap();
-        let rows = table(&readme, header);
+        let rows = table(&page, header);
         let names: Vec<&str> = rows[1..].iter().map(|r| r[0].as_str()).collect();
         assert_eq!(names, ["frame-by-frame", "ekf", "ukf"], "{header}");
         let results = compare(&rig, &ErrorModel::from_rig(&rig), &names, &|| {}).unwrap();
@@ -485,12 +491,12 @@ fn the_estimator_tables_are_what_simulate_compares() {
     }
 }
 
-/// The README's `[estimator]` block is a valid section, and its values are the defaults.
+/// docs/estimators.md's `[estimator]` block is a valid section, and its values are the defaults.
 #[test]
-fn the_readme_estimator_block_parses_to_the_defaults() {
-    let readme = readme();
-    let start = readme.find("```toml\n[estimator]\ntype = \"ekf\"").unwrap() + "```toml\n".len();
-    let block = &readme[start..start + readme[start..].find("```").unwrap()];
+fn the_documented_estimator_block_parses_to_the_defaults() {
+    let page = docs("estimators.md");
+    let start = page.find("```toml\n[estimator]\ntype = \"ekf\"").unwrap() + "```toml\n".len();
+    let block = &page[start..start + page[start..].find("```").unwrap()];
     let path = common::root().join("configs/seed-two-sensors.toml");
     let text = std::fs::read_to_string(&path).unwrap() + "\n" + block;
     magtrack::plugins::link();

@@ -3,7 +3,7 @@
 //! (1 and 8 sensors) and its full-state ones (5, 6 and 9 parameters, 8 sensors) it converges from
 //! the warm start to the estimate of the `levenberg-marquardt` crate on the identical problem,
 //! allocates nothing in a solve, and with white noise its position errors reach the Cramér-Rao
-//! bound. The README's `fixed-factor-lm`, defined outside the core, runs the same kit.
+//! bound. docs/plugins.md's `fixed-factor-lm`, defined outside the core, runs the same kit.
 
 use magtrack_core::Solver;
 use magtrack_fixtures::alloc::CountingAllocator;

@@ -1,4 +1,4 @@
-//! Readings from the exact cylinder, tracked with the dipole model (the README's "Field models"
+//! Readings from the exact cylinder, tracked with the dipole model (docs/field-models.md's
 //! table): inside 15 cm the model's error, not the resolution, limits the fit; with two sensors the
 //! chi-square gate refuses the nearest frames it cannot fit rather than report them; beyond 15 cm
 //! the dipole is exact enough.

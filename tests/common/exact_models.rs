@@ -79,15 +79,15 @@ pub fn cases<'m>(
     cases
 }
 
-/// Headroom over the README's measured worst differences. The differences are the rounding of two
-/// float implementations (thousands of ulps through cancelling terms near the magnet); another
-/// platform's libm or numpy rounds some terms differently and moves the worst, measured at the
-/// 1e-12 to 1e-10 level, within its leading digit, not by an order: a factor 2 passes those and
-/// still fails a model wrong by one part in 1e11 where the README says 1.4e-12.
+/// Headroom over the measured worst differences docs/field-models.md and docs/plugins.md give.
+/// The differences are the rounding of two float implementations (thousands of ulps through
+/// cancelling terms near the magnet); another platform's libm or numpy rounds some terms
+/// differently and moves the worst, measured at the 1e-12 to 1e-10 level, within its leading
+/// digit, not by an order: a factor 2 passes those and still fails a model wrong by one part in 1e11 where the page says 1.4e-12.
 pub const HEADROOM: f64 = 2.0;
 
 /// Asks `tests/reference/<script>` for the field of every case and checks each point to the
-/// relative `limits` of its kind (the README's measured worst for the random and the hard
+/// relative `limits` of its kind (the pages' measured worst for the random and the hard
 /// points, times [`HEADROOM`]). Returns the worst relative difference of each kind.
 pub fn compare_with_magpylib(
     script: &str,
@@ -126,6 +126,6 @@ pub fn compare_with_magpylib(
             );
         }
     }
-    eprintln!("{count} points; worst relative difference: {worst:?} (README: {limits:?})");
+    eprintln!("{count} points; worst relative difference: {worst:?} (docs: {limits:?})");
     worst
 }

@@ -1,9 +1,9 @@
-//! The README's table of the best rigs `magtrack design --optimize` found (configs/design-*.toml)
-//! beside the seed study's one- and two-sensor rigs, held to what the map computes: every rig's
-//! covered fractions at 5 mm and 2 mm, 5-DOF (position and axis; the seed rigs, which estimate
-//! the position alone, are mapped with the axis estimated too), on the README's grid (2 cm cells,
-//! the worst of the nominal axis and 26 more). A row's figures printed in the README must read
-//! as the computed ones rounded to the README's decimals.
+//! docs/design.md's table of the best rigs `magtrack design --optimize` found
+//! (configs/design-*.toml) beside the seed study's one- and two-sensor rigs, held to what the map
+//! computes: every rig's covered fractions at 5 mm and 2 mm, 5-DOF (position and axis; the seed
+//! rigs, which estimate the position alone, are mapped with the axis estimated too), on the page's
+//! grid (2 cm cells, the worst of the nominal axis and 26 more). A row's figures printed on the page must read
+//! as the computed ones rounded to the page's decimals.
 
 mod common;
 
@@ -13,7 +13,7 @@ use magtrack_core::Rig;
 use magtrack_design::{map, MapOptions};
 use magtrack_fixtures::readme::{self, table};
 
-/// The README's grid for the table.
+/// docs/design.md's grid for the table.
 const OPTIONS: MapOptions = MapOptions {
     spacing: 0.02,
     directions: 26,
@@ -24,10 +24,10 @@ fn percent(value: f64) -> String {
 }
 
 #[test]
-fn the_readme_table_of_designed_rigs_is_what_their_maps_cover() {
+fn the_table_of_designed_rigs_is_what_their_maps_cover() {
     link_plugins();
-    let readme = readme::text();
-    let rows = table(&readme, "| rig (5-DOF)");
+    let page = readme::docs("design.md");
+    let rows = table(&page, "| rig (5-DOF)");
     assert_eq!(rows[0][4], "covered at 5 mm");
     assert_eq!(rows[0][5], "covered at 2 mm");
     let mut computed = String::new();
@@ -40,7 +40,7 @@ fn the_readme_table_of_designed_rigs_is_what_their_maps_cover() {
         let text = std::fs::read_to_string(&path).unwrap();
         if name.starts_with("design-") {
             designed += 1;
-            // Each says how it was found, and the README's count and mount are the file's.
+            // Each says how it was found, and the page's count and mount are the file's.
             assert!(
                 text.starts_with("# Found by `magtrack design --optimize"),
                 "{name}"
@@ -70,7 +70,7 @@ fn the_readme_table_of_designed_rigs_is_what_their_maps_cover() {
     }
     assert!(
         wrong.is_empty(),
-        "README rows {wrong:?} differ; computed:\n{computed}"
+        "docs/design.md rows {wrong:?} differ; computed:\n{computed}"
     );
     assert!(designed >= 12, "{designed} designed rigs in the table");
     // Every designed rig in configs/ is in the table.
@@ -82,13 +82,13 @@ fn the_readme_table_of_designed_rigs_is_what_their_maps_cover() {
         {
             assert!(
                 rows.iter().any(|r| r[0] == format!("`design-{stem}`")),
-                "{name} is not in the README table"
+                "{name} is not in the docs/design.md table"
             );
         }
     }
 }
 
-/// The residuals of the README's example: 0.5 mm, 0.2 deg, 0.2 %.
+/// The residuals of docs/design.md's example: 0.5 mm, 0.2 deg, 0.2 %.
 const RESIDUALS: magtrack_design::Residuals = magtrack_design::Residuals {
     mount_position: 5e-4,
     mount_rotation: 0.2 * std::f64::consts::PI / 180.0,
@@ -96,10 +96,10 @@ const RESIDUALS: magtrack_design::Residuals = magtrack_design::Residuals {
 };
 
 #[test]
-fn the_readme_table_with_calibration_residuals_is_what_the_maps_cover() {
+fn the_table_with_calibration_residuals_is_what_the_maps_cover() {
     link_plugins();
-    let readme = readme::text();
-    let rows = table(&readme, "| rig (5-DOF, residuals folded in)");
+    let page = readme::docs("design.md");
+    let rows = table(&page, "| rig (5-DOF, residuals folded in)");
     assert_eq!(rows[0][1], "covered at 5 mm");
     assert_eq!(rows[0][3], "covered at 2 mm");
     let mut computed = String::new();
@@ -127,16 +127,16 @@ fn the_readme_table_with_calibration_residuals_is_what_the_maps_cover() {
     }
     assert!(
         wrong.is_empty(),
-        "README rows {wrong:?} differ; computed:\n{computed}"
+        "docs/design.md rows {wrong:?} differ; computed:\n{computed}"
     );
 }
 
 #[test]
-fn the_readme_validation_table_is_what_the_tracker_does() {
+fn the_validation_table_is_what_the_tracker_does() {
     use magtrack_design::validate::{validate, Reason, ValidateOptions};
     link_plugins();
-    let readme = readme::text();
-    let rows = table(&readme, "| rig (validation)");
+    let page = readme::docs("design.md");
+    let rows = table(&page, "| rig (validation)");
     let mut computed = String::new();
     let mut wrong = Vec::new();
     for row in &rows[1..] {
@@ -183,6 +183,6 @@ fn the_readme_validation_table_is_what_the_tracker_does() {
     }
     assert!(
         wrong.is_empty(),
-        "README rows {wrong:?} differ; computed:\n{computed}"
+        "docs/design.md rows {wrong:?} differ; computed:\n{computed}"
     );
 }

@@ -267,12 +267,12 @@ fn a_rig_whose_noise_file_lacks_a_sensor_is_refused() {
     }
 }
 
-/// The README's figure: the simulated cube rig's first 10 s (magnet away: 1 mG white noise
+/// docs/calibration.md's figure: the simulated cube rig's first 10 s (magnet away: 1 mG white noise
 /// under a 3 mG step) through `calibrate noise`. The step is found exactly; the per-sample
 /// sigma agrees with the readings' plain standard deviation (an independent estimator: at rest
-/// there is no drift to inflate it), and the lines the README quotes are the ones printed.
+/// there is no drift to inflate it), and the lines the page quotes are the ones printed.
 #[test]
-fn the_readmes_simulated_recording_at_rest() {
+fn the_documented_simulated_recording_at_rest() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let config = configs().join("cube-eight-sensors.toml");
@@ -343,17 +343,15 @@ fn the_readmes_simulated_recording_at_rest() {
             "{sigma:e} below {largest:e}"
         );
     }
-    let readme =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../README.md"))
-            .unwrap();
-    let start = readme
+    let page = magtrack_fixtures::readme::docs("calibration.md");
+    let start = page
         .find("bottom1: 1250 samples every 8.000 ms")
-        .expect("the README quotes the output");
-    let quoted = &readme[start..readme[start..].find("```").unwrap() + start];
+        .expect("docs/calibration.md quotes the output");
+    let quoted = &page[start..page[start..].find("```").unwrap() + start];
     for line in quoted.lines().filter(|l| !l.trim().is_empty()) {
         assert!(
             stdout.contains(line),
-            "the README's line {line:?} is not in the output:\n{stdout}"
+            "docs/calibration.md's line {line:?} is not in the output:\n{stdout}"
         );
     }
 }

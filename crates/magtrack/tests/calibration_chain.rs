@@ -232,8 +232,8 @@ fn a_stored_background_is_learned_and_used_after_the_same_stages() {
     }
 }
 
-/// The README's three stages with the rig calibrated after the sensor calibration alone: its rows
-/// are background-subtracted differences, so a background stage before it (a window here)
+/// docs/calibration.md's three stages with the rig calibrated after the sensor calibration alone:
+/// its rows are background-subtracted differences, so a background stage before it (a window here)
 /// changes nothing it saw and the order is accepted; the other stages still must match.
 #[test]
 fn a_rig_calibration_follows_a_background_it_was_not_learned_after() {

@@ -657,26 +657,26 @@ fn simulate_names_the_bound_by_the_noise() {
     }
 }
 
-/// The README's calibration flow without hardware, on `configs/calibration-demo.toml` (sensor and
-/// mount errors injected, the Earth's field as background), each command as the README writes
-/// it: simulate, emitting the calibration data and the first trial's samples; calibrate the
-/// sensors (ellipsoid) and the rig (Eq. 7-8); the background from the written samples; simulate
-/// and track the samples with all three stages: the error falls to the bound. Every figure the
-/// README quotes of it is held here.
+/// docs/calibration.md's calibration flow without hardware, on `configs/calibration-demo.toml`
+/// (sensor and mount errors injected, the Earth's field as background), each command as the page
+/// writes it: simulate, emitting the calibration data and the first trial's samples; calibrate
+/// the sensors (ellipsoid) and the rig (Eq. 7-8); the background from the written samples;
+/// simulate and track the samples with all three stages: the error falls to the bound. Every
+/// figure the page quotes of it is held here.
 #[test]
 fn calibration_flow_recovers_the_injected_errors() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let readme = std::fs::read_to_string(configs().join("../README.md")).unwrap();
-    let readme_flat = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+    let page = magtrack_fixtures::readme::docs("calibration.md");
+    let page_flat = page.split_whitespace().collect::<Vec<_>>().join(" ");
     let demo = std::fs::read_to_string(configs().join("calibration-demo.toml")).unwrap();
     std::fs::create_dir(d.join("configs")).unwrap();
     std::fs::write(d.join("configs/calibration-demo.toml"), &demo).unwrap();
-    // A command of the README's flow, run as written there.
+    // A command of the page's flow, run as written there.
     let step = |command: &str| -> std::process::Output {
         assert!(
-            readme.contains(&format!("\nmagtrack {command}\n")),
-            "the README's flow no longer says `magtrack {command}`"
+            page.contains(&format!("\nmagtrack {command}\n")),
+            "docs/calibration.md's flow no longer says `magtrack {command}`"
         );
         let mut args = Vec::new();
         let mut quoted: Option<String> = None;
@@ -890,16 +890,16 @@ fn calibration_flow_recovers_the_injected_errors() {
         "track {tracked_rms} m, simulate's first trial {simulated_rms} m"
     );
 
-    // The README quotes this run: its table, and each figure in the sentences before and after
-    // it (README wording, then what the commands print), to the digit printed.
-    let start = readme
+    // docs/calibration.md quotes this run: its table, and each figure in the sentences before
+    // and after it (the page's wording, then what the commands print), to the digit printed.
+    let start = page
         .find("the bound:\n\n```text\n")
-        .expect("the flow's table in the README")
+        .expect("the flow's table in docs/calibration.md")
         + 19;
-    let table = &readme[start..start + readme[start..].find("```").unwrap()];
+    let table = &page[start..start + page[start..].find("```").unwrap()];
     assert!(
         tracked.contains(table),
-        "README table:\n{table}\nsimulate printed:\n{tracked}"
+        "docs/calibration.md table:\n{table}\nsimulate printed:\n{tracked}"
     );
     let printed = format!("{emitted}{sensor}{table_text}{background}{track_said}");
     for (quoted, said) in [
@@ -934,8 +934,8 @@ fn calibration_flow_recovers_the_injected_errors() {
         ),
     ] {
         assert!(
-            readme_flat.contains(quoted),
-            "the README no longer says {quoted:?}"
+            page_flat.contains(quoted),
+            "docs/calibration.md no longer says {quoted:?}"
         );
         assert!(
             printed.contains(said),

@@ -323,19 +323,16 @@ fn tracking_noisy_cube_samples_reports_honest_sigmas() {
         ],
         d,
     );
-    // The README quotes this table as printed (the noise is seeded).
+    // docs/evaluate.md quotes this table as printed (the noise is seeded).
     let table: Vec<&str> = stdout
         .lines()
         .skip_while(|l| !l.starts_with("height mm"))
         .take_while(|l| !l.starts_with("wrote"))
         .collect();
-    let readme = magtrack_fixtures::readme::text();
-    let section = &readme[readme
-        .find("## Evaluating against ground truth")
-        .expect("the README's section")..];
+    let section = magtrack_fixtures::readme::docs("evaluate.md");
     let start = section
         .find("\nheight mm")
-        .expect("the table in the section")
+        .expect("the table in docs/evaluate.md")
         + 1;
     let quoted: Vec<&str> = section[start..]
         .lines()
@@ -343,7 +340,7 @@ fn tracking_noisy_cube_samples_reports_honest_sigmas() {
         .collect();
     assert_eq!(
         quoted, table,
-        "the README's table, against what evaluate printed:\n{stdout}"
+        "docs/evaluate.md's table, against what evaluate printed:\n{stdout}"
     );
     let summary = json_file(&d.join("eval/summary.json"));
     let all = &summary["all"];

@@ -1,6 +1,6 @@
 //! The worked example on a real board (examples/permatracks-41): calibrate from half of the
-//! shared rows, track the other half, and hold the README's table of the errors against the
-//! optical truth.
+//! shared rows, track the other half, and hold docs/calibration.md's table of the errors against
+//! the optical truth.
 //!
 //! The split is the example's own (`prepare.py`: grid column xi even calibrates, odd is
 //! evaluated), so that no evaluated row was seen by the calibration. The metrics are computed
@@ -175,14 +175,14 @@ fn bins(work: &Path, poses: &str) -> BTreeMap<i64, Bin> {
 }
 
 #[test]
-fn the_board_calibrated_on_half_its_rows_tracks_the_other_half_as_the_readme_says() {
+fn the_board_calibrated_on_half_its_rows_tracks_the_other_half_as_documented() {
     let (dir, calibration) = calibrated();
     let work = dir.path();
     assert!(
         calibration.contains("warnings: none"),
         "the calibration warns:\n{calibration}"
     );
-    // The rows' poses fitted again, as the README quotes them.
+    // The rows' poses fitted again, as docs/calibration.md quotes them.
     for quoted in [
         "uniform field per row about its mean (rig frame): RMS x/y/z 167.0/130.9/86.4 nT",
         "points moved RMS x/y/z 1.510/2.098/0.494 mm against their own sigmas 1.569/1.563/0.362 mm",
@@ -193,13 +193,13 @@ fn the_board_calibrated_on_half_its_rows_tracks_the_other_half_as_the_readme_say
     }
     track(work, "samples.csv", "poses.csv");
     let bins = bins(work, "poses.csv");
-    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let page = magtrack_fixtures::readme::docs("calibration.md");
     let table: String = bins.iter().map(|(h, b)| b.row(*h) + "\n").collect();
     for (height, bin) in &bins {
         let row = bin.row(*height);
         assert!(
-            readme.contains(&row),
-            "the README's real-board table lacks the row\n{row}\nmeasured:\n{table}"
+            page.contains(&row),
+            "docs/calibration.md's real-board table lacks the row\n{row}\nmeasured:\n{table}"
         );
         if *height <= 15 {
             // The targets from 6 cm up: every frame converged, none wrong.
@@ -346,5 +346,5 @@ fn one_faulty_sensor_in_the_evaluated_rows_is_dropped_named_and_costs_no_target(
     }
 }
 
-/// The parameter groups the README's example estimates.
+/// The parameter groups docs/calibration.md's example estimates.
 const ESTIMATE: &str = "sensor_field,strength,magnet_offset,board_height,direction,scale,row_field";

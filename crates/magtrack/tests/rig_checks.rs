@@ -206,22 +206,68 @@ fn the_simulator_saturates_at_the_range_and_the_tracker_drops_those_frames() {
     }
 }
 
-/// The README's complete rig example is a rig that loads.
+/// Whether two resolved rigs are the same: the same keys and strings, numbers equal to 1e-12
+/// relative (a default computed, such as the volume's centre, and the same value written in cm
+/// round differently), `source` (the file's path) aside.
+fn same_rig(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> Result<(), String> {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            if (x - y).abs() <= 1e-12 * x.abs().max(y.abs()) {
+                Ok(())
+            } else {
+                Err(format!("{at}: {x} against {y}"))
+            }
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => x
+            .iter()
+            .zip(y)
+            .enumerate()
+            .try_for_each(|(i, (x, y))| same_rig(x, y, &format!("{at}[{i}]"))),
+        (Value::Object(x), Value::Object(y)) => {
+            let keys = |o: &serde_json::Map<String, Value>| {
+                o.keys()
+                    .filter(|k| !(at.is_empty() && *k == "source"))
+                    .cloned()
+                    .collect::<Vec<_>>()
+            };
+            if keys(x) != keys(y) {
+                return Err(format!("{at}: keys {:?} against {:?}", keys(x), keys(y)));
+            }
+            keys(x)
+                .iter()
+                .try_for_each(|k| same_rig(&x[k], &y[k], &format!("{at}.{k}")))
+        }
+        _ if a == b => Ok(()),
+        _ => Err(format!("{at}: {a} against {b}")),
+    }
+}
+
+/// The README's short rig example is `configs/seed-two-sensors.toml` with the keys it gives at
+/// their defaults left out: both load and resolve to the same rig.
 #[test]
-fn the_readme_rig_example_loads() {
-    let readme = std::fs::read_to_string(configs().join("../README.md")).unwrap();
+fn the_readme_rig_example_is_the_seed_two_sensor_rig() {
+    let readme = magtrack_fixtures::readme::text();
     let start = readme
-        .find("A complete example")
-        .expect("the example in the README");
+        .find("## Rigs: a rig file")
+        .expect("the README's rig section");
     let block = &readme[start..];
     let body = &block[block.find("```toml\n").unwrap() + 8..];
     let example = &body[..body.find("```").unwrap()];
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("example.toml"), example).unwrap();
-    let out = magtrack(&["rig", "--config", "example.toml"], dir.path());
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let rig: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(rig["name"], "seed-two-sensors");
+    let resolved = |config: &str| -> serde_json::Value {
+        let out = magtrack(&["rig", "--config", config], dir.path());
+        assert!(out.status.success(), "{config}: {}", text(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let full = configs().join("seed-two-sensors.toml");
+    let (short, full) = (resolved("example.toml"), resolved(full.to_str().unwrap()));
+    assert_eq!(short["name"], "seed-two-sensors");
+    if let Err(difference) = same_rig(&short, &full, "") {
+        panic!("the README's example and configs/seed-two-sensors.toml differ at {difference}");
+    }
 }
 
 /// More unknowns than readings, or an estimate without position, is refused when the rig loads.

@@ -639,9 +639,9 @@ fn nominal_strength_gauge_reports_absolute_scales() {
 }
 
 /// Does the seed study's staged schedule converge where one joint solve from zero errors does
-/// not? Table 1 errors scaled up, wrong nominal strengths, large mount rotations. The README's
-/// claims, held here: over these 25 cases no case where the staged schedule converges and the
-/// joint solve does not, and one the other way (sensor two rolled 90 deg).
+/// not? Table 1 errors scaled up, wrong nominal strengths, large mount rotations. The claims of
+/// docs/calibration.md, held here: over these 25 cases no case where the staged schedule
+/// converges and the joint solve does not, and one the other way (sensor two rolled 90 deg).
 ///
 /// A case converges when the calibration says so and recovers every quantity within
 /// [`Errors::TOLERANCES`]. So that the verdicts do not hang on the noise draw, every recovered
@@ -709,7 +709,7 @@ fn staged_against_joint_from_zero() {
             0.52,
         ));
     }
-    assert_eq!(cases.len(), 25, "the README counts the cases");
+    assert_eq!(cases.len(), 25, "docs/calibration.md counts the cases");
     let noise_sigma = {
         let data = simulate(&cases[0].1, &geometry_for(1.04), &positions, NOISE, 7);
         let c = calibrate_rig(&model, &geometry_for(1.04), &ids(), &[NOISE; 2], &data).unwrap();
