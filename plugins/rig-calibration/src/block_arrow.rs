@@ -190,12 +190,15 @@ fn unprojected_factor(problem: &RigProblem, x: &[f64]) -> Option<DMatrix<f64>> {
 
 /// The Hessian of half the cost (H = J^T J + sum r_i d2r_i, central differences of the gradient
 /// J^T r) in the solver's coordinates at full parameters `x`; `full_norms` are the norms of J's
-/// columns by the full parameters, which size the steps. None when an evaluation is not finite.
+/// columns by the full parameters, which size the steps, and `factor` is [`jacobian_factor`]'s
+/// at `x` (with row fields, its J^T P J is the Hessian's first part). None when an evaluation
+/// is not finite.
 pub(crate) fn hessian(
     problem: &RigProblem,
     x: &[f64],
     columns: &[Column],
     full_norms: &[f64],
+    factor: &DMatrix<f64>,
 ) -> Option<DMatrix<f64>> {
     let sensors = problem.num_sensors();
     let n_full = num_params(sensors);
@@ -278,8 +281,7 @@ pub(crate) fn hessian(
         }
     }
     if held.is_some() {
-        let s = unprojected_factor(problem, x)?;
-        h += projected_normal(problem, x, &s)?;
+        h += factor.transpose() * factor;
     }
     let a = column_map(columns, n_full);
     Some(a.transpose() * h * a)
@@ -413,7 +415,7 @@ mod tests {
         // The Hessian against central differences of the dense gradient J^T r, one solver
         // column at a time (the two differ by the steps' truncation, relative ~1e-8).
         let norms: Vec<f64> = factor.column_iter().map(|c| c.norm()).collect();
-        let h = hessian(&problem, &x, &columns, &norms).unwrap();
+        let h = hessian(&problem, &x, &columns, &norms, &factor).unwrap();
         let mut gradient = |y: &[f64]| {
             assert!(problem.evaluate(y, &mut r, Some(&mut jac)));
             DMatrix::from_row_slice(m, p, &jac).transpose()

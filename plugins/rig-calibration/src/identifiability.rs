@@ -93,7 +93,7 @@ pub(crate) fn analyse(problem: &RigProblem, thresholds: &Thresholds) -> Option<A
     // 1e-4 (whitened units) each (per full parameter; see [`crate::block_arrow::hessian`]).
     let mut flat = Vec::new();
     let mut directions = basis.clone();
-    let hessian = hessian(problem, &x, columns, &full_norms);
+    let hessian = hessian(problem, &x, columns, &full_norms, &factor);
     if let Some(mut h) = hessian {
         h = (&h + h.transpose()) * 0.5;
         for a in 0..p {
