@@ -4,9 +4,8 @@
 //! [`NormalEquations`]: a solve allocates nothing.
 
 use magtrack_core::catalog::{KeyInfo, PluginKind};
-use magtrack_core::error::positive;
 use magtrack_core::solver_kit::{
-    decrement_converged, step_converged, sum_of_squares, NormalEquations, ZERO_COST,
+    decrement_converged, step_converged, sum_of_squares, tolerances, NormalEquations, ZERO_COST,
 };
 use magtrack_core::{Invalid, Problem, SolveReport, Solver, SolverInstance, Termination};
 use serde::{Deserialize, Serialize};
@@ -21,11 +20,11 @@ pub fn link() {}
 pub struct GaussNewton {
     #[serde(default = "defaults::max_iterations")]
     pub max_iterations: u32,
-    #[serde(default = "defaults::ftol")]
+    #[serde(default = "tolerances::ftol")]
     pub ftol: f64,
-    #[serde(default = "defaults::xtol")]
+    #[serde(default = "tolerances::xtol")]
     pub xtol: f64,
-    #[serde(default = "defaults::gtol")]
+    #[serde(default = "tolerances::gtol")]
     pub gtol: f64,
     /// Consecutive cost increases that count as divergence.
     #[serde(default = "defaults::patience")]
@@ -36,15 +35,6 @@ mod defaults {
     pub fn max_iterations() -> u32 {
         50
     }
-    pub fn ftol() -> f64 {
-        1e-12
-    }
-    pub fn xtol() -> f64 {
-        1e-10
-    }
-    pub fn gtol() -> f64 {
-        1e-10
-    }
     pub fn patience() -> u32 {
         3
     }
@@ -54,9 +44,9 @@ impl Default for GaussNewton {
     fn default() -> Self {
         GaussNewton {
             max_iterations: defaults::max_iterations(),
-            ftol: defaults::ftol(),
-            xtol: defaults::xtol(),
-            gtol: defaults::gtol(),
+            ftol: tolerances::ftol(),
+            xtol: tolerances::xtol(),
+            gtol: tolerances::gtol(),
             patience: defaults::patience(),
         }
     }
@@ -68,9 +58,9 @@ magtrack_core::register_plugin! {
     summary: "undamped Gauss-Newton: fastest near the minimum, reports divergence from a poor start",
     keys: &[
         KeyInfo { name: "max_iterations", kind: "integer", default: "50", doc: "iteration limit" },
-        KeyInfo { name: "ftol", kind: "number", default: "1e-12", doc: "relative cost change test" },
-        KeyInfo { name: "xtol", kind: "number", default: "1e-10", doc: "relative step test" },
-        KeyInfo { name: "gtol", kind: "number", default: "1e-10", doc: "gradient (cosine) test" },
+        tolerances::ftol_key("relative cost change test"),
+        tolerances::XTOL_KEY,
+        tolerances::GTOL_KEY,
         KeyInfo { name: "patience", kind: "integer", default: "3", doc: "consecutive cost increases reported as divergence" },
     ],
     example: "max_iterations = 50",
@@ -86,13 +76,7 @@ impl Solver for GaussNewton {
     }
 
     fn validate(&self) -> Result<(), Invalid> {
-        for (key, v) in [
-            ("ftol", self.ftol),
-            ("xtol", self.xtol),
-            ("gtol", self.gtol),
-        ] {
-            positive(key, Some(v))?;
-        }
+        tolerances::check(self.ftol, self.xtol, self.gtol)?;
         if self.max_iterations == 0 {
             return Err(Invalid::new("max_iterations", 0, "must be at least 1"));
         }

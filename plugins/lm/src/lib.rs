@@ -9,7 +9,8 @@ use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::error::positive;
 use magtrack_core::linalg::{dim, normal_equations, spd_solve};
 use magtrack_core::solver_kit::{
-    decrement_converged, gradient_converged, step_converged, NormalEquations, TrialPoint, ZERO_COST,
+    decrement_converged, gradient_converged, step_converged, tolerances, NormalEquations,
+    TrialPoint, ZERO_COST,
 };
 use magtrack_core::{Invalid, Problem, SolveReport, Solver, SolverInstance, Termination};
 use serde::{Deserialize, Serialize};
@@ -28,13 +29,13 @@ pub struct LevenbergMarquardt {
     #[serde(default = "defaults::max_iterations")]
     pub max_iterations: u32,
     /// Stop when an accepted step reduces the cost by less than this fraction.
-    #[serde(default = "defaults::ftol")]
+    #[serde(default = "tolerances::ftol")]
     pub ftol: f64,
     /// Stop when the step is smaller than this fraction of the parameter norm.
-    #[serde(default = "defaults::xtol")]
+    #[serde(default = "tolerances::xtol")]
     pub xtol: f64,
     /// Stop when the cosine between the residual and every Jacobian column is below this.
-    #[serde(default = "defaults::gtol")]
+    #[serde(default = "tolerances::gtol")]
     pub gtol: f64,
 }
 
@@ -45,15 +46,6 @@ mod defaults {
     pub fn max_iterations() -> u32 {
         100
     }
-    pub fn ftol() -> f64 {
-        1e-12
-    }
-    pub fn xtol() -> f64 {
-        1e-10
-    }
-    pub fn gtol() -> f64 {
-        1e-10
-    }
 }
 
 impl Default for LevenbergMarquardt {
@@ -61,9 +53,9 @@ impl Default for LevenbergMarquardt {
         LevenbergMarquardt {
             lambda0: defaults::lambda0(),
             max_iterations: defaults::max_iterations(),
-            ftol: defaults::ftol(),
-            xtol: defaults::xtol(),
-            gtol: defaults::gtol(),
+            ftol: tolerances::ftol(),
+            xtol: tolerances::xtol(),
+            gtol: tolerances::gtol(),
         }
     }
 }
@@ -75,9 +67,9 @@ magtrack_core::register_plugin! {
     keys: &[
         KeyInfo { name: "lambda0", kind: "number", default: "0.01", doc: "initial damping, relative to diag(J^T J)" },
         KeyInfo { name: "max_iterations", kind: "integer", default: "100", doc: "iteration limit" },
-        KeyInfo { name: "ftol", kind: "number", default: "1e-12", doc: "relative cost reduction test" },
-        KeyInfo { name: "xtol", kind: "number", default: "1e-10", doc: "relative step test" },
-        KeyInfo { name: "gtol", kind: "number", default: "1e-10", doc: "gradient (cosine) test" },
+        tolerances::ftol_key("relative cost reduction test"),
+        tolerances::XTOL_KEY,
+        tolerances::GTOL_KEY,
     ],
     example: "lambda0 = 0.01",
 }
@@ -98,11 +90,8 @@ impl Solver for LevenbergMarquardt {
     }
 
     fn validate(&self) -> Result<(), Invalid> {
-        let positive = |key: &str, v: f64| positive(key, Some(v));
-        positive("lambda0", self.lambda0)?;
-        positive("ftol", self.ftol)?;
-        positive("xtol", self.xtol)?;
-        positive("gtol", self.gtol)?;
+        positive("lambda0", Some(self.lambda0))?;
+        tolerances::check(self.ftol, self.xtol, self.gtol)?;
         if self.max_iterations == 0 {
             return Err(Invalid::new("max_iterations", 0, "must be at least 1"));
         }
