@@ -1,6 +1,7 @@
 //! The host clock: nanoseconds since the Unix epoch (`CLOCK_REALTIME`). Every driver stamps its
 //! readings with it, so frames are assembled across sensors and processes on one time base, and
-//! OpenIGTLink carries wall-clock time.
+//! OpenIGTLink carries wall-clock time. A device's own timestamps are put on it by
+//! [`crate::device_clock::DeviceClock`].
 
 use std::time::{SystemTime, UNIX_EPOCH};
 

@@ -10,6 +10,7 @@ pub mod calibrator;
 pub mod catalog;
 pub mod clock;
 pub mod data_file;
+pub mod device_clock;
 pub mod error;
 pub mod field;
 pub mod linalg;

@@ -25,6 +25,7 @@
 
 use crate::ffi::{self, Api, Handle};
 use magtrack_core::clock::host_ns;
+use magtrack_core::device_clock::DeviceClock;
 use magtrack_core::{DriverError, DriverEvent, Reading, SampleSource};
 use nalgebra::Vector3;
 use std::collections::HashMap;
@@ -62,48 +63,15 @@ pub fn timestamp_ms_to_ns(ms: f64) -> Option<u64> {
     (ns.is_finite() && ns >= 0.0 && ns < u64::MAX as f64).then_some(ns as u64)
 }
 
-/// Puts the device's timestamps (ms) on the host's wall clock, the clock every driver's
-/// `Reading::t_ns` is on.
-///
-/// The first reading after an attach anchors the device clock: it gets the host time it arrived
-/// at (in the callback), every later reading that time plus the device time elapsed since, so
-/// the device's own spacing is kept exactly. A device time that goes backwards re-anchors at that
-/// reading's arrival. Stamps never decrease, across re-attaches too. The device clock's drift
-/// against the host is not corrected.
-#[derive(Debug, Clone, Default)]
-struct DeviceClock {
-    /// (device ms, host ns) of the anchor.
-    anchor: Option<(f64, u64)>,
-    previous: Option<f64>,
-    last_ns: u64,
-}
-
-impl DeviceClock {
-    /// Forgets the anchor: the device (re-)attached and may have restarted its clock.
-    fn reset(&mut self) {
-        self.anchor = None;
-        self.previous = None;
-    }
-
-    /// The stamp of a reading with device time `device_ms` that arrived at `arrival_ns`; None
-    /// when the device time is not a time (negative, not finite).
-    fn stamp(&mut self, device_ms: f64, arrival_ns: u64) -> Option<u64> {
-        timestamp_ms_to_ns(device_ms)?;
-        let backwards = self.previous.is_some_and(|p| device_ms < p);
-        self.previous = Some(device_ms);
-        let t = match self.anchor {
-            Some((t0, host0)) if !backwards => {
-                host0.saturating_add(timestamp_ms_to_ns(device_ms - t0).unwrap_or(0))
-            }
-            _ => {
-                let host0 = arrival_ns.max(self.last_ns);
-                self.anchor = Some((device_ms, host0));
-                host0
-            }
-        };
-        self.last_ns = self.last_ns.max(t);
-        Some(self.last_ns)
-    }
+/// The stamp, on the host's wall clock (the clock every driver's `Reading::t_ns` is on), of a
+/// reading with device time `device_ms` that arrived (in the callback) at `arrival_ns`; None when
+/// the device time is not a time (negative, not finite), the clock then unchanged. The first
+/// reading after an attach anchors the clock.
+fn stamp_ms(clock: &mut DeviceClock, device_ms: f64, arrival_ns: u64) -> Option<u64> {
+    timestamp_ms_to_ns(device_ms)?;
+    Some(clock.stamp(device_ms, arrival_ns, |elapsed| {
+        timestamp_ms_to_ns(elapsed).unwrap_or(0)
+    }))
 }
 
 /// What a callback saw, copied out of the library's memory.
@@ -487,7 +455,7 @@ impl PhidgetSource {
                         reason: UNKNOWN_VALUE.to_string(),
                     });
                 }
-                match self.clock.stamp(timestamp_ms, arrival_ns) {
+                match stamp_ms(&mut self.clock, timestamp_ms, arrival_ns) {
                     Some(t_ns) => DriverEvent::Reading(Reading {
                         t_ns,
                         field: gauss_to_tesla(gauss),
@@ -625,35 +593,35 @@ mod tests {
         let mut clock = DeviceClock::default();
         let host0 = 1_700_000_000_000_000_000;
         // Anchored at the first arrival; later arrivals (with USB jitter) do not matter.
-        assert_eq!(clock.stamp(8.25, host0), Some(host0));
+        assert_eq!(stamp_ms(&mut clock, 8.25, host0), Some(host0));
         assert_eq!(
-            clock.stamp(16.25, host0 + 9_000_000),
+            stamp_ms(&mut clock, 16.25, host0 + 9_000_000),
             Some(host0 + 8_000_000)
         );
         assert_eq!(
-            clock.stamp(24.25, host0 + 15_000_000),
+            stamp_ms(&mut clock, 24.25, host0 + 15_000_000),
             Some(host0 + 16_000_000)
         );
         // Not a time: no stamp, the clock is unchanged.
-        assert_eq!(clock.stamp(f64::NAN, host0), None);
-        assert_eq!(clock.stamp(-1.0, host0), None);
+        assert_eq!(stamp_ms(&mut clock, f64::NAN, host0), None);
+        assert_eq!(stamp_ms(&mut clock, -1.0, host0), None);
         // Backwards (the device restarted): re-anchored at arrival, never before the last stamp.
         assert_eq!(
-            clock.stamp(0.5, host0 + 10_000_000),
+            stamp_ms(&mut clock, 0.5, host0 + 10_000_000),
             Some(host0 + 16_000_000)
         );
         assert_eq!(
-            clock.stamp(8.5, host0 + 30_000_000),
+            stamp_ms(&mut clock, 8.5, host0 + 30_000_000),
             Some(host0 + 24_000_000)
         );
         // After an attach: anchored anew at arrival.
         clock.reset();
         assert_eq!(
-            clock.stamp(100.0, host0 + 90_000_000),
+            stamp_ms(&mut clock, 100.0, host0 + 90_000_000),
             Some(host0 + 90_000_000)
         );
         assert_eq!(
-            clock.stamp(108.0, host0 + 91_000_000),
+            stamp_ms(&mut clock, 108.0, host0 + 91_000_000),
             Some(host0 + 98_000_000)
         );
     }

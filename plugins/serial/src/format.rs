@@ -3,6 +3,7 @@
 //! reader thread in [`crate::source`] drives these; they are public so recorded output of a board
 //! can be parsed the same way.
 
+use magtrack_core::device_clock::DeviceClock;
 use nalgebra::Vector3;
 use std::fmt;
 
@@ -371,60 +372,19 @@ impl LineSplitter {
     }
 }
 
-/// Turns device times into nanoseconds on the host clock (Unix epoch).
-///
-/// The first timed line after a connect anchors the device clock: it gets its host arrival time,
-/// and every later line that time plus the device time elapsed since the anchor. A device time
-/// that goes backwards (the board restarted, its counter wrapped) re-anchors at that line's
-/// arrival. Timestamps never decrease, across reconnects too. The device clock's drift against the
-/// host is not corrected.
-#[derive(Debug, Clone, Default)]
-pub struct DeviceClock {
-    /// (device time, host ns) of the anchor.
-    anchor: Option<(f64, u64)>,
-    previous: Option<f64>,
-    last_ns: u64,
-}
-
-impl DeviceClock {
-    pub fn new() -> Self {
-        DeviceClock::default()
-    }
-
-    /// Forgets the anchor (the device may have restarted); timestamps still never decrease.
-    pub fn reset(&mut self) {
-        self.anchor = None;
-        self.previous = None;
-    }
-
-    /// The timestamp of a line that arrived at host time `arrival_ns` carrying `device_time`
-    /// ticks of `seconds_per_tick` (or none: then the arrival time itself).
-    pub fn stamp(
-        &mut self,
-        device_time: Option<f64>,
-        seconds_per_tick: f64,
-        arrival_ns: u64,
-    ) -> u64 {
-        let t = match device_time {
-            None => arrival_ns.max(self.last_ns),
-            Some(ticks) => {
-                let backwards = self.previous.is_some_and(|p| ticks < p);
-                self.previous = Some(ticks);
-                match self.anchor {
-                    Some((t0, host0)) if !backwards => {
-                        let elapsed = ((ticks - t0) * seconds_per_tick * 1e9).round();
-                        host0.saturating_add(elapsed as u64)
-                    }
-                    _ => {
-                        let host0 = arrival_ns.max(self.last_ns);
-                        self.anchor = Some((ticks, host0));
-                        host0
-                    }
-                }
-            }
-        };
-        self.last_ns = t;
-        t
+/// The stamp of a line that arrived at host time `arrival_ns` carrying `device_time` ticks of
+/// `seconds_per_tick` (or none: then the arrival time itself), on the driver's device clock.
+pub fn stamp(
+    clock: &mut DeviceClock,
+    device_time: Option<f64>,
+    seconds_per_tick: f64,
+    arrival_ns: u64,
+) -> u64 {
+    match device_time {
+        None => clock.stamp_arrival(arrival_ns),
+        Some(ticks) => clock.stamp(ticks, arrival_ns, |elapsed| {
+            (elapsed * seconds_per_tick * 1e9).round() as u64
+        }),
     }
 }
 
@@ -531,14 +491,23 @@ mod tests {
     #[test]
     fn device_clock_anchors_and_never_goes_back() {
         let mut c = DeviceClock::new();
-        assert_eq!(c.stamp(Some(100.0), 1e-3, 5_000_000_000), 5_000_000_000);
-        assert_eq!(c.stamp(Some(110.0), 1e-3, 5_900_000_000), 5_010_000_000);
-        assert_eq!(c.stamp(Some(110.5), 1e-3, 5_000_000_001), 5_010_500_000);
+        assert_eq!(
+            stamp(&mut c, Some(100.0), 1e-3, 5_000_000_000),
+            5_000_000_000
+        );
+        assert_eq!(
+            stamp(&mut c, Some(110.0), 1e-3, 5_900_000_000),
+            5_010_000_000
+        );
+        assert_eq!(
+            stamp(&mut c, Some(110.5), 1e-3, 5_000_000_001),
+            5_010_500_000
+        );
         // Backwards: re-anchored at arrival, but never before the last stamp.
-        assert_eq!(c.stamp(Some(3.0), 1e-3, 5_000_000_000), 5_010_500_000);
-        assert_eq!(c.stamp(Some(4.0), 1e-3, 0), 5_011_500_000);
+        assert_eq!(stamp(&mut c, Some(3.0), 1e-3, 5_000_000_000), 5_010_500_000);
+        assert_eq!(stamp(&mut c, Some(4.0), 1e-3, 0), 5_011_500_000);
         c.reset();
-        assert_eq!(c.stamp(Some(1e6), 1e-6, 7_000_000_000), 7_000_000_000);
-        assert_eq!(c.stamp(None, 1e-6, 7_500_000_000), 7_500_000_000);
+        assert_eq!(stamp(&mut c, Some(1e6), 1e-6, 7_000_000_000), 7_000_000_000);
+        assert_eq!(stamp(&mut c, None, 1e-6, 7_500_000_000), 7_500_000_000);
     }
 }

@@ -23,7 +23,7 @@
 //!   end loses nothing. An unfinished line at a disconnect is dropped as a partial line too.
 //! - Timestamps (`Reading::t_ns`): with a `t` column, the first timed line after a connect gets
 //!   its arrival time on the host clock, Unix-epoch ns ([`magtrack_core::clock::host_ns`]) and later lines that
-//!   time plus the device time elapsed since ([`DeviceClock`]: re-anchored when device time goes
+//!   time plus the device time elapsed since ([`magtrack_core::device_clock::DeviceClock`]: re-anchored when device time goes
 //!   backwards, never decreasing, drift not corrected); without one, each line gets its arrival
 //!   time (when the read that completed it returned).
 //! - When the port goes away (hang-up, read error, end of file) the driver reports
@@ -40,7 +40,7 @@ mod format;
 mod source;
 
 pub use format::{
-    DeviceClock, DropReason, Field, LineFormat, LineSplitter, Parsed, Piece, Rejected, Separator,
+    stamp, DropReason, Field, LineFormat, LineSplitter, Parsed, Piece, Rejected, Separator,
     MAX_LINE,
 };
 pub use source::{SerialSource, Stats, StatsHandle, QUEUE_CAPACITY, READ_TIMEOUT};

@@ -1,8 +1,9 @@
 //! The running driver: a reader thread that owns the port, splits and parses lines, and sends
 //! events down a bounded channel to the [`SerialSource`] the caller polls.
 
-use crate::format::{quote, DeviceClock, DropReason, LineFormat, LineSplitter, Piece};
+use crate::format::{quote, stamp, DropReason, LineFormat, LineSplitter, Piece};
 use magtrack_core::clock::host_ns;
+use magtrack_core::device_clock::DeviceClock;
 use magtrack_core::{DriverError, DriverEvent, DropCounts, Reading, SampleSource};
 use serialport::{ClearBuffer, SerialPort, TTYPort};
 use std::io::Read;
@@ -359,7 +360,8 @@ impl Reader {
                         )),
                         Ok(text) => match format.parse(text) {
                             Ok(parsed) => {
-                                let t_ns = clock.stamp(
+                                let t_ns = stamp(
+                                    clock,
                                     parsed.device_time,
                                     format.seconds_per_tick,
                                     arrival,
