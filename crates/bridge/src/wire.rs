@@ -1,11 +1,11 @@
 //! What crosses Zenoh: the payloads' fields in order, little-endian, each as many bytes as in the
 //! `#[repr(C)]` struct (neither struct has padding), so on a little-endian host the bytes sent are
-//! the payload's bytes in shared memory; and the tag each message carries as its attachment.
+//! the payload's bytes in shared memory (a sample by the payload crate's own codec, the one the
+//! recordings use too); and the tag each message carries as its attachment.
 
-use magtrack_payload::{PosePayload, SamplePayload};
+pub use magtrack_payload::sample_codec::{decode_sample, encode_sample, SAMPLE_BYTES};
 
-/// Bytes of an encoded [`SamplePayload`].
-pub const SAMPLE_BYTES: usize = 48;
+use magtrack_payload::PosePayload;
 /// Bytes of an encoded [`PosePayload`].
 pub const POSE_BYTES: usize = 784;
 
@@ -64,31 +64,6 @@ impl Reader<'_> {
     fn f64s<const K: usize>(&mut self) -> [f64; K] {
         std::array::from_fn(|_| self.f64())
     }
-}
-
-pub fn encode_sample(s: &SamplePayload) -> [u8; SAMPLE_BYTES] {
-    let mut w = Writer::new();
-    w.u32(s.sensor);
-    w.u32(s.reserved);
-    w.u64(s.sequence);
-    w.u64(s.t_ns);
-    w.f64s(&s.field);
-    w.done()
-}
-
-/// `None` when `bytes` is not one encoded sample.
-pub fn decode_sample(bytes: &[u8]) -> Option<SamplePayload> {
-    if bytes.len() != SAMPLE_BYTES {
-        return None;
-    }
-    let mut r = Reader { bytes };
-    Some(SamplePayload {
-        sensor: r.u32(),
-        reserved: r.u32(),
-        sequence: r.u64(),
-        t_ns: r.u64(),
-        field: r.f64s(),
-    })
 }
 
 pub fn encode_pose(p: &PosePayload) -> [u8; POSE_BYTES] {
@@ -168,6 +143,7 @@ impl Tag {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use magtrack_payload::SamplePayload;
 
     fn pose() -> PosePayload {
         PosePayload {

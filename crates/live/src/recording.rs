@@ -4,6 +4,7 @@
 //! little-endian (the f64 bits as they were: nothing is rounded).
 
 use magtrack_ipc::SamplePayload;
+use magtrack_payload::sample_codec::{decode_sample, encode_sample, SAMPLE_BYTES};
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::Path;
 
@@ -11,7 +12,7 @@ pub const MAGIC: &[u8; 8] = b"MTREC01\n";
 /// What every version of the header starts with: a file that starts so is a recording, of this
 /// version or not, never a CSV.
 const FAMILY: &[u8; 5] = b"MTREC";
-const RECORD: usize = 48;
+const RECORD: usize = SAMPLE_BYTES;
 /// The longest rig text a recording holds, bytes: a longer length field is a corrupt file, not a
 /// rig (a rig file is a few kB).
 pub const MAX_RIG_TEXT: usize = 16 << 20;
@@ -49,16 +50,8 @@ impl RecordingWriter {
     }
 
     pub fn write(&mut self, s: &SamplePayload) -> std::io::Result<()> {
-        let mut record = [0u8; RECORD];
-        record[0..4].copy_from_slice(&s.sensor.to_le_bytes());
-        record[4..8].copy_from_slice(&s.reserved.to_le_bytes());
-        record[8..16].copy_from_slice(&s.sequence.to_le_bytes());
-        record[16..24].copy_from_slice(&s.t_ns.to_le_bytes());
-        for (i, b) in s.field.iter().enumerate() {
-            record[24 + 8 * i..32 + 8 * i].copy_from_slice(&b.to_le_bytes());
-        }
         self.samples += 1;
-        self.out.write_all(&record)
+        self.out.write_all(&encode_sample(s))
     }
 
     pub fn finish(mut self) -> std::io::Result<u64> {
@@ -113,17 +106,9 @@ impl Recording {
                 rest.len() % RECORD
             );
         }
-        let u64_at = |r: &[u8], at: usize| u64::from_le_bytes(r[at..at + 8].try_into().unwrap());
         let samples = rest
             .chunks_exact(RECORD)
-            .map(|r| SamplePayload {
-                sensor: u32::from_le_bytes(r[0..4].try_into().unwrap()),
-                reserved: u32::from_le_bytes(r[4..8].try_into().unwrap()),
-                sequence: u64_at(r, 8),
-                t_ns: u64_at(r, 16),
-                field: [0, 1, 2]
-                    .map(|i| f64::from_le_bytes(r[24 + 8 * i..32 + 8 * i].try_into().unwrap())),
-            })
+            .map(|r| decode_sample(r).expect("a chunk of RECORD bytes is one sample"))
             .collect();
         Ok(Recording { rig_text, samples })
     }

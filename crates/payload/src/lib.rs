@@ -3,6 +3,8 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+pub mod sample_codec;
+
 /// One magnetometer reading from a sensor driver.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("magtrack::Sample")]
