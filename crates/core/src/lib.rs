@@ -19,6 +19,7 @@ pub mod rig;
 pub mod sample;
 pub mod section;
 pub mod sensor;
+pub mod sensor_entries;
 pub mod sensor_pose;
 pub mod solver;
 pub mod solver_kit;

@@ -5,6 +5,7 @@
 
 use magtrack_core::average::WindowMean;
 use magtrack_core::catalog::{KeyInfo, PluginKind};
+use magtrack_core::sensor_entries::{not_in_the_rig, sensor_of_each_entry};
 use magtrack_core::units::Time;
 use magtrack_core::{data_file, Calibrator, InputError, Invalid};
 use nalgebra::Vector3;
@@ -151,21 +152,12 @@ impl Calibrator for Background {
                 let path = base_dir.join(file);
                 let stored = BackgroundFile::read(&path)
                     .map_err(|e| Invalid::new("file", path.display(), e.to_string()))?;
-                for entry in &stored.sensors {
-                    let index = sensor_ids
-                        .iter()
-                        .position(|id| *id == entry.id)
-                        .ok_or_else(|| {
-                            Invalid::new(
-                                "file",
-                                path.display(),
-                                format!(
-                                    "sensor id {:?} is not in the rig ({})",
-                                    entry.id,
-                                    sensor_ids.join(", ")
-                                ),
-                            )
-                        })?;
+                let indices = sensor_of_each_entry(
+                    sensor_ids,
+                    stored.sensors.iter().map(|entry| entry.id.as_str()),
+                    |_, id| not_in_the_rig(&path, sensor_ids, id),
+                )?;
+                for (entry, index) in stored.sensors.iter().zip(indices) {
                     self.state[index].value = Some(Vector3::from(entry.field));
                 }
                 self.uncorrected = sensor_ids

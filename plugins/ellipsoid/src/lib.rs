@@ -48,6 +48,7 @@ pub use fit::{
 pub use wmm::wmm_magnitude;
 
 use magtrack_core::catalog::{KeyInfo, PluginKind};
+use magtrack_core::sensor_entries::sensor_of_each_entry;
 use magtrack_core::{Calibrator, Invalid};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -111,9 +112,10 @@ impl Calibrator for Ellipsoid {
         let stored =
             read_file(&path).map_err(|e| Invalid::new("file", path.display(), e.to_string()))?;
         let mut corrections = vec![None; sensor_ids.len()];
-        for table in stored {
-            let id = &table.id;
-            let index = sensor_ids.iter().position(|s| s == id).ok_or_else(|| {
+        let indices = sensor_of_each_entry(
+            sensor_ids,
+            stored.iter().map(|table| table.id.as_str()),
+            |_, id| {
                 Invalid::new(
                     "file",
                     path.display(),
@@ -122,7 +124,9 @@ impl Calibrator for Ellipsoid {
                         sensor_ids.join(", ")
                     ),
                 )
-            })?;
+            },
+        )?;
+        for (table, index) in stored.iter().zip(indices) {
             corrections[index] = Some(table.correction());
         }
         let (calibrated, uncorrected): (Vec<_>, Vec<_>) = sensor_ids

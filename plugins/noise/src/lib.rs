@@ -12,6 +12,7 @@ pub use analysis::{analyse_sensor, MIN_SAMPLES};
 pub use file::{AllanRow, NoiseFile, SensorNoise};
 
 use magtrack_core::catalog::{KeyInfo, PluginKind};
+use magtrack_core::sensor_entries::{entry_of_each_sensor, not_in_the_rig};
 use magtrack_core::{Calibrator, Geometry, Invalid};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -53,37 +54,22 @@ impl Calibrator for NoiseStage {
         let path = base_dir.join(&self.file);
         let stored = NoiseFile::read(&path)
             .map_err(|e| Invalid::new("file", path.display(), e.to_string()))?;
-        if let Some(unknown) = stored.sensors.iter().find(|s| !sensor_ids.contains(&s.id)) {
-            return Err(Invalid::new(
-                "file",
-                path.display(),
-                format!(
-                    "sensor id {:?} is not in the rig ({})",
-                    unknown.id,
-                    sensor_ids.join(", ")
-                ),
-            ));
-        }
-        self.measured = sensor_ids
-            .iter()
-            .map(|id| {
-                stored
-                    .sensors
-                    .iter()
-                    .find(|s| s.id == *id)
-                    .cloned()
-                    .ok_or_else(|| {
-                        Invalid::new(
-                            "file",
-                            path.display(),
-                            format!(
-                            "has no noise for sensor {id:?}: record every sensor at rest and run \
-                             `magtrack calibrate noise` again"
-                        ),
-                        )
-                    })
-            })
-            .collect::<Result<_, _>>()?;
+        let entries = entry_of_each_sensor(
+            sensor_ids,
+            stored.sensors.iter().map(|s| s.id.as_str()),
+            |_, id| not_in_the_rig(&path, sensor_ids, id),
+            |id| {
+                Invalid::new(
+                    "file",
+                    path.display(),
+                    format!(
+                        "has no noise for sensor {id:?}: record every sensor at rest and run \
+                         `magtrack calibrate noise` again"
+                    ),
+                )
+            },
+        )?;
+        self.measured = entries.iter().map(|&k| stored.sensors[k].clone()).collect();
         Ok(())
     }
 

@@ -3,6 +3,7 @@
 
 use crate::report::{RigCalibration, SensorCalibration};
 use magtrack_core::catalog::{KeyInfo, PluginKind};
+use magtrack_core::sensor_entries::entry_of_each_sensor;
 use magtrack_core::{Calibrator, Geometry, Invalid};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -91,42 +92,33 @@ impl Calibrator for RigCalibrationStage {
         let path = base_dir.join(&self.file);
         let calibration = RigCalibration::read_file(&path)
             .map_err(|e| Invalid::new("file", path.display(), e.to_string()))?;
-        let rig_ids = || sensor_ids.join(", ");
-        for (j, s) in calibration.sensors.iter().enumerate() {
-            if !sensor_ids.contains(&s.id) {
-                return Err(Invalid::new(
+        let rig_to_calibration = entry_of_each_sensor(
+            sensor_ids,
+            calibration.sensors.iter().map(|s| s.id.as_str()),
+            |j, id| {
+                Invalid::new(
                     "file",
-                    format!("{:?}", s.id),
+                    format!("{id:?}"),
                     format!(
-                        "sensor id {:?} (sensors[{j}].id of {}) is not a sensor of this rig \
+                        "sensor id {id:?} (sensors[{j}].id of {}) is not a sensor of this rig \
                          (rig sensors: {})",
-                        s.id,
                         path.display(),
-                        rig_ids()
+                        sensor_ids.join(", ")
                     ),
-                ));
-            }
-        }
-        let rig_to_calibration = sensor_ids
-            .iter()
-            .map(|id| {
-                calibration
-                    .sensors
-                    .iter()
-                    .position(|s| &s.id == id)
-                    .ok_or_else(|| {
-                        Invalid::new(
-                            "file",
-                            format!("{id:?}"),
-                            format!(
-                                "rig sensor {id:?} has no entry in {}: a rig calibration is one \
-                                 joint fit in one gauge and applies to all of the rig's sensors",
-                                path.display()
-                            ),
-                        )
-                    })
-            })
-            .collect::<Result<Vec<_>, _>>()?;
+                )
+            },
+            |id| {
+                Invalid::new(
+                    "file",
+                    format!("{id:?}"),
+                    format!(
+                        "rig sensor {id:?} has no entry in {}: a rig calibration is one \
+                         joint fit in one gauge and applies to all of the rig's sensors",
+                        path.display()
+                    ),
+                )
+            },
+        )?;
         if self.noise == NoiseSource::Calibrated && calibration.learned_noise().is_none() {
             return Err(Invalid::new(
                 "noise",
