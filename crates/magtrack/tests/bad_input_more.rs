@@ -134,3 +134,33 @@ fn a_magnet_stronger_than_any_permanent_magnet_is_refused() {
         expect_input_error(&["rig", "--config", name], d, &needles);
     }
 }
+
+/// Poses written onto a full disk (`/dev/full`): the run fails (exit status 1, a run that could
+/// not finish, not bad input) and says which output the disk refused, not only the OS's words.
+#[cfg(target_os = "linux")]
+#[test]
+fn poses_written_to_a_full_disk_name_the_output_that_failed() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let samples = d.join("samples.csv");
+    samples_csv(&samples, 40, |_, row| row);
+    let out = magtrack(
+        &[
+            "track",
+            "--config",
+            &two_sensors(),
+            "--samples",
+            samples.to_str().unwrap(),
+            "--out",
+            "/dev/full",
+        ],
+        d,
+    );
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("writing /dev/full: No space left on device"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
