@@ -77,20 +77,8 @@ fn normal_equations_wide(jac: &[f64], r: &[f64], n: usize, a: &mut [f64], g: &mu
             }
         }
     }
-    for (row, &ri) in jac[4 * quads * n..].chunks_exact(n).zip(&r[4 * quads..]) {
-        for i in 0..n {
-            let ji = row[i];
-            g[i] += ji * ri;
-            for k in i..n {
-                a[i * n + k] += ji * row[k];
-            }
-        }
-    }
-    for i in 0..n {
-        for k in 0..i {
-            a[i * n + k] = a[k * n + i];
-        }
-    }
+    add_rows(&jac[4 * quads * n..], &r[4 * quads..], n, a, g);
+    mirror_upper(a, n);
 }
 
 #[inline(always)]
@@ -105,6 +93,13 @@ fn normal_equations_n<const N: usize>(
     let (a, g) = (&mut a[..n * n], &mut g[..n]);
     a.fill(0.0);
     g[..n].fill(0.0);
+    add_rows(jac, r, n, a, g);
+    mirror_upper(a, n);
+}
+
+/// Adds each row's products to the upper triangle of A and to g, one row at a time.
+#[inline(always)]
+fn add_rows(jac: &[f64], r: &[f64], n: usize, a: &mut [f64], g: &mut [f64]) {
     for (row, &ri) in jac.chunks_exact(n).zip(r) {
         for i in 0..n {
             let ji = row[i];
@@ -114,6 +109,11 @@ fn normal_equations_n<const N: usize>(
             }
         }
     }
+}
+
+/// Copies A's upper triangle into its lower one.
+#[inline(always)]
+fn mirror_upper(a: &mut [f64], n: usize) {
     for i in 0..n {
         for k in 0..i {
             a[i * n + k] = a[k * n + i];

@@ -208,23 +208,11 @@ fn deviations(c: &RigCalibration, board: &Board) -> Vec<(String, f64, f64)> {
     out
 }
 
-#[test]
-fn every_injected_parameter_is_recovered_within_its_reported_sigma() {
-    let mut rng = ChaCha8Rng::seed_from_u64(41);
-    let board = board(&mut rng);
-    let data = rows(&board, &mut rng, 1.0);
-    let c = calibrate_rig_with(
-        &Dipole::with_moment(STRENGTH),
-        &board.nominal,
-        &board.ids,
-        &board.sigma,
-        &data,
-        &options(false),
-    )
-    .unwrap();
-    assert!(c.converged, "{}", c.table());
-    assert!(c.warnings.is_empty(), "{:?}", c.warnings);
-    let deviations = deviations(&c, &board);
+/// Every parameter of `c` within 4 of its sigmas of `board`'s truth, the RMS of error / sigma
+/// over all P of them within 1 +- 3 / sqrt(2 P), and the fit's chi-square that of its degrees of
+/// freedom (within 4 of its standard deviations).
+fn recovered_within_sigmas(c: &RigCalibration, board: &Board) {
+    let deviations = deviations(c, board);
     let p = deviations.len();
     for (name, error, sigma) in &deviations {
         assert!(
@@ -245,9 +233,27 @@ fn every_injected_parameter_is_recovered_within_its_reported_sigma() {
         (rms - 1.0).abs() <= band,
         "RMS error / sigma {rms:.3} over {p} parameters"
     );
-    // The chi-square of the fit is that of its degrees of freedom.
     let z = (c.cost - c.dof as f64) / (2.0 * c.dof as f64).sqrt();
     assert!(z.abs() < 4.0, "chi-square {} for {} dof", c.cost, c.dof);
+}
+
+#[test]
+fn every_injected_parameter_is_recovered_within_its_reported_sigma() {
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let board = board(&mut rng);
+    let data = rows(&board, &mut rng, 1.0);
+    let c = calibrate_rig_with(
+        &Dipole::with_moment(STRENGTH),
+        &board.nominal,
+        &board.ids,
+        &board.sigma,
+        &data,
+        &options(false),
+    )
+    .unwrap();
+    assert!(c.converged, "{}", c.table());
+    assert!(c.warnings.is_empty(), "{:?}", c.warnings);
+    recovered_within_sigmas(&c, &board);
     // The board's height and the magnet's offset along z are told apart (the axes turn it).
     assert!(c.sensors[0].position_offset_sigma[2] < 0.1 * MM);
 }
@@ -289,27 +295,7 @@ fn an_ambient_field_that_changes_between_rows_is_fitted_per_row() {
     for (f, s) in board.fields.iter_mut().zip(&board.scales) {
         *f += mean.component_div(s);
     }
-    let deviations = deviations(&c, &board);
-    let p = deviations.len();
-    for (name, error, sigma) in &deviations {
-        assert!(
-            error.abs() <= 4.0 * sigma,
-            "{name}: error {error:e}, sigma {sigma:e}"
-        );
-    }
-    let rms = (deviations
-        .iter()
-        .map(|(_, e, s)| (e / s).powi(2))
-        .sum::<f64>()
-        / p as f64)
-        .sqrt();
-    let band = 3.0 / (2.0 * p as f64).sqrt();
-    assert!(
-        (rms - 1.0).abs() <= band,
-        "RMS error / sigma {rms:.3} over {p} parameters"
-    );
-    let z = (c.cost - c.dof as f64) / (2.0 * c.dof as f64).sqrt();
-    assert!(z.abs() < 4.0, "chi-square {} for {} dof", c.cost, c.dof);
+    recovered_within_sigmas(&c, &board);
     // The rows' fields about their mean: each row's field is a weighted mean of 16 readings per
     // axis, known to s^2 = 1 / sum(1 / sigma_i^2), so the RMS^2 found is the truth's plus s^2,
     // to within 4 standard errors over K rows (sqrt((2 truth s)^2 / K + 2 s^4 / K)).
