@@ -139,7 +139,13 @@ fn a_replay_in_domain_a_is_tracked_in_domain_b_bit_identical_to_domain_a() {
     let d = dir.path();
     let (a, b) = (domain("id", "a"), domain("id", "b"));
     let name = format!("bridge-identical-{}", std::process::id());
-    let config = rig(d, &name, "");
+    // A slot waits for both sensors however late one is. The latency budget and the sensor
+    // timeout run on the host clock live and on the samples' own clock offline; a recorder or
+    // replay that falls behind on a busy machine stretches or squeezes the one and not the
+    // other, so with the defaults a frame could close with one sensor in one run and two in
+    // the other.
+    let patient = "latency = \"5 s\"\nsensor_timeout = \"5 s\"";
+    let config = rig(d, &name, patient);
     let c = config.to_str().unwrap();
 
     // A recording in domain A, from the simulated drivers in real time.
@@ -179,7 +185,7 @@ fn a_replay_in_domain_a_is_tracked_in_domain_b_bit_identical_to_domain_a() {
         rig(
             d,
             &name,
-            &format!("sinks = [{{ type = \"csv\", path = \"{file}\" }}]"),
+            &format!("{patient}\nsinks = [{{ type = \"csv\", path = \"{file}\" }}]"),
         )
     };
     let local_config = with_sink("local.csv");
