@@ -375,14 +375,14 @@ fn the_estimator_seam_reports_the_drops() {
     assert!(o.drops[4] >= 45, "{o:?}");
 }
 
-/// The live tracker's pipeline (as `magtrack tracker` and `track` of a recording run it): its
+/// The live tracker's session (as `magtrack tracker` and `track` of a recording run it): its
 /// summary counts and names the sensor dropped, and the frame handed on with each pose (from
 /// which the pose payload's mask of contributing sensors is made) leaves it out.
 #[test]
 fn the_live_summary_names_the_sensor_dropped() {
-    let rig = cube(|t| t);
+    let rig = std::sync::Arc::new(cube(|t| t));
     let data = random_frames(&rig, 40, 51, Some((6, Fault::Offset)));
-    let mut pipeline = magtrack_live::tracker_service::Pipeline::new(&rig).unwrap();
+    let mut session = magtrack_live::tracker_service::session(rig.clone()).unwrap();
     let (mut poses, mut without_it) = (0, 0);
     let mut out = |pose: &magtrack_core::Pose, frame: &magtrack_live::Frame| {
         poses += 1;
@@ -401,12 +401,16 @@ fn the_live_summary_names_the_sensor_dropped() {
                 t_ns,
                 field: r.field.into(),
             };
-            pipeline.on_sample(&sample, t_ns, &mut out);
+            session.push(
+                &magtrack_live::tracker_service::sample_of(&sample),
+                t_ns,
+                &mut out,
+            );
         }
-        pipeline.on_tick(t_ns, &mut out);
+        session.tick(t_ns, &mut out);
     }
-    pipeline.finish(&mut out);
-    let summary = pipeline.summary().clone();
+    session.finish(&mut out);
+    let summary = session.summary().clone();
     assert_eq!(poses, 40);
     assert!(without_it >= 38, "{without_it}");
     assert_eq!(summary.outliers[6], without_it as u64, "{summary:?}");

@@ -65,14 +65,14 @@ fn config(q: f64) -> KalmanConfig {
     toml::from_str(&text).unwrap()
 }
 
-fn ekf<'r>(rig: &'r Rig, config: &KalmanConfig) -> KalmanFilter<'r> {
+fn ekf(rig: &Rig, config: &KalmanConfig) -> KalmanFilter {
     let tracker = Tracker::new(rig);
     let n = KalmanFilter::error_dim(tracker.layout(), config.motion);
     let m = 3 * rig.sensors.len();
     KalmanFilter::new(tracker, config, Box::new(EkfUpdate::new(n, m)))
 }
 
-fn ukf<'r>(rig: &'r Rig, config: &KalmanConfig) -> KalmanFilter<'r> {
+fn ukf(rig: &Rig, config: &KalmanConfig) -> KalmanFilter {
     let tracker = Tracker::new(rig);
     let n = KalmanFilter::error_dim(tracker.layout(), config.motion);
     let m = 3 * rig.sensors.len();
@@ -192,7 +192,7 @@ fn with_the_right_process_noise_the_filters_beat_frame_by_frame() {
     let mut se = [0.0f64; 4];
     for run in 0..runs {
         let mut rng = ChaCha8Rng::seed_from_u64(500 + run as u64);
-        let mut estimators: Vec<Box<dyn Estimator + '_>> = vec![
+        let mut estimators: Vec<Box<dyn Estimator>> = vec![
             Box::new(Tracker::new(&rig)),
             Box::new(ekf(&rig, &right)),
             Box::new(ukf(&rig, &right)),

@@ -108,9 +108,15 @@ fn catalog_names_match_typetag_names() {
         let mut catalog_names: Vec<String> =
             catalog::names(kind).iter().map(|n| n.to_string()).collect();
         catalog_names.sort();
+        // The core's stand-in for a driver whose crate a program did not link is no plugin a
+        // user picks.
+        let typetag_names: Vec<String> = typetag_names(kind)
+            .into_iter()
+            .filter(|n| n != magtrack_core::in_tree::UNLINKED_DRIVER)
+            .collect();
         assert_eq!(
             catalog_names,
-            typetag_names(kind),
+            typetag_names,
             "{}: the catalog's names and typetag's differ",
             kind.name()
         );

@@ -50,7 +50,7 @@ pub(crate) enum Server {
 }
 
 pub(crate) struct ServerReport {
-    pub(crate) summary: Option<tracker_service::TrackerSummary>,
+    pub(crate) summary: Option<magtrack_session::Summary>,
     pub(crate) stderr_lines: usize,
     pub(crate) stderr_gaps: usize,
     pub(crate) stderr_other: String,
@@ -81,7 +81,7 @@ pub(crate) fn spawn_server(
                             shared.done_ns[f].store(monotonic_ns(), Ordering::Release);
                         }
                     };
-                    let result = tracker_service::run(&rig, &shared.stop, on_pose);
+                    let result = tracker_service::run(rig.clone(), &shared.stop, on_pose);
                     let (stderr_lines, stderr_gaps, stderr_other) = capture.finish();
                     ServerReport {
                         summary: Some(result.expect("tracker service")),

@@ -13,6 +13,7 @@ pub mod data_file;
 pub mod device_clock;
 pub mod error;
 pub mod field;
+pub mod in_tree;
 pub mod linalg;
 pub mod parse;
 pub mod rig;

@@ -193,6 +193,9 @@ pub struct Rig {
     /// The registered sections (`[simulation]`, `[live]`, ...), each read by its owner through
     /// [`Rig::section`].
     pub sections: Sections,
+    /// What the file holds that this program passed over: sections and drivers of the
+    /// workspace's crates it does not link ([`crate::in_tree`]).
+    pub notes: Vec<String>,
 }
 
 impl Rig {
@@ -206,7 +209,9 @@ impl Rig {
     pub fn parse(text: &str, source: &Path) -> Result<Rig, InputError> {
         let table: toml::Table = parse_toml(text, source)?;
         let registered = section::registered();
-        check_keys(&table, &registered, source)?;
+        let mut notes = Vec::new();
+        check_keys(&table, &registered, source, &mut notes)?;
+        let text = &*crate::in_tree::stand_in_for_unlinked_drivers(text, &table, &mut notes);
         let config: RigConfig = parse_toml(text, source)?;
         let sections = registered
             .iter()
@@ -216,10 +221,11 @@ impl Rig {
             file: source.to_path_buf(),
             invalid,
         };
-        let rig = Rig::resolve(config, Sections::new(sections), source).map_err(invalid)?;
+        let mut rig = Rig::resolve(config, Sections::new(sections), source).map_err(invalid)?;
         for section in rig.sections.iter() {
             section.check(&rig).map_err(invalid)?;
         }
+        rig.notes = notes;
         Ok(rig)
     }
 
@@ -375,6 +381,7 @@ impl Rig {
             tracking: config.tracking,
             calibration,
             sections,
+            notes: Vec::new(),
         })
     }
 
@@ -567,6 +574,7 @@ fn check_keys(
     table: &toml::Table,
     registered: &[&SectionInfo],
     source: &Path,
+    notes: &mut Vec<String>,
 ) -> Result<(), InputError> {
     let refuse = |message: String| InputError::Config {
         file: source.to_path_buf(),
@@ -589,16 +597,23 @@ fn check_keys(
         .chain(registered.iter().map(|s| s.key))
         .collect();
     for key in table.keys() {
-        if !known.contains(&key.as_str()) {
-            let mut message = format!(
-                "key `{key}`: unknown top-level key; known keys: {}",
-                known.join(", ")
-            );
-            if let Some(nearest) = catalog::nearest_name(known.iter().copied(), key) {
-                message.push_str(&format!("; did you mean `{nearest}`?"));
-            }
-            return Err(refuse(message));
+        if known.contains(&key.as_str()) {
+            continue;
         }
+        if let Some(package) = crate::in_tree::section_package(key) {
+            notes.push(format!(
+                "[{key}] passed over: it belongs to {package}, which this program does not link"
+            ));
+            continue;
+        }
+        let mut message = format!(
+            "key `{key}`: unknown top-level key; known keys: {}",
+            known.join(", ")
+        );
+        if let Some(nearest) = catalog::nearest_name(known.iter().copied(), key) {
+            message.push_str(&format!("; did you mean `{nearest}`?"));
+        }
+        return Err(refuse(message));
     }
     Ok(())
 }

@@ -1,7 +1,17 @@
 //! Poses out: what the tracker reports of each magnet each frame.
 
 use crate::solver::Termination;
-use nalgebra::{Matrix3, SMatrix, Vector3};
+use nalgebra::{Matrix3, SMatrix, UnitQuaternion, Vector3};
+
+/// The orientation reported for a magnet whose axis is `direction`: the rotation taking the
+/// magnet's own z axis (its moment) to `direction` by the shortest arc. The roll about the axis
+/// is not observable for an axially symmetric magnet; this convention fixes it (for an axis
+/// pointing down, -z, the half turn about x).
+pub fn axis_rotation(direction: &Vector3<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::rotation_between(&Vector3::z(), direction).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    })
+}
 
 /// The covariance of one magnet's estimated state and the shared background, in
 /// [`Pose::STATES`] order: position (m), the direction's two small angles about the estimate
@@ -45,6 +55,12 @@ pub struct Pose {
 }
 
 impl Pose {
+    /// The magnet's orientation: its own z axis (the moment) turned onto `direction`
+    /// ([`axis_rotation`]: the shortest arc, so the unobservable roll is fixed by convention).
+    pub fn orientation(&self) -> UnitQuaternion<f64> {
+        axis_rotation(&self.direction)
+    }
+
     /// The estimated states in [`StateCovariance`] order.
     pub const STATES: [&'static str; 9] = ["x", "y", "z", "a", "b", "moment", "bgx", "bgy", "bgz"];
 

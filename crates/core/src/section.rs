@@ -72,15 +72,18 @@ impl<S: RigSection> AnySection for S {
 /// What the registry holds of a section: its key, its moved keys and its parser.
 pub struct SectionInfo {
     pub key: &'static str,
+    /// The Cargo package that registered it (`register_section!` fills it in).
+    pub package: &'static str,
     pub moved: &'static [MovedKey],
     /// Parses the section out of the whole rig text (its default when the text has none).
     pub parse: fn(&str, &Path) -> Result<Box<dyn AnySection>, InputError>,
 }
 
 impl SectionInfo {
-    pub const fn of<S: RigSection>() -> Self {
+    pub const fn of<S: RigSection>(package: &'static str) -> Self {
         SectionInfo {
             key: S::KEY,
+            package,
             moved: S::MOVED,
             parse: parse_boxed::<S>,
         }
@@ -93,7 +96,9 @@ inventory::collect!(SectionInfo);
 #[macro_export]
 macro_rules! register_section {
     ($section:ty) => {
-        $crate::inventory::submit! { $crate::section::SectionInfo::of::<$section>() }
+        $crate::inventory::submit! {
+            $crate::section::SectionInfo::of::<$section>(::core::env!("CARGO_PKG_NAME"))
+        }
     };
 }
 
@@ -187,9 +192,22 @@ pub(crate) fn holds(table: &toml::Table, key: &str) -> bool {
 mod tests {
     use super::*;
 
-    /// The core alone registers no section: `[simulation]` is its crate's, and unknown here.
+    /// The core alone registers no section: a key no crate of the workspace registers is
+    /// unknown; `[simulation]`, the sim crate's, is passed over (the parse goes on to what the
+    /// core itself needs).
     #[test]
-    fn a_section_no_linked_crate_registered_is_an_unknown_key() {
+    fn a_section_no_crate_registers_is_an_unknown_key_and_an_unlinked_one_is_passed_over() {
+        let error = Rig::parse(
+            "name = \"x\"\n[simulashun]\ntrials = 1\n",
+            Path::new("r.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            error.starts_with("r.toml: key `simulashun`: unknown top-level key")
+                && error.contains("known keys: name, description, magnets"),
+            "{error}"
+        );
         let error = Rig::parse(
             "name = \"x\"\n[simulation]\ntrials = 1\n",
             Path::new("r.toml"),
@@ -197,8 +215,7 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(
-            error.starts_with("r.toml: key `simulation`: unknown top-level key")
-                && error.contains("known keys: name, description, magnets"),
+            error.contains("magnets") && !error.contains("simulation"),
             "{error}"
         );
     }

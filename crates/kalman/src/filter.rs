@@ -12,7 +12,7 @@ use crate::gaussian::{symmetrise, Observation, ProcessModel, Update};
 use magtrack_core::time::secs_since;
 use magtrack_core::{Pose, Problem, SensorReading, Termination};
 use magtrack_tracker::gate::{chi_square_quantile, Verdict};
-use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
+use magtrack_tracker::pose_problem::{KeptTerm, LentTerms, PoseProblem};
 use magtrack_tracker::state::{
     transport_covariance, DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS,
 };
@@ -32,13 +32,13 @@ struct StateMap {
     direction: [Option<usize>; MAX_MAGNETS],
 }
 
-pub struct KalmanFilter<'r> {
-    tracker: Tracker<'r>,
-    update: Box<dyn Update + 'r>,
+pub struct KalmanFilter {
+    tracker: Tracker,
+    update: Box<dyn Update>,
     config: KalmanConfig,
     layout: Layout,
     /// Per magnet: model, chart centred on the estimated axis, strength scale.
-    terms: Vec<MagnetTerm<'r>>,
+    terms: Vec<KeptTerm>,
     map: StateMap,
     process: ProcessModel,
     /// The mean: the pose problem's parameters (tangent coordinates zero) and the velocities.
@@ -112,14 +112,14 @@ impl Observation for PoseObservation<'_> {
     }
 }
 
-impl<'r> KalmanFilter<'r> {
+impl KalmanFilter {
     /// What a filter plugin's `build` is: the filter of `config` on `tracker`, with the update
     /// `update` makes for its sizes (error states, residuals: 3 per sensor).
     pub fn boxed(
-        tracker: Tracker<'r>,
+        tracker: Tracker,
         config: &KalmanConfig,
-        update: impl FnOnce(usize, usize) -> Box<dyn Update + 'r>,
-    ) -> Box<dyn magtrack_tracker::Estimator + 'r> {
+        update: impl FnOnce(usize, usize) -> Box<dyn Update>,
+    ) -> Box<dyn magtrack_tracker::Estimator> {
         let n = Self::error_dim(tracker.layout(), config.motion);
         let m = 3 * tracker.sensors().len();
         Box::new(Self::new(tracker, config, update(n, m)))
@@ -127,8 +127,9 @@ impl<'r> KalmanFilter<'r> {
 
     /// A filter of the rig's layout on `tracker`, updating with `update` (sized by
     /// [`error_dim`](Self::error_dim) and 3 residuals per sensor).
-    pub fn new(tracker: Tracker<'r>, config: &KalmanConfig, update: Box<dyn Update + 'r>) -> Self {
-        let rig = tracker.rig();
+    pub fn new(tracker: Tracker, config: &KalmanConfig, update: Box<dyn Update>) -> Self {
+        let gate = *tracker.gate_config();
+        let sensors = tracker.sensors().len();
         let layout = tracker.layout();
         let terms = tracker.terms().to_vec();
         let cv = config.motion == MotionModel::ConstantVelocity;
@@ -172,9 +173,9 @@ impl<'r> KalmanFilter<'r> {
                 map.param_of.push(Some(b + c));
             }
         }
-        let (n, k, m) = (map.param_of.len(), layout.dim(), 3 * rig.sensors.len());
-        let gate_p = config.gate_p.unwrap_or(rig.tracking.gate.p);
-        let outliers = outliers::Outliers::new(rig, n, k, rig.sensors.len(), gate_p);
+        let (n, k, m) = (map.param_of.len(), layout.dim(), 3 * sensors);
+        let gate_p = config.gate_p.unwrap_or(gate.p);
+        let outliers = outliers::Outliers::new(&gate, n, k, sensors, gate_p);
         KalmanFilter {
             update,
             config: config.clone(),
@@ -191,7 +192,7 @@ impl<'r> KalmanFilter<'r> {
             param_cov: vec![0.0; k * k],
             t_ns: 0,
             initialised: false,
-            limits: (0..=rig.sensors.len())
+            limits: (0..=sensors)
                 .map(|r| chi_square_quantile(3 * r, gate_p))
                 .collect(),
             gated_run: 0,
@@ -446,7 +447,7 @@ impl<'r> KalmanFilter<'r> {
     }
 }
 
-impl Estimator for KalmanFilter<'_> {
+impl Estimator for KalmanFilter {
     fn update(&mut self, t_ns: u64, readings: &[SensorReading]) -> &[Pose] {
         self.tracker.correct_frame(readings);
         self.outliers.new_frame();
@@ -464,10 +465,11 @@ impl Estimator for KalmanFilter<'_> {
             self.write_poses(t_ns, Termination::NoReadings, f64::NAN, 0);
             return &self.poses;
         }
+        let terms = LentTerms::of(&self.terms);
         let mut observation = PoseObservation {
             problem: PoseProblem {
                 layout: self.layout,
-                magnets: &self.terms,
+                magnets: &terms,
                 background: Vector3::zeros(),
                 sensors: self.tracker.sensors(),
                 readings: self.tracker.corrected(),

@@ -31,10 +31,10 @@ macro_rules! filter_plugin {
                 self.0.resolve_defaults(rig)
             }
 
-            fn build<'r>(
+            fn build(
                 &self,
-                tracker: $crate::plugin::support::Tracker<'r>,
-            ) -> Box<dyn $crate::plugin::support::Estimator + 'r> {
+                tracker: $crate::plugin::support::Tracker,
+            ) -> Box<dyn $crate::plugin::support::Estimator> {
                 $crate::KalmanFilter::boxed(tracker, &self.0, |n, m| Box::new($update::new(n, m)))
             }
         }

@@ -157,9 +157,8 @@ impl Sink {
             Sink::OpenIgtLink(server, devices) => {
                 if pose.status.is_success() {
                     // The axis as a rotation of the magnet's z (identity while the direction is
-                    // held at +z; see `axis_rotation` for the roll convention).
-                    let rotation: Matrix3<f64> =
-                        magtrack_tracker::state::axis_rotation(&pose.direction).into();
+                    // held at +z; see `Pose::orientation` for the roll convention).
+                    let rotation: Matrix3<f64> = pose.orientation().into();
                     server.send_pose_as(
                         &devices[pose.magnet],
                         &pose.position,

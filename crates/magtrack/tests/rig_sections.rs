@@ -129,3 +129,25 @@ fn each_section_prints_its_own_json() {
     assert_eq!(rig["live"]["frames"]["policy"], "window");
     assert_eq!(rig["live"]["sensor_timeout"], 0.5);
 }
+
+/// The workspace's list of what its crates register (`magtrack_core::in_tree`, which lets a
+/// program that links only some of them pass over the rest) is what they register: the CLI links
+/// every crate, so its registries are the whole of it.
+#[test]
+fn the_in_tree_lists_are_what_the_crates_register() {
+    use magtrack_core::catalog::{plugins, PluginKind};
+    use magtrack_core::in_tree::{DRIVERS, SECTIONS};
+    magtrack::plugins::link();
+    let sections: Vec<(&str, &str)> = magtrack_core::section::registered()
+        .iter()
+        .map(|s| (s.key, s.package))
+        .collect();
+    assert_eq!(sections, SECTIONS);
+    let mut drivers: Vec<(&str, &str)> = plugins()
+        .iter()
+        .filter(|p| p.kind == PluginKind::Sensor)
+        .map(|p| (p.name, p.package))
+        .collect();
+    drivers.sort();
+    assert_eq!(drivers, DRIVERS);
+}

@@ -14,7 +14,9 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::fmt::Debug;
 
-pub trait Estimator {
+/// What turns frames of readings into poses, keeping what it needs between frames (the module
+/// says more). `Send`, so that a session holding one can move to the thread that tracks.
+pub trait Estimator: Send {
     /// Takes one frame at time `t_ns` (ns on the host clock's epoch, carried into the poses
     /// unchanged): readings as (sensor index in rig order, field in that sensor's frame, T).
     /// Returns every magnet's pose, in rig order, each with its status (a frame that cannot be
@@ -72,7 +74,7 @@ pub trait EstimatorConfig: Debug + Send + Sync {
     }
 
     /// The estimator, on `tracker`.
-    fn build<'r>(&self, tracker: Tracker<'r>) -> Box<dyn Estimator + 'r>;
+    fn build(&self, tracker: Tracker) -> Box<dyn Estimator>;
 }
 
 /// `type = "frame-by-frame"`: one gated, warm-started solve per frame (the [`Tracker`]).
@@ -82,7 +84,7 @@ pub struct FrameByFrame {}
 
 #[typetag::serde(name = "frame-by-frame")]
 impl EstimatorConfig for FrameByFrame {
-    fn build<'r>(&self, tracker: Tracker<'r>) -> Box<dyn Estimator + 'r> {
+    fn build(&self, tracker: Tracker) -> Box<dyn Estimator> {
         Box::new(tracker)
     }
 }
@@ -146,10 +148,10 @@ pub fn estimator_config(
 }
 
 /// The estimator the rig names (or `name`), on `tracker`.
-pub fn build_estimator<'r>(
+pub fn build_estimator(
     rig: &Rig,
     name: Option<&str>,
-    tracker: Tracker<'r>,
-) -> Result<Box<dyn Estimator + 'r>, InputError> {
+    tracker: Tracker,
+) -> Result<Box<dyn Estimator>, InputError> {
     Ok(estimator_config(rig, name)?.build(tracker))
 }

@@ -10,6 +10,7 @@ use crate::weighted_sensor::WeightedSensor;
 use magtrack_core::linalg::dim;
 use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading};
 use nalgebra::{DMatrix, Matrix3x2, Vector3};
+use std::sync::Arc;
 
 /// One magnet of a pose problem: its field model, and what its states not estimated are held at.
 #[derive(Clone, Copy)]
@@ -31,6 +32,59 @@ impl<'a> MagnetTerm<'a> {
             chart: DirectionChart::at(moment),
             strength: moment.norm(),
         }
+    }
+}
+
+/// A [`MagnetTerm`] that holds its model rather than borrowing it: what an estimator keeps from
+/// frame to frame, owning everything it needs so that it can live as long as its user wants.
+#[derive(Clone)]
+pub struct KeptTerm {
+    pub model: Arc<dyn FieldModel>,
+    pub chart: DirectionChart,
+    pub strength: f64,
+}
+
+impl KeptTerm {
+    /// The term as one problem borrows it.
+    pub fn term(&self) -> MagnetTerm<'_> {
+        MagnetTerm {
+            model: self.model.as_ref(),
+            chart: self.chart,
+            strength: self.strength,
+        }
+    }
+}
+
+/// Up to [`MAX_MAGNETS`] kept terms lent to one problem, on the stack (a solve allocates
+/// nothing).
+pub struct LentTerms<'a> {
+    terms: [MagnetTerm<'a>; MAX_MAGNETS],
+    count: usize,
+}
+
+impl<'a> LentTerms<'a> {
+    /// `kept` lent (at least one, at most [`MAX_MAGNETS`]).
+    pub fn of(kept: &'a [KeptTerm]) -> LentTerms<'a> {
+        assert!(
+            (1..=MAX_MAGNETS).contains(&kept.len()),
+            "{} magnets: a problem has 1 to {MAX_MAGNETS}",
+            kept.len()
+        );
+        let mut terms = [kept[0].term(); MAX_MAGNETS];
+        for (slot, term) in terms.iter_mut().zip(kept) {
+            *slot = term.term();
+        }
+        LentTerms {
+            terms,
+            count: kept.len(),
+        }
+    }
+}
+
+impl<'a> std::ops::Deref for LentTerms<'a> {
+    type Target = [MagnetTerm<'a>];
+    fn deref(&self) -> &Self::Target {
+        &self.terms[..self.count]
     }
 }
 

@@ -7,17 +7,10 @@
 
 use magtrack_core::rig::EstimatedState;
 use magtrack_core::Invalid;
-use nalgebra::{Matrix2, Matrix3x2, UnitQuaternion, Vector3};
+use nalgebra::{Matrix2, Matrix3x2, Vector3};
 
-/// The orientation reported for a magnet whose axis is `direction`: the rotation taking the
-/// magnet's own z axis (its moment) to `direction` by the shortest arc. The roll about the axis
-/// is not observable for an axially symmetric magnet; this convention fixes it (for an axis
-/// pointing down, -z, the half turn about x).
-pub fn axis_rotation(direction: &Vector3<f64>) -> UnitQuaternion<f64> {
-    UnitQuaternion::rotation_between(&Vector3::z(), direction).unwrap_or_else(|| {
-        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
-    })
-}
+/// The orientation convention is the core's (a pose's orientation is reported with it).
+pub use magtrack_core::sample::axis_rotation;
 
 /// The most magnets one rig tracks jointly (the parameter buffers are fixed to it).
 pub const MAX_MAGNETS: usize = 4;

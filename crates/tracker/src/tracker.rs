@@ -9,12 +9,13 @@
 use crate::estimator::Estimator;
 use crate::gate::{Gate, Verdict};
 use crate::holder;
-use crate::pose_problem::{MagnetTerm, PoseProblem};
+use crate::pose_problem::{KeptTerm, LentTerms, PoseProblem};
 use crate::state::{
     transport_covariance, DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS, MAX_PARAMETERS,
 };
 use crate::weighted_sensor::{weight_of, WeightedSensor, SIGMA_FLOOR};
 use magtrack_core::rig::Rig;
+use magtrack_core::tracking::GateConfig;
 use magtrack_core::{
     Calibrator, Geometry, NoiseModel, Pose, SensorReading, SolverInstance, StateCovariance,
     Termination,
@@ -114,13 +115,17 @@ fn flips(layout: Layout, m: usize, strength: f64) -> bool {
     states.direction && states.strength && strength < 0.0
 }
 
-pub struct Tracker<'r> {
-    rig: &'r Rig,
+/// One gated, warm-started solve per frame (the module's doc says how). It owns what it needs
+/// of the rig it was built from, so it outlives it.
+pub struct Tracker {
+    /// The tracked volume's longest edge, m: a position sigma beyond it locates nothing.
+    volume_size: f64,
+    gate_config: GateConfig,
     stages: Vec<Box<dyn Calibrator>>,
     sensors: Vec<WeightedSensor>,
     layout: Layout,
     /// Per magnet: its model, the chart of the solve in progress, the scale of its strength.
-    terms: Vec<MagnetTerm<'r>>,
+    terms: Vec<KeptTerm>,
     /// Per magnet: the moment the tracker assumes (after calibration), A m^2.
     moments: Vec<Vector3<f64>>,
     /// Per magnet: where its first solve starts, and where a failed solve restarts.
@@ -158,19 +163,19 @@ pub struct Tracker<'r> {
     outliers: Outliers,
 }
 
-impl<'r> Tracker<'r> {
+impl Tracker {
     /// A tracker on the rig's nominal geometry and noise model, with its calibration stages.
-    pub fn new(rig: &'r Rig) -> Self {
+    pub fn new(rig: &Rig) -> Self {
         let stages = rig.calibration.iter().map(|c| c.instance()).collect();
         Tracker::build(rig, stages)
     }
 
     /// A tracker that ignores the rig's calibration (for before/after comparisons).
-    pub fn uncalibrated(rig: &'r Rig) -> Self {
+    pub fn uncalibrated(rig: &Rig) -> Self {
         Tracker::build(rig, Vec::new())
     }
 
-    fn build(rig: &'r Rig, stages: Vec<Box<dyn Calibrator>>) -> Self {
+    fn build(rig: &Rig, stages: Vec<Box<dyn Calibrator>>) -> Self {
         let mut geometry = Geometry::of_rig(rig);
         for stage in &stages {
             stage.adjust(&mut geometry);
@@ -196,8 +201,8 @@ impl<'r> Tracker<'r> {
         let terms = rig.magnets[..count]
             .iter()
             .zip(&moments)
-            .map(|(magnet, moment)| MagnetTerm {
-                model: magnet.model.as_ref(),
+            .map(|(magnet, moment)| KeptTerm {
+                model: magnet.model.clone(),
                 chart: DirectionChart::at(moment),
                 strength: moment.norm(),
             })
@@ -206,7 +211,8 @@ impl<'r> Tracker<'r> {
         let n = layout.dim();
         let outliers = Outliers::new(rig, n, sensors.len(), count);
         let mut tracker = Tracker {
-            rig,
+            volume_size: (rig.tracking.volume.hi() - rig.tracking.volume.lo()).amax(),
+            gate_config: rig.tracking.gate,
             stages,
             solver: rig.solver.instance(n, 3 * sensors.len()),
             corrected: Vec::with_capacity(sensors.len()),
@@ -544,7 +550,7 @@ impl<'r> Tracker<'r> {
     /// beyond the tracked volume's longest edge. Unknown (no covariance) is not beyond.
     fn unlocated(&self) -> bool {
         let n = self.layout.dim();
-        let size = (self.rig.tracking.volume.hi() - self.rig.tracking.volume.lo()).amax();
+        let size = self.volume_size;
         (0..self.layout.count()).any(|m| {
             let p = self.layout.position_index(m);
             let variance: f64 = (0..3)
@@ -595,9 +601,10 @@ impl<'r> Tracker<'r> {
         for (term, magnet) in self.terms.iter_mut().zip(start) {
             term.chart = DirectionChart::at(&magnet.direction);
         }
+        let terms = LentTerms::of(&self.terms);
         let mut problem = PoseProblem {
             layout: self.layout,
-            magnets: &self.terms,
+            magnets: &terms,
             background: Vector3::zeros(),
             sensors: &self.sensors,
             readings: &self.corrected,
@@ -654,7 +661,7 @@ impl<'r> Tracker<'r> {
     /// for a dipole, to first order for any model), B_k = G_k m, so the moment is one 3 x 3
     /// weighted least-squares solve. None when it is not determined there.
     fn fitted_axis(&self, m: usize, magnets: &[MagnetNow; MAX_MAGNETS]) -> Option<Vector3<f64>> {
-        let model = self.terms[m].model;
+        let model = self.terms[m].model.as_ref();
         let at = magtrack_core::MagnetState {
             position: magnets[m].position,
             moment: magnets[m].direction * magnets[m].strength,
@@ -759,8 +766,13 @@ impl<'r> Tracker<'r> {
     }
 
     /// Per magnet: its model, chart and strength scale as the solves use them.
-    pub fn terms(&self) -> &[MagnetTerm<'r>] {
+    pub fn terms(&self) -> &[KeptTerm] {
         &self.terms
+    }
+
+    /// The rig's gate settings (chi-square p, sensors that may be dropped, ...).
+    pub fn gate_config(&self) -> &GateConfig {
+        &self.gate_config
     }
 
     /// The first magnet's centre minus its tracked point (from rig calibration), m, magnet
@@ -768,11 +780,6 @@ impl<'r> Tracker<'r> {
     /// ([`crate::holder`]).
     pub fn magnet_offset(&self) -> Vector3<f64> {
         self.magnet_offset
-    }
-
-    /// The rig tracked.
-    pub fn rig(&self) -> &'r Rig {
-        self.rig
     }
 
     /// Corrects one frame of raw readings (dropping and counting those not finite or saturated)
@@ -849,7 +856,7 @@ impl<'r> Tracker<'r> {
     }
 }
 
-impl Estimator for Tracker<'_> {
+impl Estimator for Tracker {
     fn update(&mut self, t_ns: u64, readings: &[SensorReading]) -> &[Pose] {
         self.correct(readings);
         self.solve_corrected(t_ns)

@@ -16,7 +16,7 @@ use super::{KalmanFilter, PoseObservation};
 use magtrack_core::linalg::spd_inverse;
 use magtrack_core::{SensorReading, Termination};
 use magtrack_tracker::gate::chi_square_quantile;
-use magtrack_tracker::pose_problem::PoseProblem;
+use magtrack_tracker::pose_problem::{LentTerms, PoseProblem};
 use magtrack_tracker::tracker::outliers::LeaveOneOut;
 use nalgebra::Vector3;
 
@@ -46,7 +46,7 @@ impl Outliers {
     /// For a rig of `sensors` sensors, an error state of `n` over `unknowns` parameters of the
     /// pose problem, a gate at `p`.
     pub(super) fn new(
-        rig: &magtrack_core::Rig,
+        gate: &magtrack_core::tracking::GateConfig,
         n: usize,
         unknowns: usize,
         sensors: usize,
@@ -55,13 +55,10 @@ impl Outliers {
         Outliers {
             fits: (0..=sensors)
                 .map(|readings| {
-                    chi_square_quantile(
-                        (3 * readings).saturating_sub(unknowns),
-                        rig.tracking.gate.p,
-                    )
+                    chi_square_quantile((3 * readings).saturating_sub(unknowns), gate.p)
                 })
                 .collect(),
-            max: rig.tracking.gate.max_dropped(sensors),
+            max: gate.max_dropped(sensors),
             thresholds: (0..=sensors)
                 .map(|readings| chi_square_quantile(3, p / readings.max(1) as f64))
                 .collect(),
@@ -99,7 +96,7 @@ impl Outliers {
     }
 }
 
-impl KalmanFilter<'_> {
+impl KalmanFilter {
     /// After the innovation gate refused the frame (the prediction made, the tracker's corrected
     /// readings in place): drops outliers as the module says. True when an update without them
     /// passed the gate; it is then committed and the poses written.
@@ -118,10 +115,11 @@ impl KalmanFilter<'_> {
         while o.frame.len() < o.max && 3 * (o.kept.len() - 1) > dim {
             let readings = o.kept.len();
             let m = 3 * readings;
+            let terms = LentTerms::of(&self.terms);
             let mut observation = PoseObservation {
                 problem: PoseProblem {
                     layout: self.layout,
-                    magnets: &self.terms,
+                    magnets: &terms,
                     background: Vector3::zeros(),
                     sensors: self.tracker.sensors(),
                     readings: &o.kept,
@@ -161,10 +159,11 @@ impl KalmanFilter<'_> {
             }
             let dropped = o.kept.remove(k);
             o.frame.push(dropped.sensor);
+            let terms = LentTerms::of(&self.terms);
             let mut observation = PoseObservation {
                 problem: PoseProblem {
                     layout: self.layout,
-                    magnets: &self.terms,
+                    magnets: &terms,
                     background: Vector3::zeros(),
                     sensors: self.tracker.sensors(),
                     readings: &o.kept,

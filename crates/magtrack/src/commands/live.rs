@@ -52,12 +52,12 @@ pub fn sensor(config: Option<&Path>, id: &str) -> Result<()> {
 }
 
 pub fn tracker(config: Option<&Path>) -> Result<()> {
-    let rig = crate::load_rig(config)?;
+    let rig = std::sync::Arc::new(crate::load_rig(config)?);
     crate::warn_about(&rig);
     let _tracker = ownership::take(&rig, Role::Tracker)?;
     let stop = stop_flag()?;
-    let summary =
-        magtrack_live::tracker_service::run(&rig, &stop, |_| {}).map_err(CliError::runtime)?;
+    let summary = magtrack_live::tracker_service::run(rig.clone(), &stop, |_| {})
+        .map_err(CliError::runtime)?;
     magtrack_live::say!("magtrack tracker: {}", summary.describe(&rig));
     lost_poses()
 }
@@ -350,7 +350,7 @@ fn die_with_parent(_command: &mut std::process::Command) {}
 /// Ctrl-C, SIGTERM or after `seconds`, stops the children with SIGTERM and prints a summary.
 /// Refused (exit 2) when the rig has a tracker or any of its sensors a driver.
 pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
-    let rig = crate::load_rig(config)?;
+    let rig = std::sync::Arc::new(crate::load_rig(config)?);
     crate::warn_about(&rig);
     let _tracker = ownership::take(&rig, Role::Tracker)?;
     magtrack_live::sinks::check_csv_paths(&rig).map_err(|invalid| InputError::Value {
@@ -377,7 +377,7 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
         children.push((s.id.clone(), child));
     }
     stop_after(&stop, seconds);
-    let result = magtrack_live::tracker_service::run(&rig, &stop, |_| {});
+    let result = magtrack_live::tracker_service::run(rig.clone(), &stop, |_| {});
     watch.stopping();
     for (id, child) in &mut children {
         // SAFETY: kill(2) on a child this process started and has not reaped.

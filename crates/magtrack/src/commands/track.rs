@@ -1,5 +1,5 @@
-//! `magtrack track`: offline tracking of recorded samples. Rows with the same `t` (compared to
-//! the nanosecond) form one frame, assembled by the tracker crate's `FrameAssembler` on the rows'
+//! `magtrack track`: offline tracking of recorded samples through a session (`magtrack-session`).
+//! Rows with the same `t` (compared to the nanosecond) form one frame, assembled on the rows'
 //! own time (a frame waits for every sensor of the rig, or the default latency budget of sample
 //! time); each frame is solved warm-started from the previous pose and written at once, so
 //! nothing solved is lost if a later row is bad.
@@ -8,39 +8,10 @@ use crate::csv_io::{finite, seconds_ns, BadRows, Table};
 use crate::error::{CliError, InputError, Result};
 use crate::output::csv_writer;
 use magtrack_core::{Pose, Rig};
-use magtrack_tracker::frames::{Arrival, FrameAssembler, FramePolicy};
-use magtrack_tracker::{build_estimator, Estimator, Tracker};
+use magtrack_session::{Assembly, Frame, Intake, Sample, Session};
 use nalgebra::Vector3;
 use std::path::Path;
-
-struct Frames<'r, W: std::io::Write> {
-    tracker: Box<dyn Estimator + 'r>,
-    /// The magnets' ids, rig order: the CSV's `magnet` column.
-    tracker_magnets: Vec<String>,
-    writer: csv::Writer<W>,
-    assembler: FrameAssembler,
-    poses: usize,
-    failed: usize,
-    error: Option<csv::Error>,
-}
-
-impl<W: std::io::Write> Frames<'_, W> {
-    /// Solves and writes every frame the assembler has closed.
-    fn solve_ready(&mut self) {
-        while let Some(frame) = self.assembler.pop() {
-            let poses = self.tracker.update(frame.t_ns, &frame.readings);
-            self.poses += 1;
-            self.failed += (!poses[0].status.is_success()) as usize;
-            for pose in poses {
-                let id = &self.tracker_magnets[pose.magnet];
-                if let Err(e) = self.writer.write_record(pose.csv_record(id)) {
-                    self.error.get_or_insert(e);
-                }
-            }
-            self.assembler.recycle(frame);
-        }
-    }
-}
+use std::sync::Arc;
 
 pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<()> {
     crate::paths::refuse_output_over_input(
@@ -50,56 +21,56 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
     if magtrack_live::recording::is_recording(samples) {
         return track_recording(config, samples, out);
     }
-    let rig = crate::load_rig(config)?;
+    let rig = Arc::new(crate::load_rig(config)?);
     crate::warn_about(&rig);
     let mut table = Table::open(samples, &["t", "sensor", "bx", "by", "bz"])?;
     let mut writer = csv_writer(out)?;
     writer
         .write_record(Pose::CSV_COLUMNS)
         .map_err(CliError::runtime)?;
-    let mut frames = Frames {
-        tracker: build_estimator(&rig, None, Tracker::new(&rig))?,
-        tracker_magnets: rig.magnets.iter().map(|m| m.id.clone()).collect(),
-        writer,
-        assembler: FrameAssembler::new(FramePolicy::SameTime, rig.sensors.len()),
-        poses: 0,
-        failed: 0,
-        error: None,
-    };
+    // Offline every sensor of the rig is expected in every frame; the rows' time is the clock.
+    let mut session = Session::new(rig.clone(), Assembly::same_time())?;
     for stage in &rig.calibration {
         eprintln!("magtrack: calibration: {}", stage.describe());
     }
-    let mut consumed = 0usize;
-    // Offline every sensor of the rig is expected in every frame; the rows' time is the clock.
-    let every = vec![true; rig.sensors.len()];
+    let ids: Vec<String> = rig.magnets.iter().map(|m| m.id.clone()).collect();
+    let mut error = None;
+    let mut write = |pose: &Pose, _: &Frame| {
+        if let Err(e) = writer.write_record(pose.csv_record(&ids[pose.magnet])) {
+            error.get_or_insert(e);
+        }
+    };
     let bad = table.for_each(|_, fields| {
         let (t_ns, sensor, field) = parse_sample(&rig, fields)?;
-        if frames.tracker.observe(sensor, t_ns, &field) {
-            consumed += 1;
-            return Ok(());
-        }
-        let arrival = frames.assembler.push(sensor, t_ns, field, t_ns, &every);
-        frames.assembler.tick(t_ns, &every);
-        frames.solve_ready();
-        match arrival {
-            Arrival::Accepted => Ok(()),
-            Arrival::Duplicate => Err("sensor already has a reading in this frame".into()),
-            Arrival::Late => Err(
+        let sample = Sample {
+            sensor,
+            sequence: None,
+            t_ns,
+            field,
+        };
+        let intake = session.push(&sample, t_ns, &mut write);
+        session.tick(t_ns, &mut write);
+        match intake {
+            Intake::Accepted | Intake::Calibration => Ok(()),
+            Intake::Duplicate => Err("sensor already has a reading in this frame".into()),
+            Intake::Late => Err(
                 "older than a frame already solved (rows more than the latency budget out of time order)"
                     .into(),
             ),
+            Intake::UnknownSensor => Err(format!("no sensor {sensor} in the rig")),
         }
     });
-    frames.assembler.flush();
-    frames.solve_ready();
-    frames.writer.flush().map_err(CliError::runtime)?;
-    if let Some(e) = frames.error {
+    session.finish(&mut write);
+    writer.flush().map_err(CliError::runtime)?;
+    if let Some(e) = error {
         return Err(CliError::runtime(e));
     }
+    let summary = session.summary();
+    let consumed = summary.calibration_samples;
     if consumed > 0 {
         eprintln!("magtrack: {consumed} samples went to calibration (background window)");
     }
-    if frames.poses == 0 && bad.total() == 0 {
+    if summary.frames == 0 && bad.total() == 0 {
         // Nothing tracked is not a successful run: a file cut after its header, or one that the
         // background window took whole.
         return Err(InputError::Data {
@@ -114,23 +85,21 @@ pub fn run(config: Option<&Path>, samples: &Path, out: Option<&Path>) -> Result<
     }
     eprintln!(
         "magtrack: tracked {} frames ({} not converged, {} gated by the filter)",
-        frames.poses,
-        frames.failed,
-        frames.tracker.gated()
+        summary.frames, summary.failed, summary.gated
     );
-    let (acquisitions, recovered) = frames.tracker.acquisitions();
     eprintln!(
-        "magtrack: acquisition (the warm-started solve refused by the gate, the tracked volume searched) ran on {acquisitions} frames, recovered {recovered}"
+        "magtrack: acquisition (the warm-started solve refused by the gate, the tracked volume searched) ran on {} frames, recovered {}",
+        summary.acquisitions, summary.recovered
     );
-    for (sensor, outliers) in rig.sensors.iter().zip(frames.tracker.outliers()) {
+    for (sensor, outliers) in rig.sensors.iter().zip(&summary.outliers) {
         if *outliers > 0 {
             eprintln!(
                 "magtrack: sensor {}: dropped as an outlier in {outliers} of {} frames (its reading disagreed with the others'; the frame solved without it)",
-                sensor.id, frames.poses
+                sensor.id, summary.frames
             );
         }
     }
-    for (sensor, dropped) in rig.sensors.iter().zip(frames.tracker.dropped()) {
+    for (sensor, dropped) in rig.sensors.iter().zip(&summary.dropped) {
         if *dropped > 0 {
             eprintln!(
                 "magtrack: sensor {}: {dropped} readings dropped as not finite or at or beyond its range{}",
@@ -196,36 +165,39 @@ fn track_recording(config: Option<&Path>, path: &Path, out: Option<&Path>) -> Re
             file: path.to_path_buf(),
             message,
         })?;
-    let rig = match config {
+    let rig = Arc::new(match config {
         Some(_) => crate::load_rig(config)?,
         None => super::live::recorded_rig(&recording, path)?,
-    };
+    });
     super::live::check_recorded_sensors(&recording, path, &rig)?;
     crate::warn_about(&rig);
     let mut writer = csv_writer(out)?;
     writer
         .write_record(Pose::CSV_COLUMNS)
         .map_err(CliError::runtime)?;
-    let mut pipeline =
-        magtrack_live::tracker_service::Pipeline::new(&rig)?.with_label("magtrack track");
+    use magtrack_live::tracker_service::{sample_of, say_events, session};
+    const LABEL: &str = "magtrack track";
+    let mut session = session(rig.clone())?;
     let mut error = None;
     let ids: Vec<String> = rig.magnets.iter().map(|m| m.id.clone()).collect();
-    let mut write = |pose: &Pose, _: &magtrack_live::Frame| {
+    let mut write = |pose: &Pose, _: &Frame| {
         if let Err(e) = writer.write_record(pose.csv_record(&ids[pose.magnet])) {
             error.get_or_insert(e);
         }
     };
     for s in &recording.samples {
-        pipeline.on_sample(s, s.t_ns, &mut write);
-        pipeline.on_tick(s.t_ns, &mut write);
+        session.push(&sample_of(s), s.t_ns, &mut write);
+        say_events(LABEL, &session);
+        session.tick(s.t_ns, &mut write);
+        say_events(LABEL, &session);
     }
-    pipeline.finish(&mut write);
+    session.finish(&mut write);
     writer.flush().map_err(CliError::runtime)?;
     if let Some(e) = error {
         return Err(CliError::runtime(e));
     }
     // Rates over the recorded time span: offline, the wall time is no measure of the stream.
-    let mut summary = pipeline.summary().clone();
+    let mut summary = session.summary().clone();
     summary.seconds = match (recording.samples.first(), recording.samples.last()) {
         (Some(first), Some(last)) => last.t_ns.saturating_sub(first.t_ns) as f64 * 1e-9,
         _ => 0.0,

@@ -29,7 +29,7 @@
 
 use super::{Candidate, Tracker};
 use crate::gate::{chi_square_quantile, Verdict};
-use crate::pose_problem::PoseProblem;
+use crate::pose_problem::{LentTerms, PoseProblem};
 use crate::state::{DirectionChart, MAX_MAGNETS};
 use magtrack_core::linalg::{cholesky_in_place, cholesky_inverse, normal_equations};
 use magtrack_core::{Pose, Problem, SensorReading, StateCovariance, Termination};
@@ -239,7 +239,7 @@ impl Outliers {
     }
 }
 
-impl Tracker<'_> {
+impl Tracker {
     /// Per sensor (rig order): frames that dropped its reading as an outlier.
     pub fn outliers(&self) -> &[u64] {
         &self.outliers.counts
@@ -380,9 +380,10 @@ impl Tracker<'_> {
         for (term, magnet) in self.terms.iter_mut().zip(&c.magnets) {
             term.chart = DirectionChart::at(&magnet.direction);
         }
+        let terms = LentTerms::of(&self.terms);
         let mut problem = PoseProblem {
             layout: self.layout,
-            magnets: &self.terms,
+            magnets: &terms,
             background: Vector3::zeros(),
             sensors: &self.sensors,
             readings: &self.corrected,
