@@ -4,12 +4,13 @@
 
 use magtrack_core::{catalog, PluginKind};
 
-const KINDS: [PluginKind; 5] = [
+const KINDS: [PluginKind; 6] = [
     PluginKind::FieldModel,
     PluginKind::Sensor,
     PluginKind::Solver,
     PluginKind::Calibrator,
     PluginKind::Estimator,
+    PluginKind::Sink,
 ];
 
 #[test]
@@ -83,6 +84,7 @@ fn typetag_names(kind: PluginKind) -> Vec<String> {
         PluginKind::Estimator => {
             toml::from_str::<Box<dyn magtrack_tracker::EstimatorConfig>>(text).err()
         }
+        PluginKind::Sink => toml::from_str::<Box<dyn magtrack_core::sink::SinkConfig>>(text).err(),
     }
     .expect("an unknown name is an error")
     .to_string();

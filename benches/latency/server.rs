@@ -84,7 +84,7 @@ pub(crate) fn spawn_server(
                     let result = tracker_service::run(rig.clone(), &shared.stop, on_pose);
                     let (stderr_lines, stderr_gaps, stderr_other) = capture.finish();
                     ServerReport {
-                        summary: Some(result.expect("tracker service")),
+                        summary: Some(result.expect("tracker service").summary),
                         stderr_lines,
                         stderr_gaps,
                         stderr_other,

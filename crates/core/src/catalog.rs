@@ -11,6 +11,7 @@ pub enum PluginKind {
     Solver,
     Calibrator,
     Estimator,
+    Sink,
 }
 
 impl PluginKind {
@@ -21,6 +22,7 @@ impl PluginKind {
             PluginKind::Solver => "solver",
             PluginKind::Calibrator => "calibrator",
             PluginKind::Estimator => "estimator",
+            PluginKind::Sink => "sink",
         }
     }
 }

@@ -22,6 +22,7 @@ pub mod section;
 pub mod sensor;
 pub mod sensor_entries;
 pub mod sensor_pose;
+pub mod sink;
 pub mod solver;
 pub mod solver_kit;
 pub mod strength;

@@ -109,7 +109,7 @@ fn plugin_hint(path: &str, message: &str) -> Option<String> {
     let last = last.split('[').next().unwrap_or(last);
     if !matches!(
         last,
-        "type" | "model" | "driver" | "solver" | "calibration" | "estimator"
+        "type" | "model" | "driver" | "solver" | "calibration" | "estimator" | "sinks"
     ) {
         return None;
     }
@@ -117,7 +117,9 @@ fn plugin_hint(path: &str, message: &str) -> Option<String> {
         .strip_prefix("unknown variant `")?
         .split('`')
         .next()?;
-    let kind = if path.contains("model") {
+    let kind = if path.contains("sinks") {
+        PluginKind::Sink
+    } else if path.contains("model") {
         PluginKind::FieldModel
     } else if path.contains("driver") {
         PluginKind::Sensor

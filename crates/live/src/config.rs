@@ -1,24 +1,25 @@
 //! The `[live]` section of the rig file, owned here: how the tracker service assembles frames from
 //! the sample stream, how long a silent sensor is waited for, the hosts' clock skew, and the sinks
-//! poses go to (the OpenIGTLink defaults are the igtl crate's). The core knows it only as a
+//! poses go to (plugins of the `sink` kind: each is its crate's). The core knows it only as a
 //! registered section.
 
 use magtrack_core::error::Invalid;
 use magtrack_core::rig::Rig;
 use magtrack_core::section::RigSection;
+use magtrack_core::sink::SinkConfig;
 use magtrack_core::units::Time;
 use magtrack_tracker::frames::{FramePolicy, DEFAULT_LATENCY};
 use serde::Deserialize;
-use std::path::PathBuf;
 
 /// `[live]`: how samples become frames, and where poses go.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LiveConfig {
     #[serde(default)]
     pub frames: FramePolicy,
+    /// Where poses go besides the pose channel (`type` names a registered sink).
     #[serde(default)]
-    pub sinks: Vec<SinkConfig>,
+    pub sinks: Vec<Box<dyn SinkConfig>>,
     /// A sensor silent for this long is reported lost and frames go on without it.
     #[serde(default = "default_sensor_timeout")]
     pub sensor_timeout: Time,
@@ -57,42 +58,14 @@ impl Default for LiveConfig {
     }
 }
 
-/// Where poses go, besides the pose channel.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
-pub enum SinkConfig {
-    /// The poses CSV format of `magtrack track`.
-    Csv { path: PathBuf },
-    /// The same on standard output.
-    Stdout,
-    /// An OpenIGTLink server streaming TRANSFORM messages (3D Slicer, PLUS).
-    Openigtlink {
-        /// Address to listen on; "0.0.0.0" to serve other machines.
-        #[serde(default = "default_igtl_host")]
-        host: String,
-        #[serde(default = "default_igtl_port")]
-        port: u16,
-        /// Transform name in Slicer; PLUS expects `<From>To<To>`.
-        #[serde(default = "default_igtl_device")]
-        device: String,
-    },
-}
-
-/// Local only unless the rig says otherwise.
-fn default_igtl_host() -> String {
-    "127.0.0.1".into()
-}
-fn default_igtl_port() -> u16 {
-    magtrack_igtl::DEFAULT_PORT
-}
-fn default_igtl_device() -> String {
-    magtrack_igtl::DEFAULT_DEVICE_NAME.into()
-}
-
 impl RigSection for LiveConfig {
     const KEY: &'static str = "live";
 
-    fn check(&self, _rig: &Rig) -> Result<(), Invalid> {
+    fn check(&self, rig: &Rig) -> Result<(), Invalid> {
+        for (i, sink) in self.sinks.iter().enumerate() {
+            sink.validate(rig)
+                .map_err(|invalid| invalid.within(&format!("live.sinks[{i}]")))?;
+        }
         // A zero timeout declares a sensor lost between any two of its samples.
         let timeout = self.sensor_timeout.si;
         if !(timeout > 0.0 && timeout.is_finite()) {
@@ -143,18 +116,11 @@ impl RigSection for LiveConfig {
                 serde_json::json!({ "policy": "latest", "rate": rate.si })
             }
         };
+        // Each sink as its plugin writes itself: `type` and every key, defaults resolved.
         let sinks: Vec<serde_json::Value> = self
             .sinks
             .iter()
-            .map(|sink| match sink {
-                SinkConfig::Csv { path } => {
-                    serde_json::json!({ "type": "csv", "path": path.display().to_string() })
-                }
-                SinkConfig::Stdout => serde_json::json!({ "type": "stdout" }),
-                SinkConfig::Openigtlink { host, port, device } => serde_json::json!({
-                    "type": "openigtlink", "host": host, "port": port, "device": device,
-                }),
-            })
+            .map(|sink| serde_json::to_value(sink).unwrap_or(serde_json::Value::Null))
             .collect();
         serde_json::json!({
             "frames": frames,

@@ -11,7 +11,7 @@ pub mod sensor_service;
 pub mod sinks;
 pub mod tracker_service;
 
-pub use config::{live, LiveConfig, SinkConfig};
+pub use config::{live, LiveConfig};
 pub use magtrack_tracker::frames::{Frame, FramePolicy};
 
 use std::time::Instant;

@@ -3,7 +3,6 @@
 //! gaps, and driver restarts.
 
 use crate::monotonic_ns;
-use crate::sinks::Sink;
 use magtrack_core::{InputError, Pose, Rig};
 use magtrack_ipc::{service_name, Node, PosePayload, SamplePayload, Topic};
 use magtrack_session::{Assembly, Expected, Frame, Sample, Session, Summary};
@@ -44,12 +43,21 @@ pub fn say_events(label: &str, session: &Session) {
     }
 }
 
+/// What a tracker run did.
+#[derive(Debug, Clone)]
+pub struct Run {
+    pub summary: Summary,
+    /// Poses the sinks could not deliver (a CSV sink on a full disk): a run that lost some did
+    /// not keep the record it claims to.
+    pub poses_lost: u64,
+}
+
 /// Runs until `stop` is set; `on_pose` sees every pose (the monitor, tests).
 pub fn run(
     rig: Arc<Rig>,
     stop: &AtomicBool,
     mut on_pose: impl FnMut(&Pose),
-) -> Result<Summary, String> {
+) -> Result<Run, String> {
     const LABEL: &str = "magtrack tracker";
     let node = Node::new().map_err(|e| e.to_string())?;
     let receiver = node
@@ -58,11 +66,12 @@ pub fn run(
     let poses = node
         .publisher::<PosePayload>(&service_name(&rig.name, Topic::Poses))
         .map_err(|e| e.to_string())?;
-    let mut sinks = crate::live(&rig)
-        .sinks
-        .iter()
-        .map(|config| Sink::open(config, &rig))
-        .collect::<Result<Vec<_>, _>>()?;
+    let mut sinks = crate::sinks::open(&rig)?;
+    for sink in &sinks {
+        if let Some(opened) = sink.opened() {
+            crate::say!("{LABEL}: {opened}");
+        }
+    }
     for stage in &rig.calibration {
         crate::say!("magtrack tracker: calibration: {}", stage.describe());
     }
@@ -104,7 +113,10 @@ pub fn run(
     }
     let mut summary = session.summary().clone();
     summary.seconds = started.elapsed().as_secs_f64();
-    Ok(summary)
+    Ok(Run {
+        summary,
+        poses_lost: sinks.iter().map(|s| s.lost()).sum(),
+    })
 }
 
 fn to_payload(pose: &Pose, frame: &Frame, sequence: u64) -> PosePayload {

@@ -56,15 +56,15 @@ pub fn tracker(config: Option<&Path>) -> Result<()> {
     crate::warn_about(&rig);
     let _tracker = ownership::take(&rig, Role::Tracker)?;
     let stop = stop_flag()?;
-    let summary = magtrack_live::tracker_service::run(rig.clone(), &stop, |_| {})
+    let run = magtrack_live::tracker_service::run(rig.clone(), &stop, |_| {})
         .map_err(CliError::runtime)?;
-    magtrack_live::say!("magtrack tracker: {}", summary.describe(&rig));
-    lost_poses()
+    magtrack_live::say!("magtrack tracker: {}", run.summary.describe(&rig));
+    lost_poses(run.poses_lost)
 }
 
-/// Fails the run when a CSV sink lost poses: its file is not the record it claims to be.
-fn lost_poses() -> Result<()> {
-    match magtrack_live::sinks::lost_poses() {
+/// Fails the run when a sink lost poses: its record is not the one it claims to be.
+fn lost_poses(lost: u64) -> Result<()> {
+    match lost {
         0 => Ok(()),
         lost => Err(CliError::runtime(format!(
             "{lost} poses could not be written to the CSV sink (see the first error above)"
@@ -353,11 +353,14 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     let rig = std::sync::Arc::new(crate::load_rig(config)?);
     crate::warn_about(&rig);
     let _tracker = ownership::take(&rig, Role::Tracker)?;
-    magtrack_live::sinks::check_csv_paths(&rig).map_err(|invalid| InputError::Value {
-        file: rig.source.clone(),
-        invalid,
+    magtrack_live::sinks::preflight(&rig).map_err(|problem| match problem {
+        magtrack_live::sinks::SinkProblem::Invalid(invalid) => InputError::Value {
+            file: rig.source.clone(),
+            invalid,
+        }
+        .into(),
+        magtrack_live::sinks::SinkProblem::Unavailable(why) => CliError::runtime(why),
     })?;
-    magtrack_live::sinks::check_ports(&rig).map_err(CliError::runtime)?;
     check_sensors_free(&rig)?;
     let stop = stop_flag()?;
     let exe = std::env::current_exe().map_err(CliError::runtime)?;
@@ -390,9 +393,9 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
             Err(e) => magtrack_live::say!("magtrack run: driver of {id}: {e}"),
         }
     }
-    let summary = result.map_err(CliError::runtime)?;
-    magtrack_live::say!("magtrack run: {}", summary.describe(&rig));
-    lost_poses()?;
+    let run = result.map_err(CliError::runtime)?;
+    magtrack_live::say!("magtrack run: {}", run.summary.describe(&rig));
+    lost_poses(run.poses_lost)?;
     match watch.died() {
         died if died.is_empty() => Ok(()),
         died => Err(CliError::runtime(format!(

@@ -1,5 +1,6 @@
-//! OpenIGTLink sink: streams tracked magnet poses as TRANSFORM messages to 3D Slicer (OpenIGTLinkIF)
-//! and PLUS (`OpenIGTLinkTracker`), which connect to it as clients.
+//! OpenIGTLink: streams tracked magnet poses as TRANSFORM messages to 3D Slicer (OpenIGTLinkIF)
+//! and PLUS (`OpenIGTLinkTracker`), which connect to it as clients; registered as the sink
+//! `openigtlink` ([`sink`]).
 //!
 //! ```
 //! use magtrack_igtl::{unix_time_ns, TransformServer, DEFAULT_DEVICE_NAME, IDENTITY};
@@ -62,6 +63,7 @@
 
 pub mod message;
 pub mod server;
+pub mod sink;
 
 pub use message::{
     crc64, encode_transform, igtl_timestamp, igtl_timestamp_to_ns, transform_body, unix_time_ns,
@@ -70,3 +72,7 @@ pub use message::{
     TRANSFORM_MESSAGE_LEN, TRANSFORM_TYPE,
 };
 pub use server::{ClientStats, ServerConfig, ServerStats, TransformServer};
+pub use sink::OpenIgtLink;
+
+/// Links this crate's sink into a program that names nothing else of it.
+pub fn link() {}

@@ -1,0 +1,59 @@
+//! Sinks: where a live tracker's poses go besides its pose channel (a CSV file, standard output,
+//! an OpenIGTLink server). A sink is a plugin: its options are a [`SinkConfig`] in the rig's
+//! `[live] sinks` list, registered under its `type` name and in the catalog; opened when tracking
+//! starts, it is a [`PoseSink`] the tracker hands every pose to.
+
+use crate::error::Invalid;
+use crate::rig::Rig;
+use crate::sample::Pose;
+use std::fmt::Debug;
+
+/// A sink's options, as the rig file gives them.
+#[typetag::serde(tag = "type")]
+pub trait SinkConfig: Debug + Send + Sync {
+    /// Checks the options against the rig when it loads (an error names the key within the
+    /// sink's table and the bad value).
+    fn validate(&self, rig: &Rig) -> Result<(), Invalid> {
+        let _ = rig;
+        Ok(())
+    }
+
+    /// Whether it can open now (a file's folder exists, a port is free), without creating or
+    /// keeping anything: checked before a run starts its sensors, so that a sink that cannot
+    /// open is said first.
+    fn preflight(&self) -> Result<(), Unready> {
+        Ok(())
+    }
+
+    /// Opens it for the rig's magnets. The error says why, for a person.
+    fn open(&self, rig: &Rig) -> Result<Box<dyn PoseSink>, String>;
+}
+
+/// An open sink.
+pub trait PoseSink: Send {
+    /// What it serves, said once when it opens (an OpenIGTLink server's address, which a port
+    /// of 0 leaves to the system), or nothing to say.
+    fn opened(&self) -> Option<String> {
+        None
+    }
+
+    /// Hands a pose on, stamped with its frame's time (`pose.t_ns`). An error is said by the
+    /// tracker, which goes on: a sink should say a lasting failure once, not once per pose.
+    fn send(&mut self, pose: &Pose) -> Result<(), String>;
+
+    /// Poses it could not deliver so far (a file sink on a full disk): a run that lost some
+    /// fails when it ends, since its record is not what it claims to be.
+    fn lost(&self) -> u64 {
+        0
+    }
+}
+
+/// Why a sink cannot open now.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Unready {
+    /// A value of the rig file that cannot work (a CSV path that is a folder): the key within
+    /// the sink's table, the value, why.
+    Invalid(Invalid),
+    /// Something outside the file stands in the way (a port another program holds): why.
+    Unavailable(String),
+}
