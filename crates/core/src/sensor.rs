@@ -159,6 +159,27 @@ impl Debug for OpenContext<'_> {
     }
 }
 
+/// How a crate that simulates makes the world a simulating driver draws from
+/// (`inventory::submit!`): whoever opens drivers asks this registry, so it need not link the
+/// simulator to run a real driver, and links nothing more to run a simulated one.
+pub struct SimulatedWorld {
+    /// The world for `driver` of `rig`, if `driver` simulates; None for a hardware driver.
+    pub make: fn(rig: &crate::Rig, driver: &dyn Sensor) -> Option<Box<dyn Any + Send + Sync>>,
+}
+
+inventory::collect!(SimulatedWorld);
+
+/// The simulated world for `driver` of `rig` (for [`OpenContext::world`]), from the crate that
+/// registered one for it; None for a hardware driver, or when no simulator is linked.
+pub fn simulated_world(
+    rig: &crate::Rig,
+    driver: &dyn Sensor,
+) -> Option<Box<dyn Any + Send + Sync>> {
+    inventory::iter::<SimulatedWorld>
+        .into_iter()
+        .find_map(|registered| (registered.make)(rig, driver))
+}
+
 /// Any `'static` type as [`Any`], so a [`Sensor`] behind `dyn` can be downcast to its options
 /// ([`dyn Sensor::downcast_ref`]). Implemented for every type; plugins write nothing.
 pub trait AsAny {

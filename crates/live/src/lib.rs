@@ -1,8 +1,9 @@
 //! The live pipeline: sensor services publish every driver's readings on the rig's sample channel;
 //! the tracker service assembles frames (the tracker crate's `FrameAssembler`, on the host clock), applies calibration, solves, and publishes poses on the
 //! pose channel and to the configured sinks. Processes meet through iceoryx2 shared memory. It owns
-//! the rig's `[live]` section ([`LiveConfig`]: frame policy, timeouts, skew, sinks); the simulation
-//! it only runs (the sim crate's `World` for a simulated driver), never configures.
+//! the rig's `[live]` section ([`LiveConfig`]: frame policy, timeouts, skew, sinks). It does not
+//! link the simulator: a simulated driver's world comes from the core's registry
+//! (`magtrack_core::sensor::simulated_world`), filled by the sim crate when a program links it.
 
 pub mod config;
 pub mod recording;

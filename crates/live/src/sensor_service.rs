@@ -2,7 +2,6 @@
 
 use magtrack_core::{DriverError, DriverEvent, DropCounts, OpenContext, Rig};
 use magtrack_ipc::{service_name, Node, SamplePayload, Topic};
-use magtrack_sim::World;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -18,11 +17,9 @@ pub struct SensorSummary {
 pub fn run(rig: &Rig, index: usize, stop: &AtomicBool) -> Result<SensorSummary, DriverError> {
     let spec = &rig.sensors[index];
     // A simulated sensor draws from the rig's simulation; a hardware driver needs none.
-    let world = magtrack_sim::simulated_errors(spec.driver.as_ref()).map(|_| World::from_rig(rig));
+    let world = magtrack_core::sensor::simulated_world(rig, spec.driver.as_ref());
     let cx = OpenContext {
-        world: world
-            .as_ref()
-            .map(|w| w as &(dyn std::any::Any + Send + Sync)),
+        world: world.as_deref(),
         ..OpenContext::of(rig, index)
     };
     let mut source = spec.driver.open(&cx)?;

@@ -8,6 +8,16 @@ use magtrack_core::{FieldModel, MagnetState, Rig, SensorPose};
 use nalgebra::Vector3;
 use std::sync::Arc;
 
+// A simulating driver of a rig is opened on the rig's world, made here.
+inventory::submit! {
+    magtrack_core::sensor::SimulatedWorld {
+        make: |rig, driver| {
+            crate::simulated_errors(driver)
+                .map(|_| Box::new(World::from_rig(rig)) as Box<dyn std::any::Any + Send + Sync>)
+        },
+    }
+}
+
 /// Where a sensor nominally sits, and the field that does not move at its true place.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WorldSensor {
