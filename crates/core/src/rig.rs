@@ -2,7 +2,7 @@
 //! drivers, the solver, what is estimated over which tracked volume, and the calibration stages.
 //! `RigConfig` is the core of the file as written; [`Rig`] is the resolved, checked form
 //! everything else uses. Other top-level sections (`[simulation]`, `[live]`) belong to the crates
-//! that use them and reach the rig through the [`section`](crate::section) registry: the core
+//! that use them and reach the rig through the [`crate::section`] registry: the core
 //! knows their keys only as registered.
 
 use crate::calibrator::Calibrator;

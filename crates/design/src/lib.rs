@@ -155,7 +155,7 @@ pub fn fibonacci_sphere(n: usize) -> Vec<Vector3<f64>> {
 ///
 /// They are folded into each sensor's noise at each point, for each magnet direction: the
 /// reading's error from them is, to first order, G dp (G = dB/ds, the field's gradient at the
-/// sensor, dp the mount offset), -[dθ]x B (the mount rotation) and diag(B) dk (the scale), of
+/// sensor, dp the mount offset), -\[dθ\]x B (the mount rotation) and diag(B) dk (the scale), of
 /// covariance sp^2 G G^T + sr^2 (|B|^2 I - B B^T) + ss^2 diag(B_i^2) in the sensor frame. Adding
 /// a covariance J_n P J_n^T to the noise is, by the Woodbury identity, exactly the Schur
 /// complement of nuisance parameters n with prior covariance P (here the 7 per sensor) in one

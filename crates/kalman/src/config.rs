@@ -31,7 +31,7 @@ pub enum Initialise {
     Acquisition,
 }
 
-/// A noise density or rate: a bare SI number, or a string "<quantity>/s^<exponent>" ("5 cm/s^0.5",
+/// A noise density or rate: a bare SI number, or a string `"<quantity>/s^<exponent>"` ("5 cm/s^0.5",
 /// "2 deg/s^0.5", "50 cm/s"); `exponent` is the one the string gave (None for a bare number).
 #[derive(Clone, Copy, PartialEq)]
 pub struct Density<U> {

@@ -1,6 +1,6 @@
 //! Log lines that stay whole when several processes share one stderr, as `magtrack run` and the
 //! drivers it starts do: `eprintln!` writes a line in pieces, and two processes' pieces can
-//! interleave mid-line. [`say!`](crate::say) formats the whole line first and writes it in one
+//! interleave mid-line. [`say!`](macro@crate::say) formats the whole line first and writes it in one
 //! call, which a pipe keeps whole up to PIPE_BUF (4096 bytes on Linux).
 
 use std::io::Write;

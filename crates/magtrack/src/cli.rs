@@ -189,7 +189,7 @@ pub enum CalibrateCommand {
         config: Option<PathBuf>,
         /// Measurements CSV, a row per known magnet pose: x,y,z (m, the holder's point), optionally
         /// hx,hy,hz (the magnet's axis as recorded, a unit vector; without them the rig's
-        /// direction), and per sensor id <id>_bx,<id>_by,<id>_bz (T, sensor frame), averaged per
+        /// direction), and per sensor id `<id>_bx,<id>_by,<id>_bz` (T, sensor frame), averaged per
         /// pose and background-subtracted (or raw, with --estimate ...,sensor_field).
         #[arg(long)]
         measurements: PathBuf,
@@ -216,7 +216,7 @@ pub enum CalibrateCommand {
         estimate: Vec<String>,
         /// Learn each sensor's noise from the residuals (white per axis, and a model error
         /// relative to the magnet's field) and solve again weighted by it; a rig uses it with
-        /// [[calibration]] type = "rig", noise = "calibrated".
+        /// `[[calibration]] type = "rig", noise = "calibrated"`.
         #[arg(long)]
         learn_noise: bool,
         /// Calibration file to write; the Figure-3 plot goes beside it (same name, .svg and .png).
@@ -226,7 +226,7 @@ pub enum CalibrateCommand {
     /// Measure each sensor's noise from a recording at rest (magnet away or still): per axis the
     /// white noise, the quantisation step, and the overlapping Allan deviation over octave
     /// averaging times with its minimum (bias instability); a rig uses the file with
-    /// [[calibration]] type = "noise", file = "...".
+    /// `[[calibration]] type = "noise", file = "..."`.
     Noise {
         #[arg(long)]
         config: Option<PathBuf>,

@@ -56,7 +56,7 @@ pub fn check(rig: &Rig) -> Result<(), InputError> {
     Ok(())
 }
 
-/// Sensors more than [`FAR`] times the tracked volume's size away from it.
+/// Sensors more than `FAR` times the tracked volume's size away from it.
 pub fn warnings(rig: &Rig) -> Vec<String> {
     let volume = &rig.tracking.volume;
     let (lo, hi) = (volume.lo(), volume.hi());

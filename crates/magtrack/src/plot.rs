@@ -20,7 +20,7 @@ type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
 /// Liberation Sans 2.1.5 Regular (SIL OFL 1.1; see `assets/`), the only face PNGs are set in.
 const FONT: &[u8] = include_bytes!("../assets/LiberationSans-Regular.ttf");
 
-/// The family name inside [`FONT`].
+/// The family name inside `FONT`.
 pub const FONT_FAMILY: &str = "Liberation Sans";
 
 /// The font database PNGs are rendered with: the embedded face alone, set as every generic family.
@@ -389,7 +389,7 @@ fn colour_bar(area: &DrawingArea<SVGBackend, Shift>, target: f64) -> DrawResult 
 }
 
 /// One slice of the design map: each cell (x, y in m, its centre; `step` its size) coloured by
-/// its position sigma against `target` (m) as [`sigma_colour`] says, with the colour bar beside
+/// its position sigma against `target` (m) as `sigma_colour` says, with the colour bar beside
 /// it and every sensor drawn at its (x, y), seen along z (a blue triangle, its id beside it;
 /// sensors at one (x, y) share a label).
 pub fn bound_slice(

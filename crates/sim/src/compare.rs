@@ -86,7 +86,7 @@ pub fn mean_lag(points: &[PointResult]) -> f64 {
 
 /// How many frames `estimate` trails `truth`: the shift L maximising the normalised
 /// cross-correlation of e_k and x_(k-L) (each mean-subtracted, the three axes summed) over
-/// |L| <= [`MAX_LAG`], every shift over the same frames k of the estimate (those with a finite
+/// |L| <= `MAX_LAG`, every shift over the same frames k of the estimate (those with a finite
 /// estimate and room for every shift), refined between frames by the parabola through the peak
 /// and its neighbours. None when no peak lies inside the range.
 pub fn lag(estimate: &[[f64; 3]], truth: &[[f64; 3]]) -> Option<f64> {

@@ -1,5 +1,5 @@
 //! The `[estimator]` section of the rig file, owned here and kept as written: which estimator
-//! turns frames into poses is resolved when one is built ([`estimator_config`](crate::estimator_config)),
+//! turns frames into poses is resolved when one is built ([`crate::estimator_config`]),
 //! so that `--estimator NAME` can swap the type and keep the keys that are its. The rig's own
 //! estimator is resolved when the rig is checked, so that a bad section is refused on load.
 

@@ -17,7 +17,7 @@
 //! so dB/dz is J times the difference of the fields of unit current loops on the two rims (the loop
 //! field in the stable cel form of Ortner et al. 2022 that magpylib uses, sharing kc with the field's
 //! integrals); curl B = 0 gives dB_z/drho = dB_rho/dz, div B = 0 gives dB_rho/drho. With respect to
-//! the moment vector, dB/dm = [B u^T + (G [r]_x - [B]_x) [u]_x] / |m| (u = m / |m|,
+//! the moment vector, dB/dm = \[B u^T + (G \[r\]_x - \[B\]_x) \[u\]_x\] / |m| (u = m / |m|,
 //! G = dB/dr, r = point - position): the scaling along u and the turning of the axis across it.
 //!
 //! Singular points. On the rims (rho = R and |z| = h/2, to 1e-15 relative, where B_rho diverges

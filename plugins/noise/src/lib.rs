@@ -1,6 +1,6 @@
 //! Sensor noise from the data, not the datasheet: `magtrack calibrate noise` measures each
 //! sensor's white noise, quantisation step and Allan deviation from a recording at rest
-//! ([`analysis`]), writes them to a file ([`file`]), and the `noise` stage sets each sensor's
+//! ([`analysis`]), writes them to a file ([`mod@file`]), and the `noise` stage sets each sensor's
 //! white noise and resolution from it, so that the tracker's weights, gate and bound use them.
 
 pub mod allan_deviation;

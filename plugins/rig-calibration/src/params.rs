@@ -85,7 +85,7 @@ pub enum ParamGroup {
     /// field drifting, a distant part of the holder), which a constant field per sensor cannot
     /// hold and a tracker estimating its `background` takes out frame by frame. Not in the
     /// parameter vector: each row's three are fitted in closed form and projected out (see
-    /// [`crate::problem`]), their degrees of freedom counted.
+    /// `crate::problem`), their degrees of freedom counted.
     RowField,
 }
 

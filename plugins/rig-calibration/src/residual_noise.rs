@@ -91,7 +91,7 @@ impl LearnedNoise {
         )
     }
 
-    /// Whether every sigma is within [`SETTLED`] of `other`'s.
+    /// Whether every sigma is within `SETTLED` of `other`'s.
     pub fn settled(&self, other: &LearnedNoise) -> bool {
         let close = |a: f64, b: f64| (a - b).abs() <= SETTLED * a.abs().max(b.abs());
         let relative =
