@@ -6,6 +6,11 @@ script splits them once more, by the same rule: rows with xi even calibrate, row
 are tracked and evaluated against the optical truth. Every height and axis tilt is in both
 halves; no row is in both.
 
+With `--held-out FILE` (rows of the same recording, in its own columns, such as the half kept out
+of this folder), FILE's rows are tracked and evaluated instead, and every shared row whose pose is
+not in FILE calibrates: `prepare.py work --held-out other-half.csv` calibrates on all 324 shared
+rows and judges them on the other 324.
+
 Writes into OUT (default: this folder's `work/`):
   calibration.csv  x,y,z,hx,hy,hz,<id>_bx,<id>_by,<id>_bz ...   (`magtrack calibrate rig`)
   samples.csv      t,sensor,bx,by,bz, one frame per evaluated row (`magtrack track`)
@@ -15,9 +20,9 @@ Writes into OUT (default: this folder's `work/`):
 t is the row's index in the full recording (row = tilt * 216 + height * 36 + yi * 6 + xi), in
 seconds, so that a frame names its pose. Standard library only.
 """
+import argparse
 import csv
 import os
-import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DATA = os.path.join(HERE, "poses-half.csv")
@@ -49,12 +54,35 @@ def grid(row):
     return xi, yi, hi, tilt
 
 
+def read_rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def key(row):
+    """A row's pose on the grid (xi, yi, height, tilt): what names it in the full recording."""
+    return grid(row)
+
+
 def main():
-    source = sys.argv[2] if len(sys.argv) > 2 else DATA
-    out = sys.argv[1] if len(sys.argv) > 1 else os.path.join(HERE, "work")
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("out", nargs="?", default=os.path.join(HERE, "work"), help="output folder")
+    parser.add_argument(
+        "--held-out", metavar="FILE",
+        help="track these rows instead; the shared rows whose poses are not in FILE calibrate")
+    args = parser.parse_args()
+    out = args.out
     os.makedirs(out, exist_ok=True)
-    with open(source, newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = read_rows(DATA)
+    evaluated = None
+    if args.held_out:
+        held_out = read_rows(args.held_out)
+        evaluated = {key(r) for r in held_out}
+        if len(evaluated) < len(held_out):
+            raise SystemExit(f"{args.held_out}: a pose appears in more than one row")
+        rows = [r for r in rows if key(r) not in evaluated] + held_out
+        if len(rows) == len(held_out):
+            raise SystemExit(f"{args.held_out}: every shared row's pose is in it, so none is left to calibrate")
     ids = [sensor_id(i) for i in range(SENSORS)]
     fields = [f"{i}_b{c}" for i in ids for c in "xyz"]
     calibration = open(os.path.join(out, "calibration.csv"), "w", newline="")
@@ -70,14 +98,15 @@ def main():
     frames = []
     for row in rows:
         xi, yi, hi, tilt = grid(row)
-        if (xi + yi) % 2:
+        if evaluated is None and (xi + yi) % 2:
             raise SystemExit(f"row at grid ({xi}, {yi}) is not in the shared checkerboard half")
         pose = [row[f"mag_{c}0"] for c in "xyz"]
         axis = [float(row[f"mag_m{c}0"]) for c in "xyz"]
         norm = sum(a * a for a in axis) ** 0.5
         axis = [repr(a / norm) for a in axis]
         readings = [row[f"{c}{i}"] for i in range(SENSORS) for c in "xyz"]
-        if xi % 2 == 0:
+        tracked = xi % 2 == 1 if evaluated is None else key(row) in evaluated
+        if not tracked:
             cal.writerow(pose + axis + readings)
             counts[0] += 1
         else:

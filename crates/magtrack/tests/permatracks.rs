@@ -351,3 +351,56 @@ fn one_faulty_sensor_in_the_evaluated_rows_is_dropped_named_and_costs_no_target(
 
 /// The parameter groups docs/calibration.md's example estimates.
 const ESTIMATE: &str = "sensor_field,strength,magnet_offset,board_height,direction,scale,row_field";
+
+/// `prepare.py --held-out FILE` (how the half kept out of the repository is judged: FILE's rows
+/// tracked, the shared rows not in it calibrating) given the shared rows of odd grid columns
+/// writes exactly the default split's files, and refuses a FILE that leaves nothing to calibrate.
+#[test]
+fn the_held_out_mode_of_prepare_is_the_default_split_when_given_its_evaluated_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let example = root().join("examples/permatracks-41");
+    let shared = example.join("poses-half.csv");
+    let mut reader = csv::Reader::from_path(&shared).unwrap();
+    let headers = reader.headers().unwrap().clone();
+    let x = headers.iter().position(|h| h == "mag_x0").unwrap();
+    let odd = dir.path().join("odd-columns.csv");
+    let mut writer = csv::Writer::from_path(&odd).unwrap();
+    writer.write_record(&headers).unwrap();
+    let mut written = 0;
+    for record in reader.records() {
+        let record = record.unwrap();
+        // The grid's column: x about 3 + 30 xi mm (DATA.md).
+        let xi = ((record[x].parse::<f64>().unwrap() * 1e3 - 3.0) / 30.0).round() as i64;
+        if xi % 2 == 1 {
+            writer.write_record(&record).unwrap();
+            written += 1;
+        }
+    }
+    writer.flush().unwrap();
+    assert_eq!(written, 162);
+    let default = dir.path().join("default");
+    let held_out = dir.path().join("held-out");
+    run(Command::new("python3")
+        .arg(example.join("prepare.py"))
+        .arg(&default));
+    run(Command::new("python3")
+        .arg(example.join("prepare.py"))
+        .arg(&held_out)
+        .arg("--held-out")
+        .arg(&odd));
+    for file in ["calibration.csv", "samples.csv", "truth.csv", "calibrated.toml"] {
+        let a = std::fs::read(default.join(file)).unwrap();
+        let b = std::fs::read(held_out.join(file)).unwrap();
+        assert!(a == b, "{file} differs between the default split and --held-out");
+    }
+    let refused = Command::new("python3")
+        .arg(example.join("prepare.py"))
+        .arg(dir.path().join("none"))
+        .arg("--held-out")
+        .arg(&shared)
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    let message = String::from_utf8_lossy(&refused.stderr);
+    assert!(message.contains("none is left to calibrate"), "{message}");
+}
