@@ -138,7 +138,7 @@ fn a_sink_and_an_estimator_from_outside_the_tree_are_named_by_a_rig_and_used() {
         serde_json::json!({ "type": "collect", "label": "here" })
     );
 
-    let mut sinks = magtrack_live::sinks::open(&rig).unwrap();
+    let mut sinks = magtrack_live::sinks::open(&rig, magtrack_core::sink::Opening::Fresh).unwrap();
     let mut session = Session::new(rig.clone(), Assembly::same_time()).unwrap();
     let mut out = |pose: &Pose, _: &Frame| {
         sinks[0].send(pose).unwrap();

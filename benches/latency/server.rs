@@ -81,7 +81,12 @@ pub(crate) fn spawn_server(
                             shared.done_ns[f].store(monotonic_ns(), Ordering::Release);
                         }
                     };
-                    let result = tracker_service::run(rig.clone(), &shared.stop, on_pose);
+                    let result = tracker_service::run(
+                        rig.clone(),
+                        &shared.stop,
+                        magtrack_core::sink::Opening::Fresh,
+                        on_pose,
+                    );
                     let (stderr_lines, stderr_gaps, stderr_other) = capture.finish();
                     ServerReport {
                         summary: Some(result.expect("tracker service").summary),

@@ -27,6 +27,22 @@ pub trait SinkConfig: Debug + Send + Sync {
 
     /// Opens it for the rig's magnets. The error says why, for a person.
     fn open(&self, rig: &Rig) -> Result<Box<dyn PoseSink>, String>;
+
+    /// Opens it again for a tracker that `run` restarted: a sink that keeps a record (a file)
+    /// keeps what the tracker before wrote and goes on after it, instead of starting afresh.
+    /// Others open as they always do.
+    fn reopen(&self, rig: &Rig) -> Result<Box<dyn PoseSink>, String> {
+        self.open(rig)
+    }
+}
+
+/// How a tracker opens its sinks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Opening {
+    /// A tracker starting: every sink as new (a file created or truncated).
+    Fresh,
+    /// A tracker restarted within a run ([`SinkConfig::reopen`]): records kept and continued.
+    Resumed,
 }
 
 /// An open sink.

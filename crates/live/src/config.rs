@@ -1,8 +1,9 @@
 //! The `[live]` section of the rig file, owned here: how the tracker service assembles frames from
-//! the sample stream, how long a silent sensor is waited for, the hosts' clock skew, and the sinks
-//! poses go to (plugins of the `sink` kind: each is its crate's). The core knows it only as a
-//! registered section.
+//! the sample stream, how long a silent sensor is waited for, the hosts' clock skew, how `run`
+//! restarts a process that ends, and the sinks poses go to (plugins of the `sink` kind: each is
+//! its crate's). The core knows it only as a registered section.
 
+use crate::restart::Restart;
 use magtrack_core::error::Invalid;
 use magtrack_core::rig::Rig;
 use magtrack_core::section::RigSection;
@@ -32,6 +33,9 @@ pub struct LiveConfig {
     /// solved without it (on the host clock); a sample that comes later is dropped and counted.
     #[serde(default = "default_latency")]
     pub latency: Time,
+    /// How `run` restarts a driver or the tracker that ends while the rig runs.
+    #[serde(default)]
+    pub restart: Restart,
 }
 
 fn default_latency() -> Time {
@@ -54,6 +58,7 @@ impl Default for LiveConfig {
             sensor_timeout: default_sensor_timeout(),
             skew: default_skew(),
             latency: default_latency(),
+            restart: Restart::default(),
         }
     }
 }
@@ -87,6 +92,7 @@ impl RigSection for LiveConfig {
                 ));
             }
         }
+        self.restart.check()?;
         match self.frames {
             FramePolicy::Window { window } if !(window.si > 0.0 && window.si.is_finite()) => {
                 Err(Invalid::new(
@@ -128,6 +134,11 @@ impl RigSection for LiveConfig {
             "sensor_timeout": self.sensor_timeout.si,
             "skew": self.skew.si,
             "latency": self.latency.si,
+            "restart": {
+                "initial": self.restart.initial.si,
+                "max": self.restart.max.si,
+                "attempts": self.restart.attempts,
+            },
         })
     }
 }

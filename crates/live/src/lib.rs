@@ -7,6 +7,7 @@
 
 pub mod config;
 pub mod recording;
+pub mod restart;
 pub mod say;
 pub mod sensor_service;
 pub mod sinks;

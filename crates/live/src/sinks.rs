@@ -1,7 +1,7 @@
 //! The rig's sinks (`[live] sinks`, plugins of the `sink` kind): checked before a run starts its
 //! sensors, opened when the tracker starts.
 
-use magtrack_core::sink::{PoseSink, Unready};
+use magtrack_core::sink::{Opening, PoseSink, Unready};
 use magtrack_core::{Invalid, Rig};
 
 /// Why a run cannot start its sinks.
@@ -27,11 +27,15 @@ pub fn preflight(rig: &Rig) -> Result<(), SinkProblem> {
     Ok(())
 }
 
-/// Every sink of the rig, opened, in the order the file lists them.
-pub fn open(rig: &Rig) -> Result<Vec<Box<dyn PoseSink>>, String> {
+/// Every sink of the rig, opened (fresh, or resumed after a restart), in the order the file
+/// lists them.
+pub fn open(rig: &Rig, opening: Opening) -> Result<Vec<Box<dyn PoseSink>>, String> {
     crate::live(rig)
         .sinks
         .iter()
-        .map(|config| config.open(rig))
+        .map(|config| match opening {
+            Opening::Fresh => config.open(rig),
+            Opening::Resumed => config.reopen(rig),
+        })
         .collect()
 }

@@ -3,6 +3,7 @@
 //! gaps, and driver restarts.
 
 use crate::monotonic_ns;
+use magtrack_core::sink::Opening;
 use magtrack_core::{InputError, Pose, Rig};
 use magtrack_ipc::{service_name, Node, PosePayload, SamplePayload, Topic};
 use magtrack_session::{Assembly, Expected, Frame, Sample, Session, Summary};
@@ -52,10 +53,12 @@ pub struct Run {
     pub poses_lost: u64,
 }
 
-/// Runs until `stop` is set; `on_pose` sees every pose (the monitor, tests).
+/// Runs until `stop` is set, its sinks opened as `opening` says; `on_pose` sees every pose (the
+/// monitor, tests).
 pub fn run(
     rig: Arc<Rig>,
     stop: &AtomicBool,
+    opening: Opening,
     mut on_pose: impl FnMut(&Pose),
 ) -> Result<Run, String> {
     const LABEL: &str = "magtrack tracker";
@@ -66,7 +69,7 @@ pub fn run(
     let poses = node
         .publisher::<PosePayload>(&service_name(&rig.name, Topic::Poses))
         .map_err(|e| e.to_string())?;
-    let mut sinks = crate::sinks::open(&rig)?;
+    let mut sinks = crate::sinks::open(&rig, opening)?;
     for sink in &sinks {
         if let Some(opened) = sink.opened() {
             crate::say!("{LABEL}: {opened}");

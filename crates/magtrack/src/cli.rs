@@ -107,8 +107,13 @@ pub enum Command {
     Tracker {
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Continue the sinks' records instead of starting them afresh (a CSV sink appends):
+        /// how `run` starts a tracker again after it ended.
+        #[arg(long)]
+        resume: bool,
     },
-    /// Start the whole rig (every sensor driver and the tracker); stop with Ctrl-C or SIGTERM.
+    /// Start the whole rig (every sensor driver and the tracker, each a process kept running:
+    /// restarted when it ends, as `[live] restart` says); stop with Ctrl-C or SIGTERM.
     Run {
         #[arg(long)]
         config: Option<PathBuf>,

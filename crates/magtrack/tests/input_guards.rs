@@ -258,6 +258,32 @@ fn a_zero_sensor_timeout_is_refused() {
 }
 
 #[test]
+fn a_restart_policy_that_cannot_work_is_refused_by_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for (restart, needles) in [
+        (
+            "{ initial = \"0 s\" }",
+            &["live.restart.initial", "0 s", "positive"][..],
+        ),
+        (
+            "{ initial = \"2 s\", max = \"1 s\" }",
+            &["live.restart.max", "1 s", "at least live.restart.initial"],
+        ),
+        ("{ attempt = 3 }", &["attempt", "attempts"]),
+    ] {
+        std::fs::write(
+            d.join("restart.toml"),
+            two_sensors() + &format!("\n[live]\nrestart = {restart}\n"),
+        )
+        .unwrap();
+        let mut needles = needles.to_vec();
+        needles.push("restart.toml");
+        expect_input_error(&["rig", "--config", "restart.toml"], d, &needles);
+    }
+}
+
+#[test]
 fn design_refuses_an_absurd_calibration_residual() {
     let dir = tempfile::tempdir().unwrap();
     expect_input_error(

@@ -338,37 +338,47 @@ fn two_recorders_of_one_rig_write_two_files_never_one() {
     }
 }
 
-/// The pid of `run`'s driver of sensor `id`: a child of its main thread whose arguments name it.
-fn driver_pid(run: u32, id: &str) -> u32 {
+/// The pid of the child of `run` (of its main thread, which starts them all) whose arguments
+/// hold `args` in a row: `["--id", "left"]` for a driver, `["tracker"]` for the tracker.
+fn child_pid(run: u32, args: &[&str]) -> u32 {
     let children = std::fs::read_to_string(format!("/proc/{run}/task/{run}/children")).unwrap();
     children
         .split_whitespace()
         .map(|pid| pid.parse::<u32>().unwrap())
         .find(|pid| {
-            let args = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-            let args: Vec<&[u8]> = args.split(|&b| b == 0).collect();
-            args.windows(2)
-                .any(|w| w[0] == b"--id" && w[1] == id.as_bytes())
+            let line = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+            let line: Vec<&[u8]> = line.split(|&b| b == 0).collect();
+            line.windows(args.len())
+                .any(|w| w.iter().zip(args).all(|(a, b)| *a == b.as_bytes()))
         })
-        .unwrap_or_else(|| panic!("no driver of {id} among {children}"))
+        .unwrap_or_else(|| panic!("no child {args:?} among {children}"))
 }
 
+fn sigkill(pid: u32) {
+    // SAFETY: kill(2) on a child of the run this test started, found by its pid, still running.
+    unsafe {
+        libc::kill(pid as libc::pid_t, libc::SIGKILL);
+    }
+}
+
+/// With restarts off (`attempts = 0`) a driver that dies is said at once, its sensor is lost,
+/// and the run fails when it ends: it ran on fewer sensors than it started with.
 #[test]
 fn a_driver_that_dies_while_the_rig_runs_is_said_at_once_and_fails_the_run() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let config = rig(d, "guard-dying-driver", "sensor_timeout = \"0.5 s\"");
+    let config = rig(
+        d,
+        "guard-dying-driver",
+        "sensor_timeout = \"0.5 s\"\nrestart = { attempts = 0 }",
+    );
     let c = config.to_str().unwrap();
     let run = start(&["run", "--config", c, "--seconds", "120"], d);
     run.wait_for("sensor left joined");
     run.wait_for("sensor right joined");
-    let left = driver_pid(run.child.id(), "left");
-    // SAFETY: kill(2) on a grandchild this test found by its pid, still running.
-    unsafe {
-        libc::kill(left as libc::pid_t, libc::SIGKILL);
-    }
+    sigkill(child_pid(run.child.id(), &["--id", "left"]));
     // Said while the rig runs, not only when it stops.
-    run.wait_for("the driver of left ended (signal 9) while the rig ran");
+    run.wait_for("the driver of left ended (signal 9) while the rig ran, and is not restarted");
     run.wait_for("sensor left lost");
     // SAFETY: kill(2) on our own child, not yet reaped.
     unsafe {
@@ -377,10 +387,98 @@ fn a_driver_that_dies_while_the_rig_runs_is_said_at_once_and_fails_the_run() {
     let (code, log) = run.exit_code();
     assert_eq!(code, Some(1), "{log}");
     assert!(
-        log.contains("driver ended while the rig ran: left (signal 9)"),
+        log.contains("given up on left (ended while the rig ran"),
         "{log}"
     );
-    assert!(!log.contains("right (signal"), "{log}");
+    assert!(!log.contains("right ("), "{log}");
+}
+
+/// `run` keeps its processes running: a driver killed (SIGKILL) is started again and its sensor
+/// rejoins, the tracker killed is started again and poses resume, into the same CSV sink, which
+/// keeps every pose written before (one header, whole rows, times in order); the run ends well
+/// and counts both restarts.
+#[test]
+fn run_starts_a_killed_driver_and_a_killed_tracker_again_and_keeps_every_pose() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = rig(
+        d,
+        "guard-restart",
+        "sensor_timeout = \"0.5 s\"\nrestart = { initial = \"50 ms\", max = \"10 s\", attempts = 3 }\nsinks = [{ type = \"csv\", path = \"poses.csv\" }]",
+    );
+    let c = config.to_str().unwrap();
+    let poses = d.join("poses.csv");
+    let rows = |path: &Path| -> Vec<String> {
+        magtrack_fixtures::process::complete_text(path)
+            .lines()
+            .skip(1)
+            .map(String::from)
+            .collect()
+    };
+    let run = start(&["run", "--config", c, "--seconds", "300"], d);
+    run.wait_for("sensor left joined");
+    run.wait_for("sensor right joined");
+    wait_for_items(&poses, 50, PATIENCE, rows);
+
+    sigkill(child_pid(run.child.id(), &["--id", "left"]));
+    run.wait_for(
+        "the driver of left ended (signal 9) while the rig ran; starting it again in 0.1 s",
+    );
+    run.wait_for("started the driver of left again");
+    run.wait_for("sensor left: driver restarted");
+
+    let before = rows(&poses);
+    sigkill(child_pid(run.child.id(), &["tracker"]));
+    run.wait_for("the tracker ended (signal 9) while the rig ran; starting it again");
+    run.wait_for("started the tracker again");
+    // The new tracker's poses, after every one the killed tracker wrote.
+    let after = wait_for_items(&poses, before.len() + 100, PATIENCE, rows);
+    // SAFETY: kill(2) on our own child, not yet reaped.
+    unsafe {
+        libc::kill(run.child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let (code, log) = run.exit_code();
+    assert_eq!(code, Some(0), "{log}");
+    let summary = log
+        .lines()
+        .find(|l| l.contains("magtrack run: restarts:"))
+        .unwrap_or_else(|| panic!("no restarts line in {log}"));
+    assert!(
+        summary.contains("left 1") && summary.contains("tracker 1") && !summary.contains("right"),
+        "{summary}"
+    );
+    assert_eq!(
+        &after[..before.len()],
+        &before[..],
+        "a pose written before the restart changed"
+    );
+    let text = std::fs::read_to_string(&poses).unwrap();
+    assert!(text.ends_with('\n'), "a partial last row");
+    let header = text.lines().next().unwrap();
+    assert!(header.starts_with("t,magnet,"), "{header}");
+    assert_eq!(
+        text.lines().filter(|l| *l == header).count(),
+        1,
+        "two headers"
+    );
+    let columns = header.split(',').count();
+    let status = header.split(',').position(|c| c == "status").unwrap();
+    let mut last = 0.0;
+    let mut converged_after = 0;
+    for (i, row) in text.lines().skip(1).enumerate() {
+        let fields: Vec<&str> = row.split(',').collect();
+        assert_eq!(fields.len(), columns, "row {i}: {row}");
+        let t: f64 = fields[0].parse().unwrap();
+        assert!(t > last, "row {i}: time {t} after {last}");
+        last = t;
+        if i >= before.len() && fields[status].starts_with("converged") {
+            converged_after += 1;
+        }
+    }
+    assert!(
+        converged_after >= 50,
+        "{converged_after} converged after the restart\n{log}"
+    );
 }
 
 #[test]

@@ -388,10 +388,18 @@ fn the_held_out_mode_of_prepare_is_the_default_split_when_given_its_evaluated_ro
         .arg(&held_out)
         .arg("--held-out")
         .arg(&odd));
-    for file in ["calibration.csv", "samples.csv", "truth.csv", "calibrated.toml"] {
+    for file in [
+        "calibration.csv",
+        "samples.csv",
+        "truth.csv",
+        "calibrated.toml",
+    ] {
         let a = std::fs::read(default.join(file)).unwrap();
         let b = std::fs::read(held_out.join(file)).unwrap();
-        assert!(a == b, "{file} differs between the default split and --held-out");
+        assert!(
+            a == b,
+            "{file} differs between the default split and --held-out"
+        );
     }
     let refused = Command::new("python3")
         .arg(example.join("prepare.py"))

@@ -51,12 +51,17 @@ pub fn sensor(config: Option<&Path>, id: &str) -> Result<()> {
     Ok(())
 }
 
-pub fn tracker(config: Option<&Path>) -> Result<()> {
+/// `magtrack tracker`; `resume`: started again by `run`, its sinks keep what they hold.
+pub fn tracker(config: Option<&Path>, resume: bool) -> Result<()> {
     let rig = std::sync::Arc::new(crate::load_rig(config)?);
     crate::warn_about(&rig);
     let _tracker = ownership::take(&rig, Role::Tracker)?;
     let stop = stop_flag()?;
-    let run = magtrack_live::tracker_service::run(rig.clone(), &stop, |_| {})
+    let opening = match resume {
+        true => magtrack_core::sink::Opening::Resumed,
+        false => magtrack_core::sink::Opening::Fresh,
+    };
+    let run = magtrack_live::tracker_service::run(rig.clone(), &stop, opening, |_| {})
         .map_err(CliError::runtime)?;
     magtrack_live::say!("magtrack tracker: {}", run.summary.describe(&rig));
     lost_poses(run.poses_lost)
@@ -346,13 +351,18 @@ fn die_with_parent(command: &mut std::process::Command) {
 #[cfg(not(target_os = "linux"))]
 fn die_with_parent(_command: &mut std::process::Command) {}
 
-/// Starts `magtrack sensor` for every sensor as child processes and the tracker in this one; on
-/// Ctrl-C, SIGTERM or after `seconds`, stops the children with SIGTERM and prints a summary.
-/// Refused (exit 2) when the rig has a tracker or any of its sensors a driver.
+/// Starts `magtrack sensor` for every sensor and `magtrack tracker` as child processes and keeps
+/// them running (`super::supervise`); on Ctrl-C, SIGTERM or after `seconds`, stops them with
+/// SIGTERM and says what was restarted. Refused (exit 2) when the rig has a tracker or any of its
+/// sensors a driver. Fails when a process was given up on, or the tracker ended badly (a CSV
+/// sink that lost poses).
 pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
+    use super::supervise::{self, Supervised};
+    type Process = supervise::Role;
     let rig = std::sync::Arc::new(crate::load_rig(config)?);
     crate::warn_about(&rig);
-    let _tracker = ownership::take(&rig, Role::Tracker)?;
+    // Free now: the tracker process takes it.
+    drop(ownership::take(&rig, Role::Tracker)?);
     magtrack_live::sinks::preflight(&rig).map_err(|problem| match problem {
         magtrack_live::sinks::SinkProblem::Invalid(invalid) => InputError::Value {
             file: rig.source.clone(),
@@ -364,44 +374,76 @@ pub fn run(config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
     check_sensors_free(&rig)?;
     let stop = stop_flag()?;
     let exe = std::env::current_exe().map_err(CliError::runtime)?;
-    let mut children = Vec::new();
-    let watch = super::driver_watch::DriverWatch::new(&stop);
-    for s in &rig.sensors {
-        let mut command = std::process::Command::new(&exe);
-        command.arg("sensor").arg("--id").arg(&s.id);
-        if let Some(config) = config {
-            command.arg("--config").arg(config);
-        }
+    let policy = magtrack_live::live(&rig).restart;
+    // Every process is started from this thread, which lives as long as `run`: the kernel's
+    // parent-death signal (`die_with_parent`) follows the thread that spawned the child.
+    let mut start = |role: &Process, again: bool| {
+        let mut command = supervise::command(&exe, config, role, again);
         die_with_parent(&mut command);
-        let child = command
-            .spawn()
-            .map_err(|e| CliError::runtime(format!("cannot start the driver of {}: {e}", s.id)))?;
-        watch.watch(&s.id, child.id());
-        children.push((s.id.clone(), child));
+        command.spawn()
+    };
+    let mut processes = Vec::new();
+    let roles = std::iter::once(Process::Tracker)
+        .chain(rig.sensors.iter().map(|s| Process::Driver(s.id.clone())));
+    for role in roles {
+        let name = role.label().to_string();
+        match Supervised::start(role, policy, &mut start) {
+            Ok(process) => processes.push(process),
+            Err(e) => {
+                for process in &mut processes {
+                    process.stop();
+                }
+                return Err(CliError::runtime(format!("cannot start {name}: {e}")));
+            }
+        }
     }
     stop_after(&stop, seconds);
-    let result = magtrack_live::tracker_service::run(rig.clone(), &stop, |_| {});
-    watch.stopping();
-    for (id, child) in &mut children {
-        // SAFETY: kill(2) on a child this process started and has not reaped.
-        unsafe {
-            libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    let stopping = || stop.load(Ordering::SeqCst);
+    while !stopping() {
+        for process in &mut processes {
+            process.poll(&stopping, &mut start);
         }
-        match child.wait() {
-            Ok(status) if status.success() => {}
-            Ok(status) => magtrack_live::say!("magtrack run: driver of {id} ended with {status}"),
-            Err(e) => magtrack_live::say!("magtrack run: driver of {id}: {e}"),
+        if processes
+            .iter()
+            .any(|p| p.role == Process::Tracker && p.given_up())
+        {
+            break;
+        }
+        std::thread::sleep(supervise::POLL);
+    }
+    // The tracker last, so that it sees its sensors stop and says its summary over all of them.
+    let mut ended_badly = Vec::new();
+    for process in processes.iter_mut().rev() {
+        if let Some(how) = process.stop() {
+            ended_badly.push(how);
         }
     }
-    let run = result.map_err(CliError::runtime)?;
-    magtrack_live::say!("magtrack run: {}", run.summary.describe(&rig));
-    lost_poses(run.poses_lost)?;
-    match watch.died() {
-        died if died.is_empty() => Ok(()),
-        died => Err(CliError::runtime(format!(
-            "driver{} ended while the rig ran: {}; the poses after that used fewer sensors",
-            if died.len() == 1 { "" } else { "s" },
-            died.join(", ")
-        ))),
+    let restarted: Vec<String> = processes
+        .iter()
+        .filter(|p| p.restarts() > 0)
+        .map(|p| format!("{} {}", p.role.label(), p.restarts()))
+        .collect();
+    magtrack_live::say!(
+        "magtrack run: restarts: {}",
+        if restarted.is_empty() {
+            "none".to_string()
+        } else {
+            restarted.join(", ")
+        }
+    );
+    let given_up: Vec<&str> = processes
+        .iter()
+        .filter(|p| p.given_up())
+        .map(|p| p.role.label())
+        .collect();
+    if !given_up.is_empty() {
+        return Err(CliError::runtime(format!(
+            "given up on {} (ended while the rig ran, see above): the poses after that used fewer sensors or none",
+            given_up.join(", ")
+        )));
+    }
+    match ended_badly.is_empty() {
+        true => Ok(()),
+        false => Err(CliError::runtime(ended_badly.join("; "))),
     }
 }

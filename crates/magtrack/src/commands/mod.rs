@@ -2,7 +2,6 @@
 
 mod calibrate;
 pub(crate) mod design;
-mod driver_watch;
 pub(crate) mod evaluate;
 mod field;
 mod live;
@@ -10,6 +9,7 @@ mod noise;
 mod plugins;
 mod rig;
 mod simulate;
+mod supervise;
 mod track;
 
 use crate::cli::{Cli, Command};
@@ -57,7 +57,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Design(args) => design::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),
         Command::Sensor { config, id } => live::sensor(config.as_deref(), &id),
-        Command::Tracker { config } => live::tracker(config.as_deref()),
+        Command::Tracker { config, resume } => live::tracker(config.as_deref(), resume),
         Command::Run { config, seconds } => live::run(config.as_deref(), seconds),
         Command::Record {
             config,
