@@ -50,7 +50,8 @@ impl Client {
             .unwrap();
         let poses = node
             .subscriber::<PosePayload>(&service_name(&rig.name, Topic::Poses))
-            .unwrap();
+            .unwrap()
+            .with_spin(magtrack_live::live(rig).spin());
         Client {
             _node: node,
             samples,

@@ -16,6 +16,11 @@
 //!   "publish to tracker done" and "tracker done to received", and a baseline: the same 1 kHz
 //!   round trip through an echo thread that answers each sample with a pose and solves nothing.
 //!   "late" counts frames this thread itself published more than 1 ms behind schedule.
+//!   Then with a spin (`[live] spin`) in the tracker (or the echo) and in this thread's pose
+//!   subscriber: 50 us (shorter than the gap between frames: it ends before the next sample
+//!   comes) and 1 ms (the whole gap: the tracker never sleeps): what polling before each sleep
+//!   saves of the wake-up, and what it costs in the tracker's CPU (`cpu %` of one core at 1 kHz:
+//!   ten times it is the microseconds of CPU per frame).
 //! - the platform's floor: how late a plain 900 us sleep wakes on this machine.
 //! - sustained: 8-sensor frames published as fast as this thread can for 3 s; poses received per
 //!   second, how many came with all 8 sensors, what was lost by sequence number, and the tracker
@@ -79,9 +84,14 @@ fn main() {
         "{cores} cores, load average (1 min) {load_before} before; window frames (0.5 ms), LM, dipole 1.04 A m^2, noise-free path"
     );
     let rows = vec![
-        latency_phase("1 sensor @ 1 kHz", 1, Server::Tracker, frames),
-        latency_phase("8 sensors @ 1 kHz", 8, Server::Tracker, frames),
-        latency_phase("ipc echo, no solve @ 1 kHz", 1, Server::Echo, frames / 2),
+        latency_phase("1 sensor @ 1 kHz", 1, Server::Tracker, frames, 0),
+        latency_phase("8 sensors @ 1 kHz", 8, Server::Tracker, frames, 0),
+        latency_phase("ipc echo, no solve @ 1 kHz", 1, Server::Echo, frames / 2, 0),
+        latency_phase("1 sensor, spin 50 us", 1, Server::Tracker, frames, 50),
+        latency_phase("8 sensors, spin 50 us", 8, Server::Tracker, frames, 50),
+        latency_phase("1 sensor, spin 1 ms", 1, Server::Tracker, frames, 1000),
+        latency_phase("8 sensors, spin 1 ms", 8, Server::Tracker, frames, 1000),
+        latency_phase("ipc echo, spin 1 ms", 1, Server::Echo, frames / 2, 1000),
     ];
 
     let jitter = sleep_jitter(if quick { 500 } else { 2000 });

@@ -48,9 +48,17 @@ pub(crate) struct Latency {
 
 const WARM_UP_FRAMES: usize = 500;
 
-pub(crate) fn latency_phase(label: &str, count: usize, server: Server, frames: usize) -> Latency {
+/// Latency at 1 kHz with `count` sensors, the tracker (or the echo) and the bench's pose
+/// subscriber spinning `spin_us` before each sleep.
+pub(crate) fn latency_phase(
+    label: &str,
+    count: usize,
+    server: Server,
+    frames: usize,
+    spin_us: u64,
+) -> Latency {
     let echo = !matches!(server, Server::Tracker);
-    let rig = Arc::new(rig(&format!("{count}s"), count));
+    let rig = Arc::new(rig(&format!("{count}s"), count, spin_us));
     let period = Duration::from_millis(1);
     let spacing = 1_000_000;
     let capacity = frames + WARM_UP_FRAMES + 20_000;
@@ -178,7 +186,7 @@ pub(crate) struct Sustained {
 
 pub(crate) fn sustained_phase(seconds: f64) -> Sustained {
     let count = 8;
-    let rig = Arc::new(rig("sustained", count));
+    let rig = Arc::new(rig("sustained", count, 0));
     let spacing = 1_000_000;
     // Generous: the publisher may reach a few hundred thousand frames per second.
     let capacity = 4_000_000;
@@ -268,7 +276,7 @@ pub(crate) struct Cpu {
 
 pub(crate) fn cpu_phase(rate: f64, seconds: f64) -> Cpu {
     let count = 8;
-    let rig = Arc::new(rig("cpu", count));
+    let rig = Arc::new(rig("cpu", count, 0));
     let period = Duration::from_secs_f64(1.0 / rate);
     let spacing = period.as_nanos() as u64;
     let frames = (rate * seconds).round() as usize;

@@ -47,7 +47,9 @@ fn unique_rig_name(tag: &str) -> String {
     )
 }
 
-pub(crate) fn rig(tag: &str, count: usize) -> Rig {
+/// The bench rig of `count` sensors; its tracker and subscribers spin for `spin_us` before each
+/// sleep (`[live] spin`, 0: none).
+pub(crate) fn rig(tag: &str, count: usize, spin_us: u64) -> Rig {
     let start = path(count)[0];
     let mut text = format!(
         "name = \"{}\"\n\n[[magnets]]\nposition = [{}, {}, {}]\ndirection = [0, 0, 1]\n\
@@ -69,7 +71,7 @@ pub(crate) fn rig(tag: &str, count: usize) -> Rig {
     text.push_str(&format!(
         "\n[solver]\ntype = \"levenberg-marquardt\"\n\n[tracking]\ninitial_guess = [{}, {}, {}]\n\
          \n[live]\n# samples of one frame share t_ns exactly; frames are 1 ms apart at the fastest\n\
-         frames = {{ policy = \"window\", window = \"0.5 ms\" }}\n",
+         frames = {{ policy = \"window\", window = \"0.5 ms\" }}\nspin = \"{spin_us} us\"\n",
         start.x, start.y, start.z
     ));
     magtrack::plugins::link();

@@ -99,7 +99,8 @@ pub(crate) fn spawn_server(
                     let node = Node::new().unwrap();
                     let samples = node
                         .subscriber::<SamplePayload>(&service_name(&rig.name, Topic::Samples))
-                        .unwrap();
+                        .unwrap()
+                        .with_spin(magtrack_live::live(&rig).spin());
                     let poses = node
                         .publisher::<PosePayload>(&service_name(&rig.name, Topic::Poses))
                         .unwrap();

@@ -189,6 +189,7 @@ impl Node {
                 .listener_builder()
                 .create()
                 .map_err(|e| error("cannot create a listener", e))?,
+            spin: Duration::ZERO,
         })
     }
 }
@@ -230,9 +231,19 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Sender<T> {
 pub struct Receiver<T: std::fmt::Debug + ZeroCopySend + 'static> {
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Listener<ipc::Service>,
+    spin: Duration,
 }
 
 impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
+    /// Makes every wait first poll for a message for up to `spin`, on the CPU, before it sleeps
+    /// on the notification: a message that comes within it is taken without the kernel's
+    /// wake-up (tens of microseconds on a VM), at the cost of up to `spin` of CPU per wait.
+    /// Zero (the default): no spin.
+    pub fn with_spin(mut self, spin: Duration) -> Self {
+        self.spin = spin;
+        self
+    }
+
     /// Sleeps until a publisher notifies (or `timeout` passes), then hands every waiting message
     /// to `each`. Returns how many there were.
     pub fn wait_and_drain(
@@ -250,6 +261,9 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
         mut each: impl FnMut(Origin, T),
     ) -> Result<usize, ChannelError> {
         let mut count = self.drain(&mut each)?;
+        if count == 0 && !self.spin.is_zero() && self.spin_for_a_message()? {
+            count = self.drain(&mut each)?;
+        }
         // Below a microsecond iceoryx2 would pass a zero timeout to the kernel, which means
         // "wait forever": such a call only drains.
         if count == 0 && timeout >= Duration::from_micros(1) {
@@ -267,6 +281,24 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
                 .map_err(|e| error("cannot read notifications", e))?;
         }
         Ok(count)
+    }
+
+    /// Polls for a message for up to `spin`: whether one came.
+    fn spin_for_a_message(&self) -> Result<bool, ChannelError> {
+        let until = std::time::Instant::now() + self.spin;
+        loop {
+            let waiting = self
+                .subscriber
+                .has_samples()
+                .map_err(|e| error("cannot look for messages", e))?;
+            if waiting {
+                return Ok(true);
+            }
+            if std::time::Instant::now() >= until {
+                return Ok(false);
+            }
+            std::hint::spin_loop();
+        }
     }
 
     fn drain(&self, each: &mut impl FnMut(Origin, T)) -> Result<usize, ChannelError> {

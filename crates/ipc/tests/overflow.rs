@@ -4,7 +4,7 @@
 //!   subscriber then finds exactly the newest `BUFFER` messages, in order: the oldest were dropped
 //!   (iceoryx2's safe overflow), and the gap in the sequence numbers is how a consumer counts them.
 //! - `wait_and_drain` sleeps for its timeout when nothing comes, and wakes promptly when a
-//!   publisher on another thread sends.
+//!   publisher on another thread sends; with a spin it polls first, then sleeps all the same.
 //!
 //! Every test uses its own service name (process id, test name, a clock reading), so parallel
 //! tests and earlier runs never share a channel.
@@ -163,5 +163,52 @@ fn wait_and_drain_wakes_promptly_on_a_send_from_another_thread() {
     assert!(
         woke < timeout / 3,
         "woke after {woke:?} with a {timeout:?} timeout: the notification did not wake it"
+    );
+}
+
+/// With a spin, a wait polls before it sleeps: a message sent from another thread is taken
+/// (during the spin or, on a machine slow enough to miss it, by the notification), its
+/// notification is consumed with it, and a wait with nothing sent spins and then sleeps for its
+/// whole timeout: it is not woken by a stale notification.
+#[test]
+fn a_spinning_wait_takes_what_is_sent_and_then_spins_and_sleeps_when_nothing_is() {
+    let name = unique_service("spins");
+    let node = Node::new().unwrap();
+    let spin = Duration::from_millis(300);
+    let receiver = node
+        .subscriber::<SamplePayload>(&name)
+        .unwrap()
+        .with_spin(spin);
+    let (sent, sent_rx) = mpsc::channel::<()>();
+    let (taken, taken_rx) = mpsc::channel::<()>();
+    let publisher = {
+        let name = name.clone();
+        std::thread::spawn(move || {
+            let node = Node::new().unwrap();
+            let sender = node.publisher::<SamplePayload>(&name).unwrap();
+            sender.send(sample(3)).unwrap();
+            sent.send(()).unwrap();
+            let _ = taken_rx.recv();
+        })
+    };
+    sent_rx.recv().unwrap();
+    let mut received = Vec::new();
+    let count = receiver
+        .wait_and_drain(Duration::from_secs(30), |s| received.push(s))
+        .unwrap();
+    assert_eq!((count, received), (1, vec![sample(3)]));
+
+    let timeout = Duration::from_millis(200);
+    let started = Instant::now();
+    let count = receiver
+        .wait_and_drain(timeout, |_| panic!("nothing was sent"))
+        .unwrap();
+    let elapsed = started.elapsed();
+    taken.send(()).unwrap();
+    publisher.join().unwrap();
+    assert_eq!(count, 0);
+    assert!(
+        elapsed >= spin + timeout - Duration::from_millis(5),
+        "returned after {elapsed:?}: it did not spin {spin:?} and then sleep {timeout:?}"
     );
 }

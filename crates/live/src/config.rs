@@ -36,6 +36,21 @@ pub struct LiveConfig {
     /// How `run` restarts a driver or the tracker that ends while the rig runs.
     #[serde(default)]
     pub restart: Restart,
+    /// How long the tracker and the rig's subscribers poll for a message before each sleep on
+    /// its notification (0, the default: they sleep at once; see `magtrack_ipc::Receiver::with_spin`).
+    #[serde(default = "default_spin")]
+    pub spin: Time,
+}
+
+fn default_spin() -> Time {
+    Time::new(0.0)
+}
+
+impl LiveConfig {
+    /// [`LiveConfig::spin`] as a duration.
+    pub fn spin(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(self.spin.si)
+    }
 }
 
 fn default_latency() -> Time {
@@ -59,6 +74,7 @@ impl Default for LiveConfig {
             skew: default_skew(),
             latency: default_latency(),
             restart: Restart::default(),
+            spin: default_spin(),
         }
     }
 }
@@ -83,6 +99,7 @@ impl RigSection for LiveConfig {
         for (key, value) in [
             ("live.skew", self.skew.si),
             ("live.latency", self.latency.si),
+            ("live.spin", self.spin.si),
         ] {
             if !(value >= 0.0 && value.is_finite()) {
                 return Err(Invalid::new(
@@ -134,6 +151,7 @@ impl RigSection for LiveConfig {
             "sensor_timeout": self.sensor_timeout.si,
             "skew": self.skew.si,
             "latency": self.latency.si,
+            "spin": self.spin.si,
             "restart": {
                 "initial": self.restart.initial.si,
                 "max": self.restart.max.si,

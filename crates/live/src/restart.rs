@@ -206,9 +206,15 @@ mod tests {
     #[test]
     fn bad_times_are_refused_by_key() {
         let e = policy(0.0, 1.0, 1).check().unwrap_err();
-        assert_eq!((e.key.as_str(), e.value.as_str()), ("live.restart.initial", "0 s"));
+        assert_eq!(
+            (e.key.as_str(), e.value.as_str()),
+            ("live.restart.initial", "0 s")
+        );
         let e = policy(2.0, 1.0, 1).check().unwrap_err();
-        assert_eq!((e.key.as_str(), e.value.as_str()), ("live.restart.max", "1 s"));
+        assert_eq!(
+            (e.key.as_str(), e.value.as_str()),
+            ("live.restart.max", "1 s")
+        );
         policy(0.2, 10.0, 5).check().unwrap();
     }
 }

@@ -65,7 +65,8 @@ pub fn run(
     let node = Node::new().map_err(|e| e.to_string())?;
     let receiver = node
         .subscriber::<SamplePayload>(&service_name(&rig.name, Topic::Samples))
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| e.to_string())?
+        .with_spin(crate::live(&rig).spin());
     let poses = node
         .publisher::<PosePayload>(&service_name(&rig.name, Topic::Poses))
         .map_err(|e| e.to_string())?;

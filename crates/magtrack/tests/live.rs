@@ -111,7 +111,8 @@ fn truth(rig_path: &Path, t_ns: f64) -> [f64; 3] {
 /// Eight driver processes start one after another and their samples reach the tracker in no
 /// particular order, on a busy machine: every frame time still gets exactly one pose, from the
 /// first frame on, and no pose of a frame that cannot determine the pose, or leaves nothing to
-/// test its fit on, is reported good.
+/// test its fit on, is reported good. The tracker spins 200 us before each sleep (`[live] spin`):
+/// that changes when a sample is taken, never which poses come out.
 #[test]
 fn run_on_eight_sensors_gives_one_pose_per_frame_time() {
     let dir = tempfile::tempdir().unwrap();
@@ -122,7 +123,7 @@ fn run_on_eight_sensors_gives_one_pose_per_frame_time() {
         "cube-eight-sensors-turning.toml",
         &name,
         &[],
-        "[live]\nsinks = [{ type = \"csv\", path = \"poses.csv\" }]\n",
+        "[live]\nspin = \"200 us\"\nsinks = [{ type = \"csv\", path = \"poses.csv\" }]\n",
     );
     let run = start(&["run", "--config", config.to_str().unwrap()], d);
     let poses = wait_for_poses(&d.join("poses.csv"), 400);
