@@ -61,10 +61,12 @@
 //! `CRC_64_ECMA_182` has exactly OpenIGTLink's parameters and check value; the unit tests compare
 //! it with a bitwise CRC written from the definition, and a hand-computed message.
 
+mod drop_watch;
 pub mod message;
 pub mod server;
 pub mod sink;
 
+pub use drop_watch::DropWatch;
 pub use message::{
     crc64, encode_transform, igtl_timestamp, igtl_timestamp_to_ns, transform_body, unix_time_ns,
     DeviceName, DeviceNameError, Header, TransformBody, TransformMessage, DEFAULT_DEVICE_NAME,

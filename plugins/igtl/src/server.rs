@@ -228,6 +228,11 @@ impl TransformServer {
         }
     }
 
+    /// Messages dropped from full client queues so far, summed over clients: one atomic load.
+    pub fn dropped(&self) -> u64 {
+        self.shared.dropped.load(Relaxed)
+    }
+
     /// Clients connected, messages sent and dropped (totals and per client).
     pub fn stats(&self) -> ServerStats {
         let per_client: Vec<ClientStats> = lock(&self.shared.clients)

@@ -1,7 +1,7 @@
 //! Sink `openigtlink`: a [`TransformServer`] streaming every converged pose as TRANSFORM
 //! messages, one device per magnet, to the clients that connect (3D Slicer, PLUS).
 
-use crate::{DeviceName, TransformServer, DEFAULT_DEVICE_NAME, DEFAULT_PORT};
+use crate::{DeviceName, DropWatch, TransformServer, DEFAULT_DEVICE_NAME, DEFAULT_PORT};
 use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::sink::{PoseSink, SinkConfig, Unready};
 use magtrack_core::{Pose, Rig};
@@ -98,7 +98,11 @@ impl SinkConfig for OpenIgtLink {
         let devices = device_names(&self.device, rig)?;
         let server = TransformServer::bind(addr, &self.device)
             .map_err(|e| bind_error(&self.host, self.port, &e))?;
-        Ok(Box::new(IgtlSink { server, devices }))
+        Ok(Box::new(IgtlSink {
+            server,
+            devices,
+            drops: DropWatch::default(),
+        }))
     }
 }
 
@@ -107,6 +111,7 @@ struct IgtlSink {
     server: TransformServer,
     /// One device name per magnet.
     devices: Vec<DeviceName>,
+    drops: DropWatch,
 }
 
 impl PoseSink for IgtlSink {
@@ -130,6 +135,9 @@ impl PoseSink for IgtlSink {
                 pose.t_ns,
             );
         }
-        Ok(())
+        match self.drops.look(&self.server) {
+            Some(said) => Err(said),
+            None => Ok(()),
+        }
     }
 }

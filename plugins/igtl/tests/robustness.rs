@@ -3,8 +3,8 @@
 //! time, and every server stops when dropped.
 
 use magtrack_igtl::{
-    crc64, igtl_timestamp_to_ns, Header, ServerConfig, TransformBody, TransformServer, HEADER_LEN,
-    IDENTITY, TRANSFORM_BODY_LEN,
+    crc64, igtl_timestamp_to_ns, DropWatch, Header, ServerConfig, TransformBody, TransformServer,
+    HEADER_LEN, IDENTITY, TRANSFORM_BODY_LEN,
 };
 use std::io::{ErrorKind, Read, Write};
 use std::net::{Ipv4Addr, SocketAddr, TcpStream};
@@ -154,6 +154,14 @@ fn a_client_that_never_reads_does_not_slow_send() {
         got.len()
     );
     assert!(stalled_stats.dropped > 0, "{stats:?}");
+    // The sink says it once per client that falls behind, naming it, and not again.
+    let mut watch = DropWatch::default();
+    let said = watch.look(&server).expect("the drops are said");
+    assert!(said.contains(&stalled_addr.to_string()), "{said}");
+    for k in 0..100 {
+        send_pose(&server, LAST + 1 + k);
+        assert_eq!(watch.look(&server), None, "said twice");
+    }
     assert_eq!(
         stats.dropped,
         stalled_stats.dropped + reader_stats.dropped,
