@@ -33,6 +33,7 @@ impl WindowMean {
         self.sum_squares += field.component_mul(field);
     }
 
+    /// How many readings were added.
     pub fn count(&self) -> usize {
         self.count
     }

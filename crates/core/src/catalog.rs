@@ -6,15 +6,25 @@
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum PluginKind {
+    /// A magnet's field model (a rig's `[magnets.model]`).
     FieldModel,
+    /// A sensor driver (a rig's `[sensors.driver]`).
     Sensor,
+    /// A least-squares solver (a rig's `[solver]`).
     Solver,
+    /// A calibration stage (an entry of a rig's `calibration` list).
     Calibrator,
+    /// A pose estimator (the tracker crate's `[estimator]` section): frame by frame or a
+    /// Kalman filter.
     Estimator,
+    /// A pose sink of the live pipeline (an entry of `[live] sinks`): a CSV file, standard output,
+    /// OpenIGTLink.
     Sink,
 }
 
 impl PluginKind {
+    /// The kind as `magtrack plugins` lists it and messages name it, kebab-case (`field-model`),
+    /// as it serialises.
     pub fn name(self) -> &'static str {
         match self {
             PluginKind::FieldModel => "field-model",
@@ -30,11 +40,13 @@ impl PluginKind {
 /// One config key of a plugin.
 #[derive(Debug, serde::Serialize)]
 pub struct KeyInfo {
+    /// The key as written in the plugin's table, e.g. `diameter`.
     pub name: &'static str,
     /// What it holds and in which unit, e.g. "flux density", "integer".
     pub kind: &'static str,
     /// The default, or "required".
     pub default: &'static str,
+    /// What the key sets, in a few words, for `magtrack plugins`.
     pub doc: &'static str,
 }
 
@@ -44,9 +56,13 @@ pub struct PluginInfo {
     /// The Cargo package that registered it ([`register_plugin!`](crate::register_plugin) fills
     /// it in), so that a test can tell a linked plugin crate that registers nothing.
     pub package: &'static str,
+    /// Which plugin trait it implements, and so where in a rig it goes.
     pub kind: PluginKind,
+    /// The name users write as `type = "..."` in its table.
     pub name: &'static str,
+    /// One line on what the plugin is, for `magtrack plugins`.
     pub summary: &'static str,
+    /// Its config keys besides `type`.
     pub keys: &'static [KeyInfo],
     /// A typical config: the keys after `type`, as in a TOML inline table (`moment = "1 A m^2"`),
     /// or empty when none stands alone (a driver needs its device). `magtrack plugins` shows it,

@@ -17,6 +17,7 @@ pub struct DeviceClock {
 }
 
 impl DeviceClock {
+    /// A clock not yet anchored, that has stamped nothing.
     pub fn new() -> Self {
         DeviceClock::default()
     }

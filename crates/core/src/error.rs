@@ -6,12 +6,18 @@ use std::path::PathBuf;
 /// A bad value found while checking a config: the key path below the checked item and the value.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Invalid {
+    /// The dotted key path of the bad value (`sensors[0].noise.white`), relative to the checked
+    /// item until [`Invalid::within`] prefixes it; empty for the item itself.
     pub key: String,
+    /// The bad value as the message shows it: as written, or in SI with its unit (`""`,
+    /// `-3e-7 T`, `missing`).
     pub value: String,
+    /// Why the value is bad, for a person (`must be positive`).
     pub message: String,
 }
 
 impl Invalid {
+    /// A bad `value` at the key path `key`, and `message` saying why.
     pub fn new(
         key: impl Into<String>,
         value: impl fmt::Display,
@@ -48,22 +54,41 @@ pub fn positive(key: &str, value: Option<f64>) -> Result<(), Invalid> {
 pub enum InputError {
     /// A config file that does not parse or does not match the schema.
     #[error("{}: {message}", file.display())]
-    Config { file: PathBuf, message: String },
+    Config {
+        /// The config file, as its path was given.
+        file: PathBuf,
+        /// What is wrong, with the key path and line where known.
+        message: String,
+    },
     /// A config that parses but holds a bad value.
     #[error("{}: key `{}`: {} (value: {})", file.display(), invalid.key, invalid.message, invalid.value)]
-    Value { file: PathBuf, invalid: Invalid },
+    Value {
+        /// The config file, as its path was given.
+        file: PathBuf,
+        /// The bad value, its key path from the top of the file.
+        invalid: Invalid,
+    },
     /// A data file (CSV) that cannot be used at all.
     #[error("{}: {message}", file.display())]
-    Data { file: PathBuf, message: String },
+    Data {
+        /// The data file, as its path was given.
+        file: PathBuf,
+        /// Why it cannot be used.
+        message: String,
+    },
+    /// A file or folder that could not be read, written or created.
     #[error("{}: {source}", file.display())]
     Io {
+        /// The file or folder, as its path was given.
         file: PathBuf,
+        /// The operating system's error.
         #[source]
         source: std::io::Error,
     },
 }
 
 impl InputError {
+    /// An [`InputError::Io`]: `source` happened on `file`.
     pub fn io(file: impl Into<PathBuf>, source: std::io::Error) -> Self {
         InputError::Io {
             file: file.into(),

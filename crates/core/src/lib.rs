@@ -5,6 +5,8 @@
 //! `solver_kit`). It knows no plugin, engine or application: the simulation, live pipeline and
 //! sinks own their sections.
 
+#![warn(missing_docs)]
+
 pub mod average;
 pub mod calibrator;
 pub mod catalog;

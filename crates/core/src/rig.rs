@@ -46,14 +46,19 @@ const MOVED_KEYS: &[MovedKey] = &[MovedKey {
 /// sections' ones, which [`Rig::parse`] checks); every table below it refuses them.
 #[derive(Debug, Deserialize)]
 pub struct RigConfig {
+    /// The rig's name; must not be blank.
     pub name: String,
+    /// Free text describing the rig.
     #[serde(default)]
     pub description: Option<String>,
+    /// The `[[magnets]]`: 1 to [`MAX_MAGNETS`], tracked jointly.
     pub magnets: Vec<MagnetConfig>,
+    /// The `[[sensors]]`: at least one, their ids unique.
     pub sensors: Vec<SensorConfig>,
     /// Defaults to Levenberg-Marquardt with its default options.
     #[serde(default)]
     pub solver: Option<Box<dyn Solver>>,
+    /// The `[tracking]` section (its defaults when absent).
     #[serde(default)]
     pub tracking: TrackingConfig,
     /// Calibration stages, applied in order.
@@ -61,6 +66,7 @@ pub struct RigConfig {
     pub calibration: Vec<Box<dyn Calibrator>>,
 }
 
+/// One `[[magnets]]` entry as written; resolved into a [`Magnet`].
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MagnetConfig {
@@ -77,6 +83,7 @@ pub struct MagnetConfig {
     /// Direction of the moment (rig frame); normalised on load.
     #[serde(default = "z_axis")]
     pub direction: [f64; 3],
+    /// The field model (`type` names a registered plugin); its moment is the magnet's strength.
     pub model: Box<dyn FieldModel>,
 }
 
@@ -84,9 +91,11 @@ fn z_axis() -> [f64; 3] {
     [0.0, 0.0, 1.0]
 }
 
+/// One `[[sensors]]` entry as written; resolved into a [`SensorSpec`].
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorConfig {
+    /// Names the sensor in messages and calibration files; unique in the rig, not blank.
     pub id: String,
     /// Position in the rig frame.
     pub position: [Length; 3],
@@ -94,15 +103,18 @@ pub struct SensorConfig {
     /// sensor-frame vectors to the rig frame.
     #[serde(default)]
     pub rotation: [Angle; 3],
+    /// What the tracker assumes of its noise; default none (all zero).
     #[serde(default)]
     pub noise: NoiseConfig,
     /// Full scale: a reading with a component at or beyond it is saturated or corrupt, and is
     /// dropped (and counted) before tracking. The PhidgetSpatial Precision 3/3/3's is 5.5 G.
     #[serde(default)]
     pub range: Option<FluxDensity>,
+    /// The driver that reads it (`type` names a registered sensor plugin).
     pub driver: Box<dyn Sensor>,
 }
 
+/// A sensor's `noise` table as written; resolved into a [`NoiseModel`].
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NoiseConfig {
@@ -129,6 +141,7 @@ pub struct NoiseConfig {
 /// The resolved magnet.
 #[derive(Debug)]
 pub struct Magnet {
+    /// Names the magnet in poses and messages, unique in the rig.
     pub id: String,
     /// What is estimated of this magnet (position among them; background never: it is shared).
     pub estimate: Vec<EstimatedState>,
@@ -155,11 +168,15 @@ impl Magnet {
 /// The resolved sensor.
 #[derive(Debug)]
 pub struct SensorSpec {
+    /// The sensor's id, unique in the rig.
     pub id: String,
+    /// Its nominal pose in the rig frame, as the rig file gives it.
     pub pose: SensorPose,
+    /// What the tracker assumes of its noise, SI: its residuals are whitened by it.
     pub noise: NoiseModel,
     /// Full scale, T: readings with a component at or beyond it are dropped.
     pub range: Option<f64>,
+    /// The driver that reads it.
     pub driver: Box<dyn Sensor>,
 }
 
@@ -179,14 +196,18 @@ pub fn saturated(range: Option<f64>, field: &Vector3<f64>) -> bool {
 /// A checked rig in SI units.
 #[derive(Debug)]
 pub struct Rig {
+    /// The rig's name, not blank; default output folders (`magtrack-<what>-<name>-NNN`) carry it.
     pub name: String,
     /// The file it came from (or a name for an embedded rig), used in messages.
     pub source: PathBuf,
     /// One or more (up to four), tracked jointly; the first is the one the simulator moves and
     /// rig calibration calibrates.
     pub magnets: Vec<Magnet>,
+    /// The sensors, at least one; a reading's sensor index points into this list.
     pub sensors: Vec<SensorSpec>,
+    /// The solver, its options checked: the file's, else Levenberg-Marquardt with its defaults.
     pub solver: Box<dyn Solver>,
+    /// The `[tracking]` section, checked against the magnets and sensors.
     pub tracking: TrackingConfig,
     /// Calibration stages, prepared, in the order they apply.
     pub calibration: Vec<Box<dyn Calibrator>>,

@@ -47,7 +47,10 @@ pub struct Pose {
     /// How many sensors the frame dropped as outliers: refused with their readings, the frame
     /// passed the gate without them (not counted in `sensors`).
     pub outliers: u32,
+    /// The solver iterations of the solve the pose came from.
     pub iterations: u32,
+    /// How the frame ended: the solve's termination, or the gate's or filter's verdict on it
+    /// (`rejected`, `gated`, ...).
     pub status: Termination,
     /// Whether the pose came from acquisition (a search of the workspace) rather than the solve
     /// from the last pose.

@@ -38,16 +38,23 @@ pub trait RigSection: DeserializeOwned + Default + fmt::Debug + Send + Sync + 's
 /// with `to` as the place it went.
 #[derive(Debug, Clone, Copy)]
 pub struct MovedKey {
+    /// The old dotted key path, from the top of the file (`tracking.gate.workspace_margin`).
     pub from: &'static str,
+    /// Where it went, for the message (`tracking.gate.volume_margin`).
     pub to: &'static str,
 }
 
 /// A registered section as the rig keeps it, its type erased.
 pub trait AnySection: fmt::Debug + Send + Sync {
+    /// Its top-level key ([`RigSection::KEY`]).
     fn key(&self) -> &'static str;
+    /// Checks it against the resolved rig ([`RigSection::check`]).
     fn check(&self, rig: &Rig) -> Result<(), Invalid>;
+    /// The section resolved, SI units, for `magtrack rig` ([`RigSection::to_json`]).
     fn to_json(&self, rig: &Rig) -> serde_json::Value;
+    /// Itself as [`Any`], to downcast to the section's own type.
     fn as_any(&self) -> &dyn Any;
+    /// Itself as [`Any`], to downcast to the section's own type and change it.
     fn as_any_mut(&mut self) -> &mut dyn Any;
 }
 
@@ -71,15 +78,18 @@ impl<S: RigSection> AnySection for S {
 
 /// What the registry holds of a section: its key, its moved keys and its parser.
 pub struct SectionInfo {
+    /// The section's top-level key ([`RigSection::KEY`]).
     pub key: &'static str,
     /// The Cargo package that registered it (`register_section!` fills it in).
     pub package: &'static str,
+    /// Its keys that moved elsewhere ([`RigSection::MOVED`]), refused with where they went.
     pub moved: &'static [MovedKey],
     /// Parses the section out of the whole rig text (its default when the text has none).
     pub parse: fn(&str, &Path) -> Result<Box<dyn AnySection>, InputError>,
 }
 
 impl SectionInfo {
+    /// The entry of section `S`, registered by the Cargo package `package`.
     pub const fn of<S: RigSection>(package: &'static str) -> Self {
         SectionInfo {
             key: S::KEY,
@@ -154,14 +164,17 @@ impl Sections {
         Sections(sections)
     }
 
+    /// Every section, in key order.
     pub fn iter(&self) -> impl Iterator<Item = &dyn AnySection> {
         self.0.iter().map(|s| s.as_ref())
     }
 
+    /// The section of type `S`; None when `S` is not registered.
     pub fn get<S: RigSection>(&self) -> Option<&S> {
         self.0.iter().find_map(|s| s.as_any().downcast_ref::<S>())
     }
 
+    /// The section of type `S`, to change; None when `S` is not registered.
     pub fn get_mut<S: RigSection>(&mut self) -> Option<&mut S> {
         self.0
             .iter_mut()

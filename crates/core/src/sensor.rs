@@ -69,6 +69,7 @@ pub struct SensorReading {
 }
 
 impl SensorReading {
+    /// Sensor `sensor`'s (its index in the rig) reading `field`, T, sensor frame.
     pub fn new(sensor: usize, field: Vector3<f64>) -> Self {
         SensorReading { sensor, field }
     }
@@ -77,17 +78,21 @@ impl SensorReading {
 /// What a running driver reports.
 #[derive(Debug, Clone, PartialEq)]
 pub enum DriverEvent {
+    /// A reading of the sensor.
     Reading(Reading),
     /// Input that could not be used, with its reason (garbage line, wrong unit, out of range...).
     Dropped {
+        /// Why, for a person; a sensor's [`DropCounts`] count its drops by this text.
         reason: String,
     },
     /// The device went away; the driver keeps trying to reconnect.
     Disconnected {
+        /// Why, for a person (detached, port gone, ...).
         reason: String,
     },
     /// The device is back.
     Connected {
+        /// Which device, and how it is reached, for a person.
         description: String,
     },
 }
@@ -100,10 +105,12 @@ pub type DropCounts = std::collections::BTreeMap<String, u64>;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{message}")]
 pub struct DriverError {
+    /// What is wrong and how to fix it, for a person.
     pub message: String,
 }
 
 impl DriverError {
+    /// An error saying `message`.
     pub fn new(message: impl Into<String>) -> Self {
         DriverError {
             message: message.into(),
@@ -183,6 +190,7 @@ pub fn simulated_world(
 /// Any `'static` type as [`Any`], so a [`Sensor`] behind `dyn` can be downcast to its options
 /// ([`dyn Sensor::downcast_ref`]). Implemented for every type; plugins write nothing.
 pub trait AsAny {
+    /// Itself as [`Any`].
     fn as_any(&self) -> &dyn Any;
 }
 

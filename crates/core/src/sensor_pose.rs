@@ -13,6 +13,7 @@ pub struct SensorPose {
 }
 
 impl SensorPose {
+    /// A sensor at `position` (m, rig frame) whose sensor-to-rig rotation is `rotation`.
     pub fn new(position: Vector3<f64>, rotation: Matrix3<f64>) -> SensorPose {
         SensorPose { position, rotation }
     }

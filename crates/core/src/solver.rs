@@ -59,6 +59,8 @@ pub enum Termination {
 }
 
 impl Termination {
+    /// Whether the solve found an estimate: one of the four convergences, or a Kalman filter's
+    /// update ([`Termination::Filtered`]).
     pub fn is_success(self) -> bool {
         matches!(
             self,
@@ -70,8 +72,8 @@ impl Termination {
         )
     }
 
-    /// The number the pose payload carries: the index in [`Termination::ALL`] (0-3 the
-    /// successes).
+    /// The number the pose payload carries: the index in [`Termination::ALL`] (the successes:
+    /// 0-3, the convergences, and [`Termination::Filtered`]).
     pub fn code(self) -> u32 {
         Termination::ALL
             .iter()
@@ -126,9 +128,12 @@ impl Termination {
 pub struct SolveReport {
     /// Final sum of squared residuals.
     pub cost: f64,
+    /// Iterations taken, each counting against the solver's iteration limit (0 when it stopped
+    /// at the start).
     pub iterations: u32,
     /// Residual evaluations, including rejected trial steps.
     pub evaluations: u32,
+    /// Why the solve stopped.
     pub termination: Termination,
     /// Whether the instance has the covariance at the estimate (J^T J was invertible there).
     pub has_covariance: bool,

@@ -57,27 +57,37 @@ fn fit(v: &mut Vec<f64>, len: usize) {
 pub struct NormalEquations {
     n: usize,
     m: usize,
+    /// Residuals r at the estimate, m of them.
     pub r: Vec<f64>,
+    /// Jacobian dr/dx at the estimate, row-major m x n.
     pub jac: Vec<f64>,
+    /// J^T J, row-major n x n, as [`NormalEquations::form`] last formed it.
     pub normal: Vec<f64>,
+    /// J^T r, n long, formed with `normal`.
     pub gradient: Vec<f64>,
+    /// The step dx, n long, that the step solves write.
     pub step: Vec<f64>,
+    /// n x n scratch the step solves factor their matrix in.
     pub factor: Vec<f64>,
     covariance: Vec<f64>,
     has_covariance: bool,
 }
 
 impl NormalEquations {
+    /// Sized for `n` parameters and up to `m_max` residuals.
     pub fn new(n: usize, m_max: usize) -> Self {
         let mut equations = NormalEquations::default();
         equations.fit(n, m_max);
         equations
     }
 
+    /// The number of parameters n it is sized for.
     pub fn n(&self) -> usize {
         self.n
     }
 
+    /// The number of residuals m it is sized for (the problem's, after
+    /// [`NormalEquations::start`]).
     pub fn m(&self) -> usize {
         self.m
     }
@@ -202,12 +212,16 @@ impl NormalEquations {
 /// the estimate.
 #[derive(Debug, Clone, Default)]
 pub struct TrialPoint {
+    /// The trial parameters x + dx, n of them.
     pub x: Vec<f64>,
+    /// Residuals at the trial point, m of them.
     pub r: Vec<f64>,
+    /// Jacobian at the trial point, row-major m x n.
     pub jac: Vec<f64>,
 }
 
 impl TrialPoint {
+    /// Sized for `n` parameters and up to `m_max` residuals.
     pub fn new(n: usize, m_max: usize) -> Self {
         let mut trial = TrialPoint::default();
         trial.fit(n, m_max);

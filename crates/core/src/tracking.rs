@@ -12,6 +12,7 @@ use serde::Deserialize;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EstimatedState {
+    /// The magnet's position, m, rig frame (3 degrees of freedom); every list holds it.
     Position,
     /// The moment's direction (2 degrees of freedom: an axially symmetric magnet's axis).
     Direction,
@@ -32,9 +33,13 @@ pub enum DistanceMetric {
     Nearest,
 }
 
+/// The `[tracking]` section as written, checked when the rig resolves.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrackingConfig {
+    /// The states estimated, position among them, each once: each magnet's (without the
+    /// background) unless its own `estimate` replaces it, and the one place the shared background
+    /// is listed. Default: position only.
     #[serde(default = "position_only")]
     pub estimate: Vec<EstimatedState>,
     /// Where the first solve starts, and where a failed solve restarts. Default: the tracked
@@ -45,6 +50,7 @@ pub struct TrackingConfig {
     /// magnet moves.
     #[serde(default)]
     pub volume: TrackedVolume,
+    /// How report bins measure a pose's distance to the sensors. Default: the mean.
     #[serde(default)]
     pub distance: DistanceMetric,
     /// When a solved pose counts as supported by the data; otherwise the tracker re-acquires.
@@ -133,7 +139,9 @@ impl Default for TrackingConfig {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrackedVolume {
+    /// The lower corner (x, y, z), rig frame; below `max` on every axis.
     pub min: [Length; 3],
+    /// The upper corner (x, y, z), rig frame.
     pub max: [Length; 3],
 }
 
@@ -158,6 +166,8 @@ impl TrackedVolume {
         vector3(&self.max)
     }
 
+    /// The centre, m: where the first magnet's first solve starts when the rig gives no initial
+    /// guess.
     pub fn centre(&self) -> Vector3<f64> {
         (self.lo() + self.hi()) / 2.0
     }

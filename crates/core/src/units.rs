@@ -8,12 +8,19 @@ use std::marker::PhantomData;
 /// The physical dimension a value must have.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Dimension {
+    /// Length, m.
     Length,
+    /// Magnetic flux density, T.
     FluxDensity,
+    /// Plane angle, rad.
     Angle,
+    /// Magnetic moment, A m^2.
     MagneticMoment,
+    /// Volume, m^3.
     Volume,
+    /// Time, s.
     Time,
+    /// Frequency, Hz.
     Frequency,
     /// A dimensionless fraction (a relative error): bare numbers are fractions, 0.01 = "1 %".
     Ratio,
@@ -31,6 +38,7 @@ impl Dimension {
         format!("{article} {name}")
     }
 
+    /// The name, for messages: "length", "magnetic flux density".
     pub fn name(self) -> &'static str {
         match self {
             Dimension::Length => "length",
@@ -102,21 +110,39 @@ const UNITS: &[(&str, Dimension, f64)] = &[
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum UnitError {
     #[error("{value:?} is not a number followed by a unit; expected {} in {}", expected.a_name(), expected.units())]
-    Malformed { value: String, expected: Dimension },
-    #[error("{value:?} has unknown unit {unit:?}; expected {} in {}", expected.a_name(), expected.units())]
-    UnknownUnit {
+    /// The text does not start with a number ("cm", "--4").
+    Malformed {
+        /// The text as written.
         value: String,
+        /// The dimension the value must have.
+        expected: Dimension,
+    },
+    #[error("{value:?} has unknown unit {unit:?}; expected {} in {}", expected.a_name(), expected.units())]
+    /// A unit symbol not in the table.
+    UnknownUnit {
+        /// The text as written.
+        value: String,
+        /// The unit as read, whitespace, `*` and `·` removed (`Am^2` for "A m^2").
         unit: String,
+        /// The dimension the value must have.
         expected: Dimension,
     },
     #[error("{value:?} is {}, expected {} in {}", found.a_name(), expected.a_name(), expected.units())]
+    /// A known unit of another dimension ("4 cm" for a flux density).
     WrongDimension {
+        /// The text as written.
         value: String,
+        /// The dimension of the unit written.
         found: Dimension,
+        /// The dimension the value must have.
         expected: Dimension,
     },
     #[error("{value:?} is not finite")]
-    NotFinite { value: String },
+    /// A number that is not finite (NaN or infinite).
+    NotFinite {
+        /// The text as written.
+        value: String,
+    },
 }
 
 /// Parses "3 mG", "1.2uT", "-4 cm", "5 deg" or a bare SI number into the SI value of `expected`.
@@ -178,11 +204,13 @@ fn starts_exponent(rest: &str) -> bool {
 
 /// Marker for the dimension of a [`Quantity`].
 pub trait Unit {
+    /// The dimension of the quantity: a string value must carry a unit of it.
     const DIMENSION: Dimension;
 }
 
 macro_rules! unit_marker {
     ($name:ident, $dim:ident) => {
+        #[doc = concat!("Marks a [`Quantity`] of dimension [`Dimension::", stringify!($dim), "`].")]
         #[derive(Debug, Clone, Copy, PartialEq, Default)]
         pub struct $name;
         impl Unit for $name {
@@ -202,20 +230,30 @@ unit_marker!(RatioUnit, Ratio);
 /// An SI value that deserialises from a bare number (SI) or a string with a unit of dimension `U`.
 #[derive(Clone, Copy, PartialEq, Default)]
 pub struct Quantity<U> {
+    /// The value in SI units: m, T, rad, A m^2, m^3, s, Hz, or a bare fraction.
     pub si: f64,
     unit: PhantomData<U>,
 }
 
+/// A length, m.
 pub type Length = Quantity<LengthUnit>;
+/// A magnetic flux density, T.
 pub type FluxDensity = Quantity<FluxDensityUnit>;
+/// An angle, rad.
 pub type Angle = Quantity<AngleUnit>;
+/// A magnetic moment, A m^2.
 pub type Moment = Quantity<MomentUnit>;
+/// A volume, m^3.
 pub type Volume = Quantity<VolumeUnit>;
+/// A time, s.
 pub type Time = Quantity<TimeUnit>;
+/// A frequency, Hz.
 pub type Frequency = Quantity<FrequencyUnit>;
+/// A dimensionless fraction: 0.01 = "1 %".
 pub type Ratio = Quantity<RatioUnit>;
 
 impl<U> Quantity<U> {
+    /// The quantity whose SI value is `si`.
     pub const fn new(si: f64) -> Self {
         Quantity {
             si,
