@@ -6,6 +6,8 @@
 //! [`DOMAIN_VAR`] names another (iceoryx2's file prefix), so that two sets of processes on one
 //! host can be kept apart (tests of the cross-host bridge, two rigs of the same name).
 
+#![warn(missing_docs)]
+
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -35,7 +37,9 @@ fn error(context: &str, e: impl std::fmt::Debug) -> ChannelError {
 /// The channels of a rig.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Topic {
+    /// Sensor readings ([`SamplePayload`]), from the sensor drivers to the tracker.
     Samples,
+    /// Tracked poses ([`PosePayload`]), from the tracker to whoever subscribes.
     Poses,
 }
 

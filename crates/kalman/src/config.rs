@@ -35,12 +35,17 @@ pub enum Initialise {
 /// "2 deg/s^0.5", "50 cm/s"); `exponent` is the one the string gave (None for a bare number).
 #[derive(Clone, Copy, PartialEq)]
 pub struct Density<U> {
+    /// The value in SI units of `U` per s^`exponent` (m/s^0.5, rad/s^0.5, A m^2/s^0.5, T/s^0.5,
+    /// m/s...).
     pub si: f64,
+    /// The power of the second the string gave; None for a bare number, which is taken as the
+    /// key's own power.
     pub exponent: Option<f64>,
     unit: PhantomData<U>,
 }
 
 impl<U> Density<U> {
+    /// A density of `si` SI units, as a bare number gives it (no power of the second stated).
     pub const fn new(si: f64) -> Self {
         Density {
             si,
@@ -188,8 +193,10 @@ impl ProcessNoise {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct KalmanConfig {
+    /// How the state moves between frames (default: constant velocity).
     #[serde(default)]
     pub motion: MotionModel,
+    /// The white-noise densities driving each state group between frames.
     #[serde(default)]
     pub process_noise: ProcessNoise,
     /// Innovation gate: a frame whose innovation's chi-square (nu^T S^-1 nu, 3 per reading degrees
@@ -201,6 +208,7 @@ pub struct KalmanConfig {
     /// tracker.
     #[serde(default = "defaults::reacquire_after")]
     pub reacquire_after: u32,
+    /// How the filter starts, and re-starts after `reacquire_after` gated frames.
     #[serde(default)]
     pub initialise: Initialise,
     /// 1-sigma of each velocity component when the filter (re)starts, m/s.

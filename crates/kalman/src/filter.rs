@@ -32,6 +32,10 @@ struct StateMap {
     direction: [Option<usize>; MAX_MAGNETS],
 }
 
+/// The error-state Kalman filter of the tracker's layout as an [`Estimator`]: predicts under the
+/// configured motion model, gates each frame on its innovation's chi-square (retrying without an
+/// outlying sensor), updates with the plugin's [`Update`], and re-acquires through the
+/// frame-by-frame [`Tracker`] after `reacquire_after` gated frames in a row.
 pub struct KalmanFilter {
     tracker: Tracker,
     update: Box<dyn Update>,

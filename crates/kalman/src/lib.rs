@@ -7,6 +7,8 @@
 //!
 //! [`Layout`]: magtrack_tracker::state::Layout
 
+#![warn(missing_docs)]
+
 pub mod config;
 pub mod filter;
 pub mod gaussian;

@@ -7,8 +7,11 @@ use nalgebra::{DMatrix, DVector};
 
 /// z = H x + v, v ~ N(0, R), whitened with R = L L^T: r(delta) = L^-1 (H (x + delta) - z).
 pub struct LinearObservation {
+    /// H: which combination of the states each measurement sees (rows: measurements).
     pub h: DMatrix<f64>,
+    /// z: the measurement.
     pub z: DVector<f64>,
+    /// The predicted mean the correction `delta` is applied to.
     pub x: DVector<f64>,
     /// L^-1, R = L L^T.
     pub whiten: DMatrix<f64>,

@@ -16,6 +16,7 @@ use serde::Deserialize;
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LiveConfig {
+    /// How the sample stream is cut into frames (default: a 4 ms window).
     #[serde(default)]
     pub frames: FramePolicy,
     /// Where poses go besides the pose channel (`type` names a registered sink).

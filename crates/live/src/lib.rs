@@ -5,6 +5,8 @@
 //! link the simulator: a simulated driver's world comes from the core's registry
 //! (`magtrack_core::sensor::simulated_world`), filled by the sim crate when a program links it.
 
+#![warn(missing_docs)]
+
 pub mod config;
 pub mod recording;
 pub mod restart;

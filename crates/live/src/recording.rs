@@ -8,6 +8,7 @@ use magtrack_payload::sample_codec::{decode_sample, encode_sample, SAMPLE_BYTES}
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::Path;
 
+/// The header's first 8 bytes, naming this version of the layout.
 pub const MAGIC: &[u8; 8] = b"MTREC01\n";
 /// What every version of the header starts with: a file that starts so is a recording, of this
 /// version or not, never a CSV.
@@ -25,12 +26,15 @@ pub fn is_recording(path: &Path) -> bool {
         .is_ok_and(|_| &head == FAMILY)
 }
 
+/// Writes a recording: the header on [`RecordingWriter::create`], then one record per sample.
 pub struct RecordingWriter {
     out: BufWriter<std::fs::File>,
+    /// Samples written so far.
     pub samples: u64,
 }
 
 impl RecordingWriter {
+    /// Creates (or truncates) the recording at `path` and writes its header with `rig_text`.
     /// Refuses, before touching `path`, a rig text longer than a reader takes.
     pub fn create(path: &Path, rig_text: &str) -> std::io::Result<Self> {
         if rig_text.len() > MAX_RIG_TEXT {
@@ -49,11 +53,13 @@ impl RecordingWriter {
         Ok(RecordingWriter { out, samples: 0 })
     }
 
+    /// Appends `s` as one 48-byte record (buffered: on disk by [`RecordingWriter::finish`]).
     pub fn write(&mut self, s: &SamplePayload) -> std::io::Result<()> {
         self.samples += 1;
         self.out.write_all(&encode_sample(s))
     }
 
+    /// Flushes the file; returns the number of samples written.
     pub fn finish(mut self) -> std::io::Result<u64> {
         self.out.flush()?;
         Ok(self.samples)
@@ -62,7 +68,9 @@ impl RecordingWriter {
 
 /// A recording read back.
 pub struct Recording {
+    /// The text of the rig file the samples were recorded with.
     pub rig_text: String,
+    /// The samples in the order they were written (a last record cut short is left out).
     pub samples: Vec<SamplePayload>,
 }
 

@@ -79,9 +79,17 @@ impl Restart {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Verdict {
     /// Start it again after this wait; the restart's number in the current row (1, 2, ...).
-    Restart { after: Duration, in_a_row: u32 },
+    Restart {
+        /// The wait before starting it.
+        after: Duration,
+        /// This restart's number in the current row (1, 2, ...).
+        in_a_row: u32,
+    },
     /// It ended `in_a_row` times in a row (restarted every time but the last): no more.
-    GiveUp { in_a_row: u32 },
+    GiveUp {
+        /// Times it ended in a row.
+        in_a_row: u32,
+    },
 }
 
 /// One supervised process's restart state.

@@ -8,8 +8,11 @@ use std::time::Duration;
 /// What a sensor service did.
 #[derive(Debug, Default, Clone)]
 pub struct SensorSummary {
+    /// Readings published on the sample channel (also the next sample's sequence number).
     pub published: u64,
+    /// Input the driver dropped, counted by reason.
     pub dropped: DropCounts,
+    /// Times the driver reported its device disconnected.
     pub disconnects: u64,
 }
 

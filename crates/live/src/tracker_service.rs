@@ -47,6 +47,7 @@ pub fn say_events(label: &str, session: &Session) {
 /// What a tracker run did.
 #[derive(Debug, Clone)]
 pub struct Run {
+    /// The session's counts, with `seconds` set to the run's wall time (s).
     pub summary: Summary,
     /// Poses the sinks could not deliver (a CSV sink on a full disk): a run that lost some did
     /// not keep the record it claims to.

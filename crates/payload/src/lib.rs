@@ -1,6 +1,8 @@
 //! The messages that cross process boundaries, defined once: plain `#[repr(C)]` data with explicit
 //! type names, so a publisher and a subscriber built separately agree on them. SI units.
 
+#![warn(missing_docs)]
+
 use iceoryx2::prelude::ZeroCopySend;
 
 pub mod sample_codec;
@@ -12,6 +14,8 @@ pub mod sample_codec;
 pub struct SamplePayload {
     /// Sensor index in rig order.
     pub sensor: u32,
+    /// Unused, written as 0: fills the 4 bytes before `sequence` so the struct has no padding
+    /// (48 bytes, every one a field's).
     pub reserved: u32,
     /// Per-sensor sequence number, from 0 when the driver starts; a gap means lost samples.
     pub sequence: u64,
@@ -49,6 +53,7 @@ pub struct PosePayload {
     pub covariance: [f64; 81],
     /// Chi-square of the fit.
     pub cost: f64,
+    /// Solver iterations of the solve the pose came from.
     pub iterations: u32,
     /// The pose's status: `magtrack_core::Termination::code` (0-3 and 9, a filter's update, the successes; a number no
     /// termination has is to be read as a failure).

@@ -8,6 +8,7 @@ use crate::SamplePayload;
 /// Bytes of an encoded [`SamplePayload`].
 pub const SAMPLE_BYTES: usize = 48;
 
+/// The [`SAMPLE_BYTES`] bytes of `s` in the layout above.
 pub fn encode_sample(s: &SamplePayload) -> [u8; SAMPLE_BYTES] {
     let mut bytes = [0u8; SAMPLE_BYTES];
     bytes[0..4].copy_from_slice(&s.sensor.to_le_bytes());
@@ -20,6 +21,7 @@ pub fn encode_sample(s: &SamplePayload) -> [u8; SAMPLE_BYTES] {
     bytes
 }
 
+/// The sample [`encode_sample`] wrote into `bytes`, bit for bit.
 /// `None` when `bytes` is not one encoded sample (not [`SAMPLE_BYTES`] long).
 pub fn decode_sample(bytes: &[u8]) -> Option<SamplePayload> {
     let bytes: &[u8; SAMPLE_BYTES] = bytes.try_into().ok()?;

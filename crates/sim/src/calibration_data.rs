@@ -75,7 +75,9 @@ pub fn rotation_samples(
 /// counts.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PegReading {
+    /// The peg's nominal magnet position, m (the true one adds the magnet position error).
     pub magnet_position: Vector3<f64>,
+    /// Per sensor (rig order): the mean reading minus the mean background, T, sensor frame.
     pub fields: Vec<Vector3<f64>>,
     /// Samples averaged with the magnet at this position (per sensor and axis).
     pub position_samples: usize,

@@ -15,6 +15,7 @@ use serde::Serialize;
 pub struct Comparison {
     /// Its `type` name.
     pub estimator: String,
+    /// Its simulate report: per distance bin, RMS error beside the bound.
     pub report: Report,
     /// The delay of the estimate behind the truth, s: the peak of their cross-correlation
     /// ([`lag`]), the mean over the trials.

@@ -19,6 +19,7 @@ pub struct SimulationConfig {
     /// Seed of the first trial; trial k uses seed + k.
     #[serde(default = "default_seed")]
     pub seed: u64,
+    /// The path the magnet follows through the tracked volume in every trial.
     #[serde(default)]
     pub trajectory: TrajectoryConfig,
     /// True magnet position minus the nominal (mount) position (e_mag, Eq. 6).
@@ -77,10 +78,13 @@ impl Default for SimulationConfig {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrajectoryConfig {
+    /// Samples of the path per trial, t = k / points: one frame each, 1/rate apart.
     #[serde(default = "default_points")]
     pub points: usize,
+    /// Full periods of each axis (x, y, z) over the path.
     #[serde(default = "default_cycles")]
     pub cycles: [f64; 3],
+    /// Phase of each axis (x, y, z) at t = 0, rad.
     #[serde(default = "default_phase")]
     pub phase: [Angle; 3],
     /// How far the magnet's axis swings from its nominal direction along the path: tilted by

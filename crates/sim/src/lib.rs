@@ -4,6 +4,8 @@
 //! Cramér-Rao bound. It owns the rig's `[simulation]` section ([`SimulationConfig`]); the magnet
 //! moves through the tracking section's volume. It must not know the live pipeline or sinks.
 
+#![warn(missing_docs)]
+
 pub mod calibration_data;
 pub mod compare;
 pub mod config;

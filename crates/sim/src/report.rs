@@ -73,7 +73,9 @@ pub struct BinSummary {
     pub label: String,
     /// m; `upper` is None for the open bin.
     pub lower: f64,
+    /// Upper edge of the sensor-to-magnet distance, m (exclusive); None for the open last bin.
     pub upper: Option<f64>,
+    /// Poses whose distance falls in the bin, good or refused.
     pub poses: usize,
     /// RMS of the position error over the poses reported good, m (NaN when there is none).
     pub rms_error: f64,
@@ -92,9 +94,12 @@ pub struct BinSummary {
     /// When the axis is estimated: the RMS angle error and its bound (RMS over the good poses),
     /// rad.
     pub rms_angle_error: Option<f64>,
+    /// The RMS of the poses' angle bounds over the good poses, rad (None when the axis is fixed).
     pub angle_crlb: Option<f64>,
     /// When the strength is estimated: the RMS strength error and its bound, A m^2.
     pub rms_strength_error: Option<f64>,
+    /// The RMS of the poses' strength bounds over the good poses, A m^2 (None when the strength
+    /// is fixed).
     pub strength_crlb: Option<f64>,
 }
 
@@ -123,11 +128,15 @@ impl Serialize for BinSummary {
     }
 }
 
+/// The simulate report of a set of points: one summary per distance bin and one over all.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
     /// What every bin's bound column is.
     pub bound: Bound,
+    /// The distance bins of [`BIN_EDGES`], nearest first; the closest (under 5 cm) only when it
+    /// holds poses.
     pub bins: Vec<BinSummary>,
+    /// Every point in one bin ("all"), whatever its distance.
     pub total: BinSummary,
     /// The magnet's true moment magnitude, A m^2 (the strength errors' scale).
     pub strength: f64,
@@ -145,6 +154,8 @@ impl Report {
         Report::new(points, Bound::CramerRao)
     }
 
+    /// The report of `points` binned by sensor-to-magnet distance, with `bound` saying what the
+    /// bound column is.
     pub fn new(points: &[PointResult], bound: Bound) -> Report {
         let mut bins: Vec<BinSummary> = (0..BIN_EDGES.len())
             .map(|b| {

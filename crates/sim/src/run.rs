@@ -28,12 +28,15 @@ pub fn frame_time_ns(k: u64, rate: f64) -> u64 {
 /// One tracked pose of one trial, next to its truth.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PointResult {
+    /// The Monte-Carlo trial it belongs to (its seed is the rig's seed + trial).
     pub trial: u32,
+    /// Its sample along the trial's path, 0-based (the path's points are tracked in order).
     pub index: u32,
     /// The mount point the magnet is meant to be at (the trajectory), m.
     pub truth: Vector3<f64>,
     /// The magnet's true axis (unit) and moment magnitude (A m^2).
     pub true_axis: Vector3<f64>,
+    /// The magnet's true moment magnitude, A m^2.
     pub true_strength: f64,
     /// The first magnet's pose as tracked (position, axis, strength, background, covariance,
     /// cost, status...).
@@ -60,6 +63,7 @@ pub struct PointResult {
 }
 
 impl PointResult {
+    /// How the tracker ended on this frame (the pose's status): success or why it was refused.
     pub fn status(&self) -> Termination {
         self.pose.status
     }

@@ -7,7 +7,9 @@ use nalgebra::{Rotation3, Vector3};
 /// One case of the sweep.
 #[derive(Debug, Clone)]
 pub struct SweepCase {
+    /// What it injects and how much, e.g. "bias 5 mG".
     pub name: String,
+    /// The error model of the case: that one source set, every other zero.
     pub errors: ErrorModel,
 }
 
