@@ -168,9 +168,14 @@ impl Supervised {
         let State::Running(child) = &mut self.state else {
             return None;
         };
-        // SAFETY: kill(2) on a child this process started and has not reaped.
-        unsafe {
-            libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+        // One that already ended (and was reaped by `poll` as the stop began) is not signalled:
+        // its pid may be another process's by now. One that has not is a child until waited
+        // for, so its pid is still its own.
+        if !matches!(child.try_wait(), Ok(Some(_))) {
+            // SAFETY: kill(2) on a child this process started and has not reaped.
+            unsafe {
+                libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+            }
         }
         match child.wait() {
             Ok(status) if status.success() => None,
