@@ -16,6 +16,30 @@ pub trait Problem {
     /// (one call, so a model computes what both share once). Returns false when `x` is outside
     /// the model's domain or a value is not finite: the solver treats that step as failed.
     fn evaluate(&mut self, x: &[f64], r: &mut [f64], jac: Option<&mut [f64]>) -> bool;
+
+    /// The cost r^T r at `x` with its normal equations, J^T J into `normal` (row-major n x n)
+    /// and J^T r into `gradient`: all that a solver of the Gauss-Newton family needs of a point.
+    /// None where [`Problem::evaluate`] would return false or the cost is not finite.
+    ///
+    /// By default formed from [`Problem::evaluate`] in `r` and `jac`, scratch of m and m x n. A
+    /// problem that can form them more cheaply than through its Jacobian overrides this (and may
+    /// leave the scratch untouched): rotating a block of residuals leaves J^T J, J^T r and the
+    /// cost as they were, so a sensor's readings need not be turned into its frame.
+    fn linearise(
+        &mut self,
+        x: &[f64],
+        r: &mut [f64],
+        jac: &mut [f64],
+        normal: &mut [f64],
+        gradient: &mut [f64],
+    ) -> Option<f64> {
+        if !self.evaluate(x, r, Some(&mut *jac)) {
+            return None;
+        }
+        crate::linalg::normal_equations(jac, r, self.num_params(), normal, gradient);
+        let cost = crate::solver_kit::sum_of_squares(r);
+        cost.is_finite().then_some(cost)
+    }
 }
 
 /// Why a solve stopped. A termination is data: failed solves are reported, not raised.

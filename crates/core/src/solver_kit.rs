@@ -1,10 +1,10 @@
 //! What a solver embeds so that its solves allocate nothing and the built-in solvers share one
 //! copy of the Gauss-Newton family's mechanics: the linearisation and its normal equations
-//! ([`NormalEquations`]), a trial point ([`TrialPoint`]), the stopping tests and the covariance at
+//! ([`NormalEquations`], formed by [`Problem::linearise`]), a trial point ([`TrialPoint`]), the stopping tests and the covariance at
 //! the estimate. The dense algebra underneath is [`crate::linalg`]; the tolerances the stopping
 //! tests take, with their defaults and check, are in [`tolerances`].
 
-use crate::linalg::{normal_equations, spd_inverse, spd_solve};
+use crate::linalg::{spd_inverse, spd_solve};
 use crate::solver::{Problem, SolveReport, Termination};
 
 pub mod tolerances;
@@ -48,22 +48,21 @@ fn fit(v: &mut Vec<f64>, len: usize) {
     v.resize(len, 0.0);
 }
 
-/// The linearisation at the current estimate: residuals `r` and Jacobian `jac` (row-major
-/// m x n), the normal equations `normal` = J^T J and `gradient` = J^T r formed from them, a
-/// `step`, an n x n `factor` for the solves to factor in, and the covariance (J^T J)^-1 at the
-/// estimate. Sized when built for n parameters and up to `m_max` residuals; a larger problem
-/// grows it (the only time it allocates).
+/// The linearisation at the current estimate: its normal equations `normal` = J^T J and
+/// `gradient` = J^T r (as [`Problem::linearise`] forms them), a `step`, an n x n `factor` for the
+/// solves to factor in, and the covariance (J^T J)^-1 at the estimate, with the scratch the
+/// default linearisation evaluates residuals and Jacobian in. Sized when built for n parameters
+/// and up to `m_max` residuals; a larger problem grows it (the only time it allocates).
 #[derive(Debug, Clone, Default)]
 pub struct NormalEquations {
     n: usize,
     m: usize,
-    /// Residuals r at the estimate, m of them.
-    pub r: Vec<f64>,
-    /// Jacobian dr/dx at the estimate, row-major m x n.
-    pub jac: Vec<f64>,
-    /// J^T J, row-major n x n, as [`NormalEquations::form`] last formed it.
+    /// Scratch for [`Problem::linearise`]: residuals (m) and Jacobian (m x n).
+    r: Vec<f64>,
+    jac: Vec<f64>,
+    /// J^T J at the estimate, row-major n x n.
     pub normal: Vec<f64>,
-    /// J^T r, n long, formed with `normal`.
+    /// J^T r at the estimate, n long.
     pub gradient: Vec<f64>,
     /// The step dx, n long, that the step solves write.
     pub step: Vec<f64>,
@@ -105,10 +104,10 @@ impl NormalEquations {
         fit(&mut self.step, n);
     }
 
-    /// The start every solver shares: sized for `problem`, residuals and Jacobian evaluated at
-    /// `x`. Returns the report of a solve under way (the cost at `x`, one evaluation, no
-    /// iteration yet, stopping at the iteration limit unless a test says otherwise), or that of
-    /// one that cannot start (residuals not finite at `x`).
+    /// The start every solver shares: sized for `problem`, linearised at `x`. Returns the report
+    /// of a solve under way (the cost at `x`, one evaluation, no iteration yet, stopping at the
+    /// iteration limit unless a test says otherwise), or that of one that cannot start (residuals
+    /// not finite at `x`).
     pub fn start(
         &mut self,
         problem: &mut dyn Problem,
@@ -123,27 +122,30 @@ impl NormalEquations {
             termination: Termination::MaxIterations,
             has_covariance: false,
         };
-        if problem.evaluate(x, &mut self.r, Some(&mut self.jac)) {
-            report.cost = sum_of_squares(&self.r);
-        }
-        if report.cost.is_finite() {
-            Ok(report)
-        } else {
-            report.termination = Termination::NumericalFailure;
-            Err(report)
+        match self.linearise(problem, x) {
+            Some(cost) => {
+                report.cost = cost;
+                Ok(report)
+            }
+            None => {
+                report.termination = Termination::NumericalFailure;
+                Err(report)
+            }
         }
     }
 
-    /// Forms `normal` = J^T J and `gradient` = J^T r from `jac` and `r`.
+    /// Makes `x` the estimate: the normal equations formed there. The cost there, None when the
+    /// problem refuses the point (then the equations are not the estimate's).
     #[inline]
-    pub fn form(&mut self) {
-        normal_equations(
-            &self.jac,
-            &self.r,
-            self.n,
+    pub fn linearise(&mut self, problem: &mut dyn Problem, x: &[f64]) -> Option<f64> {
+        let n = self.n;
+        problem.linearise(
+            &x[..n],
+            &mut self.r,
+            &mut self.jac,
             &mut self.normal,
             &mut self.gradient,
-        );
+        )
     }
 
     /// MINPACK's gradient test on the formed equations.
@@ -173,20 +175,10 @@ impl NormalEquations {
         spd_solve(&self.normal, n, &mut self.factor, &mut self.step)
     }
 
-    /// Ends a solve at `cost` with `termination`: computes the covariance (from `normal` when
-    /// `normal_current`, that is when it holds J^T J at the estimate, else formed anew from
-    /// `jac`) and reports a success whose J^T J is singular as a numerical failure: such a
-    /// minimum does not determine the parameters.
-    pub fn finish(
-        &mut self,
-        report: &mut SolveReport,
-        cost: f64,
-        termination: Termination,
-        normal_current: bool,
-    ) {
-        if !normal_current {
-            self.form();
-        }
+    /// Ends a solve at `cost` with `termination`: computes the covariance from `normal` (J^T J
+    /// at the estimate) and reports a success whose J^T J is singular as a numerical failure:
+    /// such a minimum does not determine the parameters.
+    pub fn finish(&mut self, report: &mut SolveReport, cost: f64, termination: Termination) {
         let n = self.n;
         self.has_covariance = spd_inverse(&self.normal, n, &mut self.factor, &mut self.covariance);
         if !self.has_covariance {
@@ -208,16 +200,19 @@ impl NormalEquations {
     }
 }
 
-/// A trial point x + dx with its residuals and Jacobian, which a step that lowers the cost makes
-/// the estimate.
+/// A trial point x + dx with its normal equations, which a step that lowers the cost makes the
+/// estimate.
 #[derive(Debug, Clone, Default)]
 pub struct TrialPoint {
     /// The trial parameters x + dx, n of them.
     pub x: Vec<f64>,
-    /// Residuals at the trial point, m of them.
-    pub r: Vec<f64>,
-    /// Jacobian at the trial point, row-major m x n.
-    pub jac: Vec<f64>,
+    /// J^T J at the trial point, row-major n x n.
+    pub normal: Vec<f64>,
+    /// J^T r at the trial point, n long.
+    pub gradient: Vec<f64>,
+    /// Scratch for [`Problem::linearise`]: residuals (m) and Jacobian (m x n).
+    r: Vec<f64>,
+    jac: Vec<f64>,
 }
 
 impl TrialPoint {
@@ -231,11 +226,13 @@ impl TrialPoint {
     /// Sized for an `n`-parameter, `m`-residual problem.
     pub fn fit(&mut self, n: usize, m: usize) {
         fit(&mut self.x, n);
+        fit(&mut self.normal, n * n);
+        fit(&mut self.gradient, n);
         fit(&mut self.r, m);
         fit(&mut self.jac, m * n);
     }
 
-    /// Evaluates `problem` at `x` + `step` (both of length n); the cost there, infinite when
+    /// Linearises `problem` at `x` + `step` (both of length n); the cost there, infinite when
     /// the problem refuses the point.
     #[inline]
     pub fn evaluate(&mut self, problem: &mut dyn Problem, x: &[f64], step: &[f64]) -> f64 {
@@ -243,19 +240,23 @@ impl TrialPoint {
         for ((trial, xi), s) in self.x[..n].iter_mut().zip(x).zip(&step[..n]) {
             *trial = xi + s;
         }
-        if problem.evaluate(&self.x[..n], &mut self.r, Some(&mut self.jac)) {
-            sum_of_squares(&self.r)
-        } else {
-            f64::INFINITY
-        }
+        problem
+            .linearise(
+                &self.x[..n],
+                &mut self.r,
+                &mut self.jac,
+                &mut self.normal,
+                &mut self.gradient,
+            )
+            .unwrap_or(f64::INFINITY)
     }
 
-    /// Makes the trial point the estimate: `x` and the linearisation's residuals and Jacobian
-    /// become the trial's (swapped, not copied).
+    /// Makes the trial point the estimate: `x` and the linearisation's normal equations become
+    /// the trial's (swapped, not copied).
     #[inline]
     pub fn accept(&mut self, x: &mut [f64], at: &mut NormalEquations) {
         x.copy_from_slice(&self.x[..x.len()]);
-        std::mem::swap(&mut at.r, &mut self.r);
-        std::mem::swap(&mut at.jac, &mut self.jac);
+        std::mem::swap(&mut at.normal, &mut self.normal);
+        std::mem::swap(&mut at.gradient, &mut self.gradient);
     }
 }

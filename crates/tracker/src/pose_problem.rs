@@ -5,7 +5,7 @@
 //! Jacobians chain through the direction chart analytically. The Cramér-Rao bound of any layout
 //! comes from this same Jacobian.
 
-use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS};
+use crate::state::{DirectionChart, Layout, BACKGROUND_UNIT, MAX_MAGNETS, MAX_PARAMETERS};
 use crate::weighted_sensor::WeightedSensor;
 use magtrack_core::linalg::dim;
 use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading};
@@ -209,25 +209,40 @@ impl Problem for PoseProblem<'_> {
         // One body, specialised by the compiler for the common parameter counts (the Jacobian's
         // row stride then known, its writes unrolled).
         match self.layout.dim() {
-            3 => self.evaluate_n::<3>(x, r, jac),
-            5 => self.evaluate_n::<5>(x, r, jac),
-            6 => self.evaluate_n::<6>(x, r, jac),
-            9 => self.evaluate_n::<9>(x, r, jac),
-            _ => self.evaluate_n::<0>(x, r, jac),
+            3 => self.evaluate_n::<3, 3>(x, r, jac),
+            5 => self.evaluate_n::<5, 5>(x, r, jac),
+            6 => self.evaluate_n::<6, 6>(x, r, jac),
+            9 => self.evaluate_n::<9, 9>(x, r, jac),
+            _ => self.evaluate_n::<0, MAX_PARAMETERS>(x, r, jac),
+        }
+    }
+
+    fn linearise(
+        &mut self,
+        x: &[f64],
+        _r: &mut [f64],
+        _jac: &mut [f64],
+        normal: &mut [f64],
+        gradient: &mut [f64],
+    ) -> Option<f64> {
+        match self.layout.dim() {
+            3 => self.linearise_n::<3, 3>(x, normal, gradient),
+            5 => self.linearise_n::<5, 5>(x, normal, gradient),
+            6 => self.linearise_n::<6, 6>(x, normal, gradient),
+            9 => self.linearise_n::<9, 9>(x, normal, gradient),
+            _ => self.linearise_n::<0, MAX_PARAMETERS>(x, normal, gradient),
         }
     }
 }
 
+/// One reading's derivatives: the predicted field's (rig frame) by each parameter, rows x, y, z,
+/// `W` wide (n of the columns used).
+type Rows<const W: usize> = [[f64; W]; 3];
+
 impl PoseProblem<'_> {
+    /// What the Jacobian needs of each magnet at `x`.
     #[inline(always)]
-    fn evaluate_n<const N: usize>(
-        &self,
-        x: &[f64],
-        r: &mut [f64],
-        jac: Option<&mut [f64]>,
-    ) -> bool {
-        let n = dim::<N>(self.layout.dim());
-        let count = self.layout.count();
+    fn magnets_at(&self, x: &[f64]) -> [MagnetAt; MAX_MAGNETS] {
         let mut at = [MagnetAt {
             state: MagnetState {
                 position: Vector3::zeros(),
@@ -239,7 +254,7 @@ impl PoseProblem<'_> {
             direction_column: None,
             strength_column: None,
         }; MAX_MAGNETS];
-        for (m, slot) in at.iter_mut().enumerate().take(count) {
+        for (m, slot) in at.iter_mut().enumerate().take(self.layout.count()) {
             let (a, b) = self.tangent(x, m);
             let p = self.layout.position_index(m);
             let direction = self.magnets[m].chart.direction(a, b);
@@ -260,66 +275,142 @@ impl PoseProblem<'_> {
                 strength_column: self.layout.strength_index(m),
             };
         }
-        let background_column = self.layout.background_index();
+        at
+    }
+
+    /// For each reading k in turn: `each(k, sensor, predicted, reading, rows)` with the field
+    /// predicted at the sensor (rig frame, T), the reading (sensor frame) and, when `derivatives`,
+    /// the prediction's derivatives in `rows` (n of its `W` columns). Stops at the first `each`
+    /// that returns false, and returns whether none did.
+    #[inline(always)]
+    fn each_reading<const N: usize, const W: usize>(
+        &self,
+        x: &[f64],
+        derivatives: bool,
+        mut each: impl FnMut(usize, &WeightedSensor, &Vector3<f64>, &Vector3<f64>, &Rows<W>) -> bool,
+    ) -> bool {
+        let count = self.layout.count();
+        let at = self.magnets_at(x);
         let background = self.background_at(x);
-        let mut jac = jac;
-        for (
-            k,
-            SensorReading {
-                sensor,
-                field: reading,
-            },
-        ) in self.readings.iter().enumerate()
-        {
+        let mut rows = [[0.0; W]; 3];
+        // The background's columns are the same for every reading.
+        if let (true, Some(b)) = (derivatives, self.layout.background_index()) {
+            for (i, row) in rows.iter_mut().enumerate() {
+                row[b + i] = BACKGROUND_UNIT;
+            }
+        }
+        for (k, SensorReading { sensor, field }) in self.readings.iter().enumerate() {
             let s = &self.sensors[*sensor];
-            let to_sensor = s.rig_to_sensor() * s.weight;
             let mut predicted = background;
             for (m, magnet) in at.iter().enumerate().take(count) {
                 let model = self.magnets[m].model;
-                predicted += match jac.as_deref_mut() {
-                    Some(jac) => {
-                        let (field, j) = model.field_and_jacobian(&magnet.state, s.position());
-                        let rows = &mut jac[3 * n * k..3 * n * (k + 1)];
-                        let position = to_sensor * j.d_position;
-                        let p = magnet.position_column;
-                        for i in 0..3 {
-                            let row = &mut rows[i * n..(i + 1) * n];
-                            for c in 0..3 {
-                                row[p + c] = position[(i, c)];
-                            }
-                        }
-                        if let Some(d) = magnet.direction_column {
-                            let du = to_sensor * (j.d_moment * magnet.d_direction);
-                            for i in 0..3 {
-                                rows[i * n + d] = du[(i, 0)];
-                                rows[i * n + d + 1] = du[(i, 1)];
-                            }
-                        }
-                        if let Some(d) = magnet.strength_column {
-                            let ds = to_sensor * (j.d_moment * magnet.d_strength);
-                            for i in 0..3 {
-                                rows[i * n + d] = ds[i];
-                            }
-                        }
-                        field
-                    }
-                    None => model.field(&magnet.state, s.position()),
-                };
-            }
-            if let (Some(jac), Some(b)) = (jac.as_deref_mut(), background_column) {
-                let rows = &mut jac[3 * n * k..3 * n * (k + 1)];
-                for i in 0..3 {
+                if !derivatives {
+                    predicted += model.field(&magnet.state, s.position());
+                    continue;
+                }
+                let (field, j) = model.field_and_jacobian(&magnet.state, s.position());
+                predicted += field;
+                let p = magnet.position_column;
+                for (i, row) in rows.iter_mut().enumerate() {
                     for c in 0..3 {
-                        rows[i * n + b + c] = to_sensor[(i, c)] * BACKGROUND_UNIT;
+                        row[p + c] = j.d_position[(i, c)];
+                    }
+                }
+                if let Some(d) = magnet.direction_column {
+                    let du = j.d_moment * magnet.d_direction;
+                    for (i, row) in rows.iter_mut().enumerate() {
+                        row[d] = du[(i, 0)];
+                        row[d + 1] = du[(i, 1)];
+                    }
+                }
+                if let Some(d) = magnet.strength_column {
+                    let ds = j.d_moment * magnet.d_strength;
+                    for (i, row) in rows.iter_mut().enumerate() {
+                        row[d] = ds[i];
                     }
                 }
             }
-            let Some(residual) = s.residual(&predicted, reading) else {
+            if !each(k, s, &predicted, field, &rows) {
+                return false;
+            }
+        }
+        true
+    }
+
+    #[inline(always)]
+    fn evaluate_n<const N: usize, const W: usize>(
+        &self,
+        x: &[f64],
+        r: &mut [f64],
+        mut jac: Option<&mut [f64]>,
+    ) -> bool {
+        let n = dim::<N>(self.layout.dim());
+        let derivatives = jac.is_some();
+        self.each_reading::<N, W>(x, derivatives, |k, s, predicted, reading, rows| {
+            let Some(residual) = s.residual(predicted, reading) else {
                 return false;
             };
             r[3 * k..3 * k + 3].copy_from_slice(residual.as_slice());
+            if let Some(jac) = jac.as_deref_mut() {
+                // The rows turned into the sensor's frame and weighted, as the residual is.
+                let to_sensor = s.rig_to_sensor() * s.weight;
+                let out = &mut jac[3 * n * k..3 * n * (k + 1)];
+                for i in 0..3 {
+                    for c in 0..n {
+                        out[i * n + c] = (0..3).map(|l| to_sensor[(i, l)] * rows[l][c]).sum();
+                    }
+                }
+            }
+            true
+        })
+    }
+
+    /// The normal equations without the Jacobian: for a sensor turned by a rotation Q, its rows
+    /// w Q D and residual w (Q B - b) give w^2 D^T D, w^2 D^T (B - Q^T b) and w^2 |B - Q^T b|^2,
+    /// so only the reading is turned, into the rig's frame. A sensor whose matrix is not a
+    /// rotation has its rows turned, as [`Problem::evaluate`] does.
+    #[inline(always)]
+    fn linearise_n<const N: usize, const W: usize>(
+        &self,
+        x: &[f64],
+        normal: &mut [f64],
+        gradient: &mut [f64],
+    ) -> Option<f64> {
+        let n = dim::<N>(self.layout.dim());
+        let (normal, gradient) = (&mut normal[..n * n], &mut gradient[..n]);
+        normal.fill(0.0);
+        gradient.fill(0.0);
+        let mut cost = 0.0;
+        let mut turned = [[0.0; W]; 3];
+        self.each_reading::<N, W>(x, true, |_, s, predicted, reading, rows| {
+            let (rows, e, w2) = if s.orthonormal() {
+                (rows, predicted - s.to_rig(reading), s.weight * s.weight)
+            } else {
+                let to_sensor = s.rig_to_sensor() * s.weight;
+                for (i, out) in turned.iter_mut().enumerate() {
+                    for (c, v) in out.iter_mut().enumerate().take(n) {
+                        *v = (0..3).map(|l| to_sensor[(i, l)] * rows[l][c]).sum();
+                    }
+                }
+                let residual = (s.rig_to_sensor() * predicted - reading) * s.weight;
+                (&turned, residual, 1.0)
+            };
+            cost += w2 * e.norm_squared();
+            for i in 0..n {
+                let (d0, d1, d2) = (rows[0][i], rows[1][i], rows[2][i]);
+                gradient[i] += w2 * (d0 * e[0] + d1 * e[1] + d2 * e[2]);
+                for k in i..n {
+                    normal[i * n + k] += w2 * (d0 * rows[0][k] + d1 * rows[1][k] + d2 * rows[2][k]);
+                }
+            }
+            true
+        });
+        for i in 0..n {
+            for k in 0..i {
+                normal[i * n + k] = normal[k * n + i];
+            }
         }
-        true
+        cost.is_finite().then_some(cost)
     }
 }
 
@@ -574,6 +665,84 @@ mod tests {
                     assert!(
                         (numeric - analytic).abs() < 1e-5 * scale,
                         "{layout:?}, residual {row}, parameter {c}: {analytic} vs {numeric}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_normal_equations_formed_without_the_jacobian_are_those_of_the_jacobian() {
+        // The turned sensors of `sensors()`, and one whose matrix is no rotation (a gain of 2 %
+        // folded in), which must take the general path.
+        let mut sensors = sensors();
+        let skewed = SensorPose::new(
+            Vector3::new(0.05, 0.05, -0.03),
+            nalgebra::Rotation3::from_euler_angles(0.4, 0.1, -0.7).into_inner() * 1.02,
+        );
+        sensors.push(WeightedSensor::new(skewed, 2e6));
+        assert!(!sensors[4].orthonormal() && sensors[..4].iter().all(|s| s.orthonormal()));
+        let readings: Vec<_> = (0..sensors.len())
+            .map(|k| SensorReading::new(k, Vector3::new(1e-6, -2e-6 * k as f64, 3e-6)))
+            .collect();
+        let axes = [Vector3::new(0.2, -0.3, 1.0), Vector3::new(1.0, 0.1, 0.2)];
+        let positions = [
+            Vector3::new(0.02, -0.01, 0.15),
+            Vector3::new(-0.04, 0.03, 0.11),
+        ];
+        for layout in layouts() {
+            let terms: Vec<MagnetTerm> = axes[..layout.count()]
+                .iter()
+                .map(|axis| MagnetTerm {
+                    model: &TestDipole,
+                    chart: DirectionChart::at(axis),
+                    strength: 1.2,
+                })
+                .collect();
+            let mut problem = PoseProblem {
+                layout,
+                magnets: &terms,
+                background: Vector3::new(1e-5, 2e-5, -4e-5),
+                sensors: &sensors,
+                readings: &readings,
+            };
+            let (n, m) = (layout.dim(), problem.num_residuals());
+            let mut x = vec![0.0; n];
+            for (k, position) in positions[..layout.count()].iter().enumerate() {
+                problem.set_magnet(k, position, 1.1, &mut x);
+                if let Some(i) = layout.direction_index(k) {
+                    x[i] = 0.3;
+                    x[i + 1] = -0.2;
+                }
+            }
+            problem.set_background(&Vector3::new(2e-5, -1e-5, 3e-5), &mut x);
+            let (mut r, mut jac) = (vec![0.0; m], vec![0.0; m * n]);
+            assert!(problem.evaluate(&x, &mut r, Some(&mut jac)));
+            let (mut normal, mut gradient) = (vec![0.0; n * n], vec![0.0; n]);
+            magtrack_core::linalg::normal_equations(&jac, &r, n, &mut normal, &mut gradient);
+            let cost: f64 = r.iter().map(|v| v * v).sum();
+            let (mut fast_normal, mut fast_gradient) = (vec![f64::NAN; n * n], vec![f64::NAN; n]);
+            let fast_cost = problem
+                .linearise(&x, &mut [], &mut [], &mut fast_normal, &mut fast_gradient)
+                .unwrap();
+            assert!((fast_cost - cost).abs() <= 1e-12 * cost, "{layout:?}");
+            // Each entry against the scale of its row and column (entries of J^T J can cancel to
+            // nearly zero).
+            for i in 0..n {
+                let scale = gradient[i].abs().max((normal[i * n + i] * cost).sqrt());
+                assert!(
+                    (fast_gradient[i] - gradient[i]).abs() <= 1e-12 * scale,
+                    "{layout:?} gradient {i}: {} vs {}",
+                    fast_gradient[i],
+                    gradient[i]
+                );
+                for k in 0..n {
+                    let scale = (normal[i * n + i] * normal[k * n + k]).sqrt();
+                    assert!(
+                        (fast_normal[i * n + k] - normal[i * n + k]).abs() <= 1e-12 * scale,
+                        "{layout:?} normal ({i}, {k}): {} vs {}",
+                        fast_normal[i * n + k],
+                        normal[i * n + k]
                     );
                 }
             }

@@ -8,12 +8,19 @@ use nalgebra::{Matrix3, Vector3};
 /// Lowest sigma used for weighting, T: a rig with no noise at all still gets finite weights.
 pub const SIGMA_FLOOR: f64 = 1e-12;
 
+/// How far from the identity R^T R may be for R to count as a rotation (rounding in a rotation
+/// built from angles is about 1e-16).
+const ORTHONORMAL: f64 = 1e-12;
+
 /// One sensor of a problem: its pose, and the weight 1 / sigma of its readings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WeightedSensor {
     pose: SensorPose,
     /// `pose.rig_to_sensor()`, kept so that evaluations do not transpose.
     rig_to_sensor: Matrix3<f64>,
+    /// Whether the pose's rotation is orthonormal (to 1e-12), as a rotation is: then the
+    /// normal equations can be formed in the rig frame, where the readings alone need turning.
+    orthonormal: bool,
     /// 1 / sigma, 1/T.
     pub weight: f64,
 }
@@ -21,9 +28,11 @@ pub struct WeightedSensor {
 impl WeightedSensor {
     /// A sensor at `pose` whose readings weigh `weight` (1 / sigma, 1/T).
     pub fn new(pose: SensorPose, weight: f64) -> WeightedSensor {
+        let gram = pose.rotation.transpose() * pose.rotation;
         WeightedSensor {
             pose,
             rig_to_sensor: pose.rig_to_sensor(),
+            orthonormal: (gram - Matrix3::identity()).amax() <= ORTHONORMAL,
             weight,
         }
     }
@@ -73,6 +82,19 @@ impl WeightedSensor {
     ) -> Option<Vector3<f64>> {
         let residual = (self.rig_to_sensor * predicted - reading) * self.weight;
         residual.iter().all(|v| v.is_finite()).then_some(residual)
+    }
+
+    /// Whether turning from the rig's frame to the sensor's keeps lengths (a rotation does; a
+    /// matrix a user gave as one may not).
+    #[inline]
+    pub fn orthonormal(&self) -> bool {
+        self.orthonormal
+    }
+
+    /// A sensor-frame vector (a reading) in the rig's frame.
+    #[inline]
+    pub fn to_rig(&self, v_sensor: &Vector3<f64>) -> Vector3<f64> {
+        self.pose.rotation * v_sensor
     }
 
     /// A rig-frame vector in the sensor's frame.

@@ -5,7 +5,7 @@
 
 use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::solver_kit::{
-    decrement_converged, step_converged, sum_of_squares, tolerances, NormalEquations, ZERO_COST,
+    decrement_converged, step_converged, tolerances, NormalEquations, ZERO_COST,
 };
 use magtrack_core::{Invalid, Problem, SolveReport, Solver, SolverInstance, Termination};
 use serde::{Deserialize, Serialize};
@@ -107,7 +107,6 @@ impl SolverInstance for GaussNewtonInstance {
         let mut termination = Termination::MaxIterations;
         while report.iterations < options.max_iterations {
             report.iterations += 1;
-            at.form();
             if cost <= ZERO_COST {
                 termination = Termination::ConvergedZeroResidual;
                 break;
@@ -129,15 +128,10 @@ impl SolverInstance for GaussNewtonInstance {
                 *xi += step;
             }
             report.evaluations += 1;
-            if !problem.evaluate(x, &mut at.r, Some(&mut at.jac)) {
+            let Some(new_cost) = at.linearise(problem, x) else {
                 termination = Termination::Diverged;
                 break;
-            }
-            let new_cost = sum_of_squares(&at.r);
-            if !new_cost.is_finite() {
-                termination = Termination::Diverged;
-                break;
-            }
+            };
             let change = cost - new_cost;
             rising = if change < 0.0 { rising + 1 } else { 0 };
             cost = new_cost;
@@ -160,7 +154,7 @@ impl SolverInstance for GaussNewtonInstance {
         if termination.is_success() && cost > initial_cost {
             termination = Termination::Diverged;
         }
-        at.finish(&mut report, cost, termination, false);
+        at.finish(&mut report, cost, termination);
         report
     }
 

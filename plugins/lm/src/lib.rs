@@ -7,7 +7,7 @@
 
 use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::error::positive;
-use magtrack_core::linalg::{dim, normal_equations, spd_solve};
+use magtrack_core::linalg::{dim, spd_solve};
 use magtrack_core::solver_kit::{
     decrement_converged, gradient_converged, step_converged, tolerances, NormalEquations,
     TrialPoint, ZERO_COST,
@@ -150,12 +150,11 @@ impl LmInstance {
         let mut lambda = options.lambda0;
         let mut nu = 2.0;
         let mut termination = Termination::MaxIterations;
-        // Whether at.normal holds J^T J at the final x (it then serves the covariance).
-        let mut normal_current = false;
 
+        // at.normal and at.gradient hold the normal equations at x throughout (formed with the
+        // cost at every evaluation), so the covariance at the end comes from them.
         'outer: while report.iterations < options.max_iterations {
             report.iterations += 1;
-            normal_equations(&at.jac, &at.r, n, &mut at.normal, &mut at.gradient);
             for i in 0..n {
                 let d = at.normal[i * n + i];
                 if !d.is_finite() {
@@ -166,12 +165,10 @@ impl LmInstance {
             }
             if cost <= ZERO_COST {
                 termination = Termination::ConvergedZeroResidual;
-                normal_current = true;
                 break;
             }
             if gradient_converged(&at.normal, &at.gradient, cost, n, options.gtol) {
                 termination = Termination::ConvergedGradient;
-                normal_current = true;
                 break;
             }
             loop {
@@ -195,7 +192,6 @@ impl LmInstance {
                 if step_converged(&at.step, x, options.xtol) {
                     // No step this small can change the estimate: stop without evaluating it.
                     termination = Termination::ConvergedStep;
-                    normal_current = true;
                     break 'outer;
                 }
                 // Reduction predicted by the linear model: -(2 g.dx + dx^T A dx).
@@ -217,7 +213,6 @@ impl LmInstance {
                         && decrement_converged(&at.gradient[..n], &trial.x[..n], cost, options.ftol)
                     {
                         termination = Termination::ConvergedCost;
-                        normal_current = true;
                         break 'outer;
                     }
                 }
@@ -252,7 +247,7 @@ impl LmInstance {
                 }
             }
         }
-        at.finish(&mut report, cost, termination, normal_current);
+        at.finish(&mut report, cost, termination);
         report
     }
 }

@@ -31,7 +31,7 @@ use super::{Candidate, Tracker};
 use crate::gate::{chi_square_quantile, Verdict};
 use crate::pose_problem::{LentTerms, PoseProblem};
 use crate::state::{DirectionChart, MAX_MAGNETS};
-use magtrack_core::linalg::{cholesky_in_place, cholesky_inverse, normal_equations};
+use magtrack_core::linalg::{cholesky_in_place, cholesky_solve, dim, normal_equations};
 use magtrack_core::{Pose, Problem, SensorReading, StateCovariance, Termination};
 use nalgebra::{Matrix3, Vector3};
 
@@ -45,11 +45,9 @@ const LEVERAGE_FLOOR: f64 = 1e-3;
 pub struct LeaveOneOut {
     /// A = J^T J plus any prior information (n x n), then its Cholesky factor.
     a: Vec<f64>,
-    /// A^-1 (n x n).
-    inverse: Vec<f64>,
     /// J^T r, then A^-1 J^T r (the step to the fit's minimum).
     g: Vec<f64>,
-    /// One reading's three rows of J times A^-1 (3 x n).
+    /// One reading's three rows of J through L^-1, A = L L^T (3 x n).
     t: Vec<f64>,
     /// The residuals at the minimum (m).
     e: Vec<f64>,
@@ -60,7 +58,6 @@ impl LeaveOneOut {
     pub fn new(n: usize, m: usize) -> LeaveOneOut {
         LeaveOneOut {
             a: vec![0.0; n * n],
-            inverse: vec![0.0; n * n],
             g: vec![0.0; n],
             t: vec![0.0; 3 * n],
             e: vec![0.0; m],
@@ -85,6 +82,27 @@ impl LeaveOneOut {
         prior: Option<&[f64]>,
         drops: &mut [f64],
     ) -> Option<f64> {
+        // One body, specialised for the common parameter counts (a Kalman filter's 8 among them).
+        match n {
+            3 => self.drops_n::<3>(jac, r, n, prior, drops),
+            5 => self.drops_n::<5>(jac, r, n, prior, drops),
+            6 => self.drops_n::<6>(jac, r, n, prior, drops),
+            8 => self.drops_n::<8>(jac, r, n, prior, drops),
+            9 => self.drops_n::<9>(jac, r, n, prior, drops),
+            _ => self.drops_n::<0>(jac, r, n, prior, drops),
+        }
+    }
+
+    #[inline(always)]
+    fn drops_n<const N: usize>(
+        &mut self,
+        jac: &[f64],
+        r: &[f64],
+        n: usize,
+        prior: Option<&[f64]>,
+        drops: &mut [f64],
+    ) -> Option<f64> {
+        let n = dim::<N>(n);
         let m = r.len();
         let jac = &jac[..m * n];
         normal_equations(jac, r, n, &mut self.a, &mut self.g);
@@ -96,42 +114,78 @@ impl LeaveOneOut {
         if !cholesky_in_place(&mut self.a, n) {
             return None;
         }
-        cholesky_inverse(&self.a, n, &mut self.inverse);
-        let inverse = &self.inverse[..n * n];
-        // The step A^-1 J^T r (formed in `t`, free until the readings' rows need it).
-        for i in 0..n {
-            self.t[i] = (0..n).map(|j| inverse[i * n + j] * self.g[j]).sum();
-        }
-        self.g[..n].copy_from_slice(&self.t[..n]);
+        // The step A^-1 J^T r, and the residuals e = r - J A^-1 J^T r.
+        cholesky_solve(&self.a, n, &mut self.g);
+        let (l, step) = (&self.a[..n * n], &self.g[..n]);
         for (row, (e, &ri)) in self.e[..m].iter_mut().zip(r).enumerate() {
             let j = &jac[row * n..(row + 1) * n];
-            *e = ri - j.iter().zip(&self.g[..n]).map(|(a, b)| a * b).sum::<f64>();
+            *e = ri - (0..n).map(|c| j[c] * step[c]).sum::<f64>();
         }
         for (k, drop) in drops.iter_mut().enumerate().take(m / 3) {
             let rows = &jac[3 * k * n..3 * (k + 1) * n];
-            // t = J_k A^-1, then H_kk = t J_k^T.
+            // H_kk = J_k A^-1 J_k^T = V^T V with L V = J_k^T (forward substitution; the factor's
+            // diagonal holds 1 / L_ii). V is n x 3, stored by columns in `t`.
+            let t = &mut self.t[..3 * n];
             for i in 0..3 {
                 for c in 0..n {
-                    self.t[i * n + c] = (0..n).map(|j| rows[i * n + j] * inverse[j * n + c]).sum();
+                    let mut s = rows[i * n + c];
+                    for q in 0..c {
+                        s -= l[c * n + q] * t[i * n + q];
+                    }
+                    t[i * n + c] = s * l[c * n + c];
                 }
             }
-            let hat = Matrix3::from_fn(|i, j| {
-                (0..n)
-                    .map(|c| self.t[i * n + c] * rows[j * n + c])
-                    .sum::<f64>()
-            });
-            let rest = Matrix3::identity() - hat;
-            *drop = f64::NAN;
-            if !(rest.symmetric_eigenvalues().min() >= LEVERAGE_FLOOR) {
-                continue;
-            }
-            if let Some(factor) = rest.cholesky() {
-                let e = Vector3::new(self.e[3 * k], self.e[3 * k + 1], self.e[3 * k + 2]);
-                *drop = e.dot(&factor.solve(&e));
-            }
+            let hat = |i: usize, j: usize| (0..n).map(|c| t[i * n + c] * t[j * n + c]).sum::<f64>();
+            let rest = Matrix3::new(
+                1.0 - hat(0, 0),
+                -hat(0, 1),
+                -hat(0, 2),
+                -hat(0, 1),
+                1.0 - hat(1, 1),
+                -hat(1, 2),
+                -hat(0, 2),
+                -hat(1, 2),
+                1.0 - hat(2, 2),
+            );
+            let e = Vector3::new(self.e[3 * k], self.e[3 * k + 1], self.e[3 * k + 2]);
+            *drop = quadratic_beyond_floor(&rest, &e).unwrap_or(f64::NAN);
         }
         Some(r.iter().zip(&self.e[..m]).map(|(a, b)| a * b).sum())
     }
+}
+
+/// e^T M^-1 e for a symmetric 3 x 3 M whose smallest eigenvalue is at least [`LEVERAGE_FLOOR`];
+/// None otherwise. That eigenvalue is at least the floor exactly when M - floor I is positive
+/// definite, which Sylvester's test (its leading minors positive) decides; the quadratic form
+/// then comes from M's adjugate, with one division. (The eigenvalues of M = I - H_kk lie in
+/// [0, 1], so the floor also keeps the division well conditioned.)
+fn quadratic_beyond_floor(m: &Matrix3<f64>, e: &Vector3<f64>) -> Option<f64> {
+    let (m00, m01, m02, m11, m12, m22) = (m.m11, m.m12, m.m13, m.m22, m.m23, m.m33);
+    let (s00, s11, s22) = (
+        m00 - LEVERAGE_FLOOR,
+        m11 - LEVERAGE_FLOOR,
+        m22 - LEVERAGE_FLOOR,
+    );
+    let minor = s00 * s11 - m01 * m01;
+    let shifted = s00 * (s11 * s22 - m12 * m12) - m01 * (m01 * s22 - m12 * m02)
+        + m02 * (m01 * m12 - s11 * m02);
+    // NaN fails with the non-positive.
+    if !(s00 > 0.0 && minor > 0.0 && shifted > 0.0) {
+        return None;
+    }
+    let a00 = m11 * m22 - m12 * m12;
+    let a01 = m02 * m12 - m01 * m22;
+    let a02 = m01 * m12 - m02 * m11;
+    let a11 = m00 * m22 - m02 * m02;
+    let a12 = m01 * m02 - m00 * m12;
+    let a22 = m00 * m11 - m01 * m01;
+    let det = m00 * a00 + m01 * a01 + m02 * a02;
+    let (e0, e1, e2) = (e[0], e[1], e[2]);
+    let form = e0 * e0 * a00
+        + e1 * e1 * a11
+        + e2 * e2 * a22
+        + 2.0 * (e0 * e1 * a01 + e0 * e2 * a02 + e1 * e2 * a12);
+    Some(form / det)
 }
 
 /// What the tracker keeps for dropping outliers: the counts, the frame's drops, and buffers.
@@ -496,5 +550,103 @@ impl Tracker {
             self.outliers.note(c, misfit);
         }
         verdict
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::LeaveOneOut;
+    use nalgebra::{DMatrix, DVector};
+
+    /// Numbers in [-1, 1) from a fixed linear congruential sequence.
+    fn numbers(count: usize, seed: u64) -> Vec<f64> {
+        let mut state = seed;
+        (0..count)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (state >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+            })
+            .collect()
+    }
+
+    /// The least-squares chi-square min |r - J x|^2 + x^T P x of the rows kept.
+    fn chi_square(jac: &DMatrix<f64>, r: &DVector<f64>, prior: &DMatrix<f64>) -> f64 {
+        let a = jac.transpose() * jac + prior;
+        let x = a.cholesky().unwrap().solve(&(jac.transpose() * r));
+        (r - jac * &x).norm_squared() + x.dot(&(prior * &x))
+    }
+
+    /// The floor decides on the smallest eigenvalue, and the form is e^T M^-1 e.
+    #[test]
+    fn the_quadratic_form_is_refused_below_the_floor_and_exact_above_it() {
+        use super::{quadratic_beyond_floor, LEVERAGE_FLOOR};
+        use nalgebra::{Matrix3, Rotation3, Vector3};
+        let turn = Rotation3::from_euler_angles(0.3, -0.7, 1.1).into_inner();
+        let e = Vector3::new(0.4, -1.2, 0.7);
+        for smallest in [
+            2.0 * LEVERAGE_FLOOR,
+            0.5 * LEVERAGE_FLOOR,
+            0.0,
+            -0.1,
+            f64::NAN,
+        ] {
+            let m =
+                turn * Matrix3::from_diagonal(&Vector3::new(0.9, 0.3, smallest)) * turn.transpose();
+            let form = quadratic_beyond_floor(&m, &e);
+            if smallest >= LEVERAGE_FLOOR {
+                let exact = e.dot(&(m.try_inverse().unwrap() * e));
+                assert!(
+                    (form.unwrap() - exact).abs() < 1e-9 * exact,
+                    "{form:?} vs {exact}"
+                );
+            } else {
+                assert_eq!(form, None, "smallest eigenvalue {smallest}");
+            }
+        }
+    }
+
+    /// For a linear model the statistic is exact: each reading's D_k is the fall of the
+    /// chi-square when its three rows are left out, with and without prior information, for
+    /// every specialised size and one that is not.
+    #[test]
+    fn each_drop_is_the_fall_of_the_chi_square_without_that_reading() {
+        for (n, readings) in [(3, 5), (5, 8), (6, 4), (8, 6), (9, 7), (4, 3)] {
+            let m = 3 * readings;
+            let jac = numbers(m * n, n as u64);
+            let r = numbers(m, 100 + n as u64);
+            let b = DMatrix::from_row_slice(n, n, &numbers(n * n, 200 + n as u64));
+            let information = &b * b.transpose() * 0.5;
+            for prior in [None, Some(&information)] {
+                let flat: Option<Vec<f64>> = prior.map(|p| p.transpose().iter().copied().collect());
+                let mut statistics = LeaveOneOut::new(n, m);
+                let mut drops = vec![0.0; readings];
+                statistics
+                    .drops(&jac, &r, n, flat.as_deref(), &mut drops)
+                    .unwrap();
+                let zero = DMatrix::zeros(n, n);
+                let prior = prior.unwrap_or(&zero);
+                let all = chi_square(
+                    &DMatrix::from_row_slice(m, n, &jac),
+                    &DVector::from_column_slice(&r),
+                    prior,
+                );
+                for (k, drop) in drops.iter().enumerate() {
+                    let keep: Vec<usize> = (0..m).filter(|row| row / 3 != k).collect();
+                    let rest = chi_square(
+                        &DMatrix::from_fn(m - 3, n, |i, c| jac[keep[i] * n + c]),
+                        &DVector::from_fn(m - 3, |i, _| r[keep[i]]),
+                        prior,
+                    );
+                    let fall = all - rest;
+                    assert!(
+                        (drop - fall).abs() <= 1e-9 * all,
+                        "n {n}, reading {k}, prior {}: {drop} vs {fall}",
+                        flat.is_some()
+                    );
+                }
+            }
+        }
     }
 }
