@@ -1,8 +1,9 @@
 //! What a solver embeds so that its solves allocate nothing and the built-in solvers share one
 //! copy of the Gauss-Newton family's mechanics: the linearisation and its normal equations
-//! ([`NormalEquations`], formed by [`Problem::linearise`]), a trial point ([`TrialPoint`]), the stopping tests and the covariance at
-//! the estimate. The dense algebra underneath is [`crate::linalg`]; the tolerances the stopping
-//! tests take, with their defaults and check, are in [`tolerances`].
+//! ([`NormalEquations`], formed by [`Problem::linearise`]), a trial point ([`TrialPoint`]), the
+//! stopping tests and the covariance at the estimate. The dense algebra underneath is
+//! [`crate::linalg`]; the tolerances the stopping tests take, with their defaults and check, are
+//! in [`tolerances`].
 
 use crate::linalg::{spd_inverse, spd_solve};
 use crate::solver::{Problem, SolveReport, Termination};
