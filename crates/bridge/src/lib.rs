@@ -15,6 +15,8 @@
 //!   queries the others periodically and reports the offset (remote minus local, at the middle
 //!   of the round trip) and the round trip.
 
+#![warn(missing_docs)]
+
 pub mod sequence;
 pub mod wire;
 
@@ -30,15 +32,19 @@ use zenoh::Wait;
 /// Which topics go which way.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Topics {
+    /// The sensor sample channel (`magtrack/<rig>/samples`).
     pub samples: bool,
+    /// The pose channel (`magtrack/<rig>/poses`).
     pub poses: bool,
 }
 
 impl Topics {
+    /// Samples and poses.
     pub const ALL: Topics = Topics {
         samples: true,
         poses: true,
     };
+    /// Neither topic.
     pub const NONE: Topics = Topics {
         samples: false,
         poses: false,
@@ -70,6 +76,7 @@ pub struct Options {
     pub rig: String,
     /// The iceoryx2 domain (`None`: the process's, see `magtrack_ipc::DOMAIN_VAR`).
     pub domain: Option<String>,
+    /// The Zenoh session's config (see [`zenoh_config`]).
     pub zenoh: zenoh::Config,
     /// Local channels put on Zenoh.
     pub send: Topics,
@@ -163,9 +170,13 @@ pub fn unix_ns() -> u64 {
 /// What a bridge did, counted while it runs.
 #[derive(Debug, Default)]
 pub struct Counters {
+    /// Samples put on Zenoh from the local channel.
     pub samples_out: AtomicU64,
+    /// Poses put on Zenoh from the local channel.
     pub poses_out: AtomicU64,
+    /// Samples from Zenoh published on the local channel (duplicates not counted).
     pub samples_in: AtomicU64,
+    /// Poses from Zenoh published on the local channel (duplicates not counted).
     pub poses_in: AtomicU64,
     /// Messages missing by sequence number on arrival.
     pub missing: AtomicU64,
@@ -176,6 +187,7 @@ pub struct Counters {
 }
 
 impl Counters {
+    /// One line for a person with every count so far.
     pub fn describe(&self) -> String {
         let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
         format!(

@@ -10,17 +10,26 @@ pub enum Verdict {
     /// Next in its stream, or the first of a stream.
     InOrder,
     /// `missing` messages were lost before this one (delivered).
-    Gap { missing: u64, after: u64 },
+    Gap {
+        /// Messages lost between the last delivered and this one.
+        missing: u64,
+        /// The sequence number of the last message delivered in the stream.
+        after: u64,
+    },
     /// Seen already, or older than what was delivered: dropped.
     Duplicate,
 }
 
+/// The last sequence number delivered per stream, to judge the next message of each.
 #[derive(Debug, Default)]
 pub struct SequenceCheck {
     last: HashMap<(u128, u32), u64>,
 }
 
 impl SequenceCheck {
+    /// The verdict on message `sequence` of stream `stream` (a sensor index, or `u32::MAX` for
+    /// poses) from publisher `source`; an in-order message or one after a gap becomes the
+    /// stream's last delivered.
     pub fn check(&mut self, source: u128, stream: u32, sequence: u64) -> Verdict {
         match self.last.get_mut(&(source, stream)) {
             None => {

@@ -66,6 +66,7 @@ impl Reader<'_> {
     }
 }
 
+/// The bytes of a pose as they cross Zenoh (see the module doc).
 pub fn encode_pose(p: &PosePayload) -> [u8; POSE_BYTES] {
     let mut w = Writer::new();
     w.u64(p.t_ns);
@@ -112,14 +113,19 @@ pub fn decode_pose(bytes: &[u8]) -> Option<PosePayload> {
 /// numbers count per publisher: a restarted driver is a new stream, not a run of duplicates).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Tag {
+    /// The id of the bridge that put the message on Zenoh (new each run, odd).
     pub bridge: u64,
+    /// The iceoryx2 publisher the message came from on that bridge's host
+    /// ([`magtrack_ipc::Origin::value`]).
     pub source: u128,
 }
 
 const MAGIC: &[u8; 4] = b"MTB1";
+/// Bytes of an encoded [`Tag`]: a 4-byte magic, the bridge id, the source.
 pub const TAG_BYTES: usize = 28;
 
 impl Tag {
+    /// The tag's bytes, little-endian after the magic.
     pub fn encode(&self) -> [u8; TAG_BYTES] {
         let mut b = [0; TAG_BYTES];
         b[..4].copy_from_slice(MAGIC);

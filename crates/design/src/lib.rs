@@ -9,6 +9,8 @@
 //! refined by a local climb from it ([`worst`]); where it is not, the nominal direction. [`Summary`]
 //! says how much of the tracked volume meets a target.
 
+#![warn(missing_docs)]
+
 use magtrack_core::{FieldModel, Invalid, MagnetState, Rig};
 use magtrack_tracker::pose_problem::joint_crlb;
 use magtrack_tracker::state::Layout;
@@ -174,6 +176,8 @@ pub struct Residuals {
 }
 
 impl Residuals {
+    /// Whether all three residuals are zero (a perfectly calibrated rig: the noise is left as
+    /// it is).
     pub fn is_zero(&self) -> bool {
         self.mount_position == 0.0 && self.mount_rotation == 0.0 && self.scale == 0.0
     }
@@ -411,9 +415,13 @@ pub fn map(rig: &Rig, options: &MapOptions) -> Result<BoundMap, Invalid> {
 /// Percentiles of a sigma over the grid (nearest rank; infinite where singular), m or rad.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Percentiles {
+    /// The median.
     pub p50: f64,
+    /// The 90th percentile.
     pub p90: f64,
+    /// The 99th percentile.
     pub p99: f64,
+    /// The largest value.
     pub max: f64,
 }
 
@@ -452,10 +460,16 @@ pub struct Summary {
     pub angle_target: Option<f64>,
     /// Share with sigma_direction <= angle_target, when the direction is estimated.
     pub angle_covered_fraction: Option<f64>,
+    /// Grid points evaluated.
     pub points: usize,
+    /// Grid points per axis (as [`BoundMap::counts`]).
     pub counts: [usize; 3],
+    /// The grid's step per axis, m (as [`BoundMap::steps`]).
     pub steps: [f64; 3],
+    /// Directions sampled per point before the worst case is refined (as
+    /// [`BoundMap::directions`]).
     pub directions: usize,
+    /// Whether the magnet's direction is among the mapped states.
     pub direction_estimated: bool,
     /// Points where the bound is singular (not covered).
     pub singular: usize,

@@ -40,8 +40,10 @@ pub enum Mount {
 }
 
 impl Mount {
+    /// Every mount, in the order their names are listed.
     pub const ALL: [Mount; 4] = [Mount::Plane, Mount::Ring, Mount::Frame, Mount::Box];
 
+    /// The mount's name as a command line gives it (plane, ring, frame, box).
     pub fn name(self) -> &'static str {
         match self {
             Mount::Plane => "plane",
@@ -167,13 +169,16 @@ impl Mount {
 /// The tracked volume box and how far the mount keeps from it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Space {
+    /// The tracked volume's lowest corner, m, rig frame.
     pub min: Vector3<f64>,
+    /// The tracked volume's highest corner, m, rig frame.
     pub max: Vector3<f64>,
     /// m, the mount's distance from the tracked volume box.
     pub clearance: f64,
 }
 
 impl Space {
+    /// The rig's tracked volume (`[tracking.volume]`), with the mount `clearance` m from it.
     pub fn of_rig(rig: &Rig, clearance: f64) -> Space {
         Space {
             min: rig.tracking.volume.lo(),
@@ -331,6 +336,7 @@ impl Objective {
 /// How the search runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SearchOptions {
+    /// The mount the sensors are placed on (default the box).
     pub mount: Mount,
     /// m.
     pub clearance: f64,
@@ -342,6 +348,8 @@ pub struct SearchOptions {
     pub evaluations: usize,
     /// The smallest step (in the unit parameters) the climb halves down to.
     pub min_step: f64,
+    /// Seed of the random layouts and of each climb's order of parameters (climb k takes
+    /// `seed + k`).
     pub seed: u64,
 }
 
@@ -362,8 +370,12 @@ impl Default for SearchOptions {
 /// A layout: the unit parameters, the places they give and their score.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Candidate {
+    /// Each sensor's place on the mount, [`Mount::parameters`] numbers in [0, 1] per sensor,
+    /// sensor after sensor.
     pub parameters: Vec<f64>,
+    /// The sensors' positions the parameters give, m, rig frame.
     pub positions: Vec<Vector3<f64>>,
+    /// The layout's score against the objective.
     pub score: Score,
 }
 
@@ -372,18 +384,24 @@ pub struct Candidate {
 pub struct Found {
     /// The regular layout the search compares against.
     pub regular: Candidate,
+    /// The best-scored layout found (the regular one when nothing beat it).
     pub best: Candidate,
+    /// Scores spent in all: the regular layout, the random ones and the climbs.
     pub evaluations: usize,
 }
 
 /// What the search tells a watcher after each score.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Progress {
+    /// Sensors being placed.
     pub sensors: usize,
+    /// Scores spent so far.
     pub evaluations: usize,
     /// The search's budget of scores.
     pub budget: usize,
+    /// The best score so far.
     pub best: Score,
+    /// The current climb's step, in the unit parameters.
     pub step: f64,
 }
 
@@ -393,8 +411,12 @@ pub struct Search<'a> {
     space: Space,
     options: SearchOptions,
     n: usize,
+    /// The best layout of this climb so far.
     pub best: Candidate,
+    /// The step, in the unit parameters, each parameter is moved by (0.25 at the start, halved
+    /// after a sweep that improved nothing).
     pub step: f64,
+    /// Scores this climb has spent, its start's among them.
     pub evaluations: usize,
     rng: ChaCha8Rng,
 }

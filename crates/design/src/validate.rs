@@ -33,6 +33,7 @@ pub struct ValidateOptions {
     pub bound_limit: f64,
     /// A point departs when |RMS / bound - 1| exceeds this.
     pub tolerance: f64,
+    /// Seed of the draw of points; point k's trials draw their readings with `seed + 1 + k`.
     pub seed: u64,
 }
 
@@ -66,6 +67,7 @@ pub enum Reason {
 }
 
 impl Reason {
+    /// A short phrase for a person saying what the reason means.
     pub fn describe(self) -> &'static str {
         match self {
             Reason::LocalMinima => "local minima (trials far off)",
@@ -96,6 +98,7 @@ pub struct PointCheck {
     pub mean_error: f64,
     /// Trials more than FAR bounds off.
     pub far: usize,
+    /// Trials run at the point.
     pub trials: usize,
     /// |ratio - 1| > tolerance.
     pub departs: bool,

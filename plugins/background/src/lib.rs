@@ -3,6 +3,8 @@
 //! start of each sensor's stream (`window`) or takes stored values (`file`, written by
 //! `magtrack calibrate background`).
 
+#![warn(missing_docs)]
+
 use magtrack_core::average::WindowMean;
 use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::sensor_entries::{not_in_the_rig, sensor_of_each_entry};
@@ -26,17 +28,21 @@ pub struct BackgroundFile {
     /// this was recorded; such a file is taken as it is.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learned_after: Option<Vec<String>>,
+    /// One entry per sensor (`[[sensors]]`), each id at most once.
     pub sensors: Vec<StoredBackground>,
 }
 
+/// One sensor's stored background: the mean of its readings over a window with the magnet away.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StoredBackground {
+    /// The sensor's id, as in the rig config.
     pub id: String,
     /// Mean field over the window, T, sensor frame.
     pub field: [f64; 3],
     /// Per-axis standard deviation of the samples, T.
     pub std: [f64; 3],
+    /// Samples averaged.
     pub samples: usize,
     /// Window length, s.
     pub window: f64,
@@ -71,6 +77,7 @@ impl BackgroundFile {
         Ok(file)
     }
 
+    /// Writes the file as TOML, with a header line saying what it holds.
     pub fn write(&self, path: &Path) -> Result<(), InputError> {
         data_file::write_toml(
             path,

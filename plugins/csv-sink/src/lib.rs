@@ -3,6 +3,8 @@
 //! reader following the file sees each pose at once. A tracker that `run` restarted appends to
 //! the file its predecessor wrote.
 
+#![warn(missing_docs)]
+
 use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::sink::{PoseSink, SinkConfig, Unready};
 use magtrack_core::{Invalid, Pose, Rig};
@@ -10,7 +12,9 @@ use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::PathBuf;
 
-/// Links this crate's plugins into a program that names nothing else of it.
+/// Links this crate's plugins into a program that names nothing else of it. Never inlined, so
+/// the reference reaches this crate.
+#[inline(never)]
 pub fn link() {}
 
 /// `type = "csv"`: a file, created (or truncated) when tracking starts; a relative path is
@@ -18,6 +22,7 @@ pub fn link() {}
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Csv {
+    /// The file the poses are written to.
     pub path: PathBuf,
 }
 

@@ -24,10 +24,13 @@ const MAX_STEPS: usize = 40;
 pub struct CelState {
     /// Current complementary modulus (|kc| at the start).
     pub qc: f64,
+    /// The recurrence's running p (from the transformed p's square root plus kc over it).
     pub p: f64,
     /// The previous mean (1 after the first step).
     pub g: f64,
+    /// The recurrence's running coefficient c of the numerator.
     pub c: f64,
+    /// The recurrence's running coefficient s of the numerator.
     pub s: f64,
     /// The current mean.
     pub em: f64,

@@ -26,6 +26,8 @@
 //! outside limits (magpylib returns the same). On the faces the field is continuous. A zero moment
 //! gives a zero field and a zero Jacobian (the axis is undefined).
 
+#![warn(missing_docs)]
+
 pub mod cel;
 
 use cel::{cel_lanes, CelState};
@@ -46,11 +48,15 @@ pub fn link() {}
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Cylinder {
+    /// Moment magnitude, A m^2; exactly one of this and `remanence` is given.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub moment: Option<Moment>,
+    /// Remanence Br, T: gives the moment Br V / mu0 from the volume.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub remanence: Option<FluxDensity>,
+    /// Diameter, m.
     pub diameter: Length,
+    /// Height along the moment, m.
     pub height: Length,
 }
 

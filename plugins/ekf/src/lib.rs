@@ -5,6 +5,8 @@
 //! P+ = (P^-1 + H^T H)^-1, delta = P+ H^T nu, and by the matrix inversion lemma
 //! nu^T S^-1 nu = nu^T nu - (H^T nu)^T delta, S = H P H^T + I (Simon 2006, Sec. 6.2).
 
+#![warn(missing_docs)]
+
 use magtrack_core::linalg::{cholesky_in_place, cholesky_inverse};
 use magtrack_kalman::{Observation, Update};
 
@@ -25,6 +27,7 @@ pub struct EkfUpdate {
 }
 
 impl EkfUpdate {
+    /// An update with buffers for `n` error states and up to `m` whitened residuals.
     pub fn new(n: usize, m: usize) -> EkfUpdate {
         EkfUpdate {
             r: vec![0.0; m],

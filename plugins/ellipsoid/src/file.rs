@@ -14,6 +14,7 @@ use std::path::Path;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CalibrationFile {
+    /// The `[[sensors]]` tables, one per calibrated sensor.
     pub sensors: Vec<StoredCalibration>,
 }
 
@@ -21,6 +22,7 @@ pub struct CalibrationFile {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StoredCalibration {
+    /// The sensor's id, as in the rig config.
     pub id: String,
     /// b, T, sensor frame.
     pub bias: [f64; 3],
@@ -38,8 +40,10 @@ pub struct StoredCalibration {
     /// See [`EllipsoidFit::condition`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub condition: Option<f64>,
+    /// Number of samples fitted.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub samples: Option<usize>,
+    /// What was weak about the fit (empty when nothing was, or the file does not say).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<String>,
 }

@@ -108,49 +108,99 @@ const LARGE_RESIDUAL: f64 = 0.02;
 /// Why a fit was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FitError {
+    /// Fewer samples than the fit needs.
     #[error(
         "{found} samples: the ellipsoid has 9 parameters, the fit needs at least {needed} samples \
          (a few hundred spread over all orientations are recommended)"
     )]
-    TooFewSamples { found: usize, needed: usize },
+    TooFewSamples {
+        /// Samples given.
+        found: usize,
+        /// The fewest the fit accepts ([`MIN_SAMPLES`]).
+        needed: usize,
+    },
+    /// The expected field magnitude F is not positive and finite.
     #[error("expected magnitude {value:e} T: it must be positive and finite (tesla)")]
-    BadMagnitude { value: f64 },
+    BadMagnitude {
+        /// The magnitude given, T.
+        value: f64,
+    },
+    /// The saturation limit ([`FitOptions::saturation`]) is not positive and finite.
     #[error("saturation limit {value:e} T: it must be positive and finite (tesla)")]
-    BadSaturationLimit { value: f64 },
+    BadSaturationLimit {
+        /// The limit given, T.
+        value: f64,
+    },
+    /// A sample has an axis that is NaN or infinite.
     #[error("sample {index} is not finite: [{}, {}, {}]", value[0], value[1], value[2])]
-    NotFinite { index: usize, value: [f64; 3] },
+    NotFinite {
+        /// The sample's index.
+        index: usize,
+        /// The sample, T, sensor frame.
+        value: [f64; 3],
+    },
+    /// A sample has an axis at or beyond the sensor's range limit.
     #[error(
         "sample {index}: axis {axis} reads {value:e} T, at or beyond the range limit \
          {limit:e} T; a saturated reading is not on the ellipsoid (remove it, or move away from \
          the magnet or iron that saturates the sensor)"
     )]
     Saturated {
+        /// The sample's index.
         index: usize,
+        /// The axis, `x`, `y` or `z`.
         axis: char,
+        /// What the axis reads, T.
         value: f64,
+        /// The range limit, T.
         limit: f64,
     },
+    /// An axis's readings span almost nothing against the widest axis's span.
     #[error(
         "axis {axis} does not vary (every sample reads {value:e} T): the sensor is stuck or was \
          not rotated; rotate it so that every axis sees the field in both directions"
     )]
-    AxisConstant { axis: char, value: f64 },
+    AxisConstant {
+        /// The axis, `x`, `y` or `z`.
+        axis: char,
+        /// What the first sample reads on it, T.
+        value: f64,
+    },
+    /// The samples lie on one plane: the sensor was turned about one axis only.
     #[error(
         "the samples lie on one plane (normal [{:.3}, {:.3}, {:.3}] in the sensor frame, spread \
          across it {spread:e} of the spread along it): rotating about one axis leaves the \
          ellipsoid undetermined; rotate the sensor about all three axes",
         normal[0], normal[1], normal[2]
     )]
-    OnePlane { normal: [f64; 3], spread: f64 },
+    OnePlane {
+        /// The plane's unit normal, sensor frame.
+        normal: [f64; 3],
+        /// The readings' standard deviation along the normal over their largest principal one.
+        spread: f64,
+    },
+    /// The samples satisfy more than one quadric, or leave a combination of the calibration's
+    /// parameters undetermined by the data or the noise.
     #[error(
         "the samples do not determine the calibration: {detail}; rotate the sensor through more \
          orientations (ideally all of them)"
     )]
-    Degenerate { detail: String },
+    Degenerate {
+        /// What is undetermined, for a person.
+        detail: String,
+    },
+    /// The fitted quadric is not an ellipsoid (its M is not positive definite).
     #[error("the fitted quadric is not an ellipsoid: {detail}")]
-    NotEllipsoid { detail: String },
+    NotEllipsoid {
+        /// Why, with the numbers.
+        detail: String,
+    },
+    /// The fitted ellipsoid has no real points (`n^T M^-1 n - d` is not positive).
     #[error("the fitted ellipsoid has no real square root: {detail}")]
-    NotReal { detail: String },
+    NotReal {
+        /// Why, with the numbers.
+        detail: String,
+    },
 }
 
 /// Options of [`fit_ellipsoid_with`].

@@ -35,6 +35,8 @@
 //! Sensors of the rig that the file does not name are left uncorrected (the stage says so in its
 //! description); a sensor id in the file that the rig does not have is an error.
 
+#![warn(missing_docs)]
+
 pub mod file;
 pub mod fit;
 mod refine;

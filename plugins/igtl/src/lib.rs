@@ -61,6 +61,8 @@
 //! `CRC_64_ECMA_182` has exactly OpenIGTLink's parameters and check value; the unit tests compare
 //! it with a bitwise CRC written from the definition, and a hand-computed message.
 
+#![warn(missing_docs)]
+
 mod drop_watch;
 pub mod message;
 pub mod server;
@@ -76,5 +78,7 @@ pub use message::{
 pub use server::{ClientStats, ServerConfig, ServerStats, TransformServer};
 pub use sink::OpenIgtLink;
 
-/// Links this crate's sink into a program that names nothing else of it.
+/// Links this crate's sink into a program that names nothing else of it. Never inlined, so the
+/// reference reaches this crate.
+#[inline(never)]
 pub fn link() {}

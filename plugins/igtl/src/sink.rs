@@ -15,6 +15,7 @@ pub struct OpenIgtLink {
     /// Address to listen on; "0.0.0.0" to serve other machines.
     #[serde(default = "default_host")]
     pub host: String,
+    /// TCP port to listen on (default 18944, Slicer's); 0 for any free one, said when it opens.
     #[serde(default = "default_port")]
     pub port: u16,
     /// Transform name in Slicer; PLUS expects `<From>To<To>`.

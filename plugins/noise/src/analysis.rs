@@ -19,10 +19,12 @@ pub struct AxisNoise {
     /// Per-sample sigma of the readings, T: the Allan deviation at one sample interval, i.e.
     /// first differences over sqrt(2), so that a slow drift does not inflate it.
     pub measured: f64,
+    /// The quantisation step the readings show, if any.
     pub step: Step,
     /// White noise, T per sample: `measured` with the step's q^2 / 12 taken out, as the noise
     /// model adds it back (0 when the readings dither less than uniform quantisation would).
     pub white: f64,
+    /// The overlapping Allan deviation at octave averaging times, shortest first.
     pub allan: Vec<AllanPoint>,
     /// The Allan deviation's minimum.
     pub bias_instability: AllanPoint,

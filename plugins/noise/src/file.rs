@@ -6,9 +6,11 @@ use magtrack_core::{data_file, InputError};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// A noise file: one `[[sensors]]` table per sensor recorded.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NoiseFile {
+    /// The sensors' noise, one table each.
     pub sensors: Vec<SensorNoise>,
 }
 
@@ -16,7 +18,9 @@ pub struct NoiseFile {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorNoise {
+    /// The sensor's id, as in the rig config.
     pub id: String,
+    /// Samples in the recording.
     pub samples: usize,
     /// Median sample interval, s.
     pub interval: f64,
@@ -33,11 +37,13 @@ pub struct SensorNoise {
     pub resolution: [f64; 3],
     /// The Allan deviation's minimum, T, and its averaging time, s.
     pub bias_instability: [f64; 3],
+    /// The averaging time at which the Allan deviation is least, s.
     pub bias_instability_tau: [f64; 3],
     /// The overlapping Allan deviation over octave averaging times.
     pub allan: Vec<AllanRow>,
 }
 
+/// The Allan deviation of all three axes at one averaging time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AllanRow {
@@ -96,6 +102,7 @@ impl NoiseFile {
         Ok(file)
     }
 
+    /// Writes the file as TOML, with a header saying what it holds and how a rig takes it.
     pub fn write(&self, path: &Path) -> Result<(), InputError> {
         data_file::write_toml(
             path,

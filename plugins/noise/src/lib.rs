@@ -3,6 +3,8 @@
 //! ([`analysis`]), writes them to a file ([`mod@file`]), and the `noise` stage sets each sensor's
 //! white noise and resolution from it, so that the tracker's weights, gate and bound use them.
 
+#![warn(missing_docs)]
+
 pub mod allan_deviation;
 pub mod analysis;
 pub mod file;

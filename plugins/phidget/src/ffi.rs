@@ -247,7 +247,9 @@ pub enum LoadError {
     Open(String),
     /// It opened but lacks a function this driver needs: not a (recent enough) phidget22.
     Symbol {
+        /// The C function's name.
         symbol: &'static str,
+        /// The loader's message.
         message: String,
     },
 }

@@ -15,6 +15,8 @@
 //! driver = { type = "phidget", serial_number = 424242, data_interval = "8 ms" }
 //! ```
 
+#![warn(missing_docs)]
+
 /// The raw phidget22 calls and the loader, public so that tests can make each call against the
 /// real library and check its return code.
 pub mod ffi;
@@ -40,13 +42,18 @@ pub fn link() {}
 /// searches its path for.
 #[cfg(target_os = "linux")]
 pub const DEFAULT_LIBRARY_NAMES: &[&str] = &["libphidget22.so.0", "libphidget22.so"];
+/// The names tried, in order, when no `library` is given: the framework's library where the
+/// vendor's installer puts it, then a file name the dynamic loader searches its path for.
 #[cfg(target_os = "macos")]
 pub const DEFAULT_LIBRARY_NAMES: &[&str] = &[
     "/Library/Frameworks/Phidget22.framework/Phidget22",
     "libphidget22.dylib",
 ];
+/// The name tried when no `library` is given: the file name the dynamic loader searches for.
 #[cfg(windows)]
 pub const DEFAULT_LIBRARY_NAMES: &[&str] = &["phidget22.dll"];
+/// The names tried, in order, when no `library` is given: the file names the dynamic loader
+/// searches its path for.
 #[cfg(not(any(target_os = "linux", target_os = "macos", windows)))]
 pub const DEFAULT_LIBRARY_NAMES: &[&str] = &["libphidget22.so.0", "libphidget22.so"];
 

@@ -44,6 +44,8 @@
 //! axis equals negating its other two scales, and the calibration reports the branch with
 //! positive scales (a single negative scale, an inverted axis, is kept and warned about).
 
+#![warn(missing_docs)]
+
 mod assemble;
 mod block_arrow;
 mod checks;

@@ -14,7 +14,9 @@ use std::path::Path;
 /// mean of `background_averaged` samples with the magnet away.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Dwell {
+    /// Samples of every sensor averaged into one row.
     pub averaged: usize,
+    /// Samples of every sensor averaged, with the magnet away, into the background subtracted.
     pub background_averaged: usize,
 }
 

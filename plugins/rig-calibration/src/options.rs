@@ -56,7 +56,9 @@ impl Default for Thresholds {
 /// Options of [`calibrate_rig_with`](crate::calibrate_rig_with).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CalibrationOptions {
+    /// How the solution is reached (default: the seed study's stages).
     pub schedule: Schedule,
+    /// How the common factor of the strength and the scales is fixed (default: mean scale 1).
     pub scale_gauge: ScaleGauge,
     /// Impose the gauge (default). Off only for diagnostics: the identifiability analysis then
     /// names the gauge freedoms as undetermined.
@@ -68,6 +70,7 @@ pub struct CalibrationOptions {
     /// Iteration limit of each solve by the default solver ([`seed_solver`](crate::seed_solver)); a solver given to
     /// [`calibrate_rig_with_solver`](crate::calibrate_rig_with_solver) keeps its own.
     pub max_iterations: u32,
+    /// When a parameter is warned about as poorly determined.
     pub thresholds: Thresholds,
     /// The parameter groups estimated (default: the seed study's six, [`PAPER_ORDER`]); the
     /// others stay at their nominal values (no error, unit scale, no constant field).

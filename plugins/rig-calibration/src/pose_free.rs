@@ -51,6 +51,7 @@ pub struct PoseFittedNoise {
     /// The recorded points' error, 1-sigma per rig axis, m, and the axes' (the angle's RMS,
     /// both tangent directions), rad: see the module's note.
     pub recorded_point_error: [f64; 3],
+    /// The recorded axes' error: the angle's RMS over both tangent directions, rad.
     pub recorded_axis_error: f64,
     /// Rows whose fit did not converge (left at the recorded pose).
     pub failed: usize,

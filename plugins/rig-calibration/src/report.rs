@@ -13,32 +13,40 @@ use std::path::Path;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorCalibration {
+    /// The sensor's id, as in the rig config.
     pub id: String,
     /// e_i: true minus nominal position, m, rig frame (relative to the magnet offset: see the
     /// translation gauge).
     pub position_offset: [f64; 3],
+    /// 1-sigma of `position_offset`, m.
     pub position_offset_sigma: [f64; 3],
     /// The rotation correction Rcorr_i, rows: the true sensor-to-rig rotation is R0_i * Rcorr_i.
     pub rotation: [[f64; 3]; 3],
     /// Rcorr_i as a rotation vector (axis times angle), rad, and its 1-sigma.
     pub rotation_vector: [f64; 3],
+    /// 1-sigma of `rotation_vector`, rad.
     pub rotation_vector_sigma: [f64; 3],
     /// Roll, pitch, yaw of Rcorr_i (Rcorr = Rz(yaw) Ry(pitch) Rx(roll)), degrees.
     pub euler_deg: [f64; 3],
+    /// 1-sigma of `euler_deg`, degrees.
     pub euler_deg_sigma: [f64; 3],
     /// s_i: per-axis factors applied to the readings (the inverse of the sensor's gains).
     pub scale: [f64; 3],
+    /// 1-sigma of `scale`.
     pub scale_sigma: [f64; 3],
     /// The noise the fit assumed, per axis, T: the part of each reading's error independent
     /// between positions, and the part common to all of them (the subtracted background's).
     #[serde(default)]
     pub reading_sigma: f64,
+    /// The part common to all of the sensor's positions (the subtracted background's), per
+    /// axis, T.
     #[serde(default)]
     pub background_sigma: f64,
     /// f_i: the constant field subtracted from the readings before the scale (hard iron and the
     /// local background), T, sensor frame; zero unless `sensor_field` was estimated.
     #[serde(default)]
     pub field: [f64; 3],
+    /// 1-sigma of `field`, T.
     #[serde(default)]
     pub field_sigma: [f64; 3],
     /// The white noise per axis (sensor frame, T) the residuals showed, when the calibration
@@ -97,6 +105,7 @@ pub struct StageCost {
     pub stage: String,
     /// Chi-square after the stage.
     pub cost: f64,
+    /// Solver iterations the stage took.
     pub iterations: u32,
     /// The solver's termination ("-" for the initial cost).
     pub termination: String,
@@ -116,33 +125,41 @@ pub struct RigCalibration {
     pub scale_gauge: ScaleGauge,
     /// The rig's nominal moment strength, A m^2, and unit direction (rig frame).
     pub nominal_strength: f64,
+    /// The rig's nominal unit moment direction, rig frame.
     pub nominal_direction: [f64; 3],
     /// m, A m^2.
     pub strength: f64,
+    /// 1-sigma of `strength`, A m^2.
     pub strength_sigma: f64,
     /// H, unit vector, rig frame.
     pub direction: [f64; 3],
+    /// 1-sigma of each component of `direction`.
     pub direction_sigma: [f64; 3],
     /// Roll, pitch, yaw of the smallest rotation taking the nominal direction to `direction`, deg.
     pub direction_euler_deg: [f64; 3],
+    /// 1-sigma of `direction_euler_deg`, deg.
     pub direction_euler_deg_sigma: [f64; 3],
     /// e_mag, magnet centre minus its mount point, m, in the magnet's frame (the minimal rotation
     /// taking +z to its axis; 0 in the translation gauge).
     pub magnet_offset: [f64; 3],
+    /// 1-sigma of `magnet_offset`, m.
     pub magnet_offset_sigma: [f64; 3],
     /// Final chi-square (sum of squared whitened residuals).
     pub cost: f64,
     /// Residuals minus estimated parameters.
     pub dof: usize,
+    /// Whitened residuals in the final solve.
     pub residuals: usize,
     /// Parameters estimated in the final solve (after the gauge).
     pub parameters: usize,
     /// The final solve's termination.
     pub termination: String,
+    /// Whether the final solve converged.
     pub converged: bool,
     /// Poorly determined parameters, misfit, collinear positions, failed solves. Empty for a
     /// clean calibration.
     pub warnings: Vec<String>,
+    /// Each sensor's calibration, rig order.
     pub sensors: Vec<SensorCalibration>,
     /// Cost after each stage, in order, ending with the joint solve.
     pub stages: Vec<StageCost>,
@@ -163,6 +180,8 @@ pub struct RigCalibration {
     /// field (the magnet's field's power: 1 in proportion); absent in older files: 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learned_relative_at: Option<f64>,
+    /// The power of the magnet's field the model error grows with (1: in proportion); absent in
+    /// older files: 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learned_relative_power: Option<f64>,
     /// The rows' poses fitted again, when the noise was learned.

@@ -16,6 +16,8 @@
 //! other one its field there), on a mantle the mean of the two sides. magpylib's `CylinderSegment`
 //! returns the same.
 
+#![warn(missing_docs)]
+
 use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::units::{FluxDensity, Length, Moment};
 use magtrack_core::{strength, FieldJacobian, FieldModel, Invalid, MagnetState};
@@ -34,12 +36,17 @@ pub fn link() {}
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Ring {
+    /// Moment magnitude, A m^2; exactly one of this and `remanence` is given.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub moment: Option<Moment>,
+    /// Remanence Br, T: gives the moment Br V / mu0 from the ring's volume.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub remanence: Option<FluxDensity>,
+    /// Outer diameter Do, m.
     pub outer_diameter: Length,
+    /// Diameter Di of the hole, m; less than `outer_diameter`.
     pub inner_diameter: Length,
+    /// Height along the moment, m.
     pub height: Length,
 }
 

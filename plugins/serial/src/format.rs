@@ -30,6 +30,7 @@ pub enum DropReason {
 }
 
 impl DropReason {
+    /// Every reason, in the order the drop counts list them.
     pub const ALL: [DropReason; 8] = [
         DropReason::EmptyLine,
         DropReason::NotText,
@@ -41,6 +42,7 @@ impl DropReason {
         DropReason::OutOfRange,
     ];
 
+    /// The reason's name: the key of its drop count and the start of its message.
     pub fn as_str(self) -> &'static str {
         match self {
             DropReason::EmptyLine => "empty line",
@@ -64,7 +66,9 @@ impl fmt::Display for DropReason {
 /// A dropped line: the reason and a detail for the message (which field, the value, the line).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Rejected {
+    /// Why the line was dropped.
     pub reason: DropReason,
+    /// What was wrong, for a person: the field, its value, the line quoted.
     pub detail: String,
 }
 
@@ -82,16 +86,21 @@ impl Rejected {
 pub enum Field {
     /// Device time, in `time_unit`.
     T,
+    /// The field's x component, in `unit`, sensor frame.
     Bx,
+    /// The field's y component, in `unit`, sensor frame.
     By,
+    /// The field's z component, in `unit`, sensor frame.
     Bz,
     /// A column that is read past (`_`): a temperature, a counter.
     Skip,
 }
 
 impl Field {
+    /// The names `fields` accepts, for messages.
     pub const NAMES: &'static str = "t, bx, by, bz, _ (a column to skip)";
 
+    /// The column `name` stands for in `fields` (`t`, `bx`, `by`, `bz`, `_`).
     pub fn from_name(name: &str) -> Option<Field> {
         match name {
             "t" => Some(Field::T),
@@ -103,6 +112,7 @@ impl Field {
         }
     }
 
+    /// The column's name in `fields`.
     pub fn name(self) -> &'static str {
         match self {
             Field::T => "t",
@@ -154,7 +164,9 @@ pub struct Parsed {
 /// A resolved line format: the columns, the separator and the units.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LineFormat {
+    /// The columns of a line, in order.
     pub fields: Vec<Field>,
+    /// How the columns are separated.
     pub separator: Separator,
     /// Tesla per unit of the field columns (1e-7 for "mG").
     pub tesla_per_unit: f64,
@@ -242,6 +254,7 @@ impl LineFormat {
         names.join(",")
     }
 
+    /// Whether a line has a device time column (`t`).
     pub fn has_time(&self) -> bool {
         self.fields.contains(&Field::T)
     }
@@ -305,6 +318,8 @@ impl Default for LineSplitter {
 }
 
 impl LineSplitter {
+    /// A splitter as after a connect: the bytes before the first line end come out as
+    /// [`Piece::Partial`].
     pub fn new() -> Self {
         LineSplitter {
             buf: Vec::with_capacity(MAX_LINE),

@@ -36,6 +36,8 @@
 //! - Reads block (with a [`READ_TIMEOUT`] to notice a dropped source); nothing polls in a loop.
 //!   Dropping the source stops its thread and closes the port.
 
+#![warn(missing_docs)]
+
 mod format;
 mod source;
 

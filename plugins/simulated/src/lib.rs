@@ -4,6 +4,8 @@
 //! the sensor's `noise` table, which the tracker also uses; these keys are what the tracker does
 //! not know.
 
+#![warn(missing_docs)]
+
 use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::units::{vector3, Angle, FluxDensity, Length};
 use magtrack_core::{DriverError, Invalid, OpenContext, SampleSource, Sensor, SensorErrors};
@@ -18,6 +20,8 @@ pub mod live;
 #[inline(never)]
 pub fn link() {}
 
+/// The `simulated` sensor driver: the errors the simulator gives this sensor's readings. Every
+/// key defaults to an ideal sensor.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Simulated {

@@ -12,6 +12,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::time::Duration;
 
+/// One simulated sensor's live sample source: a reading per time slot of the rig's rate, drawn
+/// when its slot has come.
 pub struct LiveSimulation {
     /// The moving magnet's path, axes, truth model and the error sources.
     world: World,

@@ -8,6 +8,8 @@
 //! are weighted, not evaluated. The gain is computed through S's Cholesky factor C: W = C^-1 P_xy^T, u = C^-1 nu,
 //! delta = W^T u, P+ = P - W^T W, nu^T S^-1 nu = |u|^2 (forward substitution only).
 
+#![warn(missing_docs)]
+
 use magtrack_core::linalg::cholesky_in_place;
 use magtrack_kalman::{Observation, Update};
 
@@ -57,6 +59,7 @@ pub struct UkfUpdate {
 }
 
 impl UkfUpdate {
+    /// An update with buffers for `n` error states and up to `m` whitened residuals.
     pub fn new(n: usize, m: usize) -> UkfUpdate {
         UkfUpdate {
             root: vec![0.0; n * n],
