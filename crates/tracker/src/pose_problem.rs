@@ -213,6 +213,7 @@ impl Problem for PoseProblem<'_> {
             5 => self.evaluate_n::<5, 5>(x, r, jac),
             6 => self.evaluate_n::<6, 6>(x, r, jac),
             9 => self.evaluate_n::<9, 9>(x, r, jac),
+            10 => self.evaluate_n::<10, 10>(x, r, jac),
             _ => self.evaluate_n::<0, MAX_PARAMETERS>(x, r, jac),
         }
     }
@@ -230,14 +231,17 @@ impl Problem for PoseProblem<'_> {
             5 => self.linearise_n::<5, 5>(x, normal, gradient),
             6 => self.linearise_n::<6, 6>(x, normal, gradient),
             9 => self.linearise_n::<9, 9>(x, normal, gradient),
+            // Two magnets of 5 DOF.
+            10 => self.linearise_n::<10, 10>(x, normal, gradient),
             _ => self.linearise_n::<0, MAX_PARAMETERS>(x, normal, gradient),
         }
     }
 }
 
-/// One reading's derivatives: the predicted field's (rig frame) by each parameter, rows x, y, z,
-/// `W` wide (n of the columns used).
-type Rows<const W: usize> = [[f64; W]; 3];
+/// One reading's derivatives: the predicted field's (rig frame) by each parameter, a column of
+/// three per parameter (n of the `W` used). By columns, so that a block of a model's Jacobian is
+/// copied whole and each column is read as one vector.
+type Columns<const W: usize> = [[f64; 3]; W];
 
 impl PoseProblem<'_> {
     /// What the Jacobian needs of each magnet at `x`.
@@ -278,25 +282,25 @@ impl PoseProblem<'_> {
         at
     }
 
-    /// For each reading k in turn: `each(k, sensor, predicted, reading, rows)` with the field
+    /// For each reading k in turn: `each(k, sensor, predicted, reading, columns)` with the field
     /// predicted at the sensor (rig frame, T), the reading (sensor frame) and, when `derivatives`,
-    /// the prediction's derivatives in `rows` (n of its `W` columns). Stops at the first `each`
-    /// that returns false, and returns whether none did.
+    /// the prediction's derivatives (n of the `W` columns). Stops at the first `each` that
+    /// returns false, and returns whether none did.
     #[inline(always)]
     fn each_reading<const N: usize, const W: usize>(
         &self,
         x: &[f64],
         derivatives: bool,
-        mut each: impl FnMut(usize, &WeightedSensor, &Vector3<f64>, &Vector3<f64>, &Rows<W>) -> bool,
+        mut each: impl FnMut(usize, &WeightedSensor, &Vector3<f64>, &Vector3<f64>, &Columns<W>) -> bool,
     ) -> bool {
         let count = self.layout.count();
         let at = self.magnets_at(x);
         let background = self.background_at(x);
-        let mut rows = [[0.0; W]; 3];
+        let mut columns = [[0.0; 3]; W];
         // The background's columns are the same for every reading.
         if let (true, Some(b)) = (derivatives, self.layout.background_index()) {
-            for (i, row) in rows.iter_mut().enumerate() {
-                row[b + i] = BACKGROUND_UNIT;
+            for i in 0..3 {
+                columns[b + i][i] = BACKGROUND_UNIT;
             }
         }
         for (k, SensorReading { sensor, field }) in self.readings.iter().enumerate() {
@@ -311,26 +315,19 @@ impl PoseProblem<'_> {
                 let (field, j) = model.field_and_jacobian(&magnet.state, s.position());
                 predicted += field;
                 let p = magnet.position_column;
-                for (i, row) in rows.iter_mut().enumerate() {
-                    for c in 0..3 {
-                        row[p + c] = j.d_position[(i, c)];
-                    }
+                for c in 0..3 {
+                    columns[p + c] = j.d_position.fixed_columns::<1>(c).into();
                 }
                 if let Some(d) = magnet.direction_column {
                     let du = j.d_moment * magnet.d_direction;
-                    for (i, row) in rows.iter_mut().enumerate() {
-                        row[d] = du[(i, 0)];
-                        row[d + 1] = du[(i, 1)];
-                    }
+                    columns[d] = du.fixed_columns::<1>(0).into();
+                    columns[d + 1] = du.fixed_columns::<1>(1).into();
                 }
                 if let Some(d) = magnet.strength_column {
-                    let ds = j.d_moment * magnet.d_strength;
-                    for (i, row) in rows.iter_mut().enumerate() {
-                        row[d] = ds[i];
-                    }
+                    columns[d] = (j.d_moment * magnet.d_strength).into();
                 }
             }
-            if !each(k, s, &predicted, field, &rows) {
+            if !each(k, s, &predicted, field, &columns) {
                 return false;
             }
         }
@@ -346,18 +343,19 @@ impl PoseProblem<'_> {
     ) -> bool {
         let n = dim::<N>(self.layout.dim());
         let derivatives = jac.is_some();
-        self.each_reading::<N, W>(x, derivatives, |k, s, predicted, reading, rows| {
+        self.each_reading::<N, W>(x, derivatives, |k, s, predicted, reading, columns| {
             let Some(residual) = s.residual(predicted, reading) else {
                 return false;
             };
             r[3 * k..3 * k + 3].copy_from_slice(residual.as_slice());
             if let Some(jac) = jac.as_deref_mut() {
-                // The rows turned into the sensor's frame and weighted, as the residual is.
+                // The columns turned into the sensor's frame and weighted, as the residual is.
                 let to_sensor = s.rig_to_sensor() * s.weight;
                 let out = &mut jac[3 * n * k..3 * n * (k + 1)];
-                for i in 0..3 {
-                    for c in 0..n {
-                        out[i * n + c] = (0..3).map(|l| to_sensor[(i, l)] * rows[l][c]).sum();
+                for (c, column) in columns.iter().enumerate().take(n) {
+                    let turned = to_sensor * Vector3::from(*column);
+                    for i in 0..3 {
+                        out[i * n + c] = turned[i];
                     }
                 }
             }
@@ -368,7 +366,8 @@ impl PoseProblem<'_> {
     /// The normal equations without the Jacobian: for a sensor turned by a rotation Q, its rows
     /// w Q D and residual w (Q B - b) give w^2 D^T D, w^2 D^T (B - Q^T b) and w^2 |B - Q^T b|^2,
     /// so only the reading is turned, into the rig's frame. A sensor whose matrix is not a
-    /// rotation has its rows turned, as [`Problem::evaluate`] does.
+    /// rotation has its columns turned, as [`Problem::evaluate`] does. Summed in `W` x `W`
+    /// locals (registers, for the specialised sizes), then written out.
     #[inline(always)]
     fn linearise_n<const N: usize, const W: usize>(
         &self,
@@ -377,37 +376,38 @@ impl PoseProblem<'_> {
         gradient: &mut [f64],
     ) -> Option<f64> {
         let n = dim::<N>(self.layout.dim());
-        let (normal, gradient) = (&mut normal[..n * n], &mut gradient[..n]);
-        normal.fill(0.0);
-        gradient.fill(0.0);
-        let mut cost = 0.0;
-        let mut turned = [[0.0; W]; 3];
-        self.each_reading::<N, W>(x, true, |_, s, predicted, reading, rows| {
-            let (rows, e, w2) = if s.orthonormal() {
-                (rows, predicted - s.to_rig(reading), s.weight * s.weight)
+        let (mut a, mut g, mut cost) = ([[0.0; W]; W], [0.0; W], 0.0);
+        let mut turned = [[0.0; 3]; W];
+        self.each_reading::<N, W>(x, true, |_, s, predicted, reading, columns| {
+            // Columns and residual, and the weight their products take: unweighted in the rig
+            // frame, w^2; turned and weighted, 1.
+            let (columns, e, w2) = if s.orthonormal() {
+                (columns, predicted - s.to_rig(reading), s.weight * s.weight)
             } else {
                 let to_sensor = s.rig_to_sensor() * s.weight;
-                for (i, out) in turned.iter_mut().enumerate() {
-                    for (c, v) in out.iter_mut().enumerate().take(n) {
-                        *v = (0..3).map(|l| to_sensor[(i, l)] * rows[l][c]).sum();
-                    }
+                for (out, column) in turned.iter_mut().zip(columns).take(n) {
+                    *out = (to_sensor * Vector3::from(*column)).into();
                 }
                 let residual = (s.rig_to_sensor() * predicted - reading) * s.weight;
                 (&turned, residual, 1.0)
             };
-            cost += w2 * e.norm_squared();
+            let we = [e[0] * w2, e[1] * w2, e[2] * w2];
+            cost += we[0] * e[0] + we[1] * e[1] + we[2] * e[2];
             for i in 0..n {
-                let (d0, d1, d2) = (rows[0][i], rows[1][i], rows[2][i]);
-                gradient[i] += w2 * (d0 * e[0] + d1 * e[1] + d2 * e[2]);
+                let [d0, d1, d2] = columns[i];
+                g[i] += d0 * we[0] + d1 * we[1] + d2 * we[2];
                 for k in i..n {
-                    normal[i * n + k] += w2 * (d0 * rows[0][k] + d1 * rows[1][k] + d2 * rows[2][k]);
+                    let [c0, c1, c2] = columns[k];
+                    a[i][k] += w2 * (d0 * c0 + d1 * c1 + d2 * c2);
                 }
             }
             true
         });
         for i in 0..n {
-            for k in 0..i {
-                normal[i * n + k] = normal[k * n + i];
+            gradient[i] = g[i];
+            for k in i..n {
+                normal[i * n + k] = a[i][k];
+                normal[k * n + i] = a[i][k];
             }
         }
         cost.is_finite().then_some(cost)
