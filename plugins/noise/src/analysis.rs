@@ -48,12 +48,29 @@ pub fn analyse_axis(readings: &[f64], interval: f64) -> AxisNoise {
 }
 
 /// One sensor's recording at rest: its samples' times (ns, increasing) and readings (T,
-/// sensor frame, raw). Refused below [`MIN_SAMPLES`], or when an axis never changes.
+/// sensor frame, raw). Refused below [`MIN_SAMPLES`], when the times are not one a reading and
+/// increasing, or when an axis never changes.
 pub fn analyse_sensor(
     id: &str,
     t_ns: &[u64],
     readings: &[[f64; 3]],
 ) -> Result<SensorNoise, String> {
+    if t_ns.len() != readings.len() {
+        return Err(format!(
+            "sensor {id:?} has {} times for {} readings: one time a reading is needed",
+            t_ns.len(),
+            readings.len()
+        ));
+    }
+    if let Some(k) = t_ns.windows(2).position(|w| w[1] <= w[0]) {
+        return Err(format!(
+            "sensor {id:?}: sample {} at {} ns is not after the one before it ({} ns); the \
+             Allan deviation needs the recording in time order",
+            k + 1,
+            t_ns[k + 1],
+            t_ns[k]
+        ));
+    }
     if readings.len() < MIN_SAMPLES {
         return Err(format!(
             "sensor {id:?} has {} samples; at least {MIN_SAMPLES} are needed (record longer at rest)",

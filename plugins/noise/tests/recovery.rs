@@ -264,6 +264,26 @@ fn a_sensor_needs_enough_samples_and_changing_axes() {
     assert!(error.contains("axis y"), "{error}");
 }
 
+#[test]
+fn times_out_of_order_or_not_one_a_reading_are_refused_by_name() {
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let (mut t, b) = sensor_samples(&mut rng, MIN_SAMPLES, [1e-7; 3]);
+    let error = analyse_sensor("s0", &t[1..], &b).unwrap_err();
+    assert!(
+        error.contains("\"s0\"") && error.contains(&format!("{} times", t.len() - 1)),
+        "{error}"
+    );
+    // A sample that goes back in time, and one at the same time as the one before it.
+    for back in [t[9] - 1, t[9]] {
+        t[10] = back;
+        let error = analyse_sensor("s0", &t, &b).unwrap_err();
+        assert!(
+            error.contains("sample 10") && error.contains("time order"),
+            "{error}"
+        );
+    }
+}
+
 fn temp_dir(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("magtrack-noise-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
