@@ -608,12 +608,14 @@ mod tests {
         all
     }
 
-    #[test]
-    fn the_jacobian_of_every_layout_matches_central_differences() {
-        let sensors = sensors();
-        let readings: Vec<_> = (0..sensors.len())
-            .map(|k| SensorReading::new(k, Vector3::new(1e-6, -2e-6, 3e-6)))
-            .collect();
+    /// For every layout of `layouts()`: the problem of `sensors` and `readings` with one or two
+    /// magnets (a tilted axis each), and parameters at a point off the chart's centre with a
+    /// background, to `check`.
+    fn at_every_layout(
+        sensors: &[WeightedSensor],
+        readings: &[SensorReading],
+        mut check: impl FnMut(Layout, &mut PoseProblem, &[f64]),
+    ) {
         let magnets = [
             (
                 Vector3::new(0.02, -0.01, 0.15),
@@ -634,11 +636,10 @@ mod tests {
                 layout,
                 magnets: &terms,
                 background: Vector3::new(1e-5, 2e-5, -4e-5),
-                sensors: &sensors,
-                readings: &readings,
+                sensors,
+                readings,
             };
-            let n = layout.dim();
-            let mut x = vec![0.0; n];
+            let mut x = vec![0.0; layout.dim()];
             for (m, (position, _)) in magnets[..layout.count()].iter().enumerate() {
                 problem.set_magnet(m, position, 1.1, &mut x);
                 if let Some(i) = layout.direction_index(m) {
@@ -647,6 +648,19 @@ mod tests {
                 }
             }
             problem.set_background(&Vector3::new(2e-5, -1e-5, 3e-5), &mut x);
+            check(layout, &mut problem, &x);
+        }
+    }
+
+    #[test]
+    fn the_jacobian_of_every_layout_matches_central_differences() {
+        let sensors = sensors();
+        let readings: Vec<_> = (0..sensors.len())
+            .map(|k| SensorReading::new(k, Vector3::new(1e-6, -2e-6, 3e-6)))
+            .collect();
+        at_every_layout(&sensors, &readings, |layout, problem, x| {
+            let n = layout.dim();
+            let x = x.to_vec();
             let m = 3 * sensors.len();
             let (mut r, mut jac) = (vec![0.0; m], vec![f64::NAN; m * n]);
             assert!(problem.evaluate(&x, &mut r, Some(&mut jac)));
@@ -668,7 +682,7 @@ mod tests {
                     );
                 }
             }
-        }
+        });
     }
 
     #[test]
@@ -685,37 +699,8 @@ mod tests {
         let readings: Vec<_> = (0..sensors.len())
             .map(|k| SensorReading::new(k, Vector3::new(1e-6, -2e-6 * k as f64, 3e-6)))
             .collect();
-        let axes = [Vector3::new(0.2, -0.3, 1.0), Vector3::new(1.0, 0.1, 0.2)];
-        let positions = [
-            Vector3::new(0.02, -0.01, 0.15),
-            Vector3::new(-0.04, 0.03, 0.11),
-        ];
-        for layout in layouts() {
-            let terms: Vec<MagnetTerm> = axes[..layout.count()]
-                .iter()
-                .map(|axis| MagnetTerm {
-                    model: &TestDipole,
-                    chart: DirectionChart::at(axis),
-                    strength: 1.2,
-                })
-                .collect();
-            let mut problem = PoseProblem {
-                layout,
-                magnets: &terms,
-                background: Vector3::new(1e-5, 2e-5, -4e-5),
-                sensors: &sensors,
-                readings: &readings,
-            };
+        at_every_layout(&sensors, &readings, |layout, problem, x| {
             let (n, m) = (layout.dim(), problem.num_residuals());
-            let mut x = vec![0.0; n];
-            for (k, position) in positions[..layout.count()].iter().enumerate() {
-                problem.set_magnet(k, position, 1.1, &mut x);
-                if let Some(i) = layout.direction_index(k) {
-                    x[i] = 0.3;
-                    x[i + 1] = -0.2;
-                }
-            }
-            problem.set_background(&Vector3::new(2e-5, -1e-5, 3e-5), &mut x);
             let (mut r, mut jac) = (vec![0.0; m], vec![0.0; m * n]);
             assert!(problem.evaluate(&x, &mut r, Some(&mut jac)));
             let (mut normal, mut gradient) = (vec![0.0; n * n], vec![0.0; n]);
@@ -746,7 +731,7 @@ mod tests {
                     );
                 }
             }
-        }
+        });
     }
 
     #[test]
