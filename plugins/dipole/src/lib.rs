@@ -4,6 +4,8 @@
 //! The moment comes from the config directly, or from remanence and volume (m = Br V / mu0), or from
 //! remanence and a cylinder's diameter and height.
 
+#![warn(missing_docs)]
+
 use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::units::{FluxDensity, Length, Moment, Volume};
 use magtrack_core::{strength, FieldJacobian, FieldModel, Invalid, MagnetState, MU0};
@@ -20,14 +22,19 @@ pub fn link() {}
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Dipole {
+    /// The moment's magnitude, given directly.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub moment: Option<Moment>,
+    /// The magnet's remanence Br, for m = Br V / mu0.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub remanence: Option<FluxDensity>,
+    /// The magnet's volume V.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub volume: Option<Volume>,
+    /// A cylinder's diameter, for V with `height`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub diameter: Option<Length>,
+    /// A cylinder's height, along its moment.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub height: Option<Length>,
 }
