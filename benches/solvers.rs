@@ -25,6 +25,10 @@ use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt as CrateLm};
 use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver};
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
 use magtrack_fixtures::baseline::CrateAdapter;
+// How close the solvers' estimates must be: within AGREEMENT_SIGMAS standard deviations of each
+// other by the first solve's covariance (magtrack's solves stop within 1e-3 sigma of the minimum,
+// the crate at its own ftol; see the fixtures' solver kit).
+use magtrack_fixtures::kit::solver::{sigmas_apart, AGREEMENT_SIGMAS};
 use magtrack_fixtures::cube::{
     moment, readings, sensors, truth, warm_start, MOMENT, PERTURBATION, WARM_OFFSET,
 };
@@ -34,11 +38,6 @@ use magtrack_tracker::WeightedSensor;
 use nalgebra::{Dyn, OMatrix, OVector, Owned, Rotation3, Unit, Vector3, U3};
 use std::hint::black_box;
 
-/// How close the three solvers' estimates must be, m. Each stops once the quadratic model has
-/// less than ftol = 1e-12 of the cost left to gain (MINPACK's test, or the Newton decrement):
-/// within sqrt(1e-12 x cost), about 3e-6 standard deviations, of the minimum, which on the cube's
-/// weakest axis is a few nanometres.
-const AGREEMENT: f64 = 1e-8;
 
 /// The 3-DOF [`PoseProblem`] written out for the `levenberg-marquardt` crate, fixed-size (3
 /// parameters) as the crate works best.
@@ -124,6 +123,7 @@ fn solve_3dof(c: &mut Criterion) {
             );
             estimates.push((name, Vector3::from(x)));
         }
+        let covariance = instances[0].covariance().expect("a covariance").to_vec();
         let (solved, report) = crate_lm.minimize(crate_problem.clone());
         assert!(
             report.termination.was_successful(),
@@ -138,10 +138,10 @@ fn solve_3dof(c: &mut Criterion) {
         );
         estimates.push(("crate-lm", solved.p));
         for (name, estimate) in &estimates[1..] {
-            let gap = (estimate - estimates[0].1).norm();
+            let apart = sigmas_apart(&covariance, estimate.as_slice(), estimates[0].1.as_slice());
             assert!(
-                gap <= AGREEMENT,
-                "{count} sensors: {name} ends {gap:e} m from {} ({estimate:?} vs {:?})",
+                apart <= AGREEMENT_SIGMAS,
+                "{count} sensors: {name} ends {apart:e} sigma from {} ({estimate:?} vs {:?})",
                 estimates[0].0,
                 estimates[0].1
             );
@@ -171,11 +171,6 @@ fn solve_3dof(c: &mut Criterion) {
     }
     group.finish();
 }
-
-/// How close the full-state solvers' axes must be, rad, strengths (relative) and backgrounds, T.
-const AXIS_AGREEMENT: f64 = 1e-8;
-const STRENGTH_AGREEMENT: f64 = 1e-8;
-const BACKGROUND_AGREEMENT: f64 = 1e-12;
 
 /// Every registered solver (each from its catalog example), the levenberg-marquardt plugin
 /// first: the one the others' estimates are compared with.
@@ -357,8 +352,9 @@ fn solve_full_state(c: &mut Criterion) {
                     "{solver_name:>16}, {name}: {} iterations, {} evaluations, cost {:.6e}, {:?}",
                     report.iterations, report.evaluations, report.cost, report.termination
                 );
-                    estimates.push((solver_name, read(problem, &x)));
+                    estimates.push((solver_name, read(problem, &x), x));
                 }
+                let covariance = instances[0].covariance().expect("a covariance").to_vec();
                 let (solved, report) = crate_lm.minimize(CrateAdapter::new(problem, warm_x));
                 assert!(
                     report.termination.was_successful(),
@@ -372,22 +368,25 @@ fn solve_full_state(c: &mut Criterion) {
                     report.termination
                 );
                 let crate_x = solved.params();
-                estimates.push(("crate-lm", read(problem, crate_x.as_slice())));
-                let (reference, r) = &estimates[0];
-                for (solver_name, e) in &estimates[1..] {
+                estimates.push((
+                    "crate-lm",
+                    read(problem, crate_x.as_slice()),
+                    crate_x.as_slice().to_vec(),
+                ));
+                let (reference, r, reference_x) = &estimates[0];
+                for (solver_name, e, x) in &estimates[1..] {
                     let position = (e.magnet.position - r.magnet.position).norm();
                     let axis = angle(&e.magnet.moment, &r.magnet.moment);
                     let strength = (e.magnet.moment.norm() / r.magnet.moment.norm() - 1.0).abs();
                     let background = (e.background - r.background).norm();
+                    let apart = sigmas_apart(&covariance, x, reference_x);
                     eprintln!(
-                        "{name}: {solver_name} - {reference}: position {position:.1e} m, axis \
-                     {axis:.1e} rad, strength {strength:.1e}, background {background:.1e} T"
+                        "{name}: {solver_name} - {reference}: {apart:.1e} sigma; position \
+                     {position:.1e} m, axis {axis:.1e} rad, strength {strength:.1e}, background \
+                     {background:.1e} T"
                     );
                     assert!(
-                        position <= AGREEMENT
-                            && axis <= AXIS_AGREEMENT
-                            && strength <= STRENGTH_AGREEMENT
-                            && background <= BACKGROUND_AGREEMENT,
+                        apart <= AGREEMENT_SIGMAS,
                         "{name}: {solver_name} disagrees with {reference}"
                     );
                 }

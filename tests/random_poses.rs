@@ -126,8 +126,8 @@ fn without_the_gate_the_same_frames_are_often_wrong_but_converged() {
     let page = magtrack_fixtures::readme::docs("tracking.md").replace('\n', " ");
     let mut rates = Vec::new();
     for (name, quoted) in [
-        ("seed-two-sensors.toml", "56.6"),
-        ("cube-eight-sensors.toml", "7.3"),
+        ("seed-two-sensors.toml", "56.7"),
+        ("cube-eight-sensors.toml", "7.9"),
     ] {
         let rig = rig(name);
         let errors = ErrorModel::from_rig(&rig);

@@ -8,7 +8,7 @@ use magtrack_sim::run::measure;
 use magtrack_sim::{simulate, ErrorModel};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
 use magtrack_tracker::{position_crlb, Tracker};
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
 
 #[test]
@@ -157,6 +157,17 @@ fn solve_with(
     readings: &[SensorReading],
     start: Vector3<f64>,
 ) -> (Vector3<f64>, magtrack_core::SolveReport) {
+    let (x, report, _) = solve_with_covariance(solver, rig, readings, start);
+    (x, report)
+}
+
+/// [`solve_with`], and the solve's covariance of the position.
+fn solve_with_covariance(
+    solver: &dyn Solver,
+    rig: &magtrack_core::Rig,
+    readings: &[SensorReading],
+    start: Vector3<f64>,
+) -> (Vector3<f64>, magtrack_core::SolveReport, Matrix3<f64>) {
     let geometry = Tracker::uncalibrated(rig).sensors().to_vec();
     let magnet = [MagnetTerm::at_moment(
         rig.magnets[0].model.as_ref(),
@@ -164,10 +175,12 @@ fn solve_with(
     )];
     let mut problem = PoseProblem::position(&magnet, &geometry, readings);
     let mut x = [start.x, start.y, start.z];
-    let report = solver
-        .instance(3, 3 * readings.len())
-        .solve(&mut problem, &mut x);
-    (Vector3::from(x), report)
+    let mut instance = solver.instance(3, 3 * readings.len());
+    let report = instance.solve(&mut problem, &mut x);
+    let covariance = instance
+        .covariance()
+        .map_or(Matrix3::from_element(f64::NAN), Matrix3::from_row_slice);
+    (Vector3::from(x), report, covariance)
 }
 
 fn two_sensor_rig() -> magtrack_core::Rig {
@@ -208,11 +221,17 @@ fn lm_and_gauss_newton_agree_on_well_conditioned_problems() {
             *b += Vector3::from_fn(|_, _| rng.random_range(-1e-7..1e-7));
         }
         let start = truth + Vector3::new(2e-3, -2e-3, 1e-3);
-        let (x_lm, r_lm) = solve_with(&lm, &rig, &readings, start);
+        let (x_lm, r_lm, covariance) = solve_with_covariance(&lm, &rig, &readings, start);
         let (x_gn, r_gn) = solve_with(&gn, &rig, &readings, start);
         assert!(r_lm.termination.is_success() && r_gn.termination.is_success());
-        assert!((x_lm - x_gn).norm() < 1e-9, "{x_lm} vs {x_gn}");
-        assert!((r_lm.cost - r_gn.cost).abs() <= 1e-9 * r_lm.cost.max(1e-12));
+        // Each stops with less than chi_square_tol of chi-square left to gain, within
+        // sqrt(chi_square_tol) sigma of the minimum: the two within twice that of each other, and
+        // their chi-squares within chi_square_tol.
+        let tolerance = lm.chi_square_tol;
+        let gap = x_lm - x_gn;
+        let apart = gap.dot(&(covariance.try_inverse().unwrap() * gap)).sqrt();
+        assert!(apart <= 2.0 * tolerance.sqrt(), "{x_lm} vs {x_gn}: {apart:e} sigma");
+        assert!((r_lm.cost - r_gn.cost).abs() <= tolerance, "{r_lm:?} vs {r_gn:?}");
     }
 }
 

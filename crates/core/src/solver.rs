@@ -40,6 +40,14 @@ pub trait Problem {
         let cost = crate::solver_kit::sum_of_squares(r);
         cost.is_finite().then_some(cost)
     }
+
+    /// Whether every residual is divided by its 1-sigma, so that the cost is a chi-square: a
+    /// solver may then stop once the chi-square left to gain is below an absolute tolerance
+    /// (`chi_square_tol`), a distance in standard deviations, whatever the cost. By default
+    /// false: a cost in the problem's own units has no such scale.
+    fn whitened(&self) -> bool {
+        false
+    }
 }
 
 /// Why a solve stopped. A termination is data: failed solves are reported, not raised.
@@ -50,7 +58,8 @@ pub enum Termination {
     ConvergedGradient,
     /// The step became negligible relative to the parameters.
     ConvergedStep,
-    /// The relative cost reduction became negligible.
+    /// What the cost had left to gain became negligible: a fraction `ftol` of the cost, or, for a
+    /// whitened problem, a chi-square below `chi_square_tol`.
     ConvergedCost,
     /// The cost is (numerically) zero.
     ConvergedZeroResidual,

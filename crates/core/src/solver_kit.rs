@@ -28,13 +28,23 @@ pub fn gradient_converged(a: &[f64], g: &[f64], cost: f64, n: usize, gtol: f64) 
 
 /// The Newton-decrement test (Boyd and Vandenberghe, 9.5.1): the Gauss-Newton step `gn_step` =
 /// -(J^T J)^-1 g would lower the cost, by the quadratic model, by g^T (J^T J)^-1 g = -g . dx; when
-/// that is at most `ftol` of the cost, no step can gain more and the solve stops without
-/// evaluating one. (For whitened residuals the decrement is a chi-square: the squared distance,
-/// in standard deviations, from the model's minimum.)
+/// that is at most `threshold` ([`gain_threshold`]), no step can gain more worth having and the
+/// solve stops without evaluating one. (For whitened residuals the decrement is a chi-square: the
+/// squared distance, in standard deviations, from the model's minimum.)
 #[inline]
-pub fn decrement_converged(g: &[f64], gn_step: &[f64], cost: f64, ftol: f64) -> bool {
+pub fn decrement_converged(g: &[f64], gn_step: &[f64], threshold: f64) -> bool {
     let decrement: f64 = -g.iter().zip(gn_step).map(|(a, b)| a * b).sum::<f64>();
-    decrement <= ftol * cost
+    decrement <= threshold
+}
+
+/// The gain in cost below which a solve at `cost` stops: `ftol` of the cost, or, for a whitened
+/// problem ([`Problem::whitened`]), at least `chi_square_tol`, an absolute chi-square. A frame's
+/// chi-square is about its degrees of freedom, so the relative test alone goes on to within
+/// sqrt(ftol x dof) sigma of the minimum (3e-6 at ftol = 1e-12), one linearisation past any
+/// statistical use; the absolute one stops within sqrt(chi_square_tol) sigma (1e-3 at 1e-6).
+#[inline]
+pub fn gain_threshold(cost: f64, ftol: f64, chi_square_floor: f64) -> f64 {
+    (ftol * cost).max(chi_square_floor)
 }
 
 /// The step test, |dx| <= xtol sqrt(|x|^2 + xtol^2), in squares.

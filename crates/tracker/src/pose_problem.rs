@@ -201,6 +201,11 @@ impl Problem for PoseProblem<'_> {
         self.layout.dim()
     }
 
+    /// Every residual is divided by its sensor's sigma: the cost is the frame's chi-square.
+    fn whitened(&self) -> bool {
+        true
+    }
+
     fn num_residuals(&self) -> usize {
         3 * self.readings.len()
     }

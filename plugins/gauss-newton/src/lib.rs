@@ -3,9 +3,11 @@
 //! consecutive steps) rather than carrying on. Each instance steps from its own
 //! [`NormalEquations`]: a solve allocates nothing.
 
+#![warn(missing_docs)]
+
 use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::solver_kit::{
-    decrement_converged, step_converged, tolerances, NormalEquations, ZERO_COST,
+    decrement_converged, gain_threshold, step_converged, tolerances, NormalEquations, ZERO_COST,
 };
 use magtrack_core::{Invalid, Problem, SolveReport, Solver, SolverInstance, Termination};
 use serde::{Deserialize, Serialize};
@@ -15,17 +17,27 @@ use serde::{Deserialize, Serialize};
 #[inline(never)]
 pub fn link() {}
 
+/// The Gauss-Newton solver's options, as a rig's `[solver]` table gives them.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GaussNewton {
+    /// Iterations at most; the solve reports `max_iterations` beyond.
     #[serde(default = "defaults::max_iterations")]
     pub max_iterations: u32,
+    /// Stop when a step changes the cost by less than this fraction, or the Newton decrement
+    /// is below it.
     #[serde(default = "tolerances::ftol")]
     pub ftol: f64,
+    /// Stop when the step is smaller than this fraction of the parameter norm.
     #[serde(default = "tolerances::xtol")]
     pub xtol: f64,
+    /// Stop when the cosine between the residual and every Jacobian column is below this.
     #[serde(default = "tolerances::gtol")]
     pub gtol: f64,
+    /// For a whitened problem (its cost a chi-square): stop when the quadratic model has less
+    /// than this chi-square left to gain, within sqrt(chi_square_tol) sigma of the minimum.
+    #[serde(default = "tolerances::chi_square_tol")]
+    pub chi_square_tol: f64,
     /// Consecutive cost increases that count as divergence.
     #[serde(default = "defaults::patience")]
     pub patience: u32,
@@ -47,6 +59,7 @@ impl Default for GaussNewton {
             ftol: tolerances::ftol(),
             xtol: tolerances::xtol(),
             gtol: tolerances::gtol(),
+            chi_square_tol: tolerances::chi_square_tol(),
             patience: defaults::patience(),
         }
     }
@@ -61,6 +74,7 @@ magtrack_core::register_plugin! {
         tolerances::ftol_key("relative cost change test"),
         tolerances::XTOL_KEY,
         tolerances::GTOL_KEY,
+        tolerances::CHI_SQUARE_TOL_KEY,
         KeyInfo { name: "patience", kind: "integer", default: "3", doc: "consecutive cost increases reported as divergence" },
     ],
     example: "max_iterations = 50",
@@ -76,7 +90,7 @@ impl Solver for GaussNewton {
     }
 
     fn validate(&self) -> Result<(), Invalid> {
-        tolerances::check(self.ftol, self.xtol, self.gtol)?;
+        tolerances::check(self.ftol, self.xtol, self.gtol, self.chi_square_tol)?;
         if self.max_iterations == 0 {
             return Err(Invalid::new("max_iterations", 0, "must be at least 1"));
         }
@@ -101,6 +115,7 @@ impl SolverInstance for GaussNewtonInstance {
             Err(failed) => return failed,
         };
         let n = at.n();
+        let floor = tolerances::chi_square_floor(problem, options.chi_square_tol);
         let mut cost = report.cost;
         let initial_cost = cost;
         let mut rising = 0;
@@ -119,7 +134,8 @@ impl SolverInstance for GaussNewtonInstance {
                 termination = Termination::NumericalFailure;
                 break;
             }
-            if decrement_converged(&at.gradient[..n], &at.step[..n], cost, options.ftol) {
+            let threshold = gain_threshold(cost, options.ftol, floor);
+            if decrement_converged(&at.gradient[..n], &at.step[..n], threshold) {
                 termination = Termination::ConvergedCost;
                 break;
             }

@@ -5,11 +5,13 @@
 //! instance owns its buffers (the core's [`NormalEquations`] and [`TrialPoint`], the damped system
 //! and the scaling): a solve allocates nothing.
 
+#![warn(missing_docs)]
+
 use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::error::positive;
 use magtrack_core::linalg::{dim, spd_solve};
 use magtrack_core::solver_kit::{
-    decrement_converged, gradient_converged, step_converged, tolerances, NormalEquations,
+    decrement_converged, gain_threshold, gradient_converged, step_converged, tolerances, NormalEquations,
     TrialPoint, ZERO_COST,
 };
 use magtrack_core::{Invalid, Problem, SolveReport, Solver, SolverInstance, Termination};
@@ -20,12 +22,14 @@ use serde::{Deserialize, Serialize};
 #[inline(never)]
 pub fn link() {}
 
+/// The Levenberg-Marquardt solver's options, as a rig's `[solver]` table gives them.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LevenbergMarquardt {
     /// Initial damping relative to diag(J^T J); 0.01 as in the seed study.
     #[serde(default = "defaults::lambda0")]
     pub lambda0: f64,
+    /// Iterations at most; the solve reports `max_iterations` beyond.
     #[serde(default = "defaults::max_iterations")]
     pub max_iterations: u32,
     /// Stop when an accepted step reduces the cost by less than this fraction.
@@ -37,6 +41,10 @@ pub struct LevenbergMarquardt {
     /// Stop when the cosine between the residual and every Jacobian column is below this.
     #[serde(default = "tolerances::gtol")]
     pub gtol: f64,
+    /// For a whitened problem (its cost a chi-square): stop when the quadratic model has less
+    /// than this chi-square left to gain, within sqrt(chi_square_tol) sigma of the minimum.
+    #[serde(default = "tolerances::chi_square_tol")]
+    pub chi_square_tol: f64,
 }
 
 mod defaults {
@@ -56,6 +64,7 @@ impl Default for LevenbergMarquardt {
             ftol: tolerances::ftol(),
             xtol: tolerances::xtol(),
             gtol: tolerances::gtol(),
+            chi_square_tol: tolerances::chi_square_tol(),
         }
     }
 }
@@ -70,6 +79,7 @@ magtrack_core::register_plugin! {
         tolerances::ftol_key("relative cost reduction test"),
         tolerances::XTOL_KEY,
         tolerances::GTOL_KEY,
+        tolerances::CHI_SQUARE_TOL_KEY,
     ],
     example: "lambda0 = 0.01",
 }
@@ -91,7 +101,7 @@ impl Solver for LevenbergMarquardt {
 
     fn validate(&self) -> Result<(), Invalid> {
         positive("lambda0", Some(self.lambda0))?;
-        tolerances::check(self.ftol, self.xtol, self.gtol)?;
+        tolerances::check(self.ftol, self.xtol, self.gtol, self.chi_square_tol)?;
         if self.max_iterations == 0 {
             return Err(Invalid::new("max_iterations", 0, "must be at least 1"));
         }
@@ -146,6 +156,7 @@ impl LmInstance {
         damped.resize(n * n, 0.0);
         scale.resize(n, 0.0);
         scale.fill(0.0);
+        let floor = tolerances::chi_square_floor(problem, options.chi_square_tol);
         let mut cost = report.cost;
         let mut lambda = options.lambda0;
         let mut nu = 2.0;
@@ -205,12 +216,13 @@ impl LmInstance {
                 }
                 // A damped step predicts less than the undamped one: only when even it predicts
                 // almost nothing is the Gauss-Newton step worth solving for, to stop here.
-                if predicted <= options.ftol * cost {
+                let threshold = gain_threshold(cost, options.ftol, floor);
+                if predicted <= threshold {
                     for i in 0..n {
                         trial.x[i] = -at.gradient[i];
                     }
                     if spd_solve(&at.normal, n, &mut at.factor, &mut trial.x)
-                        && decrement_converged(&at.gradient[..n], &trial.x[..n], cost, options.ftol)
+                        && decrement_converged(&at.gradient[..n], &trial.x[..n], threshold)
                     {
                         termination = Termination::ConvergedCost;
                         break 'outer;
