@@ -85,7 +85,8 @@ pub struct BoundMap {
 pub type Grid = ([usize; 3], [f64; 3], Vec<Vector3<f64>>);
 
 /// The cell centres of an axis-aligned box cut into cells of at most `spacing`: per axis the
-/// count ceil(extent / spacing), at least 1. Errors name `key` for a bad spacing or box.
+/// count ceil(extent / spacing), at least 1. A bad spacing is refused under the key `grid`, a
+/// box with max below min under `tracking.volume`, more than `MAX_POINTS` points under `grid`.
 pub fn grid(min: &Vector3<f64>, max: &Vector3<f64>, spacing: f64) -> Result<Grid, Invalid> {
     if !(spacing > 0.0 && spacing.is_finite()) {
         return Err(Invalid::new(

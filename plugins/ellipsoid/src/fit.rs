@@ -157,14 +157,19 @@ pub enum FitError {
     },
     /// An axis's readings span almost nothing against the widest axis's span.
     #[error(
-        "axis {axis} does not vary (every sample reads {value:e} T): the sensor is stuck or was \
-         not rotated; rotate it so that every axis sees the field in both directions"
+        "axis {axis} does not vary (its samples lie within {span:e} T of {low:e} T, against a \
+         span of {widest:e} T on the widest axis): the sensor is stuck or was not rotated; rotate \
+         it so that every axis sees the field in both directions"
     )]
     AxisConstant {
         /// The axis, `x`, `y` or `z`.
         axis: char,
-        /// What the first sample reads on it, T.
-        value: f64,
+        /// Its lowest reading, T.
+        low: f64,
+        /// Its highest reading less its lowest, T.
+        span: f64,
+        /// The widest axis's span, T.
+        widest: f64,
     },
     /// The samples lie on one plane: the sensor was turned about one axis only.
     #[error(
@@ -614,20 +619,22 @@ pub(crate) fn fit_with_diagnostics(
 
 /// Refuses an axis whose readings do not vary.
 fn check_axes_vary(samples: &[Vector3<f64>]) -> Result<(), FitError> {
-    let range = |k: usize| {
-        let (lo, hi) = samples
+    let bounds = |k: usize| {
+        samples
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
                 (lo.min(s[k]), hi.max(s[k]))
-            });
-        hi - lo
+            })
     };
-    let ranges = [range(0), range(1), range(2)];
-    let widest = ranges.iter().copied().fold(0.0, f64::max);
-    match (0..3).find(|&k| ranges[k] <= CONSTANT_AXIS_TOLERANCE * widest) {
+    let bounds = [bounds(0), bounds(1), bounds(2)];
+    let span = |k: usize| bounds[k].1 - bounds[k].0;
+    let widest = (0..3).map(span).fold(0.0, f64::max);
+    match (0..3).find(|&k| span(k) <= CONSTANT_AXIS_TOLERANCE * widest) {
         Some(axis) => Err(FitError::AxisConstant {
             axis: AXES[axis],
-            value: samples[0][axis],
+            low: bounds[axis].0,
+            span: span(axis),
+            widest,
         }),
         None => Ok(()),
     }

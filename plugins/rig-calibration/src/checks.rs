@@ -110,9 +110,10 @@ pub(crate) fn check_input(
                     });
                 }
             }
+            // The row's own axis where it records one: the moment the fit will evaluate.
             let state = MagnetState {
                 position: p,
-                moment,
+                moment: measurement.axis.map_or(moment, |a| a * moment.norm()),
             };
             let point = nominal.sensors[i].position;
             if (point - p).norm() == 0.0
