@@ -25,19 +25,18 @@ use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt as CrateLm};
 use magtrack_core::{FieldModel, MagnetState, Problem, SensorReading, Solver};
 use magtrack_dipole::{dipole_field, dipole_field_and_jacobian, Dipole};
 use magtrack_fixtures::baseline::CrateAdapter;
+use magtrack_fixtures::cube::{
+    moment, readings, sensors, truth, warm_start, MOMENT, PERTURBATION, WARM_OFFSET,
+};
 // How close the solvers' estimates must be: within AGREEMENT_SIGMAS standard deviations of each
 // other by the first solve's covariance (magtrack's solves stop within 1e-3 sigma of the minimum,
 // the crate at its own ftol; see the fixtures' solver kit).
 use magtrack_fixtures::kit::solver::{sigmas_apart, AGREEMENT_SIGMAS};
-use magtrack_fixtures::cube::{
-    moment, readings, sensors, truth, warm_start, MOMENT, PERTURBATION, WARM_OFFSET,
-};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
 use magtrack_tracker::state::{DirectionChart, Layout, MagnetStates};
 use magtrack_tracker::WeightedSensor;
 use nalgebra::{Dyn, OMatrix, OVector, Owned, Rotation3, Unit, Vector3, U3};
 use std::hint::black_box;
-
 
 /// The 3-DOF [`PoseProblem`] written out for the `levenberg-marquardt` crate, fixed-size (3
 /// parameters) as the crate works best.

@@ -4,6 +4,7 @@
 mod common;
 
 use magtrack_core::{SensorErrors, SensorReading, Solver};
+use magtrack_fixtures::kit::solver::sigmas_apart;
 use magtrack_sim::run::measure;
 use magtrack_sim::{simulate, ErrorModel};
 use magtrack_tracker::pose_problem::{MagnetTerm, PoseProblem};
@@ -228,10 +229,16 @@ fn lm_and_gauss_newton_agree_on_well_conditioned_problems() {
         // sqrt(chi_square_tol) sigma of the minimum: the two within twice that of each other, and
         // their chi-squares within chi_square_tol.
         let tolerance = lm.chi_square_tol;
-        let gap = x_lm - x_gn;
-        let apart = gap.dot(&(covariance.try_inverse().unwrap() * gap)).sqrt();
-        assert!(apart <= 2.0 * tolerance.sqrt(), "{x_lm} vs {x_gn}: {apart:e} sigma");
-        assert!((r_lm.cost - r_gn.cost).abs() <= tolerance, "{r_lm:?} vs {r_gn:?}");
+        // (The covariance is symmetric: its column-major slice is its row-major one.)
+        let apart = sigmas_apart(covariance.as_slice(), x_lm.as_slice(), x_gn.as_slice());
+        assert!(
+            apart <= 2.0 * tolerance.sqrt(),
+            "{x_lm} vs {x_gn}: {apart:e} sigma"
+        );
+        assert!(
+            (r_lm.cost - r_gn.cost).abs() <= tolerance,
+            "{r_lm:?} vs {r_gn:?}"
+        );
     }
 }
 

@@ -341,13 +341,19 @@ fn refuses_an_axis_that_does_not_vary() {
         "{error}"
     );
     // The message gives the axis's span and the widest's, not one sample's reading.
-    let FitError::AxisConstant { low, span, widest, .. } = error else {
+    let FitError::AxisConstant {
+        low, span, widest, ..
+    } = error
+    else {
         unreachable!()
     };
     let z = samples.iter().map(|s| s.z);
     assert_eq!(low, z.clone().fold(f64::INFINITY, f64::min));
     assert_eq!(span, z.fold(f64::NEG_INFINITY, f64::max) - low);
-    assert!(span <= 1e-9 * widest && widest > 7e-5, "{span:e} {widest:e}");
+    assert!(
+        span <= 1e-9 * widest && widest > 7e-5,
+        "{span:e} {widest:e}"
+    );
 }
 
 #[test]

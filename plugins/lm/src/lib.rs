@@ -11,8 +11,8 @@ use magtrack_core::catalog::{KeyInfo, PluginKind};
 use magtrack_core::error::positive;
 use magtrack_core::linalg::{dim, spd_solve};
 use magtrack_core::solver_kit::{
-    decrement_converged, gain_threshold, gradient_converged, step_converged, tolerances, NormalEquations,
-    TrialPoint, ZERO_COST,
+    decrement_converged, gain_threshold, gradient_converged, step_converged, tolerances,
+    NormalEquations, TrialPoint, ZERO_COST,
 };
 use magtrack_core::{Invalid, Problem, SolveReport, Solver, SolverInstance, Termination};
 use serde::{Deserialize, Serialize};
