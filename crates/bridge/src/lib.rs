@@ -21,7 +21,7 @@ pub mod sequence;
 pub mod wire;
 
 use magtrack_ipc::{service_name, Node, Origin, PosePayload, Receiver, SamplePayload, Topic};
-use sequence::{SequenceCheck, Verdict};
+use sequence::{SequenceCheck, Stream, Verdict, POSES};
 use std::collections::{HashMap, HashSet};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
@@ -576,9 +576,10 @@ fn relay_in(
         }
     };
     let mut check = SequenceCheck::default();
-    // Per stream (sensor, or the poses): gaps seen, to report the first and every hundredth.
-    let mut gaps: HashMap<u32, u64> = HashMap::new();
-    let mut report_gap = |stream: u32, what: String, missing: u64, sequence: u64, after: u64| {
+    // Per stream (a bridge's publisher's sensor, or its poses): gaps seen, to report the first
+    // and every hundredth.
+    let mut gaps: HashMap<Stream, u64> = HashMap::new();
+    let mut report_gap = |stream: Stream, what: String, missing: u64, sequence: u64, after: u64| {
         let seen = gaps.entry(stream).or_default();
         *seen += 1;
         let total = counters.missing.fetch_add(missing, Ordering::Relaxed) + missing;
@@ -596,9 +597,9 @@ fn relay_in(
         };
         let (tag, stream, sequence, what) = match &message {
             Incoming::Sample(tag, s) => (*tag, s.sensor, s.sequence, "sample"),
-            Incoming::Pose(tag, p) => (*tag, u32::MAX, p.sequence, "pose"),
+            Incoming::Pose(tag, p) => (*tag, POSES, p.sequence, "pose"),
         };
-        match check.check(tag.source, stream, sequence) {
+        match check.check(tag, stream, sequence) {
             Verdict::Duplicate => {
                 counters.duplicates.fetch_add(1, Ordering::Relaxed);
                 continue;
@@ -608,7 +609,13 @@ fn relay_in(
                     "sample" => format!("sensor {stream} from bridge {}", hex(tag.bridge)),
                     _ => format!("poses from bridge {}", hex(tag.bridge)),
                 };
-                report_gap(stream, name, missing, sequence, after);
+                report_gap(
+                    SequenceCheck::stream(tag, stream),
+                    name,
+                    missing,
+                    sequence,
+                    after,
+                );
             }
             Verdict::InOrder => {}
         }
