@@ -576,8 +576,8 @@ fn relay_in(
         }
     };
     let mut check = SequenceCheck::default();
-    // Per stream (a bridge's publisher's sensor, or its poses): gaps seen, to report the first
-    // and every hundredth.
+    // Per stream (a publisher's sensor, or its poses): gaps seen, to report the first and every
+    // hundredth.
     let mut gaps: HashMap<Stream, u64> = HashMap::new();
     let mut report_gap = |stream: Stream, what: String, missing: u64, sequence: u64, after: u64| {
         let seen = gaps.entry(stream).or_default();
@@ -599,7 +599,7 @@ fn relay_in(
             Incoming::Sample(tag, s) => (*tag, s.sensor, s.sequence, "sample"),
             Incoming::Pose(tag, p) => (*tag, POSES, p.sequence, "pose"),
         };
-        match check.check(tag, stream, sequence) {
+        match check.check(tag.source, stream, sequence) {
             Verdict::Duplicate => {
                 counters.duplicates.fetch_add(1, Ordering::Relaxed);
                 continue;
@@ -609,13 +609,7 @@ fn relay_in(
                     "sample" => format!("sensor {stream} from bridge {}", hex(tag.bridge)),
                     _ => format!("poses from bridge {}", hex(tag.bridge)),
                 };
-                report_gap(
-                    SequenceCheck::stream(tag, stream),
-                    name,
-                    missing,
-                    sequence,
-                    after,
-                );
+                report_gap((tag.source, stream), name, missing, sequence, after);
             }
             Verdict::InOrder => {}
         }
