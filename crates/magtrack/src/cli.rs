@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
+/// The parsed command line: one verb and its arguments.
 #[derive(Debug, Parser)]
 #[command(
     name = "magtrack",
@@ -10,10 +11,12 @@ use std::path::PathBuf;
     about = "Permanent-magnet tracking with magnetometer rigs"
 )]
 pub struct Cli {
+    /// The verb to run.
     #[command(subcommand)]
     pub command: Command,
 }
 
+/// The verbs of `magtrack`, each with its arguments.
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Simulate tracking on a rig (default: the seed study's one-sensor rig) and report error
@@ -64,13 +67,16 @@ pub enum Command {
     /// Calibrate: a sensor's hard and soft iron, its noise at rest, the background field, or the
     /// whole rig.
     Calibrate {
+        /// Which calibration to run.
         #[command(subcommand)]
         what: CalibrateCommand,
     },
     /// The rig's magnet field at given points (CSV x,y,z in metres; adds bx,by,bz in tesla).
     Field {
+        /// Rig file; without it, the embedded seed-one-sensor rig.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Points CSV (x,y,z in metres).
         #[arg(long)]
         points: PathBuf,
         /// Output CSV (default: stdout).
@@ -80,8 +86,11 @@ pub enum Command {
     /// Track recorded samples offline: a samples CSV (t,sensor,bx,by,bz; rows with the same t form
     /// a frame) or a recording from `magtrack record` (its embedded rig unless --config is given).
     Track {
+        /// Rig file; without it, a recording's embedded rig, or for a samples CSV the embedded
+        /// seed-one-sensor rig.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Samples CSV (t,sensor,bx,by,bz) or a recording from `magtrack record`.
         #[arg(long)]
         samples: PathBuf,
         /// Output poses CSV (default: stdout).
@@ -96,6 +105,7 @@ pub enum Command {
     },
     /// Run one sensor's driver and publish its samples on the rig's sample channel.
     Sensor {
+        /// Rig file; without it, the embedded seed-one-sensor rig.
         #[arg(long)]
         config: Option<PathBuf>,
         /// The sensor's id in the rig.
@@ -105,6 +115,7 @@ pub enum Command {
     /// Track live: subscribe to the rig's samples, solve each frame, publish poses to the pose
     /// channel and the configured sinks.
     Tracker {
+        /// Rig file; without it, the embedded seed-one-sensor rig.
         #[arg(long)]
         config: Option<PathBuf>,
         /// Continue the sinks' records instead of starting them afresh (a CSV sink appends):
@@ -115,6 +126,7 @@ pub enum Command {
     /// Start the whole rig (every sensor driver and the tracker, each a process kept running:
     /// restarted when it ends, as `[live] restart` says); stop with Ctrl-C or SIGTERM.
     Run {
+        /// Rig file; without it, the embedded seed-one-sensor rig.
         #[arg(long)]
         config: Option<PathBuf>,
         /// Stop by itself after this many seconds.
@@ -123,6 +135,7 @@ pub enum Command {
     },
     /// Show live poses, rates and per-sensor health of a running rig.
     Monitor {
+        /// Rig file; without it, the embedded seed-one-sensor rig.
         #[arg(long)]
         config: Option<PathBuf>,
         /// Stop by itself after this many seconds.
@@ -131,8 +144,10 @@ pub enum Command {
     },
     /// Record the rig's sample stream losslessly (rig config embedded, sequence numbers kept).
     Record {
+        /// Rig file; without it, the embedded seed-one-sensor rig.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Recording file to write.
         #[arg(long)]
         out: PathBuf,
         /// Stop by itself after this many seconds (else on Ctrl-C or SIGTERM).
@@ -144,6 +159,7 @@ pub enum Command {
     },
     /// Publish a recording on its rig's sample channel, at recorded speed or as fast as possible.
     Replay {
+        /// A recording from `magtrack record` (its rig embedded).
         recording: PathBuf,
         /// As fast as possible (subscribers that fall behind lose the oldest samples).
         #[arg(long)]
@@ -159,11 +175,13 @@ pub enum Command {
     Evaluate(Box<crate::commands::evaluate::EvaluateArgs>),
     /// Print the fully resolved rig as JSON (defaults filled in, SI units).
     Rig {
+        /// Rig file; without it, the embedded seed-one-sensor rig.
         #[arg(long)]
         config: Option<PathBuf>,
     },
 }
 
+/// The calibrations of `magtrack calibrate`, each with its arguments.
 #[derive(Debug, Subcommand)]
 pub enum CalibrateCommand {
     /// Fit each sensor's hard and soft iron (ellipsoid to sphere) from samples taken while it is
@@ -181,6 +199,8 @@ pub enum CalibrateCommand {
         /// Refuse readings at or beyond this range (e.g. "5.5 G" for the PhidgetSpatial).
         #[arg(long)]
         saturation: Option<String>,
+        /// Calibration file to write; a rig uses it with `[[calibration]] type = "ellipsoid",
+        /// file = "..."`.
         #[arg(long)]
         out: PathBuf,
         /// Take a --field-magnitude outside the Earth's 20 to 70 uT.
@@ -190,6 +210,7 @@ pub enum CalibrateCommand {
     /// The joint rig calibration (seed Eq. 7-8) from peg-board measurements: magnet strength,
     /// direction and offset, and every sensor's position offset, rotation and per-axis scale.
     Rig {
+        /// Rig file; without it, the embedded seed-one-sensor rig.
         #[arg(long)]
         config: Option<PathBuf>,
         /// Measurements CSV, a row per known magnet pose: x,y,z (m, the holder's point), optionally
@@ -233,6 +254,7 @@ pub enum CalibrateCommand {
     /// averaging times with its minimum (bias instability); a rig uses the file with
     /// `[[calibration]] type = "noise", file = "..."`.
     Noise {
+        /// Rig file; without it, the embedded seed-one-sensor rig.
         #[arg(long)]
         config: Option<PathBuf>,
         /// Samples CSV (t,sensor,bx,by,bz), raw readings of every sensor of the rig at rest, at
@@ -244,11 +266,13 @@ pub enum CalibrateCommand {
         /// every sample.
         #[arg(long)]
         window: Option<String>,
+        /// Noise file to write.
         #[arg(long)]
         out: PathBuf,
     },
     /// Average the first window of each sensor's samples (magnet away) into a background file.
     Background {
+        /// Rig file; without it, the embedded seed-one-sensor rig.
         #[arg(long)]
         config: Option<PathBuf>,
         /// Samples CSV (t,sensor,bx,by,bz), magnet away.
@@ -257,6 +281,8 @@ pub enum CalibrateCommand {
         /// Averaging window, with a unit (the seed study: "10 s").
         #[arg(long, default_value = "10 s")]
         window: String,
+        /// Background file to write; a rig uses it with `[[calibration]] type = "background",
+        /// file = "..."`.
         #[arg(long)]
         out: PathBuf,
     },

@@ -8,10 +8,12 @@ use std::path::Path;
 /// Rows that could not be used, by reason, with the first few line numbers of each.
 #[derive(Debug, Default)]
 pub struct BadRows {
+    /// Per reason, how many rows and the line numbers of the first five.
     pub by_reason: BTreeMap<String, (usize, Vec<u64>)>,
 }
 
 impl BadRows {
+    /// Counts the row at `line` under `reason`.
     pub fn add(&mut self, reason: impl Into<String>, line: u64) {
         let entry = self.by_reason.entry(reason.into()).or_default();
         entry.0 += 1;
@@ -20,6 +22,7 @@ impl BadRows {
         }
     }
 
+    /// The bad rows over every reason.
     pub fn total(&self) -> usize {
         self.by_reason.values().map(|(n, _)| n).sum()
     }

@@ -14,6 +14,7 @@ use std::collections::HashMap;
 /// One truth row: where the magnet was at `t_ns`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Truth {
+    /// The frame's time, ns.
     pub t_ns: u64,
     /// The magnet's index in the rig.
     pub magnet: usize,
@@ -26,17 +27,21 @@ pub struct Truth {
 /// One row of the poses CSV, as far as the evaluation reads it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tracked {
+    /// The frame's time, ns.
     pub t_ns: u64,
+    /// The magnet's index in the rig.
     pub magnet: usize,
     /// m, rig frame (NaN for a frame not solved).
     pub position: Vector3<f64>,
     /// The reported unit axis (NaN for a frame not solved).
     pub direction: Vector3<f64>,
+    /// The frame's status, as the poses CSV gives it ([`Class::of`] sorts it).
     pub status: Termination,
     /// 1-sigma per axis, m; NaN where the covariance gave none.
     pub sigma: Vector3<f64>,
     /// The frame's chi-square and its degrees of freedom.
     pub cost: f64,
+    /// The chi-square's degrees of freedom (0: none left to test it).
     pub dof: u32,
 }
 
@@ -55,6 +60,7 @@ pub enum Class {
 }
 
 impl Class {
+    /// The class of a frame whose status is `status`.
     pub fn of(status: Termination) -> Class {
         match status {
             s if s.is_success() => Class::Converged,
@@ -175,6 +181,7 @@ pub fn millimetres(metres: f64) -> String {
 /// How the evaluation is done.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Options {
+    /// What the frames are binned by.
     pub bin_by: BinBy,
     /// Bin edges, m; None for [`default_edges`] of the truth.
     pub edges: Option<Vec<f64>>,
@@ -206,21 +213,29 @@ pub struct BinStats {
     pub label: String,
     /// The bin's edges, m (None: open on that side).
     pub lower: Option<f64>,
+    /// The bin's upper edge, m (None: open above).
     pub upper: Option<f64>,
     /// Truth frames in the bin, with a pose or not.
     pub frames: usize,
+    /// Frames whose pose converged ([`Class::Converged`]).
     pub converged: usize,
+    /// Frames whose pose a gate refused ([`Class::Rejected`]).
     pub rejected: usize,
+    /// Frames whose solve failed or did not run ([`Class::Failed`]).
     pub failed: usize,
     /// Truth frames with no pose at their time.
     pub missing: usize,
     /// The counts over `frames`.
     pub converged_share: Option<f64>,
+    /// `rejected` over `frames`.
     pub rejected_share: Option<f64>,
+    /// `failed` over `frames`.
     pub failed_share: Option<f64>,
+    /// `missing` over `frames`.
     pub missing_share: Option<f64>,
     /// RMS of the 3-D position error, m, and per axis x, y, z.
     pub rms_error: Option<f64>,
+    /// RMS of the position error along x, y and z, m.
     pub rms_error_axes: [Option<f64>; 3],
     /// RMS of the reported 3-D sigma (the root of the sum of the three variances), m, over the
     /// converged frames that have it: what the tracker said its error was.
@@ -228,18 +243,23 @@ pub struct BinStats {
     /// RMS angle between the truth's axis and the reported one, degrees, over the converged
     /// frames whose truth has an axis; and how many those are.
     pub rms_axis_error_deg: Option<f64>,
+    /// The converged frames whose truth has an axis and whose reported axis is finite.
     pub axis_frames: usize,
     /// Per axis, RMS of error / sqrt(sigma^2 + truth sigma^2) (1 when the sigmas are honest),
     /// over the converged frames with that sigma; and how many those are.
     pub honesty: [Option<f64>; 3],
+    /// Per axis, the converged frames with a finite, positive variance on it.
     pub honesty_frames: [usize; 3],
     /// Median of cost / dof over the converged frames with dof > 0; and how many those are.
     pub median_reduced_chi_square: Option<f64>,
+    /// The converged frames with dof > 0 and a finite cost.
     pub chi_square_frames: usize,
     /// Converged frames whose 3-D error is beyond both thresholds of [`Options`], of those with
     /// all three sigmas (`wrong_tested`); and their share of them.
     pub wrong: usize,
+    /// Converged frames with all three sigmas reported, so tested for `wrong`.
     pub wrong_tested: usize,
+    /// `wrong` over `wrong_tested`.
     pub wrong_share: Option<f64>,
 }
 
@@ -250,12 +270,15 @@ pub struct Evaluation {
     pub edges: Vec<f64>,
     /// The bins between the edges, then those outside them when they hold frames.
     pub bins: Vec<BinStats>,
+    /// The figures over every truth frame, whatever its bin.
     pub all: BinStats,
     /// Truth rows, and those with a pose at their time and magnet.
     pub truth_frames: usize,
+    /// Truth rows with a pose at their time and magnet.
     pub matched: usize,
     /// Poses at no truth row's time and magnet: not evaluated; and how many of them converged.
     pub unmatched_poses: usize,
+    /// The unmatched poses that converged.
     pub unmatched_converged: usize,
 }
 

@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! The `magtrack` command line, as a library so tests and examples drive the same code.
 
 pub mod cli;

@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 pub enum Role<'a> {
     /// The driver of the sensor of this id.
     Sensor(&'a str),
+    /// The rig's tracker.
     Tracker,
 }
 

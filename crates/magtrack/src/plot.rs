@@ -325,7 +325,9 @@ fn sigma_colour(sigma: f64, target: f64) -> RGBColor {
 
 /// A sensor drawn on the design map: its id and its position (m, rig frame).
 pub struct SensorMark<'a> {
+    /// The sensor's id in the rig, its label on the map.
     pub id: &'a str,
+    /// The sensor's position, m, rig frame.
     pub position: [f64; 3],
 }
 

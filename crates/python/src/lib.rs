@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! The Python package `magtrack`: its native module `magtrack._native`, built by maturin
 //! (`bash tests/setup.sh` installs it into `.venv`). Readings and results are numpy arrays in SI
 //! units, times int64 nanoseconds; a bad input raises `magtrack.InputError` with the message the

@@ -17,6 +17,7 @@ use crate::error::Result;
 
 pub use simulate::{print_table, write_points};
 
+/// Runs the command line's verb, with every plugin linked.
 pub fn run(cli: Cli) -> Result<()> {
     crate::plugins::link();
     match cli.command {
