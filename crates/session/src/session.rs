@@ -5,6 +5,7 @@ use magtrack_core::{InputError, Pose, Rig};
 use magtrack_tracker::frames::{Arrival, Frame, FrameAssembler};
 use magtrack_tracker::{build_estimator, Estimator, Tracker};
 use nalgebra::Vector3;
+use std::ops::Deref;
 use std::sync::Arc;
 
 /// One sample of one sensor.
@@ -52,8 +53,12 @@ struct Health {
 /// offline); sensor silence and the latency budget are measured on it. Poses go to `out` with
 /// the frame they were solved from (without the readings dropped as outliers) as each frame
 /// closes; [`events`](Self::events) holds what the last call noticed besides.
-pub struct Session {
-    rig: Arc<Rig>,
+///
+/// It holds its rig as an [`Arc`], so that it can live in a long-lived struct or move to a
+/// thread; a caller that outlives it anyway (the simulator's trials, run in a scope) may lend
+/// it as `&Rig`.
+pub struct Session<R: Deref<Target = Rig> = Arc<Rig>> {
+    rig: R,
     estimator: Box<dyn Estimator>,
     frames: FrameAssembler,
     expected: Expected,
@@ -67,20 +72,16 @@ pub struct Session {
     poses: Vec<Pose>,
 }
 
-impl Session {
+impl<R: Deref<Target = Rig>> Session<R> {
     /// A session of the rig's own estimator (`[estimator]`; an error names the key when it does
     /// not resolve).
-    pub fn new(rig: Arc<Rig>, assembly: Assembly) -> Result<Session, InputError> {
+    pub fn new(rig: R, assembly: Assembly) -> Result<Session<R>, InputError> {
         let estimator = build_estimator(&rig, None, Tracker::new(&rig))?;
         Ok(Session::with_estimator(rig, assembly, estimator))
     }
 
     /// A session of `estimator` (built for `rig`).
-    pub fn with_estimator(
-        rig: Arc<Rig>,
-        assembly: Assembly,
-        estimator: Box<dyn Estimator>,
-    ) -> Session {
+    pub fn with_estimator(rig: R, assembly: Assembly, estimator: Box<dyn Estimator>) -> Session<R> {
         let n = rig.sensors.len();
         let (live, timeout_ns) = match assembly.expected {
             Expected::Every => (vec![true; n], u64::MAX),
@@ -111,7 +112,7 @@ impl Session {
     }
 
     /// The rig tracked.
-    pub fn rig(&self) -> &Arc<Rig> {
+    pub fn rig(&self) -> &R {
         &self.rig
     }
 
@@ -166,6 +167,26 @@ impl Session {
         };
         self.solve_ready(out);
         intake
+    }
+
+    /// A sample taken with the magnet away (a background capture before tracking starts),
+    /// offered only to the calibration stages that learn from the stream: it joins no frame,
+    /// whether a stage takes it or not. Returns whether one took it (while any does, the
+    /// capture is not done).
+    pub fn learn(&mut self, sample: &Sample) -> bool {
+        self.events.clear();
+        if sample.sensor >= self.rig.sensors.len() {
+            self.events.push(Event::UnknownSensor {
+                index: sample.sensor,
+            });
+            return false;
+        }
+        self.summary.samples += 1;
+        let taken = self
+            .estimator
+            .observe(sample.sensor, sample.t_ns, &sample.field);
+        self.summary.calibration_samples += taken as u64;
+        taken
     }
 
     /// Time passes: sensors silent past the timeout are lost (frames no longer wait for them),

@@ -1,5 +1,6 @@
 //! One simulation: Monte-Carlo trials of the whole trajectory, each tracked by the rig's estimator
-//! (or any other on the same readings).
+//! (or any other on the same readings) through a [`Session`], as `track` and the live tracker
+//! track.
 
 use crate::calibration_data::RawSample;
 use crate::config::{simulation, truth_model, SimulationConfig};
@@ -10,6 +11,7 @@ use magtrack_core::{
     FieldModel, InputError, MagnetState, NoiseModel, Pose, SensorErrors, SensorPose, SensorReading,
     Termination,
 };
+use magtrack_session::{Assembly, Sample, Session};
 use magtrack_tracker::pose_problem::{first_magnet_sigmas, scene_crlb};
 use magtrack_tracker::state::Layout;
 use magtrack_tracker::{estimator_config, EstimatorConfig, Tracker, WeightedSensor};
@@ -204,14 +206,21 @@ fn simulate_trials(
             let path = trial_path(simulation(rig), &rig.tracking.volume, trial);
             let axes = trial_axes(simulation(rig), &moving.direction, trial);
             let mut rng = trial_rng(simulation(rig), trial, 0);
-            let mut tracker = estimator.build(Tracker::new(rig).with_noise(&errors.noise));
+            // Each frame's readings share a time and every sensor reports: a frame closes
+            // with its last reading.
+            let mut session = Session::with_estimator(
+                rig,
+                Assembly::same_time(),
+                estimator.build(Tracker::new(rig).with_noise(&errors.noise)),
+            );
             let mut before =
                 calibrated.then(|| Tracker::uncalibrated(rig).with_noise(&errors.noise));
             let rate = simulation(rig).rate.si;
             let mut readings = vec![SensorReading::new(0, Vector3::zeros()); rig.sensors.len()];
+            let mut pose = None;
             let mut truth = scene.clone();
             // Which sensors' readings a frame used: those the estimator did not count dropped.
-            let mut dropped = tracker.dropped().to_vec();
+            let mut dropped = session.estimator().dropped().to_vec();
             let mut used = Vec::with_capacity(geometry.len());
             let sample =
                 |magnets: &[(&dyn FieldModel, MagnetState)], k: usize, rng: &mut ChaCha8Rng| {
@@ -237,7 +246,12 @@ fn simulate_trials(
                         if let Some(recorded) = recorded.as_mut() {
                             recorded.push((t_ns, k, field));
                         }
-                        wanted |= tracker.observe(k, t_ns, &field);
+                        wanted |= session.learn(&Sample {
+                            sensor: k,
+                            sequence: None,
+                            t_ns,
+                            field,
+                        });
                     }
                     first_frame += 1;
                     if !wanted {
@@ -274,9 +288,27 @@ fn simulate_trials(
                         let t_ns = frame_time_ns(recorded_first + index as u64, rate);
                         recorded.extend(readings.iter().map(|r| (t_ns, r.sensor, r.field)));
                     }
-                    let pose = tracker.update(t_ns, &readings)[0];
+                    for reading in &readings {
+                        let sample = Sample {
+                            sensor: reading.sensor,
+                            sequence: None,
+                            t_ns,
+                            field: reading.field,
+                        };
+                        session.push(&sample, t_ns, &mut |p: &Pose, _: &_| {
+                            // The first magnet's (the trajectory moves it), of this frame.
+                            if p.t_ns == t_ns && p.magnet == 0 {
+                                pose.get_or_insert(*p);
+                            }
+                        });
+                    }
+                    // None only when a stage still learning took the frame's readings (a
+                    // background window longer than the minute of capture): not tracked.
+                    let pose = pose
+                        .take()
+                        .unwrap_or_else(|| Pose::unsolved(t_ns, 0, Termination::NoReadings));
                     used.clear();
-                    for (k, now) in tracker.dropped().iter().enumerate() {
+                    for (k, now) in session.estimator().dropped().iter().enumerate() {
                         if *now == dropped[k] {
                             used.push(geometry[k]);
                         }
