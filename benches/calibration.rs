@@ -28,6 +28,7 @@ fn rig_calibration(c: &mut Criterion) {
     let pegs: Vec<PegMeasurement> = pegboard(&rig, &errors, 10, 1, 10.0, 4.0, 7)
         .into_iter()
         .map(|p| PegMeasurement {
+            t_ns: None,
             axis: None,
             magnet_position: p.magnet_position,
             readings: p.fields,

@@ -1,5 +1,6 @@
 //! The worked example on the real 41-sensor permatracks board (`examples/permatracks-41/`), as
-//! `docs/calibration.md` runs it: `calibrate rig` with that page's groups and `--learn-noise` (250
+//! `docs/calibration.md` runs it: `calibrate rig` with that page's groups, `--learn-noise` and the
+//! recording's sweeps (250
 //! parameters, 19 926 residuals), then `track` of the 162 evaluated frames on the calibrated rig.
 //! The rows are split by the example's own `prepare.py` into a temporary folder first.
 
@@ -23,6 +24,7 @@ fn calibrate(root: &Path, work: &Path) -> Cli {
                         .split(',')
                         .map(String::from)
                         .collect(),
+                sweeps: vec!["216 s".into(), "432 s".into()],
                 learn_noise: true,
                 out: work.join("calibration.toml"),
             },

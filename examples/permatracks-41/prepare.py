@@ -12,18 +12,22 @@ not in FILE calibrates: `prepare.py work --held-out other-half.csv` calibrates o
 rows and judges them on the other 324.
 
 Writes into OUT (default: this folder's `work/`):
-  calibration.csv  x,y,z,hx,hy,hz,<id>_bx,<id>_by,<id>_bz ...   (`magtrack calibrate rig`)
+  calibration.csv  t,x,y,z,hx,hy,hz,<id>_bx,<id>_by,<id>_bz ... (`magtrack calibrate rig`)
   samples.csv      t,sensor,bx,by,bz, one frame per evaluated row (`magtrack track`)
   truth.csv        t,x,y,z,hx,hy,hz for the same frames           (`magtrack evaluate`)
   calibrated.toml  configs/permatracks-41.toml with the rig calibration `calibration.toml`
                    (written by `magtrack calibrate rig`) and its learned noise applied
 t is the row's index in the full recording (row = tilt * 216 + height * 36 + yi * 6 + xi), in
-seconds, so that a frame names its pose. Standard library only.
+seconds, so that a frame names its pose; the recording's three sweeps, one per tilt, begin at
+0, 216 and 432 s (`calibrate rig --sweeps "216 s,432 s"`). Standard library only.
 """
 import argparse
 import csv
 import os
 
+# When the recording's second and third sweeps (tilts) begin, s on its clock (t = the row's index):
+# `calibrate rig --sweeps "216 s,432 s"`.
+SWEEPS = (216, 432)
 HERE = os.path.dirname(os.path.abspath(__file__))
 DATA = os.path.join(HERE, "poses-half.csv")
 RIG = os.path.join(HERE, "..", "..", "configs", "permatracks-41.toml")
@@ -91,7 +95,7 @@ def main():
     cal = csv.writer(calibration)
     smp = csv.writer(samples)
     tru = csv.writer(truth)
-    cal.writerow(["x", "y", "z", "hx", "hy", "hz"] + fields)
+    cal.writerow(["t", "x", "y", "z", "hx", "hy", "hz"] + fields)
     smp.writerow(["t", "sensor", "bx", "by", "bz"])
     tru.writerow(["t", "x", "y", "z", "hx", "hy", "hz"])
     counts = [0, 0]
@@ -106,11 +110,12 @@ def main():
         axis = [repr(a / norm) for a in axis]
         readings = [row[f"{c}{i}"] for i in range(SENSORS) for c in "xyz"]
         tracked = xi % 2 == 1 if evaluated is None else key(row) in evaluated
+        t = tilt * 216 + hi * 36 + yi * 6 + xi
         if not tracked:
-            cal.writerow(pose + axis + readings)
+            cal.writerow([t] + pose + axis + readings)
             counts[0] += 1
         else:
-            frames.append((tilt * 216 + hi * 36 + yi * 6 + xi, pose, axis, readings))
+            frames.append((t, pose, axis, readings))
             counts[1] += 1
     for t, pose, axis, readings in sorted(frames):
         for i in range(SENSORS):

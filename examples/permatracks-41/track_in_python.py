@@ -23,7 +23,7 @@ import magtrack
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from prepare import SENSORS, grid  # noqa: E402  (the split's one definition)
+from prepare import SENSORS, SWEEPS, grid  # noqa: E402  (the split's one definition)
 
 RIG = HERE.parent.parent / "configs" / "permatracks-41.toml"
 ESTIMATE = ["sensor_field", "strength", "magnet_offset", "board_height", "direction", "scale", "row_field"]
@@ -46,18 +46,22 @@ def main():
         pose = [float(row[f"mag_{c}0"]) for c in "xyz"]
         axis = unit([float(row[f"mag_m{c}0"]) for c in "xyz"])
         readings = np.array([[float(row[f"{c}{i}"]) for c in "xyz"] for i in range(SENSORS)])
+        t = tilt * 216 + hi * 36 + yi * 6 + xi  # the row's index, in seconds
         if xi % 2 == 0:
-            calibration.append((pose, axis, readings))
+            calibration.append((pose, axis, readings, t))
         else:
-            evaluated.append((tilt * 216 + hi * 36 + yi * 6 + xi, hi, pose, axis, readings))
+            evaluated.append((t, hi, pose, axis, readings))
     evaluated.sort(key=lambda e: e[0])
 
     rig = magtrack.Rig.load(RIG)
     positions = np.array([c[0] for c in calibration])
     axes = np.array([c[1] for c in calibration])
     readings = np.array([c[2] for c in calibration])
+    t_ns = np.array([c[3] for c in calibration], dtype=np.int64) * 1_000_000_000
+    sweeps = np.array(SWEEPS, dtype=np.int64) * 1_000_000_000
     result = magtrack.calibrate_rig(rig, positions, readings, axes=axes, estimate=ESTIMATE,
-                                    averaged=1, learn_noise=True, out=out / "calibration.toml")
+                                    averaged=1, learn_noise=True, out=out / "calibration.toml",
+                                    t_ns=t_ns, sweeps=sweeps)
     print(f"calibrated from {len(calibration)} rows: moment {result['strength']:.3f} A m^2, "
           f"chips {-1e3 * result['sensors'][0]['position_offset'][2]:.1f} mm below the drawing")
     calibrated = magtrack.Rig.from_toml(

@@ -92,6 +92,15 @@ pub trait Calibrator: Debug + Send + Sync {
         let _ = (sensor, field);
     }
 
+    /// Corrects one reading taken at `t_ns` (ns, the samples' clock), in place: what the
+    /// tracker calls. A stage whose correction depends on when the reading was taken (a rig
+    /// calibration that learned the ambient field of each sweep of its recording) overrides it;
+    /// the default is [`correct`](Self::correct).
+    fn correct_at(&self, sensor: usize, t_ns: u64, field: &mut Vector3<f64>) {
+        let _ = t_ns;
+        self.correct(sensor, field);
+    }
+
     /// What this stage applies, for the line `track` and `simulate` print.
     fn describe(&self) -> String;
 }

@@ -453,7 +453,7 @@ impl KalmanFilter {
 
 impl Estimator for KalmanFilter {
     fn update(&mut self, t_ns: u64, readings: &[SensorReading]) -> &[Pose] {
-        self.tracker.correct_frame(readings);
+        self.tracker.correct_frame(t_ns, readings);
         self.outliers.new_frame();
         // A frame older than the mean (the clock stepped back, or frames out of order) cannot
         // be reached by the motion model: updating without predicting fuses it as if it were

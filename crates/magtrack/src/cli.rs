@@ -236,10 +236,17 @@ pub enum CalibrateCommand {
         /// The parameter groups to estimate, comma-separated, from: strength, direction,
         /// magnet_offset, sensor_offset, sensor_rotation, scale (the seed study's six, the
         /// default), sensor_field (a constant field per sensor: the rows are then raw readings,
-        /// not background-subtracted), board_offset (one translation of every sensor) and
-        /// board_height (the sensors' common height alone).
+        /// not background-subtracted), board_offset (one translation of every sensor),
+        /// board_height (the sensors' common height alone) and row_field (a uniform field per
+        /// row: the ambient field's change from row to row).
         #[arg(long, value_name = "GROUPS", value_delimiter = ',')]
         estimate: Vec<String>,
+        /// When each sweep of the recording after the first began, comma-separated times with
+        /// their unit on the rows' clock (their `t` column, which they then need), e.g. "216 s,
+        /// 432 s": where the setup changed (the holder re-mounted), so that each sweep's ambient
+        /// gradient over the board is fitted and a tracked frame is corrected by its sweep's.
+        #[arg(long, value_name = "TIMES", value_delimiter = ',')]
+        sweeps: Vec<String>,
         /// Learn each sensor's noise from the residuals (white per axis, and a model error
         /// relative to the magnet's field) and solve again weighted by it; a rig uses it with
         /// `[[calibration]] type = "rig", noise = "calibrated"`.

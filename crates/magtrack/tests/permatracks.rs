@@ -108,7 +108,7 @@ fn calibrated() -> &'static (tempfile::TempDir, String) {
             .args(["calibrate", "rig", "--config"])
             .arg(root().join("configs/permatracks-41.toml"))
             .args(["--measurements", "calibration.csv", "--averaged", "1"])
-            .args(["--estimate", ESTIMATE, "--learn-noise"])
+            .args(["--estimate", ESTIMATE, "--learn-noise", "--sweeps", SWEEPS])
             .args(["--out", "calibration.toml"]));
         (dir, calibration)
     })
@@ -184,13 +184,14 @@ fn the_board_calibrated_on_half_its_rows_tracks_the_other_half_as_documented() {
     );
     // The rows' poses fitted again, as docs/calibration.md quotes them.
     for quoted in [
-        "uniform field per row about its mean (rig frame): RMS x/y/z 169.3/132.6/89.5 nT",
+        "uniform field per row about its mean (rig frame): RMS x/y/z 170.2/133.7/88.9 nT",
         "noise learned at the recorded poses (the rows weighed by it; the file's learned noise): \
-         model error 0.499 % of the magnet's field at 8.33 uT, growing as the field's power 1.55",
-        "points moved RMS x/y/z 1.460/2.111/0.514 mm against their own sigmas 1.348/1.340/0.307 mm",
-        "axes turned 2.173 deg RMS against 1.580 deg",
-        "noise at the fitted poses (the recorded poses' error left out): model error 0.306 % of \
+         model error 0.472 % of the magnet's field at 8.34 uT, growing as the field's power 1.60",
+        "points moved RMS x/y/z 1.374/1.346/0.431 mm against their own sigmas 1.336/1.331/0.323 mm",
+        "axes turned 1.639 deg RMS against 1.562 deg",
+        "noise at the fitted poses (the recorded poses' error left out): model error 0.304 % of \
          the magnet's field at 8.34 uT, growing as the field's power 1.65",
+        "ambient gradient per sweep about their mean",
     ] {
         assert!(calibration.contains(quoted), "{quoted}\n{calibration}");
     }
@@ -351,6 +352,8 @@ fn one_faulty_sensor_in_the_evaluated_rows_is_dropped_named_and_costs_no_target(
 
 /// The parameter groups docs/calibration.md's example estimates.
 const ESTIMATE: &str = "sensor_field,strength,magnet_offset,board_height,direction,scale,row_field";
+/// When the recording's second and third sweeps (tilts) begin (prepare.py's `SWEEPS`).
+const SWEEPS: &str = "216 s,432 s";
 
 /// `prepare.py --held-out FILE` (how the half kept out of the repository is judged: FILE's rows
 /// tracked, the shared rows not in it calibrating) given the shared rows of odd grid columns
@@ -411,4 +414,50 @@ fn the_held_out_mode_of_prepare_is_the_default_split_when_given_its_evaluated_ro
     assert!(!refused.status.success());
     let message = String::from_utf8_lossy(&refused.stderr);
     assert!(message.contains("none is left to calibrate"), "{message}");
+}
+
+/// `--sweeps` that cannot be applied is refused before any solve (exit 2, the flag and the bad
+/// value or row named): rows without a `t`, times that do not increase, a sweep with too few
+/// rows, a value that is not a time.
+#[test]
+fn sweeps_that_cannot_be_told_apart_are_refused_by_name() {
+    let (dir, _) = calibrated();
+    let work = dir.path();
+    // The example's rows without their `t` column.
+    let text = std::fs::read_to_string(work.join("calibration.csv")).unwrap();
+    let untimed: String = text
+        .lines()
+        .map(|line| line.split_once(',').unwrap().1.to_string() + "\n")
+        .collect();
+    let scratch = tempfile::tempdir().unwrap();
+    std::fs::write(scratch.path().join("untimed.csv"), untimed).unwrap();
+    std::fs::copy(
+        work.join("calibration.csv"),
+        scratch.path().join("calibration.csv"),
+    )
+    .unwrap();
+    for (measurements, sweeps, expected) in [
+        ("untimed.csv", "216 s,432 s", "row 0 has no time"),
+        ("calibration.csv", "432 s,216 s", "216 s is not after 432 s"),
+        (
+            "calibration.csv",
+            "216 s,640 s",
+            "sweep 3 (from 640 s) has 1 rows",
+        ),
+        ("calibration.csv", "216 s,soon", "--sweeps"),
+    ] {
+        let out = Command::new(exe())
+            .current_dir(scratch.path())
+            .args(["calibrate", "rig", "--config"])
+            .arg(root().join("configs/permatracks-41.toml"))
+            .args(["--measurements", measurements, "--averaged", "1"])
+            .args(["--estimate", ESTIMATE, "--sweeps", sweeps])
+            .args(["--out", "refused.toml"])
+            .output()
+            .unwrap();
+        let message = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{sweeps}: {message}");
+        assert!(message.contains(expected), "{sweeps}: {message}");
+        assert!(!scratch.path().join("refused.toml").exists());
+    }
 }

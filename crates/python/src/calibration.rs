@@ -1,7 +1,7 @@
 //! `magtrack.calibrate_rig`: a rig calibrated from rows recorded at known poses, as
 //! `magtrack calibrate rig` does it.
 
-use crate::arrays::vectors;
+use crate::arrays::{times_ns, vectors};
 use crate::errors::input_error;
 use crate::rig::PyRig;
 use magtrack_rig_calibration::{
@@ -16,11 +16,14 @@ use std::path::{Path, PathBuf};
 /// or raw when `estimate` has `sensor_field`); `axes` (n, 3) the recorded axis per row (default:
 /// the rig's direction). `estimate` lists the parameter groups (default the seed study's six),
 /// `averaged` and `background_averaged` how many samples each row and its background are the
-/// mean of, `learn_noise` learns each sensor's noise from the residuals. Returns the calibration
+/// mean of, `learn_noise` learns each sensor's noise from the residuals. `t_ns` (n,) int64 is
+/// when each row was recorded, on the clock of the samples the calibrated rig will track, and
+/// `sweeps` when each sweep of the recording after the first began (int64 ns, increasing), as
+/// `calibrate rig --sweeps` takes them: each sweep's ambient gradient is fitted. Returns the calibration
 /// (the file's keys as a dict, with `table`, the printed report); `out` also writes the file a
 /// rig loads with `[[calibration]] type = "rig", file = "..."`. The GIL is released while it runs.
 #[pyfunction]
-#[pyo3(signature = (rig, positions, readings, axes = None, estimate = None, averaged = 500, background_averaged = 1250, learn_noise = false, out = None))]
+#[pyo3(signature = (rig, positions, readings, axes = None, estimate = None, averaged = 500, background_averaged = 1250, learn_noise = false, out = None, t_ns = None, sweeps = None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate_rig<'py>(
     py: Python<'py>,
@@ -33,6 +36,8 @@ pub fn calibrate_rig<'py>(
     background_averaged: usize,
     learn_noise: bool,
     out: Option<PathBuf>,
+    t_ns: Option<&Bound<'py, PyAny>>,
+    sweeps: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let rig = rig.rig.clone();
     let positions = vectors(positions, "positions")?;
@@ -59,8 +64,30 @@ pub fn calibrate_rig<'py>(
             )));
         }
     }
+    let t_ns = t_ns.map(|t| times_ns(t, "t_ns")).transpose()?;
+    if let Some(t) = &t_ns {
+        if t.len() != n {
+            return Err(input_error(format!(
+                "t_ns: {} times for {n} positions",
+                t.len()
+            )));
+        }
+    }
+    let times = |t: &[i64], name: &str| -> PyResult<Vec<u64>> {
+        t.iter()
+            .map(|&v| u64::try_from(v).map_err(|_| input_error(format!("{name}: {v} is before 0"))))
+            .collect()
+    };
+    let row_times = match &t_ns {
+        Some(t) => Some(times(t.as_slice()?, "t_ns")?),
+        None => None,
+    };
     let mut options = CalibrationOptions {
         learn_noise,
+        sweeps: match sweeps {
+            Some(s) => times(times_ns(s, "sweeps")?.as_slice()?, "sweeps")?,
+            None => Vec::new(),
+        },
         ..CalibrationOptions::default()
     };
     if let Some(groups) = estimate {
@@ -101,6 +128,7 @@ pub fn calibrate_rig<'py>(
             )));
         }
         rows.push(PegMeasurement {
+            t_ns: row_times.as_ref().map(|t| t[k]),
             magnet_position: nalgebra::Vector3::new(p[(k, 0)], p[(k, 1)], p[(k, 2)]),
             axis,
             readings,

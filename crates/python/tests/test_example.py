@@ -17,7 +17,7 @@ def test_the_python_example_is_the_clis_worked_example(magtrack_bin, tmp_path):
     subprocess.run([magtrack_bin, "calibrate", "rig", "--config", CONFIGS / "permatracks-41.toml",
                     "--measurements", "calibration.csv", "--averaged", "1", "--estimate",
                     "sensor_field,strength,magnet_offset,board_height,direction,scale,row_field",
-                    "--learn-noise", "--out", "calibration.toml"],
+                    "--learn-noise", "--sweeps", "216 s,432 s", "--out", "calibration.toml"],
                    check=True, capture_output=True, cwd=cli)
     subprocess.run([magtrack_bin, "track", "--config", "calibrated.toml", "--samples", "samples.csv",
                     "--out", "poses.csv"], check=True, capture_output=True, cwd=cli)

@@ -318,7 +318,7 @@ impl Tracker {
             if stage.observe(sensor, t_ns, &field) {
                 return true;
             }
-            stage.correct(sensor, &mut field);
+            stage.correct_at(sensor, t_ns, &mut field);
         }
         false
     }
@@ -333,7 +333,7 @@ impl Tracker {
         self.update(t_ns, readings)[0]
     }
 
-    fn correct(&mut self, readings: &[SensorReading]) {
+    fn correct(&mut self, t_ns: u64, readings: &[SensorReading]) {
         self.corrected.clear();
         for &SensorReading { sensor, mut field } in readings {
             let finite = field.iter().all(|v| v.is_finite());
@@ -343,7 +343,7 @@ impl Tracker {
                 continue;
             }
             for stage in &self.stages {
-                stage.correct(sensor, &mut field);
+                stage.correct_at(sensor, t_ns, &mut field);
             }
             // A model error relative to the magnet's field weighs this reading by that field,
             // measured: the corrected reading less the background held from the last frame.
@@ -783,10 +783,11 @@ impl Tracker {
         self.magnet_offset
     }
 
-    /// Corrects one frame of raw readings (dropping and counting those not finite or saturated)
-    /// into [`corrected`](Self::corrected), for an estimator that solves them its own way.
-    pub fn correct_frame(&mut self, readings: &[SensorReading]) {
-        self.correct(readings);
+    /// Corrects one frame of raw readings taken at `t_ns` (dropping and counting those not
+    /// finite or saturated) into [`corrected`](Self::corrected), for an estimator that solves
+    /// them its own way.
+    pub fn correct_frame(&mut self, t_ns: u64, readings: &[SensorReading]) {
+        self.correct(t_ns, readings);
     }
 
     /// The last frame's readings as corrected by the calibration stages (the dropped left out).
@@ -859,7 +860,7 @@ impl Tracker {
 
 impl Estimator for Tracker {
     fn update(&mut self, t_ns: u64, readings: &[SensorReading]) -> &[Pose] {
-        self.correct(readings);
+        self.correct(t_ns, readings);
         self.solve_corrected(t_ns)
     }
 

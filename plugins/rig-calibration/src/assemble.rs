@@ -184,5 +184,6 @@ pub(crate) fn assemble(a: Assembly) -> RigCalibration {
             fitted_relative_at: fitted.noise.relative_at,
         }),
         row_field: a.row_fields.map(RowFields::of),
+        sweeps: Vec::new(),
     }
 }

@@ -338,6 +338,7 @@ mod tests {
                 })
                 .collect();
             rows.push(PegMeasurement {
+                t_ns: None,
                 magnet_position: position,
                 axis: Some(axis),
                 readings,

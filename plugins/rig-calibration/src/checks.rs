@@ -68,6 +68,7 @@ pub(crate) fn check_input(
     if measurements.is_empty() {
         return Err(RigCalibrationError::NoMeasurements);
     }
+    crate::sweeps::check(measurements, &options.sweeps)?;
     for (k, measurement) in measurements.iter().enumerate() {
         let p = measurement.magnet_position;
         if !p.iter().all(|v| v.is_finite()) {

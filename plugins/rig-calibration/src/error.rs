@@ -122,4 +122,10 @@ pub enum RigCalibrationError {
         /// Parameters to estimate (after the gauge).
         parameters: usize,
     },
+    /// The sweeps cannot be told apart.
+    #[error("sweeps: {why}")]
+    Sweeps {
+        /// What is wrong: a row without a time, times not increasing, a sweep with too few rows.
+        why: String,
+    },
 }

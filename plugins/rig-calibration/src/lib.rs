@@ -62,6 +62,7 @@ mod problem;
 mod report;
 mod residual_noise;
 mod solve;
+pub mod sweeps;
 
 pub use error::RigCalibrationError;
 pub use gauge::ScaleGauge;
@@ -78,6 +79,7 @@ pub use solve::{
     calibrate_rig, calibrate_rig_with, calibrate_rig_with_noise, calibrate_rig_with_solver,
     seed_solver,
 };
+pub use sweeps::Sweep;
 
 use nalgebra::Vector3;
 
@@ -94,6 +96,10 @@ pub struct PegMeasurement {
     /// The magnet's axis as recorded with this row (unit, rig frame), or None: the rig's
     /// direction, the same in every row (a peg board).
     pub axis: Option<Vector3<f64>>,
+    /// When the row was recorded, ns, on the clock of the samples a rig calibrated from it
+    /// tracks (a recording's `t`), or None. Needed to tell the sweeps of a recording apart
+    /// ([`CalibrationOptions::sweeps`]).
+    pub t_ns: Option<u64>,
     /// Per sensor, rig order: the reading in the sensor's frame, T, averaged over the dwell and,
     /// unless the calibration estimates each sensor's constant field, with the background
     /// (measured without the magnet) subtracted.

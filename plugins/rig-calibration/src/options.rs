@@ -80,6 +80,14 @@ pub struct CalibrationOptions {
     /// noise settles: for real arrays, whose datasheet noise is optimistic and whose field model
     /// is wrong near the magnet.
     pub learn_noise: bool,
+    /// When each sweep of the recording after the first begins, ns on the rows' clock
+    /// ([`PegMeasurement::t_ns`](crate::PegMeasurement::t_ns), increasing): times at which the
+    /// setup changed (a holder re-mounted, the room rearranged), so that the ambient field's
+    /// gradient over the board may differ from one sweep to the next. With any, each sweep's
+    /// gradient about the sweeps' mean is fitted to its rows' residuals ([`crate::sweeps`]) and
+    /// a rig calibrated so corrects each frame by the gradient of the sweep its time falls in.
+    /// Default: none, one sweep.
+    pub sweeps: Vec<u64>,
 }
 
 impl Default for CalibrationOptions {
@@ -93,6 +101,7 @@ impl Default for CalibrationOptions {
             thresholds: Thresholds::default(),
             groups: PAPER_ORDER.to_vec(),
             learn_noise: false,
+            sweeps: Vec::new(),
         }
     }
 }

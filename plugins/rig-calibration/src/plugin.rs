@@ -119,6 +119,22 @@ impl Calibrator for RigCalibrationStage {
                 )
             },
         )?;
+        if let Some((s, sweep)) = calibration
+            .sweeps
+            .iter()
+            .enumerate()
+            .find(|(_, sweep)| sweep.fields.len() != calibration.sensors.len())
+        {
+            return Err(Invalid::new(
+                "file",
+                path.display(),
+                format!(
+                    "sweeps[{s}].fields has {} entries for {} sensors",
+                    sweep.fields.len(),
+                    calibration.sensors.len()
+                ),
+            ));
+        }
         if self.noise == NoiseSource::Calibrated && calibration.learned_noise().is_none() {
             return Err(Invalid::new(
                 "noise",
@@ -164,10 +180,21 @@ impl Calibrator for RigCalibrationStage {
         }
     }
 
-    /// reading <- diag(s_i) (reading - f_i).
+    /// reading <- diag(s_i) (reading - f_i): f_i the sweeps' mean, where the calibration has
+    /// sweeps.
     fn correct(&self, sensor: usize, field: &mut Vector3<f64>) {
         let s = self.sensor(sensor);
         *field = (*field - Vector3::from(s.field)).component_mul(&Vector3::from(s.scale));
+    }
+
+    /// As [`correct`](Self::correct), with f_i the constant field of the sweep `t_ns` falls in
+    /// (its mean plus the field of that sweep's ambient gradient at the sensor).
+    fn correct_at(&self, sensor: usize, t_ns: u64, field: &mut Vector3<f64>) {
+        let p = self.prepared();
+        if let Some(sweep) = p.calibration.sweep_at(t_ns) {
+            *field -= Vector3::from(sweep.fields[p.rig_to_calibration[sensor]]);
+        }
+        self.correct(sensor, field);
     }
 
     fn learned_after(&self) -> Option<&[String]> {
@@ -192,10 +219,14 @@ impl Calibrator for RigCalibrationStage {
             0 => String::new(),
             n => format!("; {n} warning(s) in the file"),
         };
+        let sweeps = match c.sweeps.len() {
+            0 => String::new(),
+            n => format!("; the ambient gradient of its {n} sweeps, by each frame's time"),
+        };
         format!(
             "rig calibration from {}: offsets, rotations and per-axis scales of {} sensor(s), \
              magnet moment {:.4} A m^2 along ({:.4}, {:.4}, {:.4}), magnet offset ({:.3}, {:.3}, \
-             {:.3}) mm; gauge: {}{warnings}",
+             {:.3}) mm; gauge: {}{sweeps}{warnings}",
             p.path.display(),
             c.sensors.len(),
             c.strength,

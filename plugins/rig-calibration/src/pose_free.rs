@@ -88,6 +88,7 @@ pub fn learn_pose_fitted(
             nominal,
             noise,
             measurements,
+            problem.ambient(),
             x,
             &weights,
             parameters,
@@ -95,7 +96,8 @@ pub fn learn_pose_fitted(
         let settled = last
             .as_ref()
             .is_some_and(|l| l.noise.settled(&fitted.noise));
-        let refitted = RigProblem::with_noise(model, nominal, noise, &rows);
+        let mut refitted = RigProblem::with_noise(model, nominal, noise, &rows);
+        refitted.set_ambient(problem.ambient().to_vec());
         weights = fitted.noise.row_weights(&refitted.raw_residuals(x));
         last = Some(fitted);
         if settled {
@@ -106,7 +108,8 @@ pub fn learn_pose_fitted(
 }
 
 /// One round: every row fitted with `weights` (1 / sigma per row and sensor, rows outermost),
-/// the fitted rows and what they show.
+/// the `ambient` the calibration holds as known (per row and sensor, rig frame; empty: none)
+/// taken out, the fitted rows and what they show.
 #[allow(clippy::too_many_arguments)]
 fn fit_rows(
     held: &Held,
@@ -114,6 +117,7 @@ fn fit_rows(
     nominal: &Geometry,
     noise: &[ReadingNoise],
     measurements: &[PegMeasurement],
+    ambient: &[Vector3<f64>],
     x: &[f64],
     weights: &[f64],
     parameters: usize,
@@ -130,7 +134,16 @@ fn fit_rows(
         let mut fit = RowPose {
             held,
             row,
-            corrected: held.corrected(&row.readings),
+            // Less the ambient the calibration holds as known (each sweep's gradient).
+            corrected: held
+                .corrected(&row.readings)
+                .iter()
+                .enumerate()
+                .map(|(i, b)| match ambient.is_empty() {
+                    true => *b,
+                    false => b - ambient[k * n_sensors + i],
+                })
+                .collect(),
             chart: row.axis.map(|a| DirectionChart::at(&a)),
             weights: weights[k * n_sensors..(k + 1) * n_sensors].to_vec(),
         };
@@ -292,6 +305,7 @@ impl RowPose<'_> {
     fn at(&self, y: &[f64]) -> PegMeasurement {
         let field = self.field(y);
         PegMeasurement {
+            t_ns: self.row.t_ns,
             magnet_position: self.row.magnet_position + Vector3::new(y[0], y[1], y[2]),
             axis: self.chart.map(|c| c.direction(y[3], y[4])),
             readings: self

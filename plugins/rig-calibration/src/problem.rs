@@ -113,6 +113,10 @@ pub struct RigProblem<'a> {
     sensor_columns: Vec<Vec<(usize, usize, f64)>>,
     /// A uniform field per row is fitted and projected out of the residuals.
     row_fields: bool,
+    /// Per (row, sensor), rows outermost: an ambient field known to be there besides the
+    /// magnet's (T, rig frame; each sweep's gradient), held while the rest is solved; empty:
+    /// none.
+    ambient: Vec<Vector3<f64>>,
 }
 
 impl<'a> RigProblem<'a> {
@@ -171,6 +175,7 @@ impl<'a> RigProblem<'a> {
             means: Vec::new(),
             sensor_columns: Vec::new(),
             row_fields: false,
+            ambient: Vec::new(),
         }
         .with_columns_indexed()
     }
@@ -201,6 +206,29 @@ impl<'a> RigProblem<'a> {
     /// Fits a uniform field per row (rig frame) and projects it out of the residuals, or not.
     pub fn set_row_fields(&mut self, on: bool) {
         self.row_fields = on;
+    }
+
+    /// Holds an ambient field per (row, sensor) reading (T, rig frame, rows outermost) as
+    /// known: the residuals are what is left of the readings besides it. Empty: none.
+    pub(crate) fn set_ambient(&mut self, ambient: Vec<Vector3<f64>>) {
+        assert!(
+            ambient.is_empty() || ambient.len() == self.measurements.len() * self.sensors.len(),
+            "one ambient field per row and sensor"
+        );
+        self.ambient = ambient;
+    }
+
+    /// The ambient fields held as known, per (row, sensor), rows outermost (empty: none).
+    pub(crate) fn ambient(&self) -> &[Vector3<f64>] {
+        &self.ambient
+    }
+
+    /// The ambient field held as known at (row k, sensor i).
+    pub(crate) fn ambient_at(&self, k: usize, i: usize) -> Vector3<f64> {
+        match self.ambient.is_empty() {
+            true => Vector3::zeros(),
+            false => self.ambient[k * self.sensors.len() + i],
+        }
     }
 
     /// Whether a uniform field per row is fitted.
@@ -306,10 +334,25 @@ impl<'a> RigProblem<'a> {
                 let rotation = sensor.rotation * exp_rotation(&sp.rotation);
                 let corrected = rotation * sp.scale.component_mul(&(m.readings[i] - sp.field));
                 let field = self.model.field(&state, &(sensor.position + sp.offset));
-                out.push((corrected - field, field));
+                out.push((corrected - field - self.ambient_at(k, i), field));
             }
         }
         out
+    }
+
+    /// Sensor `i` at full parameters `x`: its position (m, rig frame), its rotation R_i (sensor
+    /// to rig) and its per-axis scale s_i.
+    pub(crate) fn calibrated_sensor(
+        &self,
+        x: &[f64],
+        i: usize,
+    ) -> (Vector3<f64>, Matrix3<f64>, Vector3<f64>) {
+        let position = self.sensors[i].position + vec3(x, sensor_offset(i));
+        (
+            position,
+            self.rotation_at(x, i).0,
+            vec3(x, sensor_offset(i) + 6),
+        )
     }
 
     /// Sensor `i`'s stated 1-sigma (the independent part of its noise), T.
@@ -518,7 +561,7 @@ impl RigProblem<'_> {
             }
             None => self.model.field(&state, &point),
         };
-        (corrected - field) * weight
+        (corrected - field - self.ambient_at(k, i)) * weight
     }
 
     /// Sensor `i`'s rows at full parameters `x`, whitened and decorrelated as [`Problem::evaluate`]

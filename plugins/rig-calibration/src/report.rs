@@ -190,6 +190,10 @@ pub struct RigCalibration {
     /// The uniform field fitted per row, when `row_field` was estimated.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub row_field: Option<RowFields>,
+    /// The ambient field's gradient in each sweep of the recording, when the rows were told
+    /// apart by sweep ([`crate::CalibrationOptions::sweeps`]); empty: one sweep.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sweeps: Vec<crate::Sweep>,
 }
 
 /// The uniform fields the rows showed (`row_field`): the ambient field's change from row to row
@@ -227,6 +231,12 @@ impl SensorCalibration {
 }
 
 impl RigCalibration {
+    /// The sweep a reading taken at `t_ns` belongs to, if the calibration has sweeps.
+    pub fn sweep_at(&self, t_ns: u64) -> Option<&crate::Sweep> {
+        let s = self.sweeps.partition_point(|s| s.from_ns <= t_ns);
+        self.sweeps.get(s.saturating_sub(1))
+    }
+
     /// The calibrated moment vector m H, A m^2.
     pub fn moment(&self) -> Vector3<f64> {
         Vector3::from(self.direction) * self.strength
@@ -509,6 +519,34 @@ impl RigCalibration {
                 row.rms[1] * 1e9,
                 row.rms[2] * 1e9,
                 row.largest * 1e9
+            );
+        }
+        if !self.sweeps.is_empty() {
+            // nT/cm: 1e-7 T/m.
+            let sweeps: Vec<String> = self
+                .sweeps
+                .iter()
+                .enumerate()
+                .map(|(s, sweep)| {
+                    let values: Vec<String> = sweep
+                        .gradient
+                        .iter()
+                        .zip(&sweep.gradient_sigma)
+                        .map(|(g, e)| format!("{:.2} ± {:.2}", g * 1e7, e * 1e7))
+                        .collect();
+                    format!(
+                        "sweep {} from t = {} s ({} rows): {}",
+                        s + 1,
+                        sweep.from_ns as f64 * 1e-9,
+                        sweep.rows,
+                        values.join(", ")
+                    )
+                })
+                .collect();
+            let _ = writeln!(
+                out,
+                "ambient gradient per sweep about their mean (rig frame, nT/cm; dBx/dx, dBy/dy,                  dBx/dy, dBx/dz, dBy/dz): {}",
+                sweeps.join("; ")
             );
         }
         let white = |w: Option<[f64; 3]>, id: &str| {

@@ -308,6 +308,7 @@ mod tests {
                     moment,
                 };
                 PegMeasurement {
+                    t_ns: None,
                     magnet_position: p,
                     axis: None,
                     readings: sensors

@@ -121,12 +121,22 @@ pub fn calibrate_rig_with_solver(
         nominal.sensors.len(),
         turning,
     );
+    let mut sweeps = Vec::new();
     let mut learned = None;
     if options.learn_noise {
         // Weigh the rows by the noise their residuals show, solve again from there, and repeat
         // until the learned noise settles (a few rounds: the weights move the solution little).
         for round in 0..MAX_NOISE_ROUNDS {
-            let parameters = solution.columns.len();
+            // The sweeps' gradients follow each solve (the next one holds them).
+            sweep_step(
+                &mut problem,
+                &solution.x,
+                measurements,
+                &options.sweeps,
+                &mut sweeps,
+            );
+            // The sweeps' gradients are fitted parameters too.
+            let parameters = solution.columns.len() + 5 * sweeps.len();
             let noise = crate::residual_noise::learn_with_leverage(
                 &problem,
                 &solution.x,
@@ -156,6 +166,16 @@ pub fn calibrate_rig_with_solver(
             solution.report = report;
         }
     }
+    {
+        fit_sweeps(
+            &mut problem,
+            solver,
+            &mut solution,
+            measurements,
+            &options.sweeps,
+            &mut sweeps,
+        );
+    }
     problem.to_row_gauge(&mut solution.x);
     let row_fields = problem.row_field_values(&solution.x);
     // What tracking will see: each row's pose fitted again, the calibration held.
@@ -167,7 +187,7 @@ pub fn calibrate_rig_with_solver(
             &problem,
             measurements,
             &solution.x,
-            solution.columns.len(),
+            solution.columns.len() + 5 * sweeps.len(),
         )
     });
     warnings.extend(sign_warnings(&solution.x, sensor_ids));
@@ -191,11 +211,13 @@ pub fn calibrate_rig_with_solver(
         &options.thresholds,
         nominal_strength,
     ));
-    let dof = fit.residuals.saturating_sub(fit.parameters);
+    let parameters = fit.parameters + 5 * sweeps.len();
+    let dof = fit.residuals.saturating_sub(parameters);
     warnings.extend(misfit_warning(fit.cost, dof));
 
+    let sweeps = crate::sweeps::report(&problem, &solution.x, &options.sweeps, &sweeps);
     let frame = *problem.direction_frame();
-    Ok(assemble(Assembly {
+    let mut calibration = assemble(Assembly {
         x: &solution.x,
         noise,
         covariance: &fit.covariance,
@@ -211,12 +233,14 @@ pub fn calibrate_rig_with_solver(
         cost: fit.cost,
         dof,
         residuals: fit.residuals,
-        parameters: fit.parameters,
+        parameters,
         report: &solution.report,
         warnings,
         stages: solution.stages,
         row_fields: problem.row_fields().then_some(row_fields.as_slice()),
-    }))
+    });
+    calibration.sweeps = sweeps;
+    Ok(calibration)
 }
 
 /// Where the schedule ended.
@@ -237,6 +261,84 @@ struct Solution {
 
 /// Rounds of learning the noise from the residuals and solving again.
 const MAX_NOISE_ROUNDS: usize = 6;
+
+/// Re-solves at most while the sweeps' gradients settle.
+const MAX_SWEEP_ROUNDS: usize = 8;
+
+/// The sweeps' gradients have settled when no coefficient moved by more than this many of its
+/// sigmas.
+const SWEEPS_SETTLED: f64 = 0.05;
+
+/// With sweeps (`breaks`), each sweep's gradient fitted to what the residuals at `x` leave,
+/// added to `sweeps` and held as known by the problem. Returns how far the gradients moved: the
+/// largest step over its sigma (0 without sweeps).
+fn sweep_step(
+    problem: &mut RigProblem,
+    x: &[f64],
+    measurements: &[PegMeasurement],
+    breaks: &[u64],
+    sweeps: &mut Vec<crate::sweeps::Fitted>,
+) -> f64 {
+    if breaks.is_empty() {
+        return 0.0;
+    }
+    let step = crate::sweeps::fit(problem, x, measurements, breaks);
+    if sweeps.is_empty() {
+        sweeps.clone_from(&step);
+    } else {
+        for (total, step) in sweeps.iter_mut().zip(&step) {
+            for j in 0..5 {
+                total.coefficients[j] += step.coefficients[j];
+            }
+            total.sigma = step.sigma;
+        }
+    }
+    problem.set_ambient(crate::sweeps::ambient(
+        problem,
+        x,
+        measurements,
+        breaks,
+        sweeps,
+    ));
+    step.iter()
+        .flat_map(|s| s.coefficients.iter().zip(&s.sigma))
+        .map(|(c, e)| (c / e).abs())
+        .fold(0.0, f64::max)
+}
+
+/// With sweeps (`breaks`), alternates until their gradients settle: a [`sweep_step`], then the
+/// rest solved again from `solution`.
+fn fit_sweeps(
+    problem: &mut RigProblem,
+    solver: &dyn Solver,
+    solution: &mut Solution,
+    measurements: &[PegMeasurement],
+    breaks: &[u64],
+    sweeps: &mut Vec<crate::sweeps::Fitted>,
+) {
+    if breaks.is_empty() {
+        return;
+    }
+    for round in 0..MAX_SWEEP_ROUNDS {
+        let moved = sweep_step(problem, &solution.x, measurements, breaks, sweeps);
+        if moved < SWEEPS_SETTLED {
+            break;
+        }
+        let mut instance = solver_instance(solver, solution);
+        let report = solve_stage(
+            problem,
+            instance.as_mut(),
+            &mut solution.x,
+            solution.columns.clone(),
+        );
+        solution.solver_covariance = instance.covariance().map(<[f64]>::to_vec);
+        solution.stages.push(stage_cost(
+            &format!("joint (sweeps, round {})", round + 1),
+            &report,
+        ));
+        solution.report = report;
+    }
+}
 
 /// A fresh instance of `solver` sized for the joint solve.
 fn solver_instance(solver: &dyn Solver, solution: &Solution) -> Box<dyn SolverInstance> {

@@ -150,6 +150,7 @@ fn simulate_field(
                 })
                 .collect();
             PegMeasurement {
+                t_ns: None,
                 axis: None,
                 magnet_position: *p,
                 readings,

@@ -182,6 +182,7 @@ fn peg_data(rig: &Rig, errors: &ErrorModel, seed: u64) -> (Vec<PegMeasurement>, 
     let pegs = rows
         .into_iter()
         .map(|r| PegMeasurement {
+            t_ns: None,
             axis: None,
             magnet_position: r.magnet_position,
             readings: r.fields,

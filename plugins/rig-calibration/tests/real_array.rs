@@ -81,16 +81,17 @@ fn board(rng: &mut ChaCha8Rng) -> Board {
 
 /// Raw readings at tool points on a grid at 6-15 cm, each at one of three recorded axes.
 fn rows(board: &Board, rng: &mut ChaCha8Rng, noise_scale: f64) -> Vec<PegMeasurement> {
-    rows_in_ambient(board, rng, noise_scale, &|_| Vector3::zeros())
+    rows_in_ambient(board, rng, noise_scale, &|_, _| Vector3::zeros())
 }
 
-/// [`rows`] with the ambient field of row k changed by `ambient(k)` (T, uniform over the board),
-/// which each sensor reads through its gain as it reads the magnet's field.
+/// [`rows`] with the ambient field of row k changed by `ambient(k, p)` at a sensor at p (T),
+/// which each sensor reads through its gain as it reads the magnet's field. Row k is recorded
+/// at t = k s; the rows of each tilt follow one another (64 a tilt).
 fn rows_in_ambient(
     board: &Board,
     rng: &mut ChaCha8Rng,
     noise_scale: f64,
-    ambient: &dyn Fn(usize) -> Vector3<f64>,
+    ambient: &dyn Fn(usize, &Vector3<f64>) -> Vector3<f64>,
 ) -> Vec<PegMeasurement> {
     let model = Dipole::with_moment(STRENGTH);
     let normal = Normal::new(0.0, 1.0).unwrap();
@@ -111,7 +112,7 @@ fn rows_in_ambient(
                         + Vector3::new(5.0 * t as f64, 0.0, 0.0))
                         * MM;
                     let frame = axis_rotation(axis);
-                    let uniform = ambient(out.len());
+                    let k = out.len();
                     let state = MagnetState {
                         position: tool + frame * board.offset,
                         moment: frame * board.tilt * STRENGTH,
@@ -123,7 +124,7 @@ fn rows_in_ambient(
                         .enumerate()
                         .map(|(i, s)| {
                             let at = s.position + Vector3::z() * board.height;
-                            let field = model.field(&state, &at) + uniform;
+                            let field = model.field(&state, &at) + ambient(k, &at);
                             // corrected = diag(s) (b - f) = B  =>  b = B / s + f.
                             field.component_div(&board.scales[i])
                                 + board.fields[i]
@@ -133,6 +134,7 @@ fn rows_in_ambient(
                         })
                         .collect();
                     out.push(PegMeasurement {
+                        t_ns: Some(k as u64 * 1_000_000_000),
                         magnet_position: tool,
                         axis: Some(*axis),
                         readings,
@@ -274,7 +276,7 @@ fn an_ambient_field_that_changes_between_rows_is_fitted_per_row() {
             80.0 * t - 100.0,
         ) * 1e-9
     };
-    let data = rows_in_ambient(&board, &mut rng, 1.0, &ambient);
+    let data = rows_in_ambient(&board, &mut rng, 1.0, &|k, _| ambient(k));
     let mut with_rows = options(false);
     with_rows.groups.push(ParamGroup::RowField);
     let model = Dipole::with_moment(STRENGTH);
@@ -325,6 +327,120 @@ fn an_ambient_field_that_changes_between_rows_is_fitted_per_row() {
     .unwrap();
     let z = (c.cost - c.dof as f64) / (2.0 * c.dof as f64).sqrt();
     assert!(z > 10.0, "chi-square {} for {} dof", c.cost, c.dof);
+}
+
+/// The ambient field's gradient over the board changes between the three sweeps of the rows
+/// (one per tilt; 5-13 nT/cm about their mean, and a uniform field that wanders from row to
+/// row): with the sweeps told apart by time, each sweep's gradient is found within 4 of its
+/// sigmas and the RMS of error / sigma over all 15 coefficients is within 1 +- 3 / sqrt(2 P),
+/// while every other parameter is still recovered within its sigmas; a reading is corrected by
+/// the gradient of the sweep its time falls in.
+#[test]
+fn an_ambient_gradient_that_changes_between_sweeps_is_fitted_per_sweep() {
+    let mut rng = ChaCha8Rng::seed_from_u64(44);
+    let board = board(&mut rng);
+    let per_cm = 1e-7; // T/m in nT/cm
+    let first = [10.0, -5.0, 7.5, -10.0, 5.0].map(|v| v * per_cm);
+    let second = [-5.0, 12.5, -2.5, 5.0, 7.5].map(|v| v * per_cm);
+    // About their mean: the constant fields per sensor hold the mean (the sweeps have 64 rows
+    // each and every row weighs a sensor alike).
+    let third: [f64; 5] = std::array::from_fn(|j| -first[j] - second[j]);
+    let truth = [first, second, third];
+    let centre = Vector3::new(52.5, 52.5, -7.0) * MM;
+    let ambient = |k: usize, at: &Vector3<f64>| {
+        let sweep = k / 64;
+        magtrack_rig_calibration::sweeps::gradient(&truth[sweep]) * (at - centre)
+            + Vector3::new(
+                150.0 * (k as f64 * 0.1).sin(),
+                -90.0,
+                40.0 * (k as f64 / 64.0),
+            ) * 1e-9
+    };
+    let data = rows_in_ambient(&board, &mut rng, 1.0, &ambient);
+    let mut sweeps = options(false);
+    sweeps.groups.push(ParamGroup::RowField);
+    sweeps.sweeps = vec![64_000_000_000, 128_000_000_000];
+    let model = Dipole::with_moment(STRENGTH);
+    let c = calibrate_rig_with(
+        &model,
+        &board.nominal,
+        &board.ids,
+        &board.sigma,
+        &data,
+        &sweeps,
+    )
+    .unwrap();
+    assert!(c.converged, "{}", c.table());
+    assert_eq!(c.sweeps.len(), 3);
+    let mut squares = 0.0;
+    for (s, (found, truth)) in c.sweeps.iter().zip(&truth).enumerate() {
+        assert_eq!(found.rows, 64);
+        for j in 0..5 {
+            let z = (found.gradient[j] - truth[j]) / found.gradient_sigma[j];
+            assert!(
+                z.abs() <= 4.0,
+                "sweep {s} coefficient {j}: {:.3} nT/cm against {:.3} +- {:.3}",
+                found.gradient[j] / per_cm,
+                truth[j] / per_cm,
+                found.gradient_sigma[j] / per_cm
+            );
+            squares += z * z;
+        }
+    }
+    let rms = (squares / 15.0).sqrt();
+    let band = 3.0 / 30f64.sqrt();
+    assert!((rms - 1.0).abs() <= band, "RMS of error / sigma {rms:.3}");
+    // The gradients are far from zero for their sigmas: the test sees them.
+    let seen: f64 = c
+        .sweeps
+        .iter()
+        .flat_map(|s| s.gradient.iter().zip(&s.gradient_sigma))
+        .map(|(g, e)| (g / e).powi(2))
+        .sum();
+    assert!(
+        seen > 200.0,
+        "the gradients' chi-square against none: {seen:.1}"
+    );
+    // The rows' mean ambient field went into the constant fields, as with the rows' fields alone.
+    let mut board = board;
+    let mean = (0..data.len())
+        .map(|k| ambient(k, &centre))
+        .sum::<Vector3<f64>>()
+        / data.len() as f64;
+    for (f, s) in board.fields.iter_mut().zip(&board.scales) {
+        *f += mean.component_div(s);
+    }
+    recovered_within_sigmas(&c, &board);
+    // A reading is corrected by its sweep's gradient: the field the sweep adds at a sensor,
+    // through its scale, is the gradient's field there less a uniform part (which the tracked
+    // background takes), to within what the gradient's sigmas allow.
+    for (s, truth) in truth.iter().enumerate() {
+        let sweep = c.sweep_at(s as u64 * 64_000_000_000 + 5).unwrap();
+        assert_eq!(sweep.from_ns, s as u64 * 64_000_000_000);
+        let found: Vec<Vector3<f64>> = sweep
+            .fields
+            .iter()
+            .zip(&c.sensors)
+            .map(|(f, cal)| Vector3::from(*f).component_mul(&Vector3::from(cal.scale)))
+            .collect();
+        let expected: Vec<Vector3<f64>> = board
+            .nominal
+            .sensors
+            .iter()
+            .map(|p| magtrack_rig_calibration::sweeps::gradient(truth) * (p.position - centre))
+            .collect();
+        let uniform = |v: &[Vector3<f64>]| v.iter().sum::<Vector3<f64>>() / v.len() as f64;
+        let (uf, ue) = (uniform(&found), uniform(&expected));
+        let sigma = sweep.gradient_sigma.iter().cloned().fold(0.0, f64::max) * 0.11;
+        for (f, e) in found.iter().zip(&expected) {
+            assert!(
+                ((f - uf) - (e - ue)).norm() <= 4.0 * 3f64.sqrt() * sigma,
+                "sweep {s}: the field it adds {:?} against {:?}",
+                f - uf,
+                e - ue
+            );
+        }
+    }
 }
 
 #[test]
@@ -383,6 +499,7 @@ fn the_noise_tracking_sees_leaves_out_the_recorded_poses_own_error() {
             let axis = r.axis.unwrap();
             let chart = magtrack_tracker::state::DirectionChart::at(&axis);
             PegMeasurement {
+                t_ns: r.t_ns,
                 magnet_position: r.magnet_position
                     + Vector3::from_fn(|_, _| point_error * normal.sample(&mut rng)),
                 axis: Some(chart.direction(

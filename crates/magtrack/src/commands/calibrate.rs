@@ -42,6 +42,7 @@ pub fn run(what: CalibrateCommand) -> Result<()> {
             background_averaged,
             solver,
             estimate,
+            sweeps,
             learn_noise,
             out,
         } => rig(RigArguments {
@@ -51,6 +52,7 @@ pub fn run(what: CalibrateCommand) -> Result<()> {
             background_averaged: background_averaged.unwrap_or(averaged * 5 / 2),
             solver: solver.as_deref(),
             estimate: &estimate,
+            sweeps: &sweeps,
             learn_noise,
             out: &out,
         }),
@@ -305,8 +307,8 @@ fn named_solver(name: &str, max_iterations: u32) -> Result<Box<dyn Solver>> {
     serde_json::from_value(settings).map_err(|e| invalid(e.to_string()))
 }
 
-/// Reads a measurements CSV: x,y,z, optionally hx,hy,hz, then <id>_bx,<id>_by,<id>_bz for every
-/// sensor of the rig.
+/// Reads a measurements CSV: x,y,z, optionally hx,hy,hz and t (s, when the row was recorded, on
+/// the samples' clock), then <id>_bx,<id>_by,<id>_bz for every sensor of the rig.
 fn read_pegboard(rig: &Rig, path: &Path) -> Result<Vec<PegMeasurement>> {
     let mut columns = vec!["x".to_string(), "y".into(), "z".into()];
     for s in &rig.sensors {
@@ -314,8 +316,9 @@ fn read_pegboard(rig: &Rig, path: &Path) -> Result<Vec<PegMeasurement>> {
     }
     let names: Vec<&str> = columns.iter().map(String::as_str).collect();
     let axes = ["hx", "hy", "hz"];
-    let (mut table, present) = Table::open_optional(path, &names, &axes)?;
-    let with_axis = match present.iter().filter(|&&p| p).count() {
+    let (mut table, present) = Table::open_optional(path, &names, &["hx", "hy", "hz", "t"])?;
+    let with_time = present[3];
+    let with_axis = match present[..3].iter().filter(|&&p| p).count() {
         0 => false,
         3 => true,
         _ => {
@@ -353,7 +356,12 @@ fn read_pegboard(rig: &Rig, path: &Path) -> Result<Vec<PegMeasurement>> {
         } else {
             None
         };
+        let t_ns = match with_time {
+            true => Some(seconds_ns("t", &f[names.len() + 3])?),
+            false => None,
+        };
         pegs.push(PegMeasurement {
+            t_ns,
             axis,
             magnet_position: Vector3::new(values[0], values[1], values[2]),
             readings: values[3..]
@@ -374,6 +382,7 @@ struct RigArguments<'a> {
     background_averaged: usize,
     solver: Option<&'a str>,
     estimate: &'a [String],
+    sweeps: &'a [String],
     learn_noise: bool,
     out: &'a Path,
 }
@@ -386,6 +395,7 @@ fn rig(arguments: RigArguments) -> Result<()> {
         background_averaged,
         solver,
         estimate,
+        sweeps,
         learn_noise,
         out,
     } = arguments;
@@ -396,6 +406,20 @@ fn rig(arguments: RigArguments) -> Result<()> {
     let rig = crate::load_rig(config)?;
     let mut options = CalibrationOptions {
         learn_noise,
+        sweeps: sweeps
+            .iter()
+            .map(|t| {
+                let seconds = argument("sweeps", t.trim(), Dimension::Time)?;
+                match seconds.is_finite() && seconds >= 0.0 {
+                    true => Ok((seconds * 1e9).round() as u64),
+                    false => Err(InputError::Value {
+                        file: "--sweeps".into(),
+                        invalid: Invalid::new("sweeps", t, "a time on the rows' clock, >= 0"),
+                    }
+                    .into()),
+                }
+            })
+            .collect::<Result<_>>()?,
         ..CalibrationOptions::default()
     };
     if !estimate.is_empty() {
