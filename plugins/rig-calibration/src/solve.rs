@@ -151,31 +151,23 @@ pub fn calibrate_rig_with_solver(
             if settled {
                 break;
             }
-            let mut instance = solver_instance(solver, &solution);
-            let report = solve_stage(
+            solve_again(
                 &mut problem,
-                instance.as_mut(),
-                &mut solution.x,
-                solution.columns.clone(),
-            );
-            solution.solver_covariance = instance.covariance().map(<[f64]>::to_vec);
-            solution.stages.push(stage_cost(
+                solver,
+                &mut solution,
                 &format!("joint (learned noise, round {})", round + 1),
-                &report,
-            ));
-            solution.report = report;
+            );
         }
     }
-    {
-        fit_sweeps(
-            &mut problem,
-            solver,
-            &mut solution,
-            measurements,
-            &options.sweeps,
-            &mut sweeps,
-        );
-    }
+    // The gradients settle with the rest (the noise rounds moved both, or nothing fitted them).
+    fit_sweeps(
+        &mut problem,
+        solver,
+        &mut solution,
+        measurements,
+        &options.sweeps,
+        &mut sweeps,
+    );
     problem.to_row_gauge(&mut solution.x);
     let row_fields = problem.row_field_values(&solution.x);
     // What tracking will see: each row's pose fitted again, the calibration held.
@@ -324,20 +316,32 @@ fn fit_sweeps(
         if moved < SWEEPS_SETTLED {
             break;
         }
-        let mut instance = solver_instance(solver, solution);
-        let report = solve_stage(
+        solve_again(
             problem,
-            instance.as_mut(),
-            &mut solution.x,
-            solution.columns.clone(),
-        );
-        solution.solver_covariance = instance.covariance().map(<[f64]>::to_vec);
-        solution.stages.push(stage_cost(
+            solver,
+            solution,
             &format!("joint (sweeps, round {})", round + 1),
-            &report,
-        ));
-        solution.report = report;
+        );
     }
+}
+
+/// The joint solve again from `solution`, recorded as stage `stage`.
+fn solve_again(
+    problem: &mut RigProblem,
+    solver: &dyn Solver,
+    solution: &mut Solution,
+    stage: &str,
+) {
+    let mut instance = solver_instance(solver, solution);
+    let report = solve_stage(
+        problem,
+        instance.as_mut(),
+        &mut solution.x,
+        solution.columns.clone(),
+    );
+    solution.solver_covariance = instance.covariance().map(<[f64]>::to_vec);
+    solution.stages.push(stage_cost(stage, &report));
+    solution.report = report;
 }
 
 /// A fresh instance of `solver` sized for the joint solve.
