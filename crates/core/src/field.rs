@@ -29,6 +29,48 @@ pub struct FieldJacobian {
 
 /// A model of the field of one magnet. Plugins implement it; a custom model only has to provide
 /// [`FieldModel::field`] and [`FieldModel::moment`]: the Jacobian falls back to central differences.
+///
+/// A point dipole written as a plugin would write it (a rig then names it
+/// `model = { type = "point", moment = 0.5 }`; a plugin crate also registers its catalog entry
+/// with [`register_plugin!`](crate::register_plugin)), checked on its axis against the closed
+/// form 2 mu0 m / (4 pi r^3) and falling off as r^-4 there:
+///
+/// ```
+/// use magtrack_core::{FieldModel, MagnetState, MU0};
+/// use nalgebra::Vector3;
+/// use serde::{Deserialize, Serialize};
+///
+/// #[derive(Debug, Serialize, Deserialize)]
+/// struct Point {
+///     moment: f64,
+/// }
+///
+/// #[typetag::serde(name = "point")]
+/// impl FieldModel for Point {
+///     fn moment(&self) -> f64 {
+///         self.moment
+///     }
+///
+///     fn field(&self, magnet: &MagnetState, point: &Vector3<f64>) -> Vector3<f64> {
+///         let r = point - magnet.position;
+///         let d = r.norm();
+///         MU0 / (4.0 * std::f64::consts::PI)
+///             * (3.0 * r * r.dot(&magnet.moment) / d.powi(5) - magnet.moment / d.powi(3))
+///     }
+/// }
+///
+/// let model: Box<dyn FieldModel> = serde_json::from_str(r#"{"type": "point", "moment": 0.5}"#).unwrap();
+/// let magnet = MagnetState { position: Vector3::zeros(), moment: Vector3::z() * model.moment() };
+/// let on_axis = Vector3::new(0.0, 0.0, 0.1);
+/// let b = model.field(&magnet, &on_axis);
+/// let closed_form = 2.0 * MU0 * 0.5 / (4.0 * std::f64::consts::PI * 0.1f64.powi(3));
+/// assert!((b.z - closed_form).abs() < 1e-12 * closed_form);
+/// // The default Jacobian (central differences) by the magnet's position: on the axis, a magnet
+/// // moved towards the point by dz raises Bz by 3 Bz dz / z.
+/// let (_, jacobian) = model.field_and_jacobian(&magnet, &on_axis);
+/// let expected = 3.0 * b.z / on_axis.z;
+/// assert!((jacobian.d_position[(2, 2)] - expected).abs() < 1e-6 * expected);
+/// ```
 #[typetag::serde(tag = "type")]
 pub trait FieldModel: Debug + Send + Sync {
     /// Moment magnitude from the model's own parameters (e.g. remanence and volume), A m^2.

@@ -45,7 +45,35 @@ pub enum Opening {
     Resumed,
 }
 
-/// An open sink.
+/// An open sink. A program's own needs only [`send`](Self::send); a rig's `[live] sinks` list
+/// names one through its [`SinkConfig`] (`crates/embed/examples/custom_sink.rs` is a whole
+/// plugin). One that keeps the converged poses' positions, in mm:
+///
+/// ```
+/// use magtrack_core::sink::PoseSink;
+/// use magtrack_core::{Pose, Termination};
+///
+/// #[derive(Default)]
+/// struct Millimetres(Vec<[f64; 3]>);
+///
+/// impl PoseSink for Millimetres {
+///     fn send(&mut self, pose: &Pose) -> Result<(), String> {
+///         if pose.status.is_success() {
+///             let p = pose.position * 1e3;
+///             self.0.push([p.x, p.y, p.z]);
+///         }
+///         Ok(())
+///     }
+/// }
+///
+/// let mut sink = Millimetres::default();
+/// let mut pose = Pose::unsolved(0, 0, Termination::ConvergedCost);
+/// pose.position = nalgebra::Vector3::new(0.01, 0.0, 0.2);
+/// sink.send(&pose).unwrap();
+/// sink.send(&Pose::unsolved(8_000_000, 0, Termination::Rejected)).unwrap();
+/// assert_eq!(sink.0, vec![[10.0, 0.0, 200.0]]);
+/// assert_eq!(sink.lost(), 0);
+/// ```
 pub trait PoseSink: Send {
     /// What it serves, said once when it opens (an OpenIGTLink server's address, which a port
     /// of 0 leaves to the system), or nothing to say.

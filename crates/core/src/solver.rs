@@ -173,7 +173,9 @@ pub struct SolveReport {
 }
 
 /// A least-squares solver plugin: its options, as a rig's `[solver]` gives them. Solves run in an
-/// instance built for a problem shape, which owns its scratch.
+/// instance built for a problem shape, which owns its scratch. Two written outside the core, run
+/// by `cargo test`: `crates/embed/examples/custom_solver.rs` (a backtracking Gauss-Newton, with
+/// the front door alone) and the one in docs/plugins.md (checked by the shared solver kit).
 #[typetag::serde(tag = "type")]
 pub trait Solver: Debug + Send + Sync {
     /// A solver at work on problems of `n` parameters and up to `m_max` residuals, with every

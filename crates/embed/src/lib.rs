@@ -74,7 +74,22 @@ pub fn load_rig(path: &Path) -> Result<Arc<Rig>, InputError> {
 }
 
 /// Rig text (`source` names it in messages), parsed and checked with the default plugins
-/// linked.
+/// linked. A section that an in-tree crate owns but this program does not link (`[simulation]`)
+/// is passed over with a note; a key that no crate knows is an error that names it.
+///
+/// ```
+/// use std::path::Path;
+///
+/// let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/seed-two-sensors.toml");
+/// let text = std::fs::read_to_string(path).unwrap();
+/// let rig = magtrack_embed::parse_rig(&text, Path::new(path)).unwrap();
+/// assert_eq!(rig.sensors.len(), 2);
+/// assert!(rig.notes.iter().any(|n| n.contains("[simulation]")));
+///
+/// let misspelt = text.replace("[tracking]\n", "[tracking]\nestimat = [\"position\"]\n");
+/// let error = magtrack_embed::parse_rig(&misspelt, Path::new("misspelt.toml")).unwrap_err();
+/// assert!(error.to_string().contains("estimat"), "{error}");
+/// ```
 pub fn parse_rig(text: &str, source: &Path) -> Result<Arc<Rig>, InputError> {
     link();
     Ok(Arc::new(Rig::parse(text, source)?))
